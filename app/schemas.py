@@ -1,0 +1,119 @@
+"""The plan request (the body of ``POST /api/v1/plans`` and the file of ``moldclean plan``).
+
+One pydantic model validates the whole request at the door, naming the field and the rule;
+:meth:`PlanRequest.to_job` hands the planning core plain value objects it can trust.
+Unknown fields are rejected (``extra="forbid"``): a misspelt key must not be silently ignored.
+"""
+from __future__ import annotations
+
+from typing import Annotated, Literal, Union
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from .validation import DISCRIMINATOR_TAGS
+
+INTERPOLATIONS = ("improved_bspline", "bspline", "linear", "c2_spline")
+DIRECTIONS = ("alternate", "ccw", "cw")
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class _MoldCommon(_Strict):
+    height_mm: float = Field(gt=0, le=10_000, description="rim to bottom [mm]")
+    taper_mm: float = Field(0.0, description="shrink of the half-size from rim to bottom [mm]")
+    center_mm: tuple[float, float] = Field(description="mold axis in the machine frame [mm]")
+    rim_z_mm: float = Field(description="machine Z of the rim (Z points down) [mm]")
+
+
+class PlumBlossomMold(_MoldCommon):
+    shape: Literal["plum_blossom"]
+    petals: int = Field(ge=2, le=64)
+    r0_mm: float = Field(gt=0)
+    amplitude_mm: float = Field(ge=0)
+    phase_deg: float = 0.0
+
+    @model_validator(mode="after")
+    def _check(self) -> "PlumBlossomMold":
+        if self.amplitude_mm >= self.r0_mm:
+            raise ValueError(f"amplitude_mm: {self.amplitude_mm} must be < r0_mm {self.r0_mm}")
+        if self.r0_mm - self.taper_mm <= self.amplitude_mm:
+            raise ValueError(f"taper_mm: {self.taper_mm} leaves r0 − taper ≤ amplitude_mm at "
+                             "the bottom: the section would vanish")
+        return self
+
+
+class RoundMold(_MoldCommon):
+    shape: Literal["round"]
+    r0_mm: float = Field(gt=0)
+
+    @model_validator(mode="after")
+    def _check(self) -> "RoundMold":
+        if self.taper_mm >= self.r0_mm:
+            raise ValueError(f"taper_mm: {self.taper_mm} must be < r0_mm {self.r0_mm}")
+        return self
+
+
+class RoundedRectangleMold(_MoldCommon):
+    shape: Literal["rounded_rectangle"]
+    width_mm: float = Field(gt=0, description="size along machine X [mm]")
+    depth_mm: float = Field(gt=0, description="size along machine Y [mm]")
+    corner_radius_mm: float = Field(ge=0)
+
+    @model_validator(mode="after")
+    def _check(self) -> "RoundedRectangleMold":
+        half = min(self.width_mm, self.depth_mm) / 2
+        if self.corner_radius_mm > half:
+            raise ValueError(f"corner_radius_mm: {self.corner_radius_mm} must be ≤ half the "
+                             f"smaller side {half}")
+        if half - self.taper_mm < self.corner_radius_mm:
+            raise ValueError(f"taper_mm: {self.taper_mm} makes the bottom section smaller than "
+                             "its corner radius")
+        return self
+
+
+SHAPES = ("plum_blossom", "round", "rounded_rectangle")
+DISCRIMINATOR_TAGS.update(SHAPES)
+
+Mold = Annotated[Union[PlumBlossomMold, RoundMold, RoundedRectangleMold],
+                 Field(discriminator="shape")]
+
+
+class Cleaning(_Strict):
+    brush_diameter_mm: float = Field(gt=0, le=2000)
+    press_mm: float = Field(0.0, ge=0, description="how far the brush is pressed into the wall")
+    layer_pitch_mm: float | None = Field(None, gt=0)
+    depths_mm: list[float] | None = Field(None, min_length=1, max_length=10_000)
+    interpolation: Literal["improved_bspline", "bspline", "linear", "c2_spline"] = \
+        "improved_bspline"
+    waypoints_per_layer: int | None = Field(None, ge=6, le=5000)
+    tolerance_mm: float | None = Field(None, gt=0)
+    feed_mm_s: float | None = Field(None, gt=0, description="tangential feed cap; null = none")
+    direction: Literal["alternate", "ccw", "cw"] = "alternate"
+
+    @model_validator(mode="after")
+    def _check(self) -> "Cleaning":
+        if self.press_mm >= self.brush_diameter_mm / 2:
+            raise ValueError(f"press_mm: {self.press_mm} must be < half the brush diameter "
+                             f"{self.brush_diameter_mm / 2}")
+        if (self.layer_pitch_mm is None) == (self.depths_mm is None):
+            raise ValueError("layer_pitch_mm: give exactly one of layer_pitch_mm and depths_mm")
+        if self.waypoints_per_layer is not None and self.tolerance_mm is not None:
+            raise ValueError("tolerance_mm: give at most one of waypoints_per_layer and tolerance_mm")
+        return self
+
+
+class PlanRequest(_Strict):
+    """The planner's request JSON."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, json_schema_extra={"examples": [{
+        "mold": {"shape": "plum_blossom", "petals": 6, "r0_mm": 500, "amplitude_mm": 50,
+                 "height_mm": 1800, "taper_mm": 0, "center_mm": [1000, 900], "rim_z_mm": 500},
+        "cleaning": {"brush_diameter_mm": 80, "press_mm": 0, "layer_pitch_mm": 60,
+                     "depths_mm": None, "interpolation": "improved_bspline",
+                     "waypoints_per_layer": 120, "tolerance_mm": None, "feed_mm_s": 200,
+                     "direction": "alternate"}}]})
+
+    mold: Mold
+    cleaning: Cleaning

@@ -1,0 +1,242 @@
+"""Machine settings: TOML file → validated pydantic model → the core's value objects.
+
+This is the door for configuration: every key is checked here once, with the exact key named in
+the error (``axes.z.v_max: must be > 0``); the planning core and the drive layer then trust the
+values they get from :meth:`MachineSettings.to_machine` and :meth:`MachineSettings.to_bus_config`.
+"""
+from __future__ import annotations
+
+import hashlib
+import math
+import tomllib
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from .validation import first_problem
+
+AXIS_NAMES = ("x", "y", "z", "c")
+CAN_BITRATES = (10_000, 20_000, 50_000, 100_000, 125_000, 250_000, 500_000, 800_000, 1_000_000)
+CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+EMBEDDED_DEFAULT = CONFIG_DIR / "simulator.toml"
+
+
+class SettingsError(ValueError):
+    """An invalid configuration; ``field`` is the dotted TOML key."""
+
+    def __init__(self, field: str, rule: str, source: str | None = None) -> None:
+        self.field, self.rule, self.source = field, rule, source
+        where = f"{source}: " if source else ""
+        super().__init__(f"{where}{field}: {rule}" if field else f"{where}{rule}")
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class MachineSection(_Strict):
+    name: str = "gantry"
+    cycle_ms: float = Field(gt=0, le=100, description="servo/SYNC cycle [ms]")
+    park: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    clearance_mm: float = Field(50.0, ge=0, description="travel height above the rim [mm]")
+
+
+class AxisSection(_Strict):
+    node_id: int = Field(ge=1, le=127)
+    pulses_per_unit: float = Field(gt=0, description="command counts per mm (per deg for c)")
+    v_max: float = Field(gt=0)
+    a_max: float = Field(gt=0)
+    j_max: float | None = Field(None, gt=0)
+    min: float
+    max: float
+    max_pulse_rate_hz: float = Field(500_000, gt=0)
+    homing_method: int = Field(35, ge=-128, le=127)
+    mode: Literal["csp", "ip"] = "csp"
+    following_error_window: int | None = Field(None, gt=0, description="counts")
+    following_error_timeout_ms: int = Field(10, ge=0, le=65535)
+    quick_stop_decel: float | None = Field(None, gt=0, description="units/s²; default 2·a_max")
+
+    @model_validator(mode="after")
+    def _range(self) -> "AxisSection":
+        if not self.min < self.max:
+            raise ValueError(f"min: {self.min} must be < max {self.max}")
+        return self
+
+
+class Axes(_Strict):
+    x: AxisSection
+    y: AxisSection
+    z: AxisSection
+    c: AxisSection
+
+
+class KinematicsRow(_Strict):
+    alpha_deg: float
+    a_mm: float
+    d_mm: float
+    theta_deg: float
+    joint: Literal["prismatic", "revolute"]
+
+
+class KinematicsSection(_Strict):
+    rows: list[KinematicsRow] = Field(min_length=4, max_length=4)
+
+
+class BusSection(_Strict):
+    interface: str = Field(min_length=1)
+    channel: str = Field(min_length=1)
+    bitrate: int = 1_000_000
+    host_node_id: int = Field(127, ge=1, le=127)
+    drive_heartbeat_ms: int = Field(50, ge=1, le=65535)
+    heartbeat_timeout_ms: int = Field(150, ge=1, le=65535)
+    sched_fifo: bool = False
+    simulated: bool = False
+
+    @model_validator(mode="after")
+    def _bitrate(self) -> "BusSection":
+        if self.bitrate not in CAN_BITRATES:
+            raise ValueError(f"bitrate: {self.bitrate} is not a CANopen bit rate "
+                             f"{CAN_BITRATES}")
+        if self.heartbeat_timeout_ms <= self.drive_heartbeat_ms:
+            raise ValueError("heartbeat_timeout_ms: must exceed drive_heartbeat_ms")
+        return self
+
+
+class ServiceSection(_Strict):
+    host: str = "127.0.0.1"
+    port: int = Field(8000, ge=1, le=65535)
+    data_dir: str | None = None
+    max_body_bytes: int = Field(65_536, ge=1024, le=16 * 1024 * 1024)
+    operator_token: str | None = None
+    viewer_token: str | None = None
+
+
+class MachineSettings(_Strict):
+    machine: MachineSection
+    axes: Axes
+    kinematics: KinematicsSection
+    bus: BusSection
+    service: ServiceSection = ServiceSection()
+
+    @model_validator(mode="after")
+    def _cross_checks(self) -> "MachineSettings":
+        ids: dict[int, str] = {}
+        for name in AXIS_NAMES:
+            ax: AxisSection = getattr(self.axes, name)
+            if ax.node_id in ids:
+                raise ValueError(f"axes.{name}.node_id: {ax.node_id} is already used by "
+                                 f"axes.{ids[ax.node_id]}")
+            if ax.node_id == self.bus.host_node_id:
+                raise ValueError(f"axes.{name}.node_id: {ax.node_id} equals bus.host_node_id")
+            ids[ax.node_id] = name
+            rate = ax.v_max * ax.pulses_per_unit
+            if rate > ax.max_pulse_rate_hz:
+                raise ValueError(
+                    f"axes.{name}.v_max: {ax.v_max} at {ax.pulses_per_unit} pulses/unit needs "
+                    f"{rate:.0f} pulses/s, above max_pulse_rate_hz {ax.max_pulse_rate_hz:.0f}")
+            for bound in (ax.min, ax.max):
+                if abs(bound * ax.pulses_per_unit) > 2**31 - 1:
+                    raise ValueError(f"axes.{name}: range {ax.min}..{ax.max} overflows int32 "
+                                     f"at {ax.pulses_per_unit} pulses/unit")
+            park = self.machine.park[AXIS_NAMES.index(name)]
+            if not ax.min <= park <= ax.max:
+                raise ValueError(f"machine.park: {name} = {park} is outside "
+                                 f"axes.{name} {ax.min}..{ax.max}")
+        return self
+
+    # --- views for the core ---------------------------------------------------------------
+    def axis(self, name: str) -> AxisSection:
+        return getattr(self.axes, name)
+
+    def _arr(self, attr: str, missing: float = math.inf) -> np.ndarray:
+        vals = [getattr(self.axis(n), attr) for n in AXIS_NAMES]
+        return np.array([missing if v is None else float(v) for v in vals])
+
+    @property
+    def cycle_s(self) -> float:
+        return self.machine.cycle_ms / 1000.0
+
+    def to_machine(self):
+        """The planning core's :class:`~app.planning.machine.Machine`."""
+        from .planning.kinematics import make_kinematics
+        from .planning.machine import AxisLimits, Machine
+
+        limits = AxisLimits(v_max=self._arr("v_max"), a_max=self._arr("a_max"),
+                            j_max=self._arr("j_max"), q_min=self._arr("min"),
+                            q_max=self._arr("max"))
+        max_step = np.floor(self._arr("max_pulse_rate_hz") * self.cycle_s)
+        return Machine(cycle_s=self.cycle_s, limits=limits,
+                       pulses_per_unit=self._arr("pulses_per_unit"),
+                       max_pulses_per_cycle=max_step,
+                       kinematics=make_kinematics([r.model_dump() for r in self.kinematics.rows]),
+                       park_q=np.array(self.machine.park, dtype=float),
+                       clearance_mm=self.machine.clearance_mm)
+
+    def to_bus_config(self):
+        """The drive layer's :class:`drivers.config.BusConfig` (integers and cycles only)."""
+        from drivers.config import AxisDriveConfig, BusConfig
+
+        axes = []
+        for name in AXIS_NAMES:
+            ax = self.axis(name)
+            ppu = ax.pulses_per_unit
+            window = ax.following_error_window or int(math.ceil(ax.v_max * ppu * 0.02)) + 10
+            axes.append(AxisDriveConfig(
+                name=name, node_id=ax.node_id,
+                max_step=int(math.floor(ax.max_pulse_rate_hz * self.cycle_s)),
+                v_max=ax.v_max * ppu, a_max=ax.a_max * ppu,
+                following_error_window=window,
+                following_error_timeout_ms=ax.following_error_timeout_ms,
+                quick_stop_decel=int(round((ax.quick_stop_decel or 2 * ax.a_max) * ppu)),
+                homing_method=ax.homing_method, mode=ax.mode,
+                min_counts=int(math.floor(ax.min * ppu)), max_counts=int(math.ceil(ax.max * ppu))))
+        b = self.bus
+        return BusConfig(interface=b.interface, channel=b.channel, bitrate=b.bitrate,
+                         cycle_s=self.cycle_s, axes=tuple(axes), host_node_id=b.host_node_id,
+                         drive_heartbeat_ms=b.drive_heartbeat_ms,
+                         heartbeat_timeout_ms=b.heartbeat_timeout_ms, sched_fifo=b.sched_fifo)
+
+    def config_hash(self) -> str:
+        """Stable hash of the effective configuration (stored with every plan)."""
+        return hashlib.sha256(self.model_dump_json().encode()).hexdigest()[:16]
+
+
+def parse_settings(data: dict, source: str | None = None) -> MachineSettings:
+    try:
+        settings = MachineSettings.model_validate(data)
+    except ValidationError as exc:
+        p = first_problem(exc)  # cross-check messages carry their own key: "axes.x.node_id: …"
+        raise SettingsError(p.field, p.rule, source) from None
+    _check_drive_config(settings, source)
+    return settings
+
+
+def _check_drive_config(settings: MachineSettings, source: str | None) -> None:
+    """Let the drive layer refuse what it cannot do (bus load, …) at load time."""
+    try:
+        from drivers.config import ConfigError
+    except ImportError:  # pragma: no cover - drive layer always ships with the app
+        return
+    try:
+        settings.to_bus_config().validate()
+    except ConfigError as exc:
+        key = getattr(exc, "key", None) or getattr(exc, "field", None) or "bus"
+        if not key.startswith(("bus", "axes", "machine")):
+            key = f"bus.{key}"
+        raise SettingsError(key, str(exc), source) from None
+
+
+def load_settings(path: str | Path | None = None) -> MachineSettings:
+    """Read and validate a machine TOML; ``None`` → the embedded default (simulated drives)."""
+    p = Path(path) if path is not None else EMBEDDED_DEFAULT
+    try:
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise SettingsError("", f"cannot read machine config: {exc.strerror}", str(p)) from None
+    try:
+        data = tomllib.loads(raw.decode("utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise SettingsError("", f"not valid TOML: {exc}", str(p)) from None
+    return parse_settings(data, str(p))
