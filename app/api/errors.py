@@ -1,0 +1,144 @@
+"""The ONE place that maps the error trees to HTTP.
+
+Every error body is ``{"error": <stable code>, "detail": <one line>, "field": <dotted path>?}``
+(plus ``problems`` for validation and ``fault`` for drive faults).
+
+==========================================  ======  ==========================
+error                                        status  code
+==========================================  ======  ==========================
+request body / query / path validation       422     ``validation_error``
+planning InvalidRequest                      422     ``invalid_request``
+planning InfeasiblePlan / VerificationFailed 422     ``infeasible_plan`` / ``verification_failed``
+missing / wrong token                        401     ``unauthorized``
+wrong role                                   403     ``forbidden``
+unknown id / route                           404     ``not_found``
+another job active                           409     ``busy``
+drives not ready / not referenced / fault    409     ``not_ready``
+command not valid in the job's state         409     ``invalid_state``
+plan for another machine, bad start layer    409     ``plan_mismatch``
+drive / bus fault (decoded EMCY)             503     ``drive_fault`` / ``bus_error`` / ``drive_timeout``
+body larger than the limit                   413     ``payload_too_large``
+anything else                                500     ``internal_error``
+==========================================  ======  ==========================
+"""
+from __future__ import annotations
+
+import dataclasses
+import logging
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from drivers.errors import (BusError, DriveError, DriveFault, DriveTimeout, FaultInfo,
+                            StreamRefused)
+
+from ..auth import AuthError
+from ..jobs.errors import Busy, JobError, MotionFailed, NotFound
+from ..planning.errors import InfeasiblePlan, InvalidRequest, PlanningError, VerificationFailed
+from ..validation import problems
+
+log = logging.getLogger("moldclean.api")
+
+_HTTP_CODES = {400: "bad_request", 404: "not_found", 405: "method_not_allowed",
+               406: "not_acceptable", 413: "payload_too_large", 415: "unsupported_media_type"}
+
+#: documented error responses (for the OpenAPI spec of every router)
+ERROR_SCHEMA = {"type": "object", "required": ["error", "detail"], "properties": {
+    "error": {"type": "string"}, "detail": {"type": "string"}, "field": {"type": "string"}}}
+
+
+def error_body(code: str, detail: str, field: str | None = None, **extra: Any) -> dict:
+    body: dict[str, Any] = {"error": code, "detail": detail}
+    if field:
+        body["field"] = field
+    body.update(extra)
+    return body
+
+
+def fault_dict(fault: FaultInfo | None) -> dict | None:
+    """A decoded drive fault as JSON (vendor bytes as hex)."""
+    if fault is None:
+        return None
+    d = dataclasses.asdict(fault)
+    d["vendor"] = fault.vendor.hex()
+    d["register_bits"] = list(fault.register_bits)
+    d["description"] = fault.describe()
+    return d
+
+
+def http_for(exc: BaseException) -> tuple[int, dict]:
+    """Status and body for any exception of our trees (usable outside a request too)."""
+    if isinstance(exc, AuthError):
+        return exc.status, error_body(exc.code, exc.message)
+    if isinstance(exc, PlanningError):
+        if isinstance(exc, VerificationFailed):
+            code = "verification_failed"
+        elif isinstance(exc, InfeasiblePlan):
+            code = "infeasible_plan"
+        elif isinstance(exc, InvalidRequest):
+            code = "invalid_request"
+        else:
+            code = "planning_error"
+        return 422, error_body(code, exc.message, exc.field)
+    if isinstance(exc, MotionFailed):
+        return 503, error_body(exc.code, exc.message, fault=exc.detail or None)
+    if isinstance(exc, JobError):
+        status = 404 if isinstance(exc, NotFound) else 409
+        return status, error_body(exc.code, exc.message, exc.field)
+    if isinstance(exc, StreamRefused):
+        return 409, error_body("stream_refused", str(exc), exc.axis)
+    if isinstance(exc, DriveFault):
+        return 503, error_body("drive_fault", str(exc), fault=fault_dict(exc.fault))
+    if isinstance(exc, DriveTimeout):
+        return 503, error_body("drive_timeout", str(exc), observed=exc.observed,
+                               node_id=exc.node_id)
+    if isinstance(exc, BusError):
+        return 503, error_body("bus_error", str(exc))
+    if isinstance(exc, DriveError):
+        return 503, error_body("drive_error", str(exc))
+    return 500, error_body("internal_error", "internal error; see the service log")
+
+
+def _validation_response(exc: RequestValidationError) -> JSONResponse:
+    found = problems(exc.errors())
+    first = found[0] if found else None
+    body = error_body("validation_error", str(first) if first else "invalid request",
+                      first.field if first else None,
+                      problems=[{"field": p.field, "rule": p.rule} for p in found])
+    return JSONResponse(body, status_code=422)
+
+
+def install_error_handlers(app: FastAPI) -> None:
+    async def on_validation(_: Request, exc: RequestValidationError) -> JSONResponse:
+        return _validation_response(exc)
+
+    async def on_http(_: Request, exc: StarletteHTTPException) -> JSONResponse:
+        code = _HTTP_CODES.get(exc.status_code, f"http_{exc.status_code}")
+        detail = exc.detail if isinstance(exc.detail, str) else str(exc.detail)
+        return JSONResponse(error_body(code, detail), status_code=exc.status_code,
+                            headers=getattr(exc, "headers", None))
+
+    async def on_ours(_: Request, exc: Exception) -> JSONResponse:
+        status, body = http_for(exc)
+        headers = {"WWW-Authenticate": "Bearer"} if status == 401 else None
+        if status >= 500:
+            log.warning("%s: %s", body["error"], body["detail"])
+        return JSONResponse(body, status_code=status, headers=headers)
+
+    async def on_any(_: Request, exc: Exception) -> JSONResponse:
+        log.exception("unhandled error")
+        return JSONResponse(error_body("internal_error", "internal error; see the service log"),
+                            status_code=500)
+
+    app.add_exception_handler(RequestValidationError, on_validation)
+    app.add_exception_handler(StarletteHTTPException, on_http)
+    for tree in (AuthError, PlanningError, JobError, DriveError):
+        app.add_exception_handler(tree, on_ours)
+    app.add_exception_handler(Exception, on_any)
+
+
+__all__ = ["ERROR_SCHEMA", "Busy", "error_body", "fault_dict", "http_for",
+           "install_error_handlers"]

@@ -1,0 +1,148 @@
+"""Bearer-token authentication with two roles.
+
+``viewer`` may read (every GET); ``operator`` may also plan, run jobs, home, reset and
+quick-stop. Tokens come from the environment (``MOLDCLEAN_OPERATOR_TOKEN``,
+``MOLDCLEAN_VIEWER_TOKEN``) or from config; an empty value counts as unset. With no operator
+token configured, the first start generates one, stores it in ``<data_dir>/operator.token``
+(mode 0600) and logs *where* it is — never the token itself.
+
+Comparison is constant-time (``hmac.compare_digest``) against every configured token.
+"""
+from __future__ import annotations
+
+import hmac
+import logging
+import os
+import secrets
+from dataclasses import dataclass
+from enum import IntEnum
+from pathlib import Path
+from typing import Mapping
+
+log = logging.getLogger("moldclean.auth")
+
+OPERATOR_ENV = "MOLDCLEAN_OPERATOR_TOKEN"
+VIEWER_ENV = "MOLDCLEAN_VIEWER_TOKEN"
+TOKEN_FILE = "operator.token"
+
+
+class Role(IntEnum):
+    """Ordered: a higher role has every right of the lower ones."""
+
+    VIEWER = 1
+    OPERATOR = 2
+
+    @property
+    def label(self) -> str:
+        return self.name.lower()
+
+
+class AuthError(Exception):
+    status = 401
+    code = "unauthorized"
+
+    def __init__(self, message: str) -> None:
+        super().__init__(message)
+        self.message = message
+
+
+class Unauthorized(AuthError):
+    """Missing, empty, malformed or unknown token."""
+
+
+class Forbidden(AuthError):
+    status = 403
+    code = "forbidden"
+
+
+@dataclass(frozen=True)
+class Principal:
+    """Who sent a request: the role and a non-secret name for the audit log."""
+
+    role: Role
+    name: str
+
+
+class TokenStore:
+    """The configured tokens. Never logs or reprs a token."""
+
+    def __init__(self, operator: str | None, viewer: str | None = None) -> None:
+        if not operator:
+            raise ValueError("an operator token is required")
+        self._tokens: list[tuple[bytes, Principal]] = [
+            (operator.encode(), Principal(Role.OPERATOR, "operator"))]
+        if viewer:
+            self._tokens.append((viewer.encode(), Principal(Role.VIEWER, "viewer")))
+        self.generated_file: Path | None = None
+
+    def __repr__(self) -> str:
+        return f"TokenStore({len(self._tokens)} tokens)"
+
+    def authenticate(self, authorization: str | None) -> Principal:
+        """Return the principal for an ``Authorization`` header value or raise Unauthorized."""
+        if not authorization:
+            raise Unauthorized("missing bearer token (Authorization: Bearer <token>)")
+        scheme, _, token = authorization.partition(" ")
+        token = token.strip()
+        if scheme.lower() != "bearer" or not token:
+            raise Unauthorized("malformed Authorization header: expected 'Bearer <token>'")
+        given = token.encode()
+        found: Principal | None = None
+        for secret, principal in self._tokens:  # compare with all: no early exit on a match
+            if hmac.compare_digest(given, secret) and found is None:
+                found = principal
+        if found is None:
+            raise Unauthorized("invalid token")
+        return found
+
+    @staticmethod
+    def require(principal: Principal, role: Role) -> None:
+        if principal.role < role:
+            raise Forbidden(f"role {principal.role.label} may not do this; needs {role.label}")
+
+
+def _clean(value: object) -> str | None:
+    if value is None:
+        return None
+    text = str(value).strip()
+    return text or None
+
+
+def load_tokens(data_dir: str | Path, env: Mapping[str, str] | None = None,
+                config_operator: str | None = None,
+                config_viewer: str | None = None) -> TokenStore:
+    """Resolve the tokens: environment first, then config, then the generated token file."""
+    env = os.environ if env is None else env
+    operator = _clean(env.get(OPERATOR_ENV)) or _clean(config_operator)
+    viewer = _clean(env.get(VIEWER_ENV)) or _clean(config_viewer)
+    generated = None
+    if operator is None:
+        operator, generated = _generated_operator_token(Path(data_dir))
+    store = TokenStore(operator, viewer)
+    store.generated_file = generated
+    return store
+
+
+def _generated_operator_token(data_dir: Path) -> tuple[str, Path]:
+    path = data_dir / TOKEN_FILE
+    if path.exists():
+        token = _clean(path.read_text())
+        if token:
+            if path.stat().st_mode & 0o077:
+                os.chmod(path, 0o600)
+            log.info("operator token: using %s", path)
+            return token, path
+    data_dir.mkdir(parents=True, exist_ok=True)
+    token = secrets.token_urlsafe(32)
+    tmp = path.with_suffix(".tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    try:
+        os.write(fd, (token + "\n").encode())
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+    os.chmod(tmp, 0o600)
+    os.replace(tmp, path)
+    log.warning("no operator token configured: generated one and stored it in %s (mode 0600)",
+                path)
+    return token, path

@@ -1,0 +1,51 @@
+"""Error tree of the job layer (mapped to HTTP in app/api/errors.py, to exit codes in the CLI)."""
+from __future__ import annotations
+
+
+class JobError(Exception):
+    """Base of every job-layer refusal or failure. ``code`` is the stable API error code."""
+
+    code = "job_error"
+
+    def __init__(self, message: str, *, field: str | None = None) -> None:
+        super().__init__(message)
+        self.message = message
+        self.field = field
+
+
+class NotFound(JobError, LookupError):
+    code = "not_found"
+
+
+class Busy(JobError):
+    """Another job owns the drives."""
+
+    code = "busy"
+
+
+class NotReady(JobError):
+    """Drives not commissioned, not referenced, or in fault."""
+
+    code = "not_ready"
+
+
+class InvalidTransition(JobError):
+    """The command does not apply to the job's current state."""
+
+    code = "invalid_state"
+
+
+class PlanMismatch(JobError):
+    """The plan was made for another machine configuration, or a bad start layer."""
+
+    code = "plan_mismatch"
+
+
+class MotionFailed(JobError):
+    """The drives faulted or refused during a job; ``detail`` carries the decoded fault."""
+
+    code = "drive_fault"
+
+    def __init__(self, message: str, *, detail: dict | None = None) -> None:
+        super().__init__(message)
+        self.detail = detail or {}

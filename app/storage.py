@@ -1,0 +1,251 @@
+"""Persistence of the service: SQLite in WAL mode inside the data directory.
+
+Tables: ``plans`` (request, machine-config hash, summary, files directory), ``jobs`` (current
+state, last completed layer, last cycle acknowledged by the drives), ``job_states`` (the state
+history with timestamps and reasons), ``checkpoints`` (one row per finished layer, committed at
+the layer boundary), ``faults`` and ``audit`` (every motion command: who, role, when, what,
+result).
+
+One connection guarded by a lock: writes are small and rare (state changes, one checkpoint per
+layer), so a single writer is simpler and safe across the API threads and the job runner thread.
+``path=None`` gives an in-memory database (the ``moldclean run`` CLI keeps no history).
+"""
+from __future__ import annotations
+
+import json
+import sqlite3
+import threading
+import time
+import uuid
+from pathlib import Path
+from typing import Any, Iterable
+
+DB_NAME = "moldclean.sqlite3"
+
+_SCHEMA = """
+CREATE TABLE IF NOT EXISTS plans (
+    id TEXT PRIMARY KEY,
+    created_at REAL NOT NULL,
+    request_json TEXT NOT NULL,
+    machine_hash TEXT NOT NULL,
+    summary_json TEXT NOT NULL,
+    files_dir TEXT NOT NULL
+);
+CREATE TABLE IF NOT EXISTS jobs (
+    id TEXT PRIMARY KEY,
+    plan_id TEXT NOT NULL REFERENCES plans(id),
+    created_at REAL NOT NULL,
+    updated_at REAL NOT NULL,
+    created_by TEXT NOT NULL,
+    state TEXT NOT NULL,
+    reason TEXT NOT NULL DEFAULT '',
+    start_layer INTEGER NOT NULL DEFAULT 0,
+    last_completed_layer INTEGER NOT NULL DEFAULT -1,
+    last_cycle_acked INTEGER NOT NULL DEFAULT -1,
+    stats_json TEXT NOT NULL DEFAULT '{}'
+);
+CREATE TABLE IF NOT EXISTS job_states (
+    id INTEGER PRIMARY KEY AUTOINCREMENT,
+    job_id TEXT NOT NULL REFERENCES jobs(id),
+    at REAL NOT NULL,
+    state TEXT NOT NULL,
+    reason TEXT NOT NULL DEFAULT ''
+);
+CREATE TABLE IF NOT EXISTS checkpoints (
+    job_id TEXT NOT NULL REFERENCES jobs(id),
+    layer INTEGER NOT NULL,
+    cycle INTEGER NOT NULL,
+    at REAL NOT NULL,
+    PRIMARY KEY (job_id, layer)
+);
+CREATE TABLE IF NOT EXISTS faults (
+    id INTEGER PRIMARY KEY AUTOINCREMENT,
+    at REAL NOT NULL,
+    job_id TEXT,
+    code TEXT NOT NULL,
+    message TEXT NOT NULL,
+    detail_json TEXT NOT NULL DEFAULT '{}'
+);
+CREATE TABLE IF NOT EXISTS audit (
+    id INTEGER PRIMARY KEY AUTOINCREMENT,
+    at REAL NOT NULL,
+    who TEXT NOT NULL,
+    role TEXT NOT NULL,
+    action TEXT NOT NULL,
+    target TEXT NOT NULL DEFAULT '',
+    params_json TEXT NOT NULL DEFAULT '{}',
+    result TEXT NOT NULL,
+    detail TEXT NOT NULL DEFAULT ''
+);
+CREATE INDEX IF NOT EXISTS job_states_job ON job_states(job_id, id);
+"""
+
+
+def new_id(prefix: str) -> str:
+    """Short random id, e.g. ``p-3f9c0a1b2d4e``."""
+    return f"{prefix}-{uuid.uuid4().hex[:12]}"
+
+
+class Storage:
+    """The service's database. Every method is one transaction; thread-safe."""
+
+    def __init__(self, path: str | Path | None) -> None:
+        self.path = None if path is None else Path(path)
+        target = ":memory:" if self.path is None else str(self.path)
+        self._lock = threading.Lock()
+        self._db = sqlite3.connect(target, check_same_thread=False, isolation_level=None)
+        self._db.row_factory = sqlite3.Row
+        if self.path is not None:
+            self._db.execute("PRAGMA journal_mode=WAL")
+            self._db.execute("PRAGMA synchronous=FULL")  # a checkpoint survives a power cut
+        self._db.execute("PRAGMA foreign_keys=ON")
+        self._db.executescript(_SCHEMA)
+
+    @classmethod
+    def in_dir(cls, data_dir: str | Path) -> "Storage":
+        return cls(Path(data_dir) / DB_NAME)
+
+    def close(self) -> None:
+        with self._lock:
+            self._db.close()
+
+    # -- low level ----------------------------------------------------------------------------
+    def _tx(self, statements: Iterable[tuple[str, tuple]]) -> None:
+        with self._lock:
+            self._db.execute("BEGIN IMMEDIATE")
+            try:
+                for sql, args in statements:
+                    self._db.execute(sql, args)
+            except BaseException:
+                self._db.execute("ROLLBACK")
+                raise
+            self._db.execute("COMMIT")
+
+    def _all(self, sql: str, args: tuple = ()) -> list[dict[str, Any]]:
+        with self._lock:
+            return [dict(r) for r in self._db.execute(sql, args).fetchall()]
+
+    def _one(self, sql: str, args: tuple = ()) -> dict[str, Any] | None:
+        rows = self._all(sql, args)
+        return rows[0] if rows else None
+
+    # -- plans --------------------------------------------------------------------------------
+    def add_plan(self, plan_id: str, request: dict, machine_hash: str, summary: dict,
+                 files_dir: str) -> None:
+        self._tx([("INSERT INTO plans VALUES (?,?,?,?,?,?)",
+                   (plan_id, time.time(), json.dumps(request), machine_hash,
+                    json.dumps(summary), str(files_dir)))])
+
+    def get_plan(self, plan_id: str) -> dict[str, Any] | None:
+        row = self._one("SELECT * FROM plans WHERE id=?", (plan_id,))
+        return None if row is None else _plan_row(row)
+
+    def list_plans(self, limit: int = 100, offset: int = 0) -> list[dict[str, Any]]:
+        rows = self._all("SELECT * FROM plans ORDER BY created_at DESC, id LIMIT ? OFFSET ?",
+                         (limit, offset))
+        return [_plan_row(r) for r in rows]
+
+    # -- jobs ---------------------------------------------------------------------------------
+    def add_job(self, job_id: str, plan_id: str, created_by: str, state: str,
+                start_layer: int, reason: str = "") -> None:
+        now = time.time()
+        self._tx([
+            ("INSERT INTO jobs (id, plan_id, created_at, updated_at, created_by, state, reason,"
+             " start_layer, last_completed_layer) VALUES (?,?,?,?,?,?,?,?,?)",
+             (job_id, plan_id, now, now, created_by, state, reason, start_layer,
+              start_layer - 1)),
+            ("INSERT INTO job_states (job_id, at, state, reason) VALUES (?,?,?,?)",
+             (job_id, now, state, reason)),
+        ])
+
+    def set_job_state(self, job_id: str, state: str, reason: str = "",
+                      stats: dict | None = None) -> float:
+        """Record a state change (and optionally the final timing stats); returns its time."""
+        now = time.time()
+        stmts = [("UPDATE jobs SET state=?, reason=?, updated_at=? WHERE id=?",
+                  (state, reason, now, job_id)),
+                 ("INSERT INTO job_states (job_id, at, state, reason) VALUES (?,?,?,?)",
+                  (job_id, now, state, reason))]
+        if stats is not None:
+            stmts.append(("UPDATE jobs SET stats_json=? WHERE id=?",
+                          (json.dumps(stats), job_id)))
+        self._tx(stmts)
+        return now
+
+    def checkpoint(self, job_id: str, layer: int, cycle: int) -> None:
+        """Commit that ``layer`` is done and the drives acknowledged plan cycle ``cycle``."""
+        now = time.time()
+        self._tx([
+            ("INSERT OR REPLACE INTO checkpoints VALUES (?,?,?,?)", (job_id, layer, cycle, now)),
+            ("UPDATE jobs SET last_completed_layer=MAX(last_completed_layer, ?),"
+             " last_cycle_acked=MAX(last_cycle_acked, ?), updated_at=? WHERE id=?",
+             (layer, cycle, now, job_id)),
+        ])
+
+    def set_last_cycle(self, job_id: str, cycle: int) -> None:
+        self._tx([("UPDATE jobs SET last_cycle_acked=MAX(last_cycle_acked, ?) WHERE id=?",
+                   (cycle, job_id))])
+
+    def get_job(self, job_id: str) -> dict[str, Any] | None:
+        row = self._one("SELECT * FROM jobs WHERE id=?", (job_id,))
+        return None if row is None else _job_row(row)
+
+    def list_jobs(self, limit: int = 100, offset: int = 0,
+                  states: Iterable[str] | None = None) -> list[dict[str, Any]]:
+        if states is None:
+            rows = self._all("SELECT * FROM jobs ORDER BY created_at DESC, id LIMIT ? OFFSET ?",
+                             (limit, offset))
+        else:
+            st = list(states)
+            marks = ",".join("?" * len(st))
+            rows = self._all(f"SELECT * FROM jobs WHERE state IN ({marks})"
+                             " ORDER BY created_at DESC LIMIT ? OFFSET ?", (*st, limit, offset))
+        return [_job_row(r) for r in rows]
+
+    def job_history(self, job_id: str) -> list[dict[str, Any]]:
+        return self._all("SELECT at, state, reason FROM job_states WHERE job_id=? ORDER BY id",
+                         (job_id,))
+
+    def job_checkpoints(self, job_id: str) -> list[dict[str, Any]]:
+        return self._all("SELECT layer, cycle, at FROM checkpoints WHERE job_id=? ORDER BY layer",
+                         (job_id,))
+
+    def count_jobs_by_state(self) -> dict[str, int]:
+        return {r["state"]: r["n"] for r in
+                self._all("SELECT state, COUNT(*) AS n FROM jobs GROUP BY state")}
+
+    # -- faults and audit ---------------------------------------------------------------------
+    def add_fault(self, code: str, message: str, job_id: str | None = None,
+                  detail: dict | None = None) -> None:
+        self._tx([("INSERT INTO faults (at, job_id, code, message, detail_json) VALUES (?,?,?,?,?)",
+                   (time.time(), job_id, code, message, json.dumps(detail or {}, default=str)))])
+
+    def list_faults(self, limit: int = 100) -> list[dict[str, Any]]:
+        rows = self._all("SELECT * FROM faults ORDER BY id DESC LIMIT ?", (limit,))
+        for r in rows:
+            r["detail"] = json.loads(r.pop("detail_json"))
+        return rows
+
+    def audit(self, who: str, role: str, action: str, target: str, params: dict | None,
+              result: str, detail: str = "") -> None:
+        self._tx([("INSERT INTO audit (at, who, role, action, target, params_json, result, detail)"
+                   " VALUES (?,?,?,?,?,?,?,?)",
+                   (time.time(), who, role, action, target, json.dumps(params or {}, default=str),
+                    result, detail))])
+
+    def list_audit(self, limit: int = 100) -> list[dict[str, Any]]:
+        rows = self._all("SELECT * FROM audit ORDER BY id DESC LIMIT ?", (limit,))
+        for r in rows:
+            r["params"] = json.loads(r.pop("params_json"))
+        return rows
+
+
+def _plan_row(row: dict) -> dict:
+    row["request"] = json.loads(row.pop("request_json"))
+    row["summary"] = json.loads(row.pop("summary_json"))
+    return row
+
+
+def _job_row(row: dict) -> dict:
+    row["stats"] = json.loads(row.pop("stats_json"))
+    return row
