@@ -1,0 +1,183 @@
+"""Brush-centre contour (the wall offset inward) and the brush-reach check.
+
+The brush (diameter ``b``) pressed ``press_mm`` into the wall has its centre on
+``q(u) = p(u) − o·n_out(u)`` with ``o = b/2 − press``. Since ``dn_out/du = κ·p'(u)``,
+``q'(u) = (1 − o·κ)·p'(u)``: where κ > 0 (wall concave as seen from the brush) and ``1/κ ≤ o``
+the offset curve folds back (a swallowtail), i.e. the brush cannot reach the wall there.
+``check_reach`` refuses such a plan; every ``OffsetContour`` used afterwards is regular, shares
+the wall's parameter ``u``, tangent and outward normal, and has curvature ``κ/(1 − oκ)``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+from scipy.spatial import cKDTree
+
+from .errors import InfeasiblePlan, InvalidRequest
+from .mold import Mold, PolarSection, RoundedRectSection, Section
+
+
+def brush_offset_mm(brush_diameter_mm: float, press_mm: float = 0.0) -> float:
+    """Offset of the brush centre from the wall, ``b/2 − press`` [mm] (must be ≥ 0)."""
+    o = brush_diameter_mm / 2.0 - press_mm
+    if o < 0:
+        raise InvalidRequest(f"press_mm {press_mm} exceeds the brush radius {brush_diameter_mm / 2}",
+                             field="cleaning.press_mm")
+    return float(o)
+
+
+@dataclass(frozen=True)
+class ReachReport:
+    """Smallest concave wall radius over the checked depths and what it allows.
+
+    min_radius_mm : smallest 1/κ where κ > 0 [mm] (inf for a wall with no concave part)
+    depth_mm : depth where it is smallest; largest_brush_mm : 2·(min_radius + press), an upper
+    bound — the brush diameter must be strictly less.
+    """
+
+    min_radius_mm: float
+    depth_mm: float
+    largest_brush_mm: float
+
+
+def check_reach(mold: Mold, depths_mm: ArrayLike, brush_diameter_mm: float,
+                press_mm: float = 0.0) -> ReachReport:
+    """Raise ``InfeasiblePlan(field="cleaning.brush_diameter_mm")`` if at any depth the brush
+    centre offset ``o`` is ≥ the smallest concave radius of the wall; else return the report."""
+    o = brush_offset_mm(brush_diameter_mm, press_mm)
+    best = (np.inf, float(np.atleast_1d(depths_mm)[0]))
+    for d in np.atleast_1d(np.asarray(depths_mm, dtype=float)):
+        kmax, _ = mold.section(float(d)).max_curvature()
+        r = 1.0 / kmax if kmax > 0 else np.inf
+        if r < best[0]:
+            best = (r, float(d))
+    rep = ReachReport(best[0], best[1], 2.0 * (best[0] + press_mm))
+    if o >= rep.min_radius_mm:
+        where = f" at depth {rep.depth_mm:g} mm" if mold.taper_mm else ""
+        raise InfeasiblePlan(
+            f"brush cannot reach the wall: brush-centre offset {o:g} mm (diameter "
+            f"{brush_diameter_mm:g} mm − 2×press {press_mm:g} mm, halved) must be less than the "
+            f"smallest concave wall radius {rep.min_radius_mm:.4f} mm{where}; the brush diameter "
+            f"must be strictly less than {rep.largest_brush_mm:.4f} mm", field="cleaning.brush_diameter_mm")
+    return rep
+
+
+@dataclass(frozen=True)
+class OffsetContour:
+    """Brush-centre contour of one layer: ``q(u) = p(u) − offset·n_out(u)``.
+
+    section : the wall ``Section``; offset_mm : [mm]; depth_mm, z_mm : the layer [mm]
+    Same parameter ``u`` and ``period`` as the wall.
+    """
+
+    section: Section
+    offset_mm: float
+    depth_mm: float
+    z_mm: float
+
+    @property
+    def period(self) -> float:
+        return self.section.period
+
+    def point(self, u: ArrayLike) -> np.ndarray:
+        """q(u), shape (n, 2) machine [mm]."""
+        p, d1 = self.section.jet(u, 1)
+        t = d1 / np.linalg.norm(d1, axis=1, keepdims=True)
+        return p - self.offset_mm * np.stack([t[:, 1], -t[:, 0]], axis=1)
+
+    def jet2(self, u: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(q, q', q''), each shape (n, 2): q' = (1 − oκ)p', q'' = (1 − oκ)p'' − oκ'p'."""
+        p, d1, d2, d3 = self.section.jet(u, 3)
+        o = self.offset_mm
+        sp2 = np.einsum("ij,ij->i", d1, d1)
+        sp = np.sqrt(sp2)
+        c12 = d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]
+        c13 = d1[:, 0] * d3[:, 1] - d1[:, 1] * d3[:, 0]
+        kap = c12 / sp ** 3
+        dkap = c13 / sp ** 3 - 3.0 * c12 * np.einsum("ij,ij->i", d1, d2) / sp ** 5
+        q = p - o * np.stack([d1[:, 1], -d1[:, 0]], axis=1) / sp[:, None]
+        f = (1.0 - o * kap)[:, None]
+        return q, f * d1, f * d2 - (o * dkap)[:, None] * d1
+
+    def derivative1(self, u: ArrayLike) -> np.ndarray:
+        """dq/du = (1 − oκ)·p'(u), shape (n, 2)."""
+        s = self.section
+        return (1.0 - self.offset_mm * s.curvature(u))[:, None] * s.derivative(u, 1)
+
+    def normal(self, u: ArrayLike) -> np.ndarray:
+        """Outward normal (same as the wall's), shape (n, 2)."""
+        return self.section.normal(u)
+
+    def tangent(self, u: ArrayLike) -> np.ndarray:
+        return self.section.tangent(u)
+
+    def curvature(self, u: ArrayLike) -> np.ndarray:
+        """κ_q = κ/(1 − oκ), shape (n,) [1/mm]."""
+        k = self.section.curvature(u)
+        return k / (1.0 - self.offset_mm * k)
+
+
+def make_offset_contour(mold: Mold, depth_mm: float, offset_mm: float) -> OffsetContour:
+    """Brush-centre contour at ``depth_mm`` (trusts that ``check_reach`` passed)."""
+    return OffsetContour(mold.section(float(depth_mm)), float(offset_mm), float(depth_mm),
+                         float(mold.z_at(depth_mm)))
+
+
+# --------------------------------------------------------------------------- deviation
+
+def contour_deviation(contour: OffsetContour, xy: ArrayLike, *, exact: bool = True) -> np.ndarray:
+    """Distance of each point to the true offset contour.
+
+    xy : array_like, shape (n, 2), machine [mm] -> ndarray shape (n,) [mm], accurate to ≤ 1e-9 mm.
+    Round and rounded-rectangle contours use the closed form (``exact=True``); otherwise (and
+    for the plum) a cKDTree on a dense sampling seeds a safeguarded Newton projection on u.
+    """
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    s, o = contour.section, contour.offset_mm
+    if exact and isinstance(s, PolarSection) and (s.amplitude == 0 or s.petals == 0):
+        return np.abs(np.linalg.norm(xy - s.center, axis=1) - (s.r0 - o))
+    if exact and isinstance(s, RoundedRectSection):
+        rel = np.abs(xy - s.center)
+        rc = s.rc - o
+        qv = rel - np.array([s.hx - o - rc, s.hy - o - rc])
+        outside = np.linalg.norm(np.maximum(qv, 0.0), axis=1)
+        inside = np.minimum(np.max(qv, axis=1), 0.0)
+        return np.abs(outside + inside - rc)
+    return _newton_deviation(contour, xy)
+
+
+def _newton_deviation(contour: OffsetContour, xy: np.ndarray, iters: int = 8) -> np.ndarray:
+    """Generic projection: nearest of ≥ 4096 samples (spacing ≤ ~0.25 mm), then Newton on
+    g(u) = ½|q(u) − x|², steps clipped to one sample spacing, best value kept."""
+    period = contour.period
+    length = float(np.mean(np.linalg.norm(contour.derivative1(
+        np.linspace(0, period, 512, endpoint=False)), axis=1))) * period
+    m = int(min(max(4096, length / 0.25), 200_000))
+    du = period / m
+    us = np.arange(m) * du
+    tree = cKDTree(contour.point(us))
+    dist, idx = tree.query(xy, workers=-1)
+    u = us[idx]
+    best = dist.copy()
+    act = np.arange(xy.shape[0])          # points still iterating
+    for it in range(iters + 1):
+        q, d1, d2 = contour.jet2(u[act])
+        r = q - xy[act]
+        best[act] = np.minimum(best[act], np.sqrt(np.einsum("ij,ij->i", r, r)))
+        if it == iters or act.size == 0:
+            break
+        g1 = np.einsum("ij,ij->i", r, d1)
+        g2 = np.einsum("ij,ij->i", d1, d1) + np.einsum("ij,ij->i", r, d2)
+        ok = g2 > 0
+        step = np.where(ok, -g1 / np.where(ok, g2, 1.0), -np.sign(g1) * du)
+        step = np.clip(step, -du, du)
+        u[act] += step
+        moving = np.abs(step) > 1e-13 * period
+        done = act[~moving]
+        if done.size:   # converged: take the value at the final u
+            qd = contour.point(u[done]) - xy[done]
+            best[done] = np.minimum(best[done], np.sqrt(np.einsum("ij,ij->i", qd, qd)))
+        act = act[moving]
+    return best
