@@ -1,0 +1,184 @@
+"""Interpolation methods for one closed layer loop, all behind the ``Path`` protocol.
+
+Input: waypoints ``q_waypoints`` shape (N, dof) (q_0 … q_{N−1}, in traversal order) and the
+``drift`` shape (dof,) the loop adds per turn, so that the waypoint sequence continues as
+``q_{i+kN} = q_i + k·drift`` (for a layer: (0, 0, 0, ±360) — C winds once, x, y, z return).
+Every path satisfies ``q(s + s_end) = q(s) + drift``, so ``q(s_end) = q(0) + drift``.
+
+Methods (``s`` = path parameter, one unit per polynomial segment):
+
+* ``improved_bspline`` (paper eq. 2 + 3): control sequence … P_ia, P_i, P_ib, P_{i+1,a} …
+  with ``P_ia = P_i − h(P_{i+1} − P_{i−1})``, ``P_ib = P_i + h(P_{i+1} − P_{i−1})``, h = 1/6;
+  a uniform cubic B-spline on 3N control points, 3N segments, q(3i) = P_i, q''(3i) = 0. C2.
+* ``bspline`` (paper's "traditional"): the waypoints are the control points; N segments;
+  q(i) = (P_{i−1} + 4P_i + P_{i+1})/6 ≠ P_i (does not pass through the waypoints). C2.
+* ``linear``: closed polyline, N segments, q(i) = P_i; q' jumps at every waypoint, so
+  ``rest_points`` = 1 … N−1.
+* ``c2_spline``: the periodic interpolating cubic spline, uniform parameter, q(i) = P_i. C2.
+  Drift: a periodic spline through ``P_i − drift·i/N`` plus the line ``drift·s/N``.
+
+Uniform cubic B-splines reproduce linear functions, which is why unrolling the control points
+with ``P_{j+kM} = P_j + k·drift`` gives the exact drift.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike
+from scipy.interpolate import BSpline, CubicSpline, PPoly
+
+from .errors import InvalidRequest
+
+H_AUX = 1.0 / 6.0
+METHODS = ("improved_bspline", "bspline", "linear", "c2_spline")
+
+
+@dataclass(frozen=True)
+class SplinePath:
+    """A ``Path`` backed by a scipy piecewise polynomial (``BSpline`` or ``PPoly``).
+
+    method : name; s_end : float; breakpoints : shape (m,); rest_points : shape (r,);
+    waypoint_s : shape (N,), parameter of each waypoint (for ``bspline`` the parameter of the
+    curve point closest in index, which the curve does not pass through); drift : shape (dof,).
+    """
+
+    method: str
+    s_end: float
+    breakpoints: np.ndarray
+    rest_points: np.ndarray
+    waypoint_s: np.ndarray
+    drift: np.ndarray
+    _curve: object = field(repr=False)
+    _derivs: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def dof(self) -> int:
+        return int(self.drift.size)
+
+    def _deriv(self, order: int):
+        if order not in self._derivs:
+            self._derivs[order] = self._curve if order == 0 else self._curve.derivative(order)
+        return self._derivs[order]
+
+    def __call__(self, s: ArrayLike, order: int = 0) -> np.ndarray:
+        """d^order q / ds^order at s (shape (n,), in [0, s_end]) -> shape (n, dof)."""
+        s = np.atleast_1d(np.asarray(s, dtype=float))
+        if order > 3:
+            return np.zeros((s.size, self.dof))
+        return np.asarray(self._deriv(order)(s)).reshape(s.size, self.dof)
+
+
+def _unrolled(q: np.ndarray, drift: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """q_{idx} for any integer idx using q_{i+kN} = q_i + k·drift; shape (len(idx), dof)."""
+    n = q.shape[0]
+    k, i = np.divmod(idx, n)
+    return q[i] + k[:, None] * drift
+
+
+def _uniform_bspline(ctrl_fn, m: int, dof: int) -> BSpline:
+    """Uniform cubic B-spline on [0, m] whose segment j ∈ [j, j+1] uses control points
+    c_j … c_{j+3} (ctrl_fn(indices) -> (len, dof)); knots t_k = k − 3."""
+    idx = np.arange(m + 3)
+    knots = np.arange(m + 7, dtype=float) - 3.0
+    return BSpline(knots, ctrl_fn(idx), 3, extrapolate=True)
+
+
+def improved_control_points(q: np.ndarray, drift: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """Control point c_j of the improved B-spline for integer j: c_{3i} = P_ia,
+    c_{3i+1} = P_i, c_{3i+2} = P_ib (eq. 3, h = 1/6), unrolled with the drift."""
+    i, r = np.divmod(idx, 3)
+    p = _unrolled(q, drift, i)
+    chord = _unrolled(q, drift, i + 1) - _unrolled(q, drift, i - 1)
+    return p + ((r - 1) * H_AUX)[:, None] * chord
+
+
+def _check(q_waypoints: ArrayLike, drift: ArrayLike | None) -> tuple[np.ndarray, np.ndarray]:
+    q = np.asarray(q_waypoints, dtype=float)
+    if q.ndim == 1:
+        q = q[:, None]
+    d = np.zeros(q.shape[1]) if drift is None else np.asarray(drift, dtype=float).reshape(q.shape[1])
+    return q, d
+
+
+def make_improved_bspline(q_waypoints: ArrayLike, drift: ArrayLike | None = None) -> SplinePath:
+    """The paper's improved B-spline, built from eq. 2 + 3: 3N segments, s_end = 3N, q(3i) = q_i."""
+    q, d = _check(q_waypoints, drift)
+    n = q.shape[0]
+    # segment 3i starts at (c_{3i} + 4c_{3i+1} + c_{3i+2})/6 = (P_ia + 4P_i + P_ib)/6 = P_i
+    curve = _uniform_bspline(lambda j: improved_control_points(q, d, j), 3 * n, q.shape[1])
+    return SplinePath("improved_bspline", float(3 * n), np.arange(3 * n + 1.0), np.empty(0),
+                      3.0 * np.arange(n), d, curve)
+
+
+def make_uniform_bspline(q_waypoints: ArrayLike, drift: ArrayLike | None = None) -> SplinePath:
+    """Traditional closed uniform cubic B-spline, waypoints as control points; s_end = N and
+    q(i) = (q_{i−1} + 4q_i + q_{i+1})/6."""
+    q, d = _check(q_waypoints, drift)
+    n = q.shape[0]
+    curve = _uniform_bspline(lambda j: _unrolled(q, d, j - 1), n, q.shape[1])
+    return SplinePath("bspline", float(n), np.arange(n + 1.0), np.empty(0),
+                      np.arange(n, dtype=float), d, curve)
+
+
+def make_linear_path(q_waypoints: ArrayLike, drift: ArrayLike | None = None) -> SplinePath:
+    """Closed polyline through the waypoints; s_end = N, rest at every interior waypoint."""
+    q, d = _check(q_waypoints, drift)
+    n = q.shape[0]
+    pts = _unrolled(q, d, np.arange(n + 1))
+    c = np.stack([np.diff(pts, axis=0), pts[:-1]])        # (2, n, dof)
+    curve = PPoly(c, np.arange(n + 1.0), extrapolate=True)
+    return SplinePath("linear", float(n), np.arange(n + 1.0), np.arange(1.0, n),
+                      np.arange(n, dtype=float), d, curve)
+
+
+def make_c2_spline(q_waypoints: ArrayLike, drift: ArrayLike | None = None) -> SplinePath:
+    """Periodic interpolating cubic spline (uniform parameter) with exact drift; s_end = N."""
+    q, d = _check(q_waypoints, drift)
+    n = q.shape[0]
+    s = np.arange(n + 1.0)
+    resid = _unrolled(q, d, np.arange(n + 1)) - np.outer(s, d) / n
+    resid[-1] = resid[0]                                   # exact periodicity
+    cs = CubicSpline(s, resid, bc_type="periodic")
+    c = cs.c.copy()                                        # (4, n, dof): t³, t², t, 1
+    c[2] += d / n
+    c[3] += np.outer(s[:-1], d) / n
+    curve = PPoly(c, s, extrapolate=True)
+    return SplinePath("c2_spline", float(n), s, np.empty(0), np.arange(n, dtype=float), d, curve)
+
+
+_FACTORIES = {"improved_bspline": make_improved_bspline, "bspline": make_uniform_bspline,
+              "linear": make_linear_path, "c2_spline": make_c2_spline}
+
+
+def make_path(method: str, q_waypoints: ArrayLike, drift: ArrayLike | None = None) -> SplinePath:
+    """Dispatch on ``method`` (one of ``METHODS``). q_waypoints shape (N, dof), drift (dof,)."""
+    try:
+        factory = _FACTORIES[method]
+    except KeyError:
+        raise InvalidRequest(f"unknown interpolation {method!r}; expected one of {METHODS}",
+                             field="cleaning.interpolation") from None
+    q = np.asarray(q_waypoints)
+    if q.shape[0] < 3:
+        raise InvalidRequest(f"a closed loop needs at least 3 waypoints, got {q.shape[0]}",
+                             field="cleaning.waypoints_per_layer")
+    return factory(q_waypoints, drift)
+
+
+# ---------------------------------------------------------------- closed forms (eq. 4–9)
+
+#: Uniform cubic B-spline basis matrix of eq. 2/4 (rows t³, t², t, 1), times 1/6.
+BASIS = np.array([[-1, 3, -3, 1], [3, -6, 3, 0], [-3, 0, 3, 0], [1, 4, 1, 0]], dtype=float) / 6.0
+
+
+def closed_form_matrices(h: float = H_AUX) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Matrices M_k (k = 1, 2, 3) with r_{3i+k}(t) = [t³ t² t 1]·M_k·[P_{i−1}, P_i, P_{i+1}, P_{i+2}]ᵀ,
+    derived from the construction (eq. 3 substituted into eq. 4–6). Includes the factor 1/6."""
+    aux = {"a": lambda j: np.eye(4)[j] - h * (np.eye(4)[j + 1] - np.eye(4)[j - 1]),
+           "p": lambda j: np.eye(4)[j],
+           "b": lambda j: np.eye(4)[j] + h * (np.eye(4)[j + 1] - np.eye(4)[j - 1])}
+    # waypoint P_i is column 1 of [P_{i−1}, P_i, P_{i+1}, P_{i+2}]; P_{i+1} is column 2
+    seqs = ([("a", 1), ("p", 1), ("b", 1), ("a", 2)],      # eq. 4: P_ia, P_i, P_ib, P_{i+1,a}
+            [("p", 1), ("b", 1), ("a", 2), ("p", 2)],      # eq. 5
+            [("b", 1), ("a", 2), ("p", 2), ("b", 2)])      # eq. 6
+    return tuple(BASIS @ np.stack([aux[k](j) for k, j in seq]) for seq in seqs)
