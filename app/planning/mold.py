@@ -96,6 +96,11 @@ class Section:
             return float(-res.fun), float(res.x % self.period)
         return float(k[i]), float(u[i])
 
+    def min_concave_radius(self) -> float:
+        """Smallest radius of curvature where κ > 0 [mm] (inf if nowhere concave)."""
+        k = self.max_curvature()[0]
+        return 1.0 / k if k > 0 else float("inf")
+
     def support_parameter(self, angle_rad: float) -> float:
         """u of the support point in direction ``angle_rad`` (the wall point furthest along it;
         its outward normal points along ``angle_rad``). Flat supports give their middle."""
@@ -164,6 +169,11 @@ class PolarSection(Section):
             return 1.0 / self.r0, 0.0
         return super().max_curvature()
 
+    def min_concave_radius(self) -> float:
+        if self.amplitude == 0 or self.petals == 0:
+            return float(self.r0)
+        return super().min_concave_radius()
+
 
 @dataclass(frozen=True)
 class RoundedRectSection(Section):
@@ -223,6 +233,9 @@ class RoundedRectSection(Section):
 
     def max_curvature(self) -> tuple[float, float]:
         return 1.0 / self.rc, float(self._starts[1] + 0.25 * np.pi * self.rc)
+
+    def min_concave_radius(self) -> float:
+        return float(self.rc)
 
     def support_parameter(self, angle_rad: float) -> float:
         """Exact: mid-side for axis directions, else the corner point with that normal."""

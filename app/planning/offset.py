@@ -49,8 +49,7 @@ def check_reach(mold: Mold, depths_mm: ArrayLike, brush_diameter_mm: float,
     o = brush_offset_mm(brush_diameter_mm, press_mm)
     best = (np.inf, float(np.atleast_1d(depths_mm)[0]))
     for d in np.atleast_1d(np.asarray(depths_mm, dtype=float)):
-        kmax, _ = mold.section(float(d)).max_curvature()
-        r = 1.0 / kmax if kmax > 0 else np.inf
+        r = mold.section(float(d)).min_concave_radius()
         if r < best[0]:
             best = (r, float(d))
     rep = ReachReport(best[0], best[1], 2.0 * (best[0] + press_mm))
