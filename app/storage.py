@@ -58,6 +58,18 @@ CREATE TABLE IF NOT EXISTS checkpoints (
     at REAL NOT NULL,
     PRIMARY KEY (job_id, layer)
 );
+CREATE TABLE IF NOT EXISTS job_runs (
+    job_id TEXT NOT NULL REFERENCES jobs(id),
+    run INTEGER NOT NULL,
+    start_layer INTEGER NOT NULL,
+    plan_first_cycle INTEGER NOT NULL,
+    prefix_cycles INTEGER NOT NULL,
+    started_at REAL NOT NULL,
+    ended_at REAL,
+    result TEXT NOT NULL DEFAULT '',
+    cycles_acked INTEGER NOT NULL DEFAULT -1,
+    PRIMARY KEY (job_id, run)
+);
 CREATE TABLE IF NOT EXISTS faults (
     id INTEGER PRIMARY KEY AUTOINCREMENT,
     at REAL NOT NULL,
@@ -176,7 +188,7 @@ class Storage:
         """Commit that ``layer`` is done and the drives acknowledged plan cycle ``cycle``."""
         now = time.time()
         self._tx([
-            ("INSERT OR REPLACE INTO checkpoints VALUES (?,?,?,?)", (job_id, layer, cycle, now)),
+            ("INSERT OR IGNORE INTO checkpoints VALUES (?,?,?,?)", (job_id, layer, cycle, now)),
             ("UPDATE jobs SET last_completed_layer=MAX(last_completed_layer, ?),"
              " last_cycle_acked=MAX(last_cycle_acked, ?), updated_at=? WHERE id=?",
              (layer, cycle, now, job_id)),
@@ -185,6 +197,27 @@ class Storage:
     def set_last_cycle(self, job_id: str, cycle: int) -> None:
         self._tx([("UPDATE jobs SET last_cycle_acked=MAX(last_cycle_acked, ?) WHERE id=?",
                    (cycle, job_id))])
+
+    def start_run(self, job_id: str, start_layer: int, plan_first_cycle: int,
+                  prefix_cycles: int) -> int:
+        """Record one streaming run of a job (the first, or a resume); returns its number."""
+        with self._lock:
+            row = self._db.execute("SELECT COALESCE(MAX(run), -1) + 1 FROM job_runs WHERE job_id=?",
+                                   (job_id,)).fetchone()
+        run = int(row[0])
+        self._tx([("INSERT INTO job_runs (job_id, run, start_layer, plan_first_cycle,"
+                   " prefix_cycles, started_at) VALUES (?,?,?,?,?,?)",
+                   (job_id, run, start_layer, plan_first_cycle, prefix_cycles, time.time()))])
+        return run
+
+    def end_run(self, job_id: str, run: int, result: str, cycles_acked: int) -> None:
+        self._tx([("UPDATE job_runs SET ended_at=?, result=?, cycles_acked=? WHERE job_id=? AND run=?",
+                   (time.time(), result, cycles_acked, job_id, run))])
+
+    def job_runs(self, job_id: str) -> list[dict[str, Any]]:
+        return self._all("SELECT run, start_layer, plan_first_cycle, prefix_cycles, started_at,"
+                         " ended_at, result, cycles_acked FROM job_runs WHERE job_id=? ORDER BY run",
+                         (job_id,))
 
     def get_job(self, job_id: str) -> dict[str, Any] | None:
         row = self._one("SELECT * FROM jobs WHERE id=?", (job_id,))

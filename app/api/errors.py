@@ -23,7 +23,6 @@ anything else                                500     ``internal_error``
 """
 from __future__ import annotations
 
-import dataclasses
 import logging
 from typing import Any
 
@@ -32,10 +31,10 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from drivers.errors import (BusError, DriveError, DriveFault, DriveTimeout, FaultInfo,
-                            StreamRefused)
+from drivers.errors import BusError, DriveError, DriveFault, DriveTimeout, StreamRefused
 
 from ..auth import AuthError
+from ..hardware import fault_json
 from ..jobs.errors import Busy, JobError, MotionFailed, NotFound
 from ..planning.errors import InfeasiblePlan, InvalidRequest, PlanningError, VerificationFailed
 from ..validation import problems
@@ -56,17 +55,6 @@ def error_body(code: str, detail: str, field: str | None = None, **extra: Any) -
         body["field"] = field
     body.update(extra)
     return body
-
-
-def fault_dict(fault: FaultInfo | None) -> dict | None:
-    """A decoded drive fault as JSON (vendor bytes as hex)."""
-    if fault is None:
-        return None
-    d = dataclasses.asdict(fault)
-    d["vendor"] = fault.vendor.hex()
-    d["register_bits"] = list(fault.register_bits)
-    d["description"] = fault.describe()
-    return d
 
 
 def http_for(exc: BaseException) -> tuple[int, dict]:
@@ -91,7 +79,7 @@ def http_for(exc: BaseException) -> tuple[int, dict]:
     if isinstance(exc, StreamRefused):
         return 409, error_body("stream_refused", str(exc), exc.axis)
     if isinstance(exc, DriveFault):
-        return 503, error_body("drive_fault", str(exc), fault=fault_dict(exc.fault))
+        return 503, error_body("drive_fault", str(exc), fault=fault_json(exc.fault))
     if isinstance(exc, DriveTimeout):
         return 503, error_body("drive_timeout", str(exc), observed=exc.observed,
                                node_id=exc.node_id)
@@ -140,5 +128,5 @@ def install_error_handlers(app: FastAPI) -> None:
     app.add_exception_handler(Exception, on_any)
 
 
-__all__ = ["ERROR_SCHEMA", "Busy", "error_body", "fault_dict", "http_for",
+__all__ = ["ERROR_SCHEMA", "Busy", "error_body", "http_for",
            "install_error_handlers"]

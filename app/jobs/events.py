@@ -10,6 +10,7 @@ callbacks (the CLI's progress bar) are called in the publisher's thread and must
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import threading
 import time
 from collections import deque
@@ -46,6 +47,16 @@ class EventBroker:
         self._lock = threading.Lock()
         self._waiters: set[tuple[asyncio.AbstractEventLoop, asyncio.Event]] = set()
         self._callbacks: list[Callable[[Event], None]] = []
+        self.closed = False
+
+    def close(self) -> None:
+        """Wake every waiting consumer so streams can end (service shutdown)."""
+        with self._lock:
+            self.closed = True
+            waiters = list(self._waiters)
+        for loop, flag in waiters:
+            with contextlib.suppress(RuntimeError):
+                loop.call_soon_threadsafe(flag.set)
 
     def publish(self, job_id: str, type_: str, data: dict[str, Any]) -> Event:
         with self._lock:
@@ -104,7 +115,7 @@ class EventBroker:
             self._waiters.add(key)
         try:
             deadline = loop.time() + timeout_s
-            while self.last_seq(job_id) <= after:  # registered first: no lost wake-up
+            while self.last_seq(job_id) <= after and not self.closed:  # no lost wake-up
                 remaining = deadline - loop.time()
                 if remaining <= 0:
                     return

@@ -4,6 +4,7 @@
 
     queued → starting → running ⇄ holding → held → running
                         running → completing → completed
+    holding | held → completing       (a hold that lands on the plan's last cycle)
     any active state → aborting → aborted
     any active state → faulted
     any active state → interrupted   (the service stopped or died while the job was active)
@@ -40,8 +41,8 @@ TRANSITIONS: dict[JobState, frozenset[JobState]] = {
     S.QUEUED: frozenset({S.STARTING, S.ABORTED, S.FAULTED, S.INTERRUPTED}),
     S.STARTING: frozenset({S.RUNNING, *_STOPS}),
     S.RUNNING: frozenset({S.HOLDING, S.COMPLETING, *_STOPS}),
-    S.HOLDING: frozenset({S.HELD, *_STOPS}),
-    S.HELD: frozenset({S.RUNNING, *_STOPS}),
+    S.HOLDING: frozenset({S.HELD, S.COMPLETING, *_STOPS}),
+    S.HELD: frozenset({S.RUNNING, S.COMPLETING, *_STOPS}),
     S.COMPLETING: frozenset({S.COMPLETED, S.FAULTED, S.INTERRUPTED}),
     S.ABORTING: frozenset({S.ABORTED, S.FAULTED, S.INTERRUPTED}),
     S.COMPLETED: frozenset(),

@@ -1,0 +1,60 @@
+"""``/drives``, ``/drives/home``, ``/drives/reset`` and ``/quick-stop``."""
+from __future__ import annotations
+
+from fastapi import APIRouter, Depends
+from fastapi.concurrency import run_in_threadpool
+from pydantic import BaseModel, ConfigDict, Field
+
+from ..auth import Principal
+from ..planning.machine import AXES
+from .deps import Context, audited, get_ctx, operator, viewer
+from .jobs import ERRORS
+
+router = APIRouter(tags=["drives"])
+
+
+class HomeRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
+        {}, {"axes": ["z"]}]})
+
+    axes: list[str] | None = Field(None, min_length=1, max_length=4,
+                                   description=f"axes to home, any of {list(AXES)}; "
+                                               "default: every axis that is not referenced")
+    force: bool = Field(False, description="home the axes even when already referenced")
+
+
+@router.get("/drives", responses=ERRORS,
+            summary="per drive: state, statusword, position, following error, last fault")
+def get_drives(ctx: Context = Depends(get_ctx), _: Principal = Depends(viewer)) -> dict:
+    ready, reason = ctx.hardware.readiness()
+    return {"ready": ready, "reason": reason, "drives": ctx.hardware.drives()}
+
+
+@router.post("/drives/home", status_code=200, responses=ERRORS, summary="reference the axes")
+async def home(body: HomeRequest | None = None, ctx: Context = Depends(get_ctx),
+               who: Principal = Depends(operator)) -> dict:
+    body = body or HomeRequest()
+    if body.axes is not None:
+        from ..planning.errors import InvalidRequest
+
+        bad = [a for a in body.axes if a not in AXES]
+        if bad or len(set(body.axes)) != len(body.axes):
+            raise InvalidRequest(f"unknown or repeated axis in {body.axes}; expected a subset "
+                                 f"of {list(AXES)}", field="axes")
+    return await run_in_threadpool(audited, ctx, who, "drives.home", ",".join(body.axes or []),
+                                   body.model_dump(),
+                                   lambda: ctx.runner.home(body.axes, body.force, who.name))
+
+
+@router.post("/drives/reset", status_code=200, responses=ERRORS,
+             summary="fault reset (0→1 edge on controlword bit 7), then re-commission")
+async def reset(ctx: Context = Depends(get_ctx), who: Principal = Depends(operator)) -> dict:
+    return await run_in_threadpool(audited, ctx, who, "drives.reset", "", None,
+                                   lambda: ctx.runner.reset_faults(who.name))
+
+
+@router.post("/quick-stop", status_code=202, responses=ERRORS,
+             summary="stop all axes (along the path when a job runs), then disable")
+async def quick_stop(ctx: Context = Depends(get_ctx), who: Principal = Depends(operator)) -> dict:
+    return await run_in_threadpool(audited, ctx, who, "quick_stop", "", None,
+                                   lambda: ctx.runner.quick_stop(who.name))

@@ -1,0 +1,126 @@
+"""``/jobs``: start, list, inspect, hold / resume / abort, and the server-sent event stream."""
+from __future__ import annotations
+
+import json
+import time
+from typing import AsyncIterator
+
+from fastapi import APIRouter, Depends, Header, Query, Request
+from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import StreamingResponse
+from pydantic import BaseModel, ConfigDict, Field
+
+from ..auth import Principal
+from ..jobs.states import SETTLED, JobState
+from .deps import Context, audited, get_ctx, operator, viewer
+from .errors import ERROR_SCHEMA
+
+router = APIRouter(tags=["jobs"])
+_E = {"content": {"application/json": {"schema": ERROR_SCHEMA}}}
+ERRORS = {401: {"description": "missing or wrong token", **_E},
+          403: {"description": "role not allowed", **_E},
+          404: {"description": "no such job or plan", **_E},
+          409: {"description": "busy, not ready, or not allowed in this state", **_E},
+          503: {"description": "drive or bus fault (decoded EMCY)", **_E}}
+KEEPALIVE_S = 10.0
+
+
+class JobCreate(BaseModel):
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
+        {"plan_id": "p-3f9c0a1b2d4e"}, {"plan_id": "p-3f9c0a1b2d4e", "start_layer": 3}]})
+
+    plan_id: str = Field(min_length=1, max_length=64)
+    start_layer: int | None = Field(None, ge=0, description="first layer to clean (default 0); "
+                                    "the job approaches it with a limit-checked re-entry move")
+
+
+@router.post("/jobs", status_code=202, responses=ERRORS, summary="start a job on a plan")
+async def start_job(body: JobCreate, ctx: Context = Depends(get_ctx),
+                    who: Principal = Depends(operator)) -> dict:
+    """Refused with 409 while another job is active or the drives are not ready (not
+    commissioned, not referenced — ``POST /drives/home`` — or in fault)."""
+    params = body.model_dump()
+    return await run_in_threadpool(
+        audited, ctx, who, "job.start", body.plan_id, params,
+        lambda: ctx.runner.start(body.plan_id, body.start_layer, who.name))
+
+
+@router.get("/jobs", responses=ERRORS, summary="list jobs (newest first)")
+def list_jobs(limit: int = Query(50, ge=1, le=500), offset: int = Query(0, ge=0),
+              state: JobState | None = Query(None), ctx: Context = Depends(get_ctx),
+              _: Principal = Depends(viewer)) -> dict:
+    rows = ctx.storage.list_jobs(limit, offset, None if state is None else [state.value])
+    return {"items": rows}
+
+
+@router.get("/jobs/{job_id}", responses=ERRORS,
+            summary="state, layer, cycle, % done, ETA, timing, per-drive snapshot")
+def get_job(job_id: str, ctx: Context = Depends(get_ctx), _: Principal = Depends(viewer)) -> dict:
+    return ctx.runner.status(job_id)
+
+
+def _command(action: str):
+    async def endpoint(job_id: str, ctx: Context = Depends(get_ctx),
+                       who: Principal = Depends(operator)) -> dict:
+        fn = getattr(ctx.runner, action)
+        return await run_in_threadpool(audited, ctx, who, f"job.{action}", job_id, None,
+                                       lambda: fn(job_id, who.name))
+    endpoint.__name__ = f"{action}_job"
+    return endpoint
+
+
+router.add_api_route("/jobs/{job_id}/hold", _command("hold"), methods=["POST"], status_code=202,
+                     responses=ERRORS, summary="controlled stop along the path, then hold")
+router.add_api_route("/jobs/{job_id}/resume", _command("resume"), methods=["POST"],
+                     status_code=202, responses=ERRORS,
+                     summary="continue a held job; or an interrupted/faulted one from the next "
+                             "unfinished layer")
+router.add_api_route("/jobs/{job_id}/abort", _command("abort"), methods=["POST"], status_code=202,
+                     responses=ERRORS, summary="controlled stop along the path, then disable")
+
+
+def _sse(event_id: int | None, event: str, data: dict) -> str:
+    head = f"id: {event_id}\n" if event_id else ""
+    return f"{head}event: {event}\ndata: {json.dumps(data, separators=(',', ':'))}\n\n"
+
+
+@router.get("/jobs/{job_id}/events", responses={**ERRORS, 200: {
+    "content": {"text/event-stream": {}}, "description": "server-sent events"}},
+    summary="server-sent events: state, layer_done, fault, progress (≥ 5 Hz)")
+async def job_events(request: Request, job_id: str,
+                     last_event_id: str | None = Header(None, alias="Last-Event-ID"),
+                     ctx: Context = Depends(get_ctx),
+                     _: Principal = Depends(viewer)) -> StreamingResponse:
+    """Each event carries its sequence number as ``id``; reconnect with ``Last-Event-ID`` to
+    get what you missed. The first event (without id) is a ``snapshot`` of the job. The
+    stream ends after the job settles (completed, aborted, faulted, interrupted)."""
+    first = ctx.runner.status(job_id)  # 404 before the stream starts
+    try:
+        after = max(0, int(last_event_id)) if last_event_id else 0
+    except ValueError:
+        after = 0
+    broker = ctx.broker
+
+    async def stream() -> AsyncIterator[str]:
+        nonlocal after
+        yield "retry: 1000\n\n" + _sse(None, "snapshot", first)
+        last_sent = time.monotonic()
+        while not broker.closed:
+            events = broker.since(job_id, after)
+            for ev in events:
+                yield _sse(ev.seq or None, ev.type, ev.as_dict())
+                after = max(after, ev.seq)
+            if events:
+                last_sent = time.monotonic()
+            state = ctx.runner.state_of(job_id)
+            if state in SETTLED and not broker.since(job_id, after):
+                return
+            if await request.is_disconnected():
+                return
+            await broker.wait(job_id, after, 1.0)
+            if time.monotonic() - last_sent >= KEEPALIVE_S:
+                last_sent = time.monotonic()
+                yield ": keep-alive\n\n"
+
+    return StreamingResponse(stream(), media_type="text/event-stream",
+                             headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"})

@@ -1,0 +1,33 @@
+"""``GET /machine``: the effective configuration, limits, cycle and bus load."""
+from __future__ import annotations
+
+from fastapi import APIRouter, Depends
+
+from ..auth import Principal
+from ..planning.machine import AXES, UNITS
+from .deps import Context, get_ctx, viewer
+from .jobs import ERRORS
+
+router = APIRouter(tags=["machine"])
+
+
+@router.get("/machine", responses=ERRORS, summary="effective config, limits, cycle, bus load %")
+def get_machine(ctx: Context = Depends(get_ctx), _: Principal = Depends(viewer)) -> dict:
+    s = ctx.settings
+    cfg = s.model_dump(mode="json")
+    svc = cfg.get("service", {})
+    for key in ("operator_token", "viewer_token"):  # never echo secrets
+        if svc.get(key):
+            svc[key] = "***"
+    lim = ctx.machine.limits
+    return {
+        "config": cfg, "config_hash": s.config_hash(), "cycle_ms": s.machine.cycle_ms,
+        "bus_load_percent": round(100 * ctx.hardware.bus_load(), 2),
+        "simulated": bool(s.bus.simulated),
+        "axes": {ax: {"unit": u, "v_max": float(lim.v_max[i]), "a_max": float(lim.a_max[i]),
+                      "j_max": None if lim.j_max[i] == float("inf") else float(lim.j_max[i]),
+                      "min": float(lim.q_min[i]), "max": float(lim.q_max[i]),
+                      "pulses_per_unit": float(ctx.machine.pulses_per_unit[i])}
+                 for i, (ax, u) in enumerate(zip(AXES, UNITS))},
+        "data_dir": str(ctx.data_dir),
+    }

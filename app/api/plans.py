@@ -1,0 +1,188 @@
+"""``/plans``: plan a request (off the event loop), list, inspect, trajectory, waypoints, preview."""
+from __future__ import annotations
+
+from typing import Iterator
+
+import numpy as np
+from fastapi import APIRouter, Depends, Query, Request, Response
+from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import StreamingResponse
+
+from ..auth import Principal
+from ..jobs.errors import JobError
+from ..planfiles import TRAJECTORY_COLUMNS, WAYPOINT_COLUMNS, trajectory_csv
+from ..planning.errors import InvalidRequest
+from ..planning.mold import make_mold
+from ..schemas import PlanRequest
+from . import preview
+from .deps import Context, get_ctx, operator, viewer
+from .errors import ERROR_SCHEMA
+
+router = APIRouter(tags=["plans"])
+ERRORS = {code: {"description": desc, "content": {"application/json": {"schema": ERROR_SCHEMA}}}
+          for code, desc in ((401, "missing or wrong token"), (403, "role not allowed"),
+                             (404, "no such plan"), (422, "invalid request (field and rule)"))}
+JSON_ROW_LIMIT = 200_000
+CSV_CHUNK = 20_000
+
+PLAN_CREATED_EXAMPLE = {"id": "p-3f9c0a1b2d4e",
+                        "summary": {"n_layers": 2, "duration_s": 21.3, "n_cycles": 10650}}
+
+
+def _wants_json(request: Request) -> bool:
+    accept = request.headers.get("accept", "")
+    return "application/json" in accept and "text/csv" not in accept
+
+
+def _brief(row: dict) -> dict:
+    s = row["summary"]
+    keys = ("n_layers", "n_cycles", "duration_s", "cycle_s", "interpolation")
+    return {"id": row["id"], "created_at": row["created_at"],
+            "machine_hash": row["machine_hash"], "summary": {k: s[k] for k in keys if k in s}}
+
+
+@router.post("/plans", status_code=201, responses={**ERRORS, 201: {
+    "description": "planned and verified", "content": {"application/json": {
+        "example": PLAN_CREATED_EXAMPLE}}}}, summary="plan a cleaning job")
+async def create_plan(body: PlanRequest, ctx: Context = Depends(get_ctx),
+                      who: Principal = Depends(operator)) -> dict:
+    """The body is the planner's request JSON (same contract as ``moldclean plan``). Planning
+    runs in a worker thread; a refused request stores nothing."""
+    request = body.model_dump(mode="json")
+    return await run_in_threadpool(lambda: ctx.library.create(request, body.to_job()))
+
+
+@router.get("/plans", responses=ERRORS, summary="list plans (newest first)")
+def list_plans(limit: int = Query(50, ge=1, le=500), offset: int = Query(0, ge=0),
+               ctx: Context = Depends(get_ctx), _: Principal = Depends(viewer)) -> dict:
+    return {"items": [_brief(r) for r in ctx.storage.list_plans(limit, offset)]}
+
+
+@router.get("/plans/{plan_id}", responses=ERRORS, summary="one plan: request and full summary")
+def get_plan(plan_id: str, ctx: Context = Depends(get_ctx),
+             _: Principal = Depends(viewer)) -> dict:
+    row = ctx.library.record(plan_id)
+    row.pop("files_dir", None)
+    row["matches_machine"] = row["machine_hash"] == ctx.library.machine_hash
+    return row
+
+
+def _rows(plan, layer: int | None, every: int) -> np.ndarray:
+    idx = np.arange(len(plan.q))
+    if layer is not None:
+        n_layers = len(plan.layer_cycles)
+        if not -1 <= layer < n_layers:
+            raise InvalidRequest(f"must be within -1..{n_layers - 1} (-1 = outside layers), "
+                                 f"got {layer}", field="layer")
+        idx = idx[np.asarray(plan.layer) == layer]
+    return idx[::every]
+
+
+@router.get("/plans/{plan_id}/trajectory", summary="the sampled stream (CSV or JSON by Accept)",
+            responses={**ERRORS, 200: {"content": {"text/csv": {}, "application/json": {}},
+                                       "description": "one row per servo cycle"}})
+def get_trajectory(request: Request, plan_id: str,
+                   layer: int | None = Query(None, ge=-1, description="only rows of this layer "
+                                             "(-1: approach/step/retract outside layers)"),
+                   every: int = Query(1, ge=1, le=1_000_000, description="every N-th cycle"),
+                   ctx: Context = Depends(get_ctx), _: Principal = Depends(viewer)) -> Response:
+    plan = ctx.library.load(plan_id)
+    idx = _rows(plan, layer, every)
+    phases = plan.summary["phases"]
+    if _wants_json(request):
+        if len(idx) > JSON_ROW_LIMIT:
+            need = -(-len(idx) * every // JSON_ROW_LIMIT)
+            raise InvalidRequest(f"{len(idx)} rows exceed the JSON limit of {JSON_ROW_LIMIT}; "
+                                 f"use every >= {need} or Accept: text/csv", field="every")
+        names = np.asarray(phases, dtype=object)[plan.phase[idx]]
+        rows = [[int(i), round(float(i) * plan.cycle_s, 6), str(n), int(lv),
+                 *map(float, q), *map(int, p)]
+                for i, n, lv, q, p in zip(idx, names, plan.layer[idx], plan.q[idx],
+                                          plan.pulses[idx])]
+        return Response(_json({"columns": list(TRAJECTORY_COLUMNS), "rows": rows}),
+                        media_type="application/json")
+
+    def chunks() -> Iterator[str]:
+        for k in range(0, max(len(idx), 1), CSV_CHUNK):
+            text = trajectory_csv(phases, plan.q, plan.pulses, plan.phase, plan.layer,
+                                  plan.cycle_s, idx[k:k + CSV_CHUNK])
+            yield text if k == 0 else text.split("\n", 1)[1]
+
+    return StreamingResponse(chunks(), media_type="text/csv")
+
+
+@router.get("/plans/{plan_id}/waypoints", summary="waypoints per layer (JSON or CSV by Accept)",
+            responses=ERRORS)
+def get_waypoints(request: Request, plan_id: str, ctx: Context = Depends(get_ctx),
+                  _: Principal = Depends(viewer)) -> Response:
+    wps = ctx.library.waypoints(plan_id)
+    accept = request.headers.get("accept", "")
+    if "text/csv" in accept:
+        lines = [",".join(WAYPOINT_COLUMNS)]
+        for li, pts in enumerate(wps):
+            lines += [f"{li},{i},{p[0]:.6f},{p[1]:.6f},{p[2]:.6f}" for i, p in enumerate(pts)]
+        return Response("\n".join(lines) + "\n", media_type="text/csv")
+    return Response(_json({"columns": ["x_mm", "y_mm", "z_mm"], "layers": [
+        {"layer": li, "points": np.round(pts, 6).tolist()} for li, pts in enumerate(wps)]}),
+        media_type="application/json")
+
+
+@router.get("/plans/{plan_id}/preview.svg", summary="top view per layer and v/a against limits",
+            responses={**ERRORS, 200: {"content": {"image/svg+xml": {}},
+                                       "description": "SVG image"}})
+def get_preview(plan_id: str, layer: int | None = Query(None, ge=-1),
+                ctx: Context = Depends(get_ctx), _: Principal = Depends(viewer)) -> Response:
+    row = ctx.library.record(plan_id)
+    plan = ctx.library.load(plan_id)
+    svg = _render_preview(ctx, row, plan, ctx.library.waypoints(plan_id), layer)
+    return Response(svg, media_type="image/svg+xml")
+
+
+def _render_preview(ctx: Context, row: dict, plan, waypoints, only: int | None) -> str:
+    lc = np.asarray(plan.layer_cycles, dtype=np.int64).reshape(-1, 2)
+    if only is not None and not 0 <= only < len(lc):
+        raise InvalidRequest(f"must be within 0..{len(lc) - 1}, got {only}", field="layer")
+    layers = range(len(lc)) if only is None else [only]
+    kin = ctx.machine.kinematics
+    wall_of = _wall_sections(row.get("request") or {})
+    paths, walls, wps, labels = [], [], [], []
+    for li in layers:
+        a, b = int(lc[li, 0]), int(lc[li, 1])
+        p, _ = kin.fk(plan.q[a:b])
+        paths.append(p[:, :2])
+        w = waypoints[li] if li < len(waypoints) else np.zeros((0, 3))
+        wps.append(w[:, :2])
+        depth = None if wall_of is None or not len(w) else float(np.mean(w[:, 2]))
+        walls.append(wall_of(depth) if depth is not None else np.zeros((0, 2)))
+        labels.append(f"layer {li}: z {float(np.mean(p[:, 2])):.0f} mm, "
+                      f"{(b - a) * plan.cycle_s:.1f} s")
+    q = plan.q if only is None else plan.q[int(lc[only, 0]):int(lc[only, 1])]
+    lim = ctx.machine.limits
+    title = f"plan {row['id']}: {len(lc)} layers, {len(plan.q) * plan.cycle_s:.1f} s"
+    return preview.render(title, preview.top_view(paths, walls, wps, labels),
+                          preview.kinematic_plots(q, plan.cycle_s, lim.v_max, lim.a_max))
+
+
+def _wall_sections(request: dict):
+    """A function machine z [mm] → wall contour (n, 2), or None when the mold is unknown."""
+    mold_req = dict(request.get("mold") or {})
+    if not mold_req:
+        return None
+    try:
+        shape = mold_req.pop("shape")
+        mold = make_mold(shape, **mold_req)
+    except (KeyError, TypeError, ValueError, JobError):
+        return None
+
+    def wall(z: float) -> np.ndarray:
+        depth = min(max(z - mold.rim_z_mm, 0.0), mold.height_mm)
+        sec = mold.section(depth)
+        return sec.point(np.linspace(0.0, sec.period, 361))
+
+    return wall
+
+
+def _json(obj) -> bytes:
+    import json
+
+    return json.dumps(obj, separators=(",", ":")).encode()

@@ -1,0 +1,123 @@
+"""``preview.svg``: plain SVG text (no plotting dependency).
+
+Left: top view (machine X right, Y up) of the brush-centre path of every layer over the wall
+contour at that layer's depth, with the waypoints. Right: per axis, |velocity| and
+|acceleration| against time with the axis limits as dashed lines (each plotted point is the
+maximum over its bin, so a peak is never hidden by the decimation).
+"""
+from __future__ import annotations
+
+import html
+from typing import Sequence
+
+import numpy as np
+
+from ..planning.machine import AXES, UNITS
+
+PALETTE = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#17becf", "#8c564b",
+           "#e377c2")
+W, H = 1180, 640
+TOP = (20, 50, 560, 560)          # x, y, width, height of the top view
+PLOTS = (620, 50, 260, 110, 20)   # x, y, width, height, gap of the small plots
+
+
+def _poly(points: np.ndarray, color: str, width: float = 1.2, dash: str | None = None,
+          closed: bool = False) -> str:
+    if len(points) == 0:
+        return ""
+    coords = " ".join(f"{x:.1f},{y:.1f}" for x, y in points)
+    tag = "polygon" if closed else "polyline"
+    d = f' stroke-dasharray="{dash}"' if dash else ""
+    return (f'<{tag} points="{coords}" fill="none" stroke="{color}" '
+            f'stroke-width="{width}"{d}/>')
+
+
+def _text(x: float, y: float, s: str, size: int = 12, anchor: str = "start",
+          color: str = "#222") -> str:
+    return (f'<text x="{x:.1f}" y="{y:.1f}" font-size="{size}" text-anchor="{anchor}" '
+            f'fill="{color}" font-family="sans-serif">{html.escape(s)}</text>')
+
+
+def _envelope(t: np.ndarray, y: np.ndarray, bins: int) -> tuple[np.ndarray, np.ndarray]:
+    """Max of |y| per bin: at most ``bins`` points, every peak kept."""
+    if len(y) <= bins:
+        return t, np.abs(y)
+    edges = np.linspace(0, len(y), bins + 1).astype(int)
+    mx = np.maximum.reduceat(np.abs(y), edges[:-1])
+    return t[edges[:-1]], mx
+
+
+def top_view(xy_paths: Sequence[np.ndarray], walls: Sequence[np.ndarray],
+             waypoints: Sequence[np.ndarray], labels: Sequence[str]) -> str:
+    """SVG group of the top view; every array shape (n, 2) in machine mm."""
+    x0, y0, w, h = TOP
+    allp = [a for a in (*xy_paths, *walls, *waypoints) if len(a)]
+    if not allp:
+        return _text(x0, y0 + 20, "no path")
+    pts = np.vstack(allp)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    span = max(float(np.max(hi - lo)), 1e-6) * 1.08
+    mid = (lo + hi) / 2
+    scale = min(w, h) / span
+
+    def tr(p: np.ndarray) -> np.ndarray:
+        q = (np.asarray(p, float) - mid) * scale
+        return np.column_stack([x0 + w / 2 + q[:, 0], y0 + h / 2 - q[:, 1]])
+
+    out = [f'<rect x="{x0}" y="{y0}" width="{w}" height="{h}" fill="#fafafa" stroke="#ccc"/>',
+           _text(x0, y0 - 8, "top view: brush path per layer over the wall contour (mm)", 13)]
+    for wall in walls:
+        out.append(_poly(tr(wall), "#999", 1.0, closed=True))
+    for i, path in enumerate(xy_paths):
+        color = PALETTE[i % len(PALETTE)]
+        out.append(_poly(tr(path), color, 1.4))
+        if i < len(waypoints) and len(waypoints[i]):
+            for x, y in tr(waypoints[i]):
+                out.append(f'<circle cx="{x:.1f}" cy="{y:.1f}" r="1.6" fill="{color}"/>')
+    for i, label in enumerate(labels[:16]):
+        out.append(_text(x0 + 6, y0 + 16 + 14 * i, label, 11, color=PALETTE[i % len(PALETTE)]))
+    out.append(_text(x0 + w, y0 + h + 16,
+                     f"x {lo[0]:.0f}…{hi[0]:.0f} mm, y {lo[1]:.0f}…{hi[1]:.0f} mm", 11, "end"))
+    return "\n".join(out)
+
+
+def _plot(x: float, y: float, w: float, h: float, t: np.ndarray, v: np.ndarray, limit: float,
+          title: str) -> str:
+    top = max(float(np.max(v)) if len(v) else 0.0, limit if np.isfinite(limit) else 0.0) * 1.1
+    top = top or 1.0
+    t_end = float(t[-1]) if len(t) and t[-1] > 0 else 1.0
+    pts = np.column_stack([x + t / t_end * w, y + h - v / top * h]) if len(t) else np.zeros((0, 2))
+    out = [f'<rect x="{x}" y="{y}" width="{w}" height="{h}" fill="#fff" stroke="#ccc"/>',
+           _text(x, y - 4, title, 11), _poly(pts, "#1f77b4", 1.0)]
+    if np.isfinite(limit):
+        ly = y + h - limit / top * h
+        out.append(_poly(np.array([[x, ly], [x + w, ly]]), "#d62728", 1.0, dash="4,3"))
+        out.append(_text(x + w - 2, ly - 2, f"limit {limit:g}", 10, "end", "#d62728"))
+    out.append(_text(x + w, y + h + 12, f"{t_end:.1f} s", 10, "end"))
+    return "\n".join(out)
+
+
+def kinematic_plots(q: np.ndarray, cycle_s: float, v_max: np.ndarray, a_max: np.ndarray,
+                    bins: int = 400) -> str:
+    """Per-axis |v| and |a| from the sampled joint positions q, shape (K, 4)."""
+    x0, y0, w, h, gap = PLOTS
+    if len(q) < 3:
+        return _text(x0, y0 + 20, "trajectory too short to plot")
+    v = np.diff(q, axis=0) / cycle_s
+    a = np.diff(v, axis=0) / cycle_s
+    t = np.arange(len(q)) * cycle_s
+    out = []
+    for i, (ax, unit) in enumerate(zip(AXES, UNITS)):
+        yy = y0 + i * (h + gap + 12)
+        tv, ev = _envelope(t[1:], v[:, i], bins)
+        ta, ea = _envelope(t[2:], a[:, i], bins)
+        out.append(_plot(x0, yy, w, h, tv, ev, float(v_max[i]), f"|v| {ax} [{unit}/s]"))
+        out.append(_plot(x0 + w + 30, yy, w, h, ta, ea, float(a_max[i]), f"|a| {ax} [{unit}/s²]"))
+    return "\n".join(out)
+
+
+def render(title: str, top: str, plots: str) -> str:
+    return (f'<svg xmlns="http://www.w3.org/2000/svg" width="{W}" height="{H}" '
+            f'viewBox="0 0 {W} {H}">\n<title>{html.escape(title)}</title>\n'
+            f'<rect width="{W}" height="{H}" fill="#fff"/>\n{_text(20, 24, title, 15)}\n'
+            f'{top}\n{plots}\n</svg>\n')

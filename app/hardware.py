@@ -1,0 +1,171 @@
+"""The hardware the service owns: one CAN bus, the DriveSystem on it and, for the embedded
+default (``[bus] simulated = true``), four simulated CiA 402 drives on the same bus.
+
+Created and opened only in the lifespan (or by ``moldclean run``), closed there. Knows counts and
+drives, not molds. Every call here runs in a worker thread, never on the event loop.
+"""
+from __future__ import annotations
+
+import logging
+import threading
+from typing import Any
+
+import numpy as np
+
+from drivers.errors import DriveError, FaultInfo
+
+log = logging.getLogger("moldclean.hardware")
+COMMISSION_TIMEOUT_S = 5.0
+FAULT_STATES = ("fault", "fault_reaction_active")
+
+
+class Hardware:
+    def __init__(self, settings, *, sim_options: dict | None = None) -> None:
+        self.settings = settings
+        self.config = settings.to_bus_config()
+        self.simulated = bool(settings.bus.simulated)
+        self.sim_options = dict(sim_options or {})
+        self.sim: Any = None
+        self.system: Any = None
+        self._sim_bus: Any = None
+        self._lock = threading.RLock()
+        self.last_error: str = ""
+
+    # ---- life cycle ----------------------------------------------------------------------
+    def open(self) -> "Hardware":
+        from drivers.system import DriveSystem, open_bus
+
+        cfg = self.config
+        if self.simulated:
+            from drivers.sim import SimulatedDrives
+
+            self._sim_bus = open_bus(cfg.interface, cfg.channel, cfg.bitrate)
+            self.sim = SimulatedDrives(self._sim_bus, self.config, **self.sim_options)
+            self.sim.start()
+        self.system = DriveSystem(cfg)
+        self.system.open()
+        self.ensure_commissioned(raise_=False)
+        return self
+
+    def close(self) -> None:
+        with self._lock:
+            if self.system is not None:
+                try:
+                    self.system.close()
+                except Exception:  # pragma: no cover - best effort on shutdown
+                    log.exception("closing the drive system")
+                self.system = None
+            if self.sim is not None:
+                self.sim.stop()
+                self.sim = None
+            if self._sim_bus is not None:
+                self._sim_bus.shutdown()
+                self._sim_bus = None
+
+    def ensure_commissioned(self, raise_: bool = True) -> bool:
+        with self._lock:
+            if self.system.commissioned:
+                return True
+            try:
+                self.system.commission(COMMISSION_TIMEOUT_S)
+                self.last_error = ""
+                return True
+            except DriveError as exc:
+                self.last_error = f"commissioning failed: {exc}"
+                log.warning("%s", self.last_error)
+                if raise_:
+                    raise
+                return False
+
+    # ---- state ----------------------------------------------------------------------------
+    def bus_load(self) -> float:
+        return float(self.config.bus_load())
+
+    def drive_snapshots(self) -> tuple:
+        return () if self.system is None else self.system.snapshot().drives
+
+    def readiness(self, for_motion: bool = False) -> tuple[bool, str]:
+        """(ready, reason). Not ready: not commissioned, a drive in fault or alarm, and — for
+        motion — an axis that is not referenced."""
+        if self.system is None:
+            return False, "drive system not open"
+        if not self.system.commissioned:
+            return False, self.last_error or "drives not commissioned: POST /api/v1/drives/reset"
+        drives = self.drive_snapshots()
+        bad = [d for d in drives if d.state in FAULT_STATES or d.alarm]
+        if bad:
+            d = bad[0]
+            why = d.last_fault.describe() if d.last_fault else d.state
+            return False, (f"axis {d.name} (node {d.node_id}) in fault: {why}; "
+                           "POST /api/v1/drives/reset")
+        if for_motion:
+            unref = [d.name for d in drives if not d.referenced]
+            if unref:
+                return False, (f"axes {', '.join(unref)} not referenced: "
+                               "POST /api/v1/drives/home first")
+        return True, "ready"
+
+    def drives(self) -> list[dict]:
+        out = []
+        for d in self.drive_snapshots():
+            out.append({"axis": d.name, "node_id": d.node_id, "state": d.state,
+                        "statusword": d.statusword,
+                        "statusword_hex": None if d.statusword is None else f"0x{d.statusword:04X}",
+                        "position": d.actual, "following_error": d.following_error,
+                        "referenced": d.referenced, "alarm": d.alarm,
+                        "last_fault": fault_json(d.last_fault),
+                        "tpdo_age_cycles": d.tpdo_age_cycles,
+                        "heartbeat_state": d.heartbeat_state,
+                        "heartbeat_age_ms": None if d.heartbeat_age_ms is None
+                        else round(d.heartbeat_age_ms, 1)})
+        return out
+
+    def unreferenced(self) -> list[str]:
+        return [d.name for d in self.drive_snapshots() if not d.referenced]
+
+    # ---- commands (caller makes sure no stream is active) ------------------------------------
+    def prepare_motion(self, auto_home: bool, timeout_s: float) -> None:
+        with self._lock:
+            self.ensure_commissioned()
+            self.system.enable(timeout_s)
+            if auto_home and self.unreferenced():
+                self.system.home(self.unreferenced(), timeout_s=60.0)
+
+    def home(self, axes: list[str] | None, force: bool = False, timeout_s: float = 60.0) -> None:
+        with self._lock:
+            self.ensure_commissioned()
+            self.system.enable(5.0)
+            todo = axes if axes is not None else (
+                [d.name for d in self.drive_snapshots()] if force else self.unreferenced())
+            if not force:
+                todo = [a for a in todo if a in self.unreferenced()]
+            if todo:
+                self.system.home(todo, timeout_s=timeout_s)
+
+    def reset(self) -> None:
+        with self._lock:
+            if not self.system.commissioned:
+                self.ensure_commissioned()
+                return
+            self.system.reset_faults(2.0)
+
+    def quick_stop(self) -> None:
+        with self._lock:
+            if self.system is not None and self.system.commissioned:
+                self.system.disable(1.0)
+
+    def actual_positions(self) -> np.ndarray:
+        return self.system.actual_positions()
+
+    def start_stream(self, targets: np.ndarray):
+        return self.system.start_stream(targets)
+
+
+def fault_json(fault: FaultInfo | None) -> dict | None:
+    if fault is None:
+        return None
+    return {"node_id": fault.node_id, "source": fault.source, "emcy_code": fault.emcy_code,
+            "emcy_hex": None if fault.emcy_code is None else f"0x{fault.emcy_code:04X}",
+            "error_register": fault.error_register, "register_bits": list(fault.register_bits),
+            "error_code_603f": fault.error_code_603f, "text": fault.text,
+            "description": fault.describe()}

@@ -1,0 +1,101 @@
+"""What one run of a job streams, and how far the drives have got.
+
+A run = a limit-checked move from the drives' actual position to the start of the run (the
+plan's first point, or the start of a layer via ``make_reentry``) followed by every planned cycle
+from there to the end, unchanged. Stream rows map to plan cycles by a fixed offset.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..planning.pulses import to_pulses
+from .errors import PlanMismatch
+
+
+@dataclass(frozen=True)
+class Segment:
+    """targets : ndarray, shape (n, 4), int64 counts — what the streamer gets.
+
+    prefix : rows of the connecting / re-entry move before plan cycle ``first_cycle``;
+    stream row ``i`` is plan cycle ``first_cycle + i − prefix`` (negative: still approaching).
+    """
+
+    targets: np.ndarray
+    prefix: int
+    first_cycle: int
+    start_layer: int
+
+    def plan_cycle(self, row: float) -> int:
+        return int(math.floor(row)) + self.first_cycle - self.prefix
+
+
+def layer_cycles(plan) -> np.ndarray:
+    """(L, 2) int64 (first, end) cycle of each layer's contour."""
+    return np.asarray(plan.layer_cycles, dtype=np.int64).reshape(-1, 2)
+
+
+def first_cycle_of(plan, start_layer: int) -> int:
+    lc = layer_cycles(plan)
+    if start_layer <= 0:
+        return 0
+    if start_layer < len(lc):
+        return int(lc[start_layer, 0])
+    return int(lc[-1, 1]) if len(lc) else 0  # every layer done: only the retract is left
+
+
+def build_segment(plan, machine, actual: np.ndarray, start_layer: int) -> Segment:
+    """Move from ``actual`` (int64 counts, shape (4,)) to the run's start, then the plan."""
+    from ..planning.plan import make_connecting_move, make_reentry
+
+    lc = layer_cycles(plan)
+    if not 0 <= start_layer <= len(lc):
+        raise PlanMismatch(f"start_layer {start_layer} outside 0..{len(lc) - 1}",
+                           field="start_layer")
+    ppu = np.asarray(machine.pulses_per_unit, dtype=float)
+    q_actual = np.asarray(actual, dtype=float) / ppu
+    first = first_cycle_of(plan, start_layer)
+    if 0 < start_layer < len(lc):
+        move = make_reentry(q_actual, plan, machine, start_layer)
+    else:
+        move = make_connecting_move(q_actual, plan.q[first], machine)
+    move = np.asarray(move, dtype=float).reshape(-1, 4)
+    tail = np.asarray(plan.pulses[first:], dtype=np.int64)
+    if len(move) == 0:
+        move_p = np.asarray(actual, dtype=np.int64).reshape(1, 4)
+    else:
+        move_p = to_pulses(move, ppu, machine.max_pulses_per_cycle)
+        move_p[0] = actual  # the move starts at the measured position (rounding of /ppu·ppu)
+    if len(tail) and np.any(np.abs(move_p[-1] - tail[0]) > 1):
+        raise PlanMismatch(f"connecting move ends at {move_p[-1].tolist()}, the plan continues "
+                           f"at {tail[0].tolist()} counts", field="start_layer")
+    targets = np.vstack([move_p[:-1], tail]) if len(tail) else move_p
+    return Segment(np.ascontiguousarray(targets, dtype=np.int64), len(move_p) - 1, first,
+                   start_layer)
+
+
+def acked_row(snap) -> float:
+    """A lower bound of the stream row the drives have acknowledged (−1: none yet).
+
+    The streamer advances at most one row per cycle, so the acknowledged row is at most
+    ``cycle_sent − 1 − cycle_acked`` rows behind the row last sent."""
+    if snap.cycle_acked < 0:
+        return -1.0
+    lag = max(0, snap.cycle_sent - 1 - snap.cycle_acked)
+    return max(-1.0, math.floor(snap.path_index) - lag)
+
+
+def layers_done(plan, plan_cycle: int) -> int:
+    """Number of leading layers whose contour is acknowledged through its last cycle."""
+    lc = layer_cycles(plan)
+    return int(np.count_nonzero(lc[:, 1] <= plan_cycle))
+
+
+def layer_at(plan, plan_cycle: int) -> int:
+    """The layer whose contour or preceding step is under way at ``plan_cycle`` (0..L−1)."""
+    lc = layer_cycles(plan)
+    if not len(lc):
+        return -1
+    return int(min(np.count_nonzero(lc[:, 1] <= plan_cycle), len(lc) - 1))

@@ -1,0 +1,427 @@
+"""The one job runner, used by the REST service and by ``moldclean run``.
+
+At most one job is active. A job runs in its own thread: enable the drives (homing the
+unreferenced axes when ``auto_home``), a limit-checked move from the drives' actual position to
+the start (``make_connecting_move``, or ``make_reentry`` for a later layer), then every planned
+cycle unchanged. While streaming it publishes progress at ``progress_hz`` (≥ 5 Hz), commits a
+checkpoint at every layer boundary the drives have acknowledged, and maps the stream's end to
+the job state: completed, aborted, faulted (decoded reason) or interrupted (service shutdown).
+
+Hold, resume and abort go to the streamer, which stops along the path under the axis limits.
+An interrupted or faulted job resumes from the next unfinished layer; finished layers are never
+repeated.
+"""
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+from drivers.errors import DriveError, DriveTimeout
+
+from ..hardware import fault_json
+from ..planning.errors import InvalidRequest, PlanningError
+from ..storage import Storage, new_id
+from .errors import Busy, InvalidTransition, NotFound, NotReady, PlanMismatch
+from .events import EventBroker
+from .library import PlanLibrary
+from .motion import Segment, acked_row, build_segment, first_cycle_of, layer_at, layer_cycles, \
+    layers_done
+from .states import ACTIVE, RESUMABLE, JobState, check_transition
+
+log = logging.getLogger("moldclean.jobs")
+S = JobState
+ENABLE_TIMEOUT_S = 5.0
+HOME_TIMEOUT_S = 60.0
+JOIN_TIMEOUT_S = 15.0
+
+
+@dataclass
+class _Active:
+    job_id: str
+    plan_id: str
+    plan: Any
+    start_layer: int
+    state: JobState
+    thread: threading.Thread | None = None
+    handle: Any = None
+    segment: Segment | None = None
+    run: int = -1
+    abort_requested: bool = False
+    shutdown: bool = False
+    next_layer: int = 0          # first layer not yet checkpointed
+    plan_cycle: int = -1         # last plan cycle acknowledged (lower bound)
+    snap: Any = None
+    started: float = field(default_factory=time.monotonic)
+
+
+class JobRunner:
+    def __init__(self, storage: Storage, broker: EventBroker, hardware, machine,
+                 library: PlanLibrary, *, progress_hz: float = 10.0, auto_home: bool = False):
+        self.storage, self.broker, self.hardware = storage, broker, hardware
+        self.machine, self.library = machine, library
+        self.period_s = 1.0 / max(progress_hz, 5.0)
+        self.auto_home = auto_home
+        self._lock = threading.RLock()
+        self._active: _Active | None = None
+        self._closed = False
+        self._totals = {"misses": 0, "cycles": 0}
+        self._last_timing: dict[str, float] = {}
+
+    # ---- life cycle ----------------------------------------------------------------------
+    def recover(self) -> list[str]:
+        """Mark jobs left active by a previous process as interrupted; returns their ids."""
+        found = self.storage.list_jobs(limit=10_000, states=[s.value for s in ACTIVE])
+        for row in found:
+            self._transition_row(row, S.INTERRUPTED,
+                                 f"the service (re)started while the job was {row['state']}")
+        return [r["id"] for r in found]
+
+    def close(self) -> None:
+        """Controlled stop of an active job (→ interrupted, resumable) and join its thread."""
+        with self._lock:
+            self._closed = True
+            a = self._active
+            if a is not None:
+                a.shutdown = a.abort_requested = True
+                if a.handle is not None:
+                    a.handle.abort()
+        if a is not None and a.thread is not None:
+            a.thread.join(JOIN_TIMEOUT_S)
+            if a.thread.is_alive():  # pragma: no cover - would be a drive-layer hang
+                log.error("job thread %s did not stop within %s s", a.job_id, JOIN_TIMEOUT_S)
+
+    # ---- commands --------------------------------------------------------------------------
+    def start(self, plan_id: str, start_layer: int | None, who: str) -> dict:
+        with self._lock:
+            self._refuse_if_busy()
+            plan = self._plan_for_motion(plan_id)
+            layer = start_layer or 0
+            n = len(layer_cycles(plan))
+            if not 0 <= layer < n:
+                raise InvalidRequest(f"must be within 0..{n - 1} (the plan has {n} layers), "
+                                     f"got {layer}", field="start_layer")
+            self._check_ready()
+            job_id = new_id("j")
+            self.storage.add_job(job_id, plan_id, who, S.QUEUED.value, layer, f"by {who}")
+            self.broker.publish(job_id, "state", {"state": S.QUEUED.value, "previous": None,
+                                                  "reason": f"by {who}"})
+            self._launch(job_id, plan_id, plan, layer, S.QUEUED, f"started by {who}")
+            return self.status(job_id)
+
+    def hold(self, job_id: str, who: str) -> dict:
+        with self._lock:
+            a = self._require_active(job_id, "hold")
+            check_transition(a.state, S.HOLDING, "hold")
+            a.handle.hold()
+            self._transition(a, S.HOLDING, f"hold by {who}")
+            return self.status(job_id)
+
+    def resume(self, job_id: str, who: str) -> dict:
+        with self._lock:
+            a = self._active
+            if a is not None and a.job_id == job_id:
+                check_transition(a.state, S.RUNNING, "resume")
+                a.handle.resume()
+                self._transition(a, S.RUNNING, f"resumed by {who}")
+                return self.status(job_id)
+            row = self._row(job_id)
+            if S(row["state"]) not in RESUMABLE:
+                check_transition(row["state"], S.STARTING, "resume")
+            self._refuse_if_busy()
+            plan = self._plan_for_motion(row["plan_id"])
+            self._check_ready()
+            layer = int(row["last_completed_layer"]) + 1
+            self._launch(job_id, row["plan_id"], plan, layer, S(row["state"]),
+                         f"resumed by {who} from layer {layer}")
+            return self.status(job_id)
+
+    def abort(self, job_id: str, who: str, why: str = "abort") -> dict:
+        with self._lock:
+            a = self._active
+            if a is not None and a.job_id == job_id:
+                check_transition(a.state, S.ABORTING, why)
+                a.abort_requested = True
+                if a.handle is not None:
+                    a.handle.abort()
+                self._transition(a, S.ABORTING, f"{why} by {who}")
+                return self.status(job_id)
+            row = self._row(job_id)
+            check_transition(row["state"], S.ABORTED, why)  # interrupted/faulted: no motion
+            self._transition_row(row, S.ABORTED, f"{why} by {who} (no motion)")
+            return self.status(job_id)
+
+    def quick_stop(self, who: str) -> dict:
+        """Abort the active job along its path; with no job, stop and disable the drives."""
+        with self._lock:
+            a = self._active
+            if a is not None and a.state not in (S.ABORTING, S.COMPLETING):
+                self.abort(a.job_id, who, "quick-stop")
+                return {"stopped_job": a.job_id, "detail": "job stopping along its path"}
+        self.hardware.quick_stop()
+        return {"stopped_job": None, "detail": "no job active: drives stopped and disabled"}
+
+    def home(self, axes: list[str] | None, force: bool, who: str) -> dict:
+        with self._lock:
+            self._refuse_if_busy()
+            self.hardware.home(axes, force=force, timeout_s=HOME_TIMEOUT_S)
+        return {"drives": self.hardware.drives()}
+
+    def reset_faults(self, who: str) -> dict:
+        with self._lock:
+            self._refuse_if_busy()
+            self.hardware.reset()
+        return {"drives": self.hardware.drives()}
+
+    # ---- queries ---------------------------------------------------------------------------
+    def active_job(self) -> dict | None:
+        a = self._active
+        return None if a is None else {"id": a.job_id, "state": a.state.value}
+
+    def state_of(self, job_id: str) -> JobState | None:
+        a = self._active
+        if a is not None and a.job_id == job_id:
+            return a.state
+        row = self.storage.get_job(job_id)
+        return None if row is None else S(row["state"])
+
+    def status(self, job_id: str) -> dict:
+        row = self._row(job_id)
+        plan_row = self.storage.get_plan(row["plan_id"]) or {"summary": {}}
+        total = int(plan_row["summary"].get("n_cycles") or 0)
+        cycle_s = float(plan_row["summary"].get("cycle_s") or self.machine.cycle_s)
+        out = dict(row, history=self.storage.job_history(job_id),
+                   checkpoints=self.storage.job_checkpoints(job_id),
+                   runs=self.storage.job_runs(job_id), n_layers=len(
+                       plan_row["summary"].get("layers") or []), n_cycles=total)
+        cycle = int(row["last_cycle_acked"])
+        a = self._active
+        live = a is not None and a.job_id == job_id
+        if live:
+            out["state"] = a.state.value
+            cycle = max(cycle, a.plan_cycle)
+            out["layer"] = layer_at(a.plan, max(cycle, 0))
+            snap = a.snap
+            out["stream"] = None if snap is None else {
+                "state": snap.state, "rate": snap.rate, "cycle_sent": snap.cycle_sent,
+                "cycle_acked": snap.cycle_acked, "message": snap.message}
+            out["timing"] = _timing(snap)
+            out["drives"] = _drives(snap) if snap is not None else self.hardware.drives()
+        else:
+            out["timing"] = row["stats"].get("timing")
+        out["cycle"] = cycle
+        out["percent"] = round(100.0 * (cycle + 1) / total, 2) if total else 0.0
+        out["eta_s"] = round(max(0, total - 1 - cycle) * cycle_s, 3) if live else None
+        return out
+
+    def stream_metrics(self) -> dict:
+        a = self._active
+        misses, cycles = self._totals["misses"], self._totals["cycles"]
+        timing = self._last_timing
+        if a is not None and a.snap is not None:
+            misses += a.snap.deadline_misses
+            cycles += max(0, a.snap.cycle_acked + 1)
+            timing = _timing(a.snap)
+        return {"misses_total": misses, "cycles_total": cycles, "timing": timing}
+
+    # ---- the job thread --------------------------------------------------------------------
+    def _launch(self, job_id: str, plan_id: str, plan, layer: int, state: JobState,
+                reason: str) -> None:
+        a = _Active(job_id, plan_id, plan, layer, state, next_layer=layer)
+        self._active = a
+        self._transition(a, S.STARTING, reason)
+        a.thread = threading.Thread(target=self._run, args=(a,), name=f"moldclean-{job_id}",
+                                    daemon=True)
+        a.thread.start()
+
+    def _run(self, a: _Active) -> None:
+        try:
+            self.hardware.prepare_motion(auto_home=self.auto_home, timeout_s=ENABLE_TIMEOUT_S)
+            actual = self.hardware.actual_positions()
+            seg = build_segment(a.plan, self.machine, actual, a.start_layer)
+            with self._lock:
+                if a.abort_requested:
+                    self._end(a, S.INTERRUPTED if a.shutdown else S.ABORTED,
+                              "stopped before motion")
+                    return
+                a.segment = seg
+                a.run = self.storage.start_run(a.job_id, a.start_layer, seg.first_cycle,
+                                               seg.prefix)
+                a.handle = self.hardware.start_stream(seg.targets)
+                self._transition(a, S.RUNNING, f"streaming {len(seg.targets)} cycles "
+                                               f"({seg.prefix} to reach layer {a.start_layer})")
+            result = self._monitor(a)
+            self._finish(a, result)
+        except (DriveError, PlanningError, PlanMismatch) as exc:
+            fault = getattr(exc, "fault", None)
+            self._fault(a, f"{type(exc).__name__}: {exc}", fault)
+        except Exception as exc:  # keep the service alive, the job record tells why
+            log.exception("job %s failed", a.job_id)
+            self._fault(a, f"internal error: {type(exc).__name__}: {exc}", None)
+        finally:
+            with self._lock:
+                if self._active is a:
+                    self._active = None
+
+    def _monitor(self, a: _Active):
+        while True:
+            try:
+                result = a.handle.wait(self.period_s)
+            except DriveTimeout:
+                result = None
+            self._observe(a, a.handle.snapshot())
+            for ev in a.handle.events().drain():
+                self._stream_event(a, ev)
+            if result is not None:
+                return result
+
+    def _observe(self, a: _Active, snap) -> None:
+        a.snap = snap
+        seg = a.segment
+        c = seg.plan_cycle(acked_row(snap))
+        a.plan_cycle = max(a.plan_cycle, c)
+        done = layers_done(a.plan, a.plan_cycle)
+        for layer in range(max(a.next_layer, a.start_layer), done):
+            end = int(layer_cycles(a.plan)[layer, 1])
+            self.storage.checkpoint(a.job_id, layer, max(a.plan_cycle, end - 1))
+            self.broker.publish(a.job_id, "layer_done", {"layer": layer, "cycle": a.plan_cycle})
+            a.next_layer = layer + 1
+        total = len(a.plan.q)
+        self.broker.publish(a.job_id, "progress", {
+            "state": a.state.value, "stream_state": snap.state, "cycle": a.plan_cycle,
+            "n_cycles": total, "percent": round(100.0 * (a.plan_cycle + 1) / total, 2),
+            "eta_s": round(max(0, total - 1 - a.plan_cycle) * self.machine.cycle_s, 3),
+            "layer": layer_at(a.plan, max(a.plan_cycle, 0)), "rate": round(snap.rate, 4),
+            "timing": _timing(snap)})
+
+    def _stream_event(self, a: _Active, ev) -> None:
+        if ev.kind == "state" and ev.state == "held":
+            with self._lock:
+                if a.state == S.HOLDING:
+                    self._transition(a, S.HELD, "at standstill on the path")
+        elif ev.kind in ("fault", "bus"):
+            detail = fault_json(ev.fault)
+            self.broker.publish(a.job_id, "fault", {"message": ev.message, "node_id": ev.node_id,
+                                                    "fault": detail})
+
+    def _finish(self, a: _Active, result) -> None:
+        self._observe(a, a.handle.snapshot())
+        self._totals["misses"] += a.snap.deadline_misses
+        self._totals["cycles"] += max(0, a.snap.cycle_acked + 1)
+        self._last_timing = _timing(a.snap)
+        reason = result.reason
+        if reason == "completed":
+            with self._lock:
+                self._transition(a, S.COMPLETING, "last cycle acknowledged")
+            lc = layer_cycles(a.plan)
+            last = len(a.plan.q) - 1
+            for layer in range(max(a.next_layer, a.start_layer), len(lc)):
+                self.storage.checkpoint(a.job_id, layer, last)
+                self.broker.publish(a.job_id, "layer_done", {"layer": layer, "cycle": last})
+            a.plan_cycle = last
+            self.storage.set_last_cycle(a.job_id, last)
+            self._end(a, S.COMPLETED, "all layers done")
+        elif a.shutdown:
+            self._end(a, S.INTERRUPTED, f"service shut down during the job ({result.message})")
+        elif reason == "aborted":
+            self._end(a, S.ABORTED, result.message or "aborted")
+        else:  # faulted / stopped: a drive, bus or timing stop condition
+            self._fault(a, result.message or reason, result.fault)
+
+    def _fault(self, a: _Active, message: str, fault) -> None:
+        detail = fault_json(fault)
+        reason = f"drive fault: {fault.describe()}" if fault is not None else message
+        if fault is not None and message and message not in reason:
+            reason = f"{reason} ({message})"
+        self.storage.add_fault("drive_fault" if fault is not None else "job_fault", reason,
+                               a.job_id, detail)
+        self.broker.publish(a.job_id, "fault", {"message": reason, "fault": detail})
+        with self._lock:
+            if a.shutdown and fault is None:
+                self._end(a, S.INTERRUPTED, f"service shut down: {message}")
+            else:
+                self._end(a, S.FAULTED, reason)
+
+    def _end(self, a: _Active, state: JobState, reason: str) -> None:
+        with self._lock:
+            if a.run >= 0:
+                self.storage.end_run(a.job_id, a.run, state.value, a.plan_cycle)
+            if a.plan_cycle >= 0:
+                self.storage.set_last_cycle(a.job_id, a.plan_cycle)
+            self._transition(a, state, reason, stats={"timing": _timing(a.snap)})
+            if self._active is a:
+                self._active = None
+
+    # ---- helpers ---------------------------------------------------------------------------
+    def _transition(self, a: _Active, new: JobState, reason: str, stats: dict | None = None):
+        with self._lock:
+            check_transition(a.state, new)
+            self.storage.set_job_state(a.job_id, new.value, reason, stats)
+            self.broker.publish(a.job_id, "state", {"state": new.value,
+                                                    "previous": a.state.value, "reason": reason})
+            a.state = new
+
+    def _transition_row(self, row: dict, new: JobState, reason: str) -> None:
+        check_transition(row["state"], new)
+        self.storage.set_job_state(row["id"], new.value, reason)
+        self.broker.publish(row["id"], "state", {"state": new.value, "previous": row["state"],
+                                                 "reason": reason})
+
+    def _row(self, job_id: str) -> dict:
+        row = self.storage.get_job(job_id)
+        if row is None:
+            raise NotFound(f"no job {job_id!r}", field="job_id")
+        return row
+
+    def _require_active(self, job_id: str, what: str) -> _Active:
+        a = self._active
+        if a is not None and a.job_id == job_id:
+            if a.handle is None:
+                raise InvalidTransition(f"{what} not possible yet: job is {a.state.value} "
+                                        "(drives being enabled)")
+            return a
+        row = self._row(job_id)
+        raise InvalidTransition(f"{what} not allowed: job is {row['state']}, not running")
+
+    def _refuse_if_busy(self) -> None:
+        if self._closed:
+            raise NotReady("the service is shutting down")
+        a = self._active
+        if a is not None:
+            raise Busy(f"job {a.job_id} is {a.state.value}: only one job runs at a time")
+
+    def _plan_for_motion(self, plan_id: str):
+        row = self.library.record(plan_id)
+        if row["machine_hash"] != self.library.machine_hash:
+            raise PlanMismatch(f"plan {plan_id} was made for machine config "
+                               f"{row['machine_hash']}, this service runs "
+                               f"{self.library.machine_hash}: plan it again", field="plan_id")
+        return self.library.load(plan_id)
+
+    def _check_ready(self) -> None:
+        ok, reason = self.hardware.readiness(for_motion=not self.auto_home)
+        if not ok:
+            raise NotReady(reason)
+
+
+def _timing(snap) -> dict:
+    if snap is None:
+        return {}
+    return {"lateness_p50_us": snap.lateness_p50_us, "lateness_p99_us": snap.lateness_p99_us,
+            "lateness_max_us": snap.lateness_max_us, "deadline_misses": snap.deadline_misses,
+            "enobufs_retries": snap.enobufs_retries}
+
+
+def _drives(snap) -> list[dict]:
+    return [{"node_id": d.node_id, "statusword": d.statusword, "actual": d.actual,
+             "following_error": d.following_error, "tpdo_age_cycles": d.tpdo_age_cycles}
+            for d in snap.drives]
+
+
+def run_plan_dir(plan_dir: str, machine_path: str | None) -> int:
+    """``moldclean run PLAN_DIR --machine MACHINE.toml`` (see :mod:`app.jobs.cli_run`)."""
+    from .cli_run import run_plan_dir as _run
+
+    return _run(plan_dir, machine_path)

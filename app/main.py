@@ -1,0 +1,122 @@
+"""The FastAPI application factory and ``moldclean serve``.
+
+``create_app(settings, data_dir)`` builds the app; nothing is opened at import time or in the
+factory. The lifespan owns everything with a life cycle — storage, the tokens, the bus with the
+drives (and the embedded simulated drives), the job runner thread — and closes all of it on
+shutdown. Exactly one uvicorn worker: only one process may own the CAN bus.
+"""
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import sys
+import time
+from pathlib import Path
+from typing import AsyncIterator
+
+from fastapi import FastAPI
+
+from . import __version__
+
+log = logging.getLogger("moldclean")
+
+DATA_DIR_ENV = "MOLDCLEAN_DATA_DIR"
+API_PREFIX = "/api/v1"
+
+
+def resolve_data_dir(data_dir: str | os.PathLike | None, settings=None) -> Path:
+    """``--data-dir`` > ``MOLDCLEAN_DATA_DIR`` > ``[service] data_dir`` > ~/.local/share/moldclean."""
+    chosen = data_dir or os.environ.get(DATA_DIR_ENV) or (
+        settings.service.data_dir if settings is not None else None)
+    if not chosen:
+        base = os.environ.get("XDG_DATA_HOME") or Path.home() / ".local" / "share"
+        chosen = Path(base) / "moldclean"
+    return Path(chosen).expanduser().resolve()
+
+
+def create_app(settings=None, data_dir: str | os.PathLike | None = None) -> FastAPI:
+    """The service. ``settings`` is a validated MachineSettings (None → embedded default)."""
+    from .api import drives, health, jobs, machine, plans
+    from .api.errors import install_error_handlers
+    from .api.limits import BodySizeLimit
+    from .settings import load_settings
+
+    if settings is None:
+        settings = load_settings(None)
+    root = resolve_data_dir(data_dir, settings)
+
+    @contextlib.asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        with contextlib.ExitStack() as stack:
+            app.state.ctx = _open_context(settings, root, stack)
+            try:
+                yield
+            finally:
+                app.state.ctx.broker.close()
+
+    app = FastAPI(
+        title="moldclean", version=__version__, lifespan=lifespan,
+        description="Mold-cleaning gantry: plans, jobs, drives. Every error is JSON "
+                    "`{error, detail, field?}` with a stable code. Bearer tokens: viewer "
+                    "(GET) and operator (everything).")
+    install_error_handlers(app)
+    app.add_middleware(BodySizeLimit, max_bytes=settings.service.max_body_bytes)
+    app.include_router(health.router)
+    for r in (plans.router, jobs.router, drives.router, machine.router):
+        app.include_router(r, prefix=API_PREFIX)
+    return app
+
+
+def _open_context(settings, data_dir: Path, stack: contextlib.ExitStack):
+    from .api.deps import Context
+    from .auth import load_tokens
+    from .hardware import Hardware
+    from .jobs.events import EventBroker
+    from .jobs.library import PlanLibrary
+    from .jobs.runner import JobRunner
+    from .storage import Storage
+
+    data_dir.mkdir(parents=True, exist_ok=True)
+    storage = Storage.in_dir(data_dir)
+    stack.callback(storage.close)
+    tokens = load_tokens(data_dir, config_operator=settings.service.operator_token,
+                         config_viewer=settings.service.viewer_token)
+    if tokens.generated_file is not None:
+        print(f"moldclean: operator token is in {tokens.generated_file} (mode 0600)",
+              file=sys.stderr)
+    broker = EventBroker()
+    machine = settings.to_machine()
+    hardware = Hardware(settings)
+    stack.callback(hardware.close)
+    hardware.open()
+    library = PlanLibrary(storage, data_dir / "plans", machine, settings.config_hash())
+    runner = JobRunner(storage, broker, hardware, machine, library)
+    stack.callback(runner.close)
+    for job_id in runner.recover():
+        log.warning("job %s was active when the service stopped: marked interrupted", job_id)
+    return Context(settings=settings, machine=machine, data_dir=data_dir, storage=storage,
+                   tokens=tokens, broker=broker, hardware=hardware, library=library,
+                   runner=runner, started_at=time.time())
+
+
+def serve(machine: str | None = None, data_dir: str | None = None,
+          host: str | None = "127.0.0.1", port: int | None = 8000) -> int:
+    """Run the service with uvicorn, exactly one worker. Returns the exit code."""
+    import uvicorn
+
+    from .settings import SettingsError, load_settings
+
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    try:
+        settings = load_settings(machine)
+    except SettingsError as exc:
+        print(f"moldclean: error: invalid machine config: {exc}", file=sys.stderr)
+        return 2
+    app = create_app(settings, data_dir)
+    config = uvicorn.Config(app, host=host or settings.service.host,
+                            port=port or settings.service.port, workers=1,
+                            log_level="info", access_log=False, lifespan="on")
+    server = uvicorn.Server(config)
+    server.run()
+    return 0 if server.started else 1
