@@ -1,0 +1,198 @@
+"""SimulatedDrives: several :class:`SimNode` drives as one node-set on any python-can bus.
+
+One thread receives every frame, feeds the nodes, sends their answers, and runs their
+time-driven behaviour. Every applied target is recorded per SYNC (:meth:`trace`).
+"""
+from __future__ import annotations
+
+import csv
+import threading
+import time
+from collections.abc import Callable, Iterable
+
+import can
+
+from .. import codec
+from ..cia402 import State
+from .node import SimNode
+
+TRACE_COLUMNS_PREFIX = ("sync", "t_s")
+
+
+class SimulatedDrives:
+    """CiA 402 drives on ``bus`` (borrowed) or on ``(interface, channel)`` (owned).
+
+    ``positions``: initial position per node; ``node_options``: per node keyword overrides for
+    :class:`SimNode` (e.g. ``{2: {"step_limit": 50}}``); other keywords apply to every node.
+    """
+
+    def __init__(self, bus: can.BusABC | tuple[str, str], nodes: Iterable[int] = (1, 2, 3, 4), *,
+                 positions: dict[int, float] | None = None,
+                 node_options: dict[int, dict] | None = None, **options):
+        if isinstance(bus, tuple):
+            self._spec: tuple[str, str] | None = bus
+            self.bus: can.BusABC | None = None
+        else:
+            self._spec = None
+            self.bus = bus
+        self.node_ids = tuple(nodes)
+        positions = positions or {}
+        node_options = node_options or {}
+        self.nodes = {n: SimNode(n, position=positions.get(n, 0.0),
+                                 **{**options, **node_options.get(n, {})}) for n in self.node_ids}
+        self._rows: list[tuple] = []
+        self._sync_index = -1
+        self._t0: float | None = None
+        self._lock = threading.Lock()
+        self._cond = threading.Condition(self._lock)
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._commands: list[Callable[[float], list]] = []
+        self.error: BaseException | None = None
+        self.frames_in = 0
+        self.frames_out = 0
+
+    # --- lifecycle ----------------------------------------------------------------------
+    def start(self) -> SimulatedDrives:
+        if self._thread is not None:
+            return self
+        if self.bus is None:
+            interface, channel = self._spec  # type: ignore[misc]
+            self.bus = can.Bus(interface=interface, channel=channel)
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name="drivers-sim", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self, timeout: float = 2.0) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout)
+            self._thread = None
+        if self._spec is not None and self.bus is not None:
+            self.bus.shutdown()
+            self.bus = None
+
+    def __enter__(self) -> SimulatedDrives:
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    # --- the thread ---------------------------------------------------------------------
+    def _send(self, frames: list[tuple[int, bytes]]) -> None:
+        for cid, data in frames:
+            try:
+                self.bus.send(can.Message(arbitration_id=cid, data=data, is_extended_id=False))
+                self.frames_out += 1
+            except can.CanError:
+                pass  # a real drive would retry in hardware; the bus layer will show the loss
+
+    def _run(self) -> None:
+        bus = self.bus
+        try:
+            now = time.monotonic()
+            for n in self.nodes.values():
+                self._send(n.boot(now))
+            while not self._stop.is_set():
+                msg = bus.recv(timeout=0.002)
+                with self._lock:
+                    while msg is not None:
+                        self._handle(msg)
+                        msg = bus.recv(timeout=0)
+                    now = time.monotonic()
+                    while self._commands:
+                        self._send(self._commands.pop(0)(now))
+                    for n in self.nodes.values():
+                        self._send(n.tick(now))
+                    self._cond.notify_all()
+        except BaseException as exc:  # noqa: BLE001 - surfaced through .error and wait_for
+            self.error = exc
+            with self._lock:
+                self._cond.notify_all()
+
+    def _handle(self, msg: can.Message) -> None:
+        if msg.is_error_frame or msg.is_extended_id or msg.is_remote_frame:
+            return
+        self.frames_in += 1
+        now = time.monotonic()
+        cid = msg.arbitration_id
+        data = bytes(msg.data)
+        for n in self.nodes.values():
+            self._send(n.handle(cid, data, now))
+        if cid == codec.SYNC_ID and any(n.nmt == codec.NmtState.OPERATIONAL for n in self.nodes.values()):
+            self._sync_index += 1
+            if self._t0 is None:
+                self._t0 = msg.timestamp
+            self._rows.append((self._sync_index, msg.timestamp - self._t0,
+                               *(getattr(self.nodes[k], "trace_value", None) for k in self.node_ids)))
+
+    # --- observation --------------------------------------------------------------------
+    def wait_for(self, predicate: Callable[[], bool], timeout: float) -> bool:
+        """Wait (on the sim thread's progress) until ``predicate()`` holds; False on timeout."""
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while not predicate():
+                left = deadline - time.monotonic()
+                if left <= 0 or self.error is not None:
+                    return predicate()
+                self._cond.wait(min(left, 0.05))
+            return True
+
+    def node(self, node_id: int) -> SimNode:
+        return self.nodes[node_id]
+
+    def state(self, node_id: int) -> State:
+        return self.nodes[node_id].state
+
+    def actual(self, node_id: int) -> int:
+        return self.nodes[node_id].actual
+
+    def trace(self) -> list[tuple]:
+        """Rows ``(sync, t_s, target_<node>...)``: the target each node applied at that SYNC."""
+        with self._lock:
+            return list(self._rows)
+
+    def trace_columns(self) -> tuple[str, ...]:
+        return TRACE_COLUMNS_PREFIX + tuple(f"target_{n}" for n in self.node_ids)
+
+    def write_trace(self, path: str) -> int:
+        rows = self.trace()
+        with open(path, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(self.trace_columns())
+            for r in rows:
+                w.writerow((r[0], f"{r[1]:.6f}", *r[2:]))
+        return len(rows)
+
+    # --- fault injection (thread-safe) -------------------------------------------------
+    def _do(self, fn: Callable[[float], list]) -> None:
+        with self._lock:
+            self._commands.append(fn)
+
+    def silence(self, node_id: int, silent: bool = True) -> None:
+        """No heartbeat, TPDO, EMCY or SDO answer from the node (it still listens)."""
+        self.nodes[node_id].inject.silent = silent
+
+    def drop_tpdo(self, node_id: int, count: int = -1) -> None:
+        """Drop the next ``count`` TPDO1 frames (-1 = all until cleared with 0)."""
+        self.nodes[node_id].inject.drop_tpdo = count
+
+    def delay_tpdo(self, node_id: int, syncs: int) -> None:
+        self.nodes[node_id].inject.delay_tpdo = syncs
+
+    def refuse_transition(self, node_id: int, state: State | None) -> None:
+        """The node ignores every controlword while in ``state`` (None = normal)."""
+        self.nodes[node_id].inject.refuse_from = state
+
+    def stuck_statusword(self, node_id: int, value: int | None) -> None:
+        self.nodes[node_id].inject.stuck_statusword = value
+
+    def raise_emcy(self, node_id: int, code: int, register: int | None = None,
+                   vendor: bytes = b"\0" * 5, fault: bool = True) -> None:
+        """Send EMCY ``code`` from the node; with ``fault`` the drive enters Fault Reaction/Fault."""
+        node = self.nodes[node_id]
+        self._do(lambda now: node.fault(code, now, register, vendor, enter_fault=fault))
+
+    def set_step_limit(self, node_id: int, counts: int | None) -> None:
+        self.nodes[node_id].step_limit = counts

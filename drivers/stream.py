@@ -1,0 +1,240 @@
+"""Stream objects: the run executed by the cycle thread, the handle the service holds, and the
+immutable snapshots/results/events that cross threads.
+
+Thread model: :class:`StreamRun` is mutated only by the cycle thread, except ``requests`` (a deque
+other threads append to). Everything handed out is immutable and replaced atomically.
+"""
+from __future__ import annotations
+
+import collections
+import queue
+import threading
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import FaultInfo
+from .rt import GcGuard, Histogram
+from .scaling import PathScaler
+
+ACTIVE = ("running", "holding", "held", "resuming", "stopping")
+FINAL = ("completed", "aborted", "faulted", "stopped")
+
+
+@dataclass(frozen=True)
+class StreamEvent:
+    """``kind``: "state" (stream state change), "fault" (a drive stop condition), "miss"
+    (deadline miss), "bus" (bus condition), "nmt" (unexpected boot-up), "info"."""
+
+    kind: str
+    t_monotonic: float
+    sync_index: int
+    message: str
+    state: str | None = None
+    node_id: int | None = None
+    fault: FaultInfo | None = None
+
+
+class EventQueue:
+    """Bounded, drop-oldest queue; ``dropped`` counts lost events. Safe from any thread."""
+
+    def __init__(self, maxsize: int = 256):
+        self._q: queue.Queue[StreamEvent] = queue.Queue(maxsize)
+        self.dropped = 0
+
+    def put(self, ev: StreamEvent) -> None:
+        while True:
+            try:
+                self._q.put_nowait(ev)
+                return
+            except queue.Full:
+                try:
+                    self._q.get_nowait()
+                    self.dropped += 1
+                except queue.Empty:
+                    pass
+
+    def get(self, timeout: float | None = None) -> StreamEvent | None:
+        try:
+            return self._q.get(timeout=timeout)
+        except queue.Empty:
+            return None
+
+    def drain(self) -> list[StreamEvent]:
+        out = []
+        while True:
+            try:
+                out.append(self._q.get_nowait())
+            except queue.Empty:
+                return out
+
+
+@dataclass(frozen=True)
+class DriveStatus:
+    node_id: int
+    statusword: int | None
+    actual: int | None
+    following_error: int
+    tpdo_age_cycles: int
+
+
+@dataclass(frozen=True)
+class StreamSnapshot:
+    state: str
+    cycle_sent: int  # rows sent so far (stream-relative, the first row is cycle 0)
+    cycle_acked: int  # last stream cycle acknowledged (TPDO after its SYNC) by all drives; -1 none
+    path_index: float  # fractional index into the target array
+    rate: float
+    lateness_p50_us: int
+    lateness_p99_us: int
+    lateness_max_us: int
+    deadline_misses: int
+    enobufs_retries: int
+    drives: tuple[DriveStatus, ...]
+    message: str
+
+
+@dataclass(frozen=True)
+class StreamResult:
+    reason: str  # "completed" | "aborted" | "faulted" | "stopped"
+    last_cycle_acked: int
+    fault: FaultInfo | None
+    message: str
+
+
+class StreamRun:
+    """Executed by the cycle thread: produces one row of targets per SYNC."""
+
+    def __init__(self, targets: np.ndarray, first_cycle: int, a_max: np.ndarray, cycle_s: float,
+                 events: EventQueue, system_events: EventQueue):
+        self.scaler = PathScaler(targets, a_max, cycle_s)
+        self.scaler.u = float(first_cycle)
+        self.first_cycle = first_cycle
+        self.requests: collections.deque[str] = collections.deque()
+        self.events = events
+        self._sys_events = system_events
+        self.state = "running"
+        self.stop_kind: str | None = None
+        self.fault: FaultInfo | None = None
+        self.message = ""
+        self.sent = 0
+        self.sync0: int | None = None  # SYNC index that applies row 0
+        self.final_sync: int | None = None
+        self.last_row: list[int] | None = None
+        self.acked = -1
+        self.disable_sync: int | None = None
+        self.hist = Histogram()
+        self.done = threading.Event()
+        self.result: StreamResult | None = None
+        self.gc = GcGuard()
+        self.sync_index = 0
+
+    # --- called from other threads ------------------------------------------------------
+    def request(self, what: str) -> None:
+        self.requests.append(what)
+
+    # --- cycle thread -------------------------------------------------------------------
+    def _set_state(self, state: str, message: str = "") -> None:
+        if state == self.state:
+            return
+        self.state = state
+        ev = StreamEvent("state", time.monotonic(), self.sync_index, message or state, state=state)
+        self.events.put(ev)
+        self._sys_events.put(ev)
+
+    def stop(self, kind: str, message: str, fault: FaultInfo | None = None) -> None:
+        """Controlled stop along the path; the first reason wins."""
+        if self.stop_kind is None and self.state not in FINAL:
+            self.stop_kind = kind
+            self.fault = fault
+            self.message = message
+            self.scaler.set_goal(0.0)
+            self._set_state("stopping", message)
+
+    def next_row(self, sync_index: int) -> list[int]:
+        """Targets to send after SYNC ``sync_index`` (applied at SYNC ``sync_index + 1``)."""
+        self.sync_index = sync_index
+        while self.requests:
+            req = self.requests.popleft()
+            if req == "abort":
+                self.stop("aborted", "abort requested")
+            elif self.stop_kind is None and req == "hold" and self.state in ("running", "resuming"):
+                self.scaler.set_goal(0.0)
+                self._set_state("holding", "hold requested")
+            elif self.stop_kind is None and req == "resume" and self.state in ("holding", "held"):
+                self.scaler.set_goal(1.0)
+                self._set_state("resuming", "resume requested")
+        sc = self.scaler
+        row = sc.next()
+        if self.sync0 is None:
+            self.sync0 = sync_index + 1
+        self.sent += 1
+        self.last_row = row
+        if self.final_sync is None and sc.at_end and self.stop_kind is None \
+                and row == sc.targets[-1].tolist():
+            self.final_sync = sync_index + 1
+        if self.state == "holding" and sc.standstill:
+            self._set_state("held", "held at standstill")
+        elif self.state == "resuming" and sc.r >= 1.0:
+            self._set_state("running", "resumed")
+        return row
+
+    def standstill(self) -> bool:
+        sc = self.scaler
+        return sc.r == 0.0 or (sc.at_end and self.final_sync is not None) or sc.at_end
+
+    def finish(self, reason: str, message: str) -> None:
+        self.result = StreamResult(reason, self.acked, self.fault, message)
+        self._set_state(reason, message)
+        self.gc.__exit__(None, None, None)
+        self.done.set()
+
+
+class StreamHandle:
+    """What :meth:`DriveSystem.start_stream` returns; safe to use from any thread."""
+
+    def __init__(self, run: StreamRun, snapshot_fn):
+        self._run = run
+        self._snapshot_fn = snapshot_fn
+
+    def hold(self) -> None:
+        """Decelerate along the path to standstill and keep position (drives stay enabled)."""
+        self._run.request("hold")
+
+    def resume(self) -> None:
+        """Ramp the rate back to 1 from a hold, continuing on the planned path."""
+        self._run.request("resume")
+
+    def abort(self) -> None:
+        """Decelerate along the path to standstill, then disable the drives (0x0006)."""
+        self._run.request("abort")
+
+    def wait(self, timeout_s: float | None = None) -> StreamResult:
+        from .errors import DriveTimeout
+
+        if not self._run.done.wait(timeout_s):
+            raise DriveTimeout(f"stream still {self._run.state} after {timeout_s} s",
+                               observed=self._run.state)
+        assert self._run.result is not None
+        return self._run.result
+
+    @property
+    def first_sync(self) -> int | None:
+        """Index of the SYNC (counted from the first SYNC after commissioning) that applies
+        the first streamed row; the simulator's trace uses the same numbering."""
+        return self._run.sync0
+
+    @property
+    def done(self) -> bool:
+        return self._run.done.is_set()
+
+    @property
+    def state(self) -> str:
+        return self._run.state
+
+    def events(self) -> EventQueue:
+        return self._run.events
+
+    def snapshot(self) -> StreamSnapshot:
+        return self._snapshot_fn(self._run)
