@@ -62,11 +62,20 @@ class SplinePath:
         return self._derivs[order]
 
     def __call__(self, s: ArrayLike, order: int = 0) -> np.ndarray:
-        """d^order q / ds^order at s (shape (n,), in [0, s_end]) -> shape (n, dof)."""
-        s = np.atleast_1d(np.asarray(s, dtype=float))
+        """d^order q / ds^order at s, shape (n,) -> (n, dof). s in [0, s_end]; outside it the
+        loop continues periodically, q(s + s_end) = q(s) + drift."""
+        s = np.atleast_1d(np.asarray(s, dtype=float)).ravel()
         if order > 3:
             return np.zeros((s.size, self.dof))
-        return np.asarray(self._deriv(order)(s)).reshape(s.size, self.dof)
+        out_range = (s < 0.0) | (s > self.s_end)
+        turns = None
+        if np.any(out_range):
+            turns = np.where(out_range, np.floor(s / self.s_end), 0.0)
+            s = s - turns * self.s_end
+        out = np.asarray(self._deriv(order)(s)).reshape(s.size, self.dof)
+        if turns is not None and order == 0:
+            out = out + turns[:, None] * self.drift
+        return out
 
 
 def _unrolled(q: np.ndarray, drift: np.ndarray, idx: np.ndarray) -> np.ndarray:
