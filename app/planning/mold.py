@@ -113,7 +113,15 @@ class Section:
         res = minimize_scalar(lambda x: -(self.point([x]) @ d)[0],
                               bounds=(u[i] - du, u[i] + du), method="bounded",
                               options={"xatol": 1e-13 * self.period})
-        return float(res.x % self.period)
+        x = float(res.x)
+        for _ in range(8):            # Newton on the normal angle: dφ/du = κ·|p'|
+            nrm = self.normal([x])[0]
+            err = np.arctan2(d[0] * nrm[1] - d[1] * nrm[0], nrm @ d)   # φ(n) − ψ
+            rate = self.curvature([x])[0] * self.speed([x])[0]
+            if rate <= 0 or abs(err) < 1e-15:
+                break
+            x -= float(np.clip(err / rate, -du, du))
+        return float(x % self.period)
 
 
 @dataclass(frozen=True)

@@ -68,17 +68,19 @@ def make_layer_waypoints(contour: OffsetContour, kin: Kinematics, direction: int
     if n < 3:
         raise InvalidRequest(f"waypoints_per_layer must be ≥ 3, got {n}", field="cleaning.waypoints_per_layer")
     u0 = start_parameter(contour, kin)
-    u = u0 + direction * contour.period * np.arange(n) / n
-    xy = contour.point(u)
-    nrm = contour.normal(u)
-    phi = np.rad2deg(np.arctan2(nrm[:, 1], nrm[:, 0]))
-    c_raw = kin.facing_sign * (phi - kin.facing_offset_deg)
+    # the normal angle is unwrapped on a dense grid through the waypoints (k samples per gap),
+    # so C follows the true continuous normal even where it swings back between waypoints
+    k = max(1, int(np.ceil(8192 / n)))
+    ud = u0 + direction * contour.period * np.arange(n * k + 1) / (n * k)
+    nd = contour.normal(ud)
+    phi = np.unwrap(np.arctan2(nd[:, 1], nd[:, 0]))
+    turn = np.rad2deg(phi[-1] - phi[0])
     wind = 360.0 * kin.facing_sign * direction
-    steps = (np.diff(np.append(c_raw, c_raw[0])) + 180.0) % 360.0 - 180.0
-    if abs(steps.sum() - wind) > 1e-6:
-        raise InvalidRequest(f"too few waypoints ({n}): the wall normal turns more than 180° between "
-                             f"consecutive waypoints", field="cleaning.waypoints_per_layer")
-    c = -wind / 2.0 + np.concatenate([[0.0], np.cumsum(steps[:-1])])
+    if abs(kin.facing_sign * turn - wind) > 1e-6:      # cannot happen for a simple closed wall
+        raise InvalidRequest(f"wall normal turns {turn:g}° per loop, expected ±360°", field="mold")
+    u = ud[:-1:k]
+    xy = contour.point(u)
+    c = -wind / 2.0 + kin.facing_sign * np.rad2deg(phi[:-1:k] - phi[0])
     facing = kin.facing_offset_deg + kin.facing_sign * c
     p = np.column_stack([xy, np.full(n, contour.z_mm)])
     q = kin.ik(p, facing)
