@@ -1,0 +1,43 @@
+"""Fixtures for the drive-layer tests.
+
+Bus selection (the HIL harness sets these to run the same tests on real SocketCAN):
+  MOLDCLEAN_CAN_INTERFACE (default "virtual"), MOLDCLEAN_CAN_CHANNEL (default: a unique
+  in-process channel per test), MOLDCLEAN_TEST_CYCLE_S (default 0.004).
+"""
+from __future__ import annotations
+
+import os
+import threading
+import time
+import uuid
+
+import pytest
+from drv_support import make_config
+
+from drivers.config import BusConfig
+
+
+@pytest.fixture(autouse=True)
+def no_thread_left():
+    """Every test must leave no thread running (bus, simulator and cycle threads closed)."""
+    before = set(threading.enumerate())
+    yield
+    deadline = time.monotonic() + 3.0
+    while time.monotonic() < deadline:
+        extra = [t for t in threading.enumerate() if t not in before and t.is_alive()]
+        if not extra:
+            return
+        extra[0].join(0.05)
+    assert not extra, f"threads left running: {[t.name for t in extra]}"
+
+
+@pytest.fixture
+def can_channel() -> tuple[str, str]:
+    interface = os.environ.get("MOLDCLEAN_CAN_INTERFACE", "virtual")
+    channel = os.environ.get("MOLDCLEAN_CAN_CHANNEL") or f"mc-test-{uuid.uuid4().hex[:12]}"
+    return interface, channel
+
+
+@pytest.fixture
+def config(can_channel) -> BusConfig:
+    return make_config(*can_channel)

@@ -1,0 +1,56 @@
+"""Helpers shared by the drive-layer tests (imported as ``drv_support``)."""
+from __future__ import annotations
+
+import contextlib
+import os
+
+import numpy as np
+
+from drivers.config import AxisDriveConfig, BusConfig
+from drivers.sim import SimulatedDrives
+from drivers.system import DriveSystem
+
+CYCLE_S = float(os.environ.get("MOLDCLEAN_TEST_CYCLE_S", "0.004"))
+NODES = (1, 2, 3, 4)
+START = {1: 1000, 2: -2000, 3: 0, 4: 12345}
+
+
+def axis(name: str, node: int, **kw) -> AxisDriveConfig:
+    base = dict(max_step=400, v_max=100_000.0, a_max=2_000_000.0, following_error_window=2000,
+                following_error_timeout_ms=20, quick_stop_decel=5_000_000, homing_method=35)
+    base.update(kw)
+    return AxisDriveConfig(name, node, **base)
+
+
+def make_config(interface: str, channel: str, **kw) -> BusConfig:
+    axes = kw.pop("axes", None) or tuple(axis(n, i) for n, i in zip("xyzc", NODES))
+    return BusConfig(interface=interface, channel=channel, bitrate=1_000_000,
+                     cycle_s=kw.pop("cycle_s", CYCLE_S), axes=axes, **kw)
+
+
+@contextlib.contextmanager
+def running(config: BusConfig, *, enable: bool = True, sim_kw: dict | None = None):
+    """Simulated drives + a commissioned (and enabled) DriveSystem on the test's channel."""
+    sim_kw = dict(sim_kw or {})
+    sim_kw.setdefault("positions", START)
+    sim = SimulatedDrives((config.interface, config.channel), [a.node_id for a in config.axes],
+                          **sim_kw)
+    with sim, DriveSystem(config) as ds:
+        ds.commission(timeout_s=5.0)
+        if enable:
+            ds.enable()
+        yield sim, ds
+
+
+def ramp(start: np.ndarray, velocity_per_cycle, n: int, rest: int = 0) -> np.ndarray:
+    """A move that accelerates linearly to ``velocity_per_cycle`` and back (int64 counts)."""
+    v = np.asarray(velocity_per_cycle, dtype=float)
+    k = np.arange(n, dtype=float)
+    acc = max(n // 4, 1)
+    prof = np.minimum(np.minimum(k / acc, 1.0), np.maximum((n - 1 - k) / acc, 0.0))
+    pos = np.concatenate([[0.0], np.cumsum(prof[1:])])
+    out = start[None, :].astype(float) + pos[:, None] * v[None, :]
+    out = np.rint(out).astype(np.int64)
+    if rest:
+        out = np.vstack([out, np.repeat(out[-1:], rest, axis=0)])
+    return out
