@@ -27,7 +27,7 @@ from .profile import (GridInfo, Profile, auto_per_segment, binding_shares, make_
 
 DEFAULT_ACC_SCALES = (0.5, 0.8, 1.0)
 DEFAULT_JERK_SCALES = (1.0,)
-DEFAULT_WINDOW_FACTORS = (1.0, 1.5, 2.0)     # W = factor · α·a_max / j_max (tightest axis)
+DEFAULT_WINDOW_FACTORS = (1.0, 1.5, 2.0, 4.0)   # W = factor · α·a_max / j_max (tightest axis)
 
 
 def _antiderivative(sched, c: float):
@@ -131,7 +131,8 @@ def make_jerk_profile(path, limits: AxisLimits, cycle_s: float, *, feed_mm_s=Non
                                 "is too low for the path to move", field="limits")
                         break
                     at, Tf, to_f = _filtered(sched, W, rests)
-                    s, q, K, lam, peaks = sample_schedule(path, at, Tf, cycle_s, limits)
+                    s, q, K, lam, peaks = sample_schedule(path, at, Tf, cycle_s, limits,
+                                                          feed_mm_s, feed_axes)
                     tried.append((alpha, gamma, W, K * cycle_s, it))
                     if best is None or K < best[0]:
                         best = (K, s, q, lam, peaks, Tf, sched, info, L, alpha, gamma, W)

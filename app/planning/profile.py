@@ -112,7 +112,8 @@ class Profile:
 
 
 #: automatic grid: about this many intervals per path, at least AUTO_MIN per segment
-AUTO_TARGET, AUTO_MIN, AUTO_MAX = 2048, 4, 64
+AUTO_TARGET, AUTO_MIN, AUTO_MAX = 1440, 4, 64
+REFINE_SPLIT = 4
 
 
 def _segments(path) -> np.ndarray:
@@ -192,13 +193,16 @@ def _lines(path, s, limits, feed, feed_axes, x_cap_extra, acc_scale):
         den = rl[:, :, None] - ru[:, None, :]
         num = pu[:, None, :] - pl[:, :, None]
         mvc = np.where(den > 0, num / den, np.inf).min(axis=(1, 2))
+    two = 2.0 * ds[:, None]
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        fa, fb = two * pu, 1.0 + two * ru                      # x_{i+1} ≤ fa + fb x_i
+        # x_{i+1} ≥ 0 must stay reachable: fa + fb x ≥ 0 on every line
+        xr = np.where(fb < 0, fa / -fb, np.inf).min(axis=1)
     X = np.empty(n + 1)
-    X[:-1] = np.minimum(np.minimum(cap[0], xb), mvc)
+    X[:-1] = np.minimum(np.minimum(np.minimum(cap[0], xb), mvc), xr)
     X[-1] = 0.0
     X = np.where(np.isnan(X), 0.0, X)
-    two = 2.0 * ds[:, None]
     with np.errstate(invalid="ignore", over="ignore"):
-        fa, fb = two * pu, 1.0 + two * ru                      # x_{i+1} ≤ fa + fb x_i
         den_b = 1.0 + two * rl
         good = (den_b > 0) & np.isfinite(pl)
         bc = np.where(good, 1.0 / np.where(good, den_b, 1.0), 0.0)   # x_i ≤ bc x_{i+1} + bd
@@ -257,13 +261,51 @@ def _passes(X, fa, fb, bc, bd, rest_idx):
 
 
 def solve_schedule(path, limits: AxisLimits, *, per_segment: int = 16, feed_mm_s=None,
-                   feed_axes=(0, 1, 2), x_cap_extra=None, acc_scale: float = 1.0):
+                   feed_axes=(0, 1, 2), x_cap_extra=None, acc_scale: float = 1.0,
+                   refine: int = 1):
     """TOPP core: the discrete time-optimal :class:`Schedule` plus (GridInfo, raw line data).
 
     x_cap_extra : optional (3, n) extra caps on ṡ² at the start/mid/end of each interval (the
     jerk stage passes ∛-caps here); acc_scale scales a_max (≤ 1 leaves room for jerk filtering).
+    refine : passes that split every interval where an acceleration limit binds (and its two
+    neighbours) into REFINE_SPLIT parts and re-solve: constant s̈ per interval loses O(Δs) time
+    at every accelerate/brake switch, so the grid is made finer only there.
     """
-    s = make_grid(path, per_segment)
+    while True:
+        s = make_grid(path, per_segment)
+        out = _solve(path, s, limits, per_segment, feed_mm_s, feed_axes, x_cap_extra, acc_scale)
+        # two adjacent zero speeds (a coarse-grid artifact on sharply curved intervals): refine
+        if math.isfinite(out[0].duration_s) or per_segment >= AUTO_MAX or x_cap_extra is not None:
+            break
+        per_segment = min(AUTO_MAX, 2 * per_segment)
+    for _ in range(refine):
+        sched, _, L = out
+        act = _accel_active(sched, L, limits, acc_scale)
+        if not act.any() or not math.isfinite(sched.duration_s):
+            break
+        act = act | np.r_[act[1:], False] | np.r_[False, act[:-1]]
+        s = sched.s
+        frac = np.arange(REFINE_SPLIT) / REFINE_SPLIT
+        sub = (s[:-1][act, None] + np.diff(s)[act, None] * frac[None, 1:]).ravel()
+        s = np.union1d(s, sub)
+        cap = None
+        if x_cap_extra is not None:     # caps are per interval: carry them to the sub-intervals
+            owner = np.clip(np.searchsorted(sched.s, s[:-1], side="right") - 1, 0,
+                            len(sched.s) - 2)
+            c = x_cap_extra.min(axis=0)[owner]
+            cap = np.stack([c, c, c])
+        out = _solve(path, s, limits, per_segment, feed_mm_s, feed_axes, cap, acc_scale)
+    return out
+
+
+def _accel_active(sched, L, limits, acc_scale) -> np.ndarray:
+    """(n,) intervals where some axis is within BINDING_RTOL of its acceleration budget."""
+    acc = L["A"] * sched.u[None, :, None] + L["d2"] * sched.x[None, :-1, None]
+    ratio = np.abs(acc) / (np.asarray(limits.a_max, float) * acc_scale)
+    return (ratio >= 1.0 - BINDING_RTOL).any(axis=(0, 2))
+
+
+def _solve(path, s, limits, per_segment, feed_mm_s, feed_axes, x_cap_extra, acc_scale):
     L = _lines(path, s, limits, feed_mm_s, feed_axes, x_cap_extra, acc_scale)
     X = L["X"]
     z = np.zeros(len(s) - 1)
@@ -319,9 +361,11 @@ def _binding_axis_at_zero(L, limits) -> str:
     return f"axis {AXES[k]} v_max {limits.v_max[k]:g} (path parameter s = {L['X'].size and i})"
 
 
-def sample_schedule(path, at, duration: float, cycle_s: float, limits: AxisLimits):
+def sample_schedule(path, at, duration: float, cycle_s: float, limits: AxisLimits,
+                    feed_mm_s=None, feed_axes=(0, 1, 2)):
     """Sample s(t) = at(t) stretched to a whole number of cycles; grow the stretch until the
-    sampled stream is within limits. Returns (s, q, K, stretch, peaks)."""
+    sampled stream is within limits (and the chord speed on ``feed_axes`` within feed_mm_s).
+    Returns (s, q, K, stretch, peaks)."""
     K = max(1, int(math.ceil(duration / cycle_s * (1.0 - 1e-12))))
     for _ in range(8):
         lam = K * cycle_s / duration
@@ -330,6 +374,9 @@ def sample_schedule(path, at, duration: float, cycle_s: float, limits: AxisLimit
         s[0], s[-1] = 0.0, float(path.s_end)
         q = path(s, 0)
         peaks, worst = stream_peaks(q, cycle_s, limits)
+        if feed_mm_s is not None and K > 0:
+            chord = np.linalg.norm(np.diff(q[:, list(feed_axes)], axis=0), axis=1).max()
+            worst = max(worst, chord / cycle_s / feed_mm_s)
         if worst <= 1.0:
             return s, q, K, lam, peaks
         K = int(math.ceil(K * worst * (1.0 + 1e-9)))
@@ -343,7 +390,7 @@ def make_profile(path, limits: AxisLimits, cycle_s: float, *, feed_mm_s=None,
 
     cycle_s : servo cycle [s];  feed_mm_s : tangential speed cap on ``feed_axes`` [mm/s] or None
     intervals_per_segment : grid intervals inside each breakpoint segment (≥ 2); None picks
-        ``auto_per_segment(path)`` (6 for a 120-waypoint improved B-spline, 360 segments)
+        ``auto_per_segment(path)`` (4 for a 120-waypoint improved B-spline, 360 segments)
     max_duration_s : a plan needing longer is infeasible (names the binding limit)
     jerk_options : passed to :func:`app.planning.jerk.make_jerk_profile` when j_max is set
     Raises InvalidRequest (malformed input) or InfeasiblePlan (valid but not executable).
@@ -362,7 +409,8 @@ def make_profile(path, limits: AxisLimits, cycle_s: float, *, feed_mm_s=None,
         raise InfeasiblePlan(
             f"needs {T:.6g} s > max_duration_s {max_duration_s:g}: the path cannot move at a "
             f"useful speed; binding: {_binding_axis_at_zero(L, limits)}", field="limits")
-    s, q, K, lam, peaks = sample_schedule(path, sched.at, T, cycle_s, limits)
+    s, q, K, lam, peaks = sample_schedule(path, sched.at, T, cycle_s, limits, feed_mm_s,
+                                          feed_axes)
     shares = binding_shares(sched, L, limits, feed_mm_s, feed_axes)
     top = max(shares, key=shares.get) if shares else ""
     return Profile(s, q, float(cycle_s), K * float(cycle_s), T, lam, shares, top, peaks, info)

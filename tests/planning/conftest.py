@@ -104,7 +104,13 @@ def make_random_smooth(rng, n_ctrl=8, dof=4, scale=200.0):
     m = n_ctrl - 3
     t = np.r_[[0.0] * 3, np.arange(m + 1, dtype=float), [float(m)] * 3]
     spl = BSpline(t, c, 3)
-    return ScipyPath(PPoly.from_spline(spl), m, np.arange(m + 1, dtype=float))
+    x = np.arange(m + 1, dtype=float)
+    left = x[:-1] + 0.5                      # derivatives at segment centres → exact cubics
+    coef = np.stack([spl(left, 3) / 6, spl(left, 2) / 2, spl(left, 1), spl(left)])
+    shifted = PPoly(np.stack([coef[0], coef[1] - 1.5 * coef[0] * 1.0,
+                              coef[2] - coef[1] + 0.75 * coef[0],
+                              coef[3] - 0.5 * coef[2] + 0.25 * coef[1] - 0.125 * coef[0]]), x)
+    return ScipyPath(shifted, m, x)
 
 
 @pytest.fixture
@@ -115,3 +121,11 @@ def plum_improved():
 @pytest.fixture
 def plum_c2():
     return make_c2(plum_waypoints())
+
+
+def make_circle(radius, n_seg=12, center=(500.0, 500.0), z=100.0):
+    """Closed circle x,y (z const, c = angle in deg) as a periodic C2 spline of n_seg segments."""
+    th = np.arange(n_seg) * 2 * np.pi / n_seg
+    qw = np.column_stack([center[0] + radius * np.cos(th), center[1] + radius * np.sin(th),
+                          np.full(n_seg, z), np.rad2deg(th)])
+    return make_c2(qw)
