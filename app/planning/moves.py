@@ -21,6 +21,7 @@ from .machine import AXES, AxisLimits
 
 DEFAULT_RAMP_S = 0.05   # [s] jerk ramp time used where j_max is not set
 _MARGIN = 1e-9
+TINY_MOVE = 1e-9        # [mm/deg] moves shorter than this are one cycle step
 
 
 def _phase(v: float, A: float, J: float):
@@ -96,6 +97,8 @@ def make_move(q0, q1, limits: AxisLimits, cycle_s: float) -> np.ndarray:
     mov = np.abs(dq) > 0
     if not mov.any():
         return q0[None, :].copy()
+    if np.abs(dq).max() < TINY_MOVE:        # far below one pulse: a single step is within limits
+        return np.vstack([q0, q1])
     jmax = np.where(np.isfinite(limits.j_max), limits.j_max, amax / DEFAULT_RAMP_S)
     ad = np.abs(dq[mov])
     V, A, J = ((np.min(lim[mov] / ad)) * (1 - _MARGIN) for lim in (vmax, amax, jmax))
