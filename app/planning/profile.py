@@ -351,14 +351,12 @@ def binding_shares(sched: Schedule, L: dict, limits: AxisLimits, feed_mm_s, feed
     return out
 
 
-def _binding_axis_at_zero(L, limits) -> str:
-    """Name of the limit behind the smallest speed cap (for infeasibility messages)."""
-    d1 = L["d1"][0]
+def _binding_axis_at_zero(L, limits, s) -> str:
+    """Name of the velocity limit behind the smallest speed cap (for infeasibility messages)."""
     i = int(np.argmin(L["X"][:-1]))
     with np.errstate(divide="ignore"):
-        vcap = (np.asarray(limits.v_max) / np.abs(d1[i])) ** 2
-    k = int(np.argmin(vcap))
-    return f"axis {AXES[k]} v_max {limits.v_max[k]:g} (path parameter s = {L['X'].size and i})"
+        k = int(np.argmin((np.asarray(limits.v_max) / np.abs(L["d1"][0][i])) ** 2))
+    return f"axis {AXES[k]} v_max {limits.v_max[k]:g} (near path parameter s = {s[i]:.6g})"
 
 
 def sample_schedule(path, at, duration: float, cycle_s: float, limits: AxisLimits,
@@ -408,7 +406,7 @@ def make_profile(path, limits: AxisLimits, cycle_s: float, *, feed_mm_s=None,
     if not math.isfinite(T) or T > max_duration_s:
         raise InfeasiblePlan(
             f"needs {T:.6g} s > max_duration_s {max_duration_s:g}: the path cannot move at a "
-            f"useful speed; binding: {_binding_axis_at_zero(L, limits)}", field="limits")
+            f"useful speed; binding: {_binding_axis_at_zero(L, limits, sched.s)}", field="limits")
     s, q, K, lam, peaks = sample_schedule(path, sched.at, T, cycle_s, limits, feed_mm_s,
                                           feed_axes)
     shares = binding_shares(sched, L, limits, feed_mm_s, feed_axes)
