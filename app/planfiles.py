@@ -79,6 +79,7 @@ def write_plan_dir(out: str | Path, summary: dict, waypoints: list[np.ndarray], 
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
     try:
+        os.chmod(tmp, 0o755)                    # mkdtemp makes it 0700
         summary = dict(summary, trajectory_file="trajectory." + fmt)
         (tmp / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
         with open(tmp / "waypoints.csv", "w", newline="") as fh:

@@ -14,6 +14,8 @@ from .validation import DISCRIMINATOR_TAGS
 
 INTERPOLATIONS = ("improved_bspline", "bspline", "linear", "c2_spline")
 DIRECTIONS = ("alternate", "ccw", "cw")
+#: waypoints per layer when neither waypoints_per_layer nor tolerance_mm is given
+DEFAULT_WAYPOINTS = 120
 
 
 class _Strict(BaseModel):
@@ -117,3 +119,22 @@ class PlanRequest(_Strict):
 
     mold: Mold
     cleaning: Cleaning
+
+    def to_job(self):
+        """The planning core's :class:`~app.planning.plan.CleaningJob` (trusted from here on)."""
+        from .planning.mold import make_mold
+        from .planning.plan import CleaningJob
+
+        m = self.mold.model_dump()
+        common = {k: m.pop(k) for k in ("height_mm", "taper_mm", "center_mm", "rim_z_mm")}
+        mold = make_mold(m.pop("shape"), **common, **m)
+        c = self.cleaning
+        n = c.waypoints_per_layer
+        if n is None and c.tolerance_mm is None:
+            n = DEFAULT_WAYPOINTS
+        return CleaningJob(mold=mold, brush_diameter_mm=c.brush_diameter_mm,
+                           press_mm=c.press_mm, layer_pitch_mm=c.layer_pitch_mm,
+                           depths_mm=None if c.depths_mm is None else tuple(c.depths_mm),
+                           interpolation=c.interpolation, waypoints_per_layer=n,
+                           tolerance_mm=c.tolerance_mm, feed_mm_s=c.feed_mm_s,
+                           direction=c.direction)

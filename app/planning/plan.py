@@ -1,0 +1,274 @@
+"""Orchestration: a cleaning job on a machine → a verified, pulse-quantized servo stream.
+
+mold → layers → reach and workspace checks → per layer: offset contour, waypoints, path,
+time-optimal profile → approach / steps / retract → one stream sampled every cycle →
+integer pulses → 100 % verification (limits, v/a/j, contour deviation, waypoint hits).
+A plan that fails any check is refused, naming layer, time, axis and value.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import InfeasiblePlan, VerificationFailed
+from .layers import make_layers
+from .machine import AXES, Machine
+from .mold import Mold
+from .offset import brush_offset_mm, check_reach, contour_deviation, make_offset_contour
+from .profile import make_profile
+from .pulses import to_pulses
+from .spline import make_path
+from .travel import TravelFrame, chain_moves, make_transfer, make_travel_frame
+from .verify import stream_peaks, verify_stream
+from .waypoints import choose_waypoints, make_layer_waypoints
+
+PHASES = ("approach", "contour", "step", "retract")
+APPROACH, CONTOUR, STEP, RETRACT = range(4)
+INTERPOLATING = ("improved_bspline", "linear", "c2_spline")
+#: without tolerance_mm, a path farther than this from the true contour is refused [mm]
+DEFAULT_DEVIATION_LIMIT_MM = 1.0
+WAYPOINT_HIT_MM = 1e-6
+
+
+@dataclass(frozen=True)
+class CleaningJob:
+    """A validated request (built by ``app.schemas.PlanRequest.to_job``)."""
+
+    mold: Mold
+    brush_diameter_mm: float
+    press_mm: float = 0.0
+    layer_pitch_mm: float | None = None
+    depths_mm: tuple[float, ...] | None = None
+    interpolation: str = "improved_bspline"
+    waypoints_per_layer: int | None = 120
+    tolerance_mm: float | None = None
+    feed_mm_s: float | None = None
+    direction: str = "alternate"
+
+
+@dataclass(frozen=True)
+class Plan:
+    """The planned stream, one row per servo cycle.
+
+    q : (K, 4) joint [mm, mm, mm, deg];  pulses : (K, 4) int64 (what the drives get)
+    phase : (K,) int8 index into PHASES;  layer : (K,) int16 (−1 outside layers)
+    layer_cycles : (L, 2) first and end (exclusive) cycle of each layer's contour
+    waypoints : per layer (N, 3) brush-centre waypoints, machine frame [mm]
+    travel : the frame used for safe moves (mold axis, travel height)
+    summary : JSON-ready totals and per-layer figures
+    """
+
+    cycle_s: float
+    q: np.ndarray
+    pulses: np.ndarray
+    phase: np.ndarray
+    layer: np.ndarray
+    layer_cycles: np.ndarray
+    waypoints: list
+    travel: TravelFrame
+    summary: dict
+
+    @property
+    def t_s(self) -> np.ndarray:
+        return np.arange(len(self.q)) * self.cycle_s
+
+
+@dataclass(frozen=True)
+class _Layer:
+    index: int
+    depth_mm: float
+    direction: int
+    p_waypoints: np.ndarray
+    q: np.ndarray            # (n, 4) contour samples, at rest at both ends
+    dev_max: float
+    dev_rms: float
+    t_dev_max: float
+    binding_axis: str
+    binding: dict
+    n_waypoints: int
+    waypoint_error_mm: float | None
+
+
+def _axis_dict(values) -> dict:
+    return {a: float(v) for a, v in zip(AXES, values)}
+
+
+def _check_workspace(job: CleaningJob, machine: Machine, depths: np.ndarray,
+                     offset: float) -> None:
+    """Every brush-centre point of every layer must map inside the joint range (cheap, before
+    any profile is computed)."""
+    kin, lim = machine.kinematics, machine.limits
+    for d in (depths[0], depths[-1]):
+        contour = make_offset_contour(job.mold, float(d), offset)
+        u = np.linspace(0.0, contour.period, 2049)
+        xy = contour.point(u)
+        p = np.column_stack([xy, np.full(len(u), contour.z_mm)])
+        q = kin.ik(p, np.zeros(len(u)))
+        for k, name in enumerate(AXES[:3]):
+            lo, hi = q[:, k].min(), q[:, k].max()
+            if lo < lim.q_min[k] - 1e-9 or hi > lim.q_max[k] + 1e-9:
+                field = "mold.rim_z_mm" if k == 2 else "mold.center_mm"
+                raise InfeasiblePlan(
+                    f"mold outside the workspace: axis {name} needs {lo:.3f}..{hi:.3f} mm at "
+                    f"depth {d:g} mm, its range is {lim.q_min[k]:g}..{lim.q_max[k]:g} mm",
+                    field=field)
+
+
+def _plan_layer(job: CleaningJob, machine: Machine, index: int, depth: float, direction: int,
+                offset: float, cache: dict) -> _Layer:
+    kin = machine.kinematics
+    contour = make_offset_contour(job.mold, depth, offset)
+    if job.tolerance_mm is not None:
+        wp, path, _ = choose_waypoints(contour, kin, direction, job.interpolation,
+                                       job.tolerance_mm)
+    else:
+        wp = make_layer_waypoints(contour, kin, direction, job.waypoints_per_layer or 120)
+        path = make_path(job.interpolation, wp.q, wp.drift)
+    key = (direction, wp.n) if job.mold.taper_mm == 0 else None
+    if key is not None and key in cache:          # same section: reuse, only z differs
+        base: _Layer = cache[key]
+        q = base.q.copy()
+        q[:, 2] = wp.q[0, 2]
+        return _Layer(index, depth, direction, wp.p, q, base.dev_max, base.dev_rms,
+                      base.t_dev_max, base.binding_axis, base.binding, wp.n,
+                      base.waypoint_error_mm)
+    prof = make_profile(path, machine.limits, machine.cycle_s, feed_mm_s=job.feed_mm_s)
+    p_xyz, _ = kin.fk(prof.q)
+    dev = contour_deviation(contour, p_xyz[:, :2])
+    k = int(np.argmax(dev))
+    hit = None
+    if job.interpolation in INTERPOLATING:
+        hit = float(np.max(np.abs(path(path.waypoint_s)[:, :3] - wp.q[:, :3])))
+    layer = _Layer(index, depth, direction, wp.p, prof.q, float(dev[k]),
+                   float(np.sqrt(np.mean(dev ** 2))), k * machine.cycle_s, prof.binding_axis,
+                   {kk: float(v) for kk, v in prof.binding.items()}, wp.n, hit)
+    if key is not None:
+        cache[key] = layer
+    return layer
+
+
+def _check_layer(job: CleaningJob, layer: _Layer, t0: float) -> None:
+    limit = job.tolerance_mm if job.tolerance_mm is not None else DEFAULT_DEVIATION_LIMIT_MM
+    if layer.dev_max > limit:
+        t = t0 + layer.t_dev_max
+        hint = ("set more waypoints_per_layer or a tolerance_mm" if job.tolerance_mm is None
+                else "the tolerance search did not converge")
+        raise VerificationFailed(
+            f"layer {layer.index} at t={t:.3f} s: brush path deviates {layer.dev_max:.4f} mm "
+            f"from the true contour, limit {limit:g} mm ({job.interpolation}, "
+            f"{layer.n_waypoints} waypoints; {hint})", layer=layer.index, t_s=t, axis="xy",
+            value=layer.dev_max, limit=limit, quantity="deviation",
+            field="cleaning.tolerance_mm" if job.tolerance_mm else "cleaning.waypoints_per_layer")
+    if layer.waypoint_error_mm is not None and layer.waypoint_error_mm > WAYPOINT_HIT_MM:
+        raise VerificationFailed(
+            f"layer {layer.index}: path misses a waypoint by {layer.waypoint_error_mm:.3g} mm",
+            layer=layer.index, t_s=t0, axis="xyz", value=layer.waypoint_error_mm,
+            limit=WAYPOINT_HIT_MM, quantity="waypoint", field="cleaning.interpolation")
+
+
+def make_plan(job: CleaningJob, machine: Machine) -> Plan:
+    """Plan, sample, quantize and verify a whole cleaning job. Raises InvalidRequest or
+    InfeasiblePlan (incl. VerificationFailed) naming the field; returns a verified Plan."""
+    layers = make_layers(job.mold.height_mm, job.brush_diameter_mm,
+                         layer_pitch_mm=job.layer_pitch_mm, depths_mm=job.depths_mm,
+                         direction=job.direction)
+    depths = np.asarray(layers.depths_mm, float)
+    check_reach(job.mold, depths, job.brush_diameter_mm, job.press_mm)
+    offset = brush_offset_mm(job.brush_diameter_mm, job.press_mm)
+    _check_workspace(job, machine, depths, offset)
+    frame = make_travel_frame(machine, job.mold.center_mm, job.mold.rim_z_mm)
+    if frame.below_travel_height(machine.park_q):
+        raise InfeasiblePlan("machine.park is below the travel height above this mold's rim",
+                             field="machine.park")
+
+    cache: dict = {}
+    planned = [_plan_layer(job, machine, i, float(d), int(s), offset, cache)
+               for i, (d, s) in enumerate(zip(depths, layers.directions))]
+
+    pieces: list[tuple[np.ndarray, int, int]] = []     # (rows, phase, layer)
+    pieces.append((make_transfer(machine.park_q, planned[0].q[0], machine, frame), APPROACH, -1))
+    for i, lay in enumerate(planned):
+        if i:
+            prev = planned[i - 1].q[-1]
+            pieces.append((chain_moves([prev, lay.q[0]], machine), STEP, i))
+        pieces.append((lay.q, CONTOUR, i))
+    pieces.append((make_transfer(planned[-1].q[-1], machine.park_q, machine, frame),
+                   RETRACT, -1))
+
+    q, phase, layer_of, layer_cycles = _concatenate(pieces, len(planned))
+    t_layer0 = layer_cycles[:, 0] * machine.cycle_s
+    for lay, t0 in zip(planned, t_layer0):
+        _check_layer(job, lay, float(t0))
+    stats = verify_stream(q, machine.cycle_s, machine.limits, layer=layer_of)
+    pulses = to_pulses(q, machine.pulses_per_unit, machine.max_pulses_per_cycle)
+    summary = _summary(job, machine, planned, q, phase, layer_cycles, stats, frame, layers)
+    return Plan(machine.cycle_s, q, pulses, phase, layer_of, layer_cycles,
+                [lay.p_waypoints for lay in planned], frame, summary)
+
+
+def _concatenate(pieces, n_layers: int):
+    rows, phases, layers = [], [], []
+    layer_cycles = np.zeros((n_layers, 2), dtype=np.int64)
+    n = 0
+    for k, (r, ph, li) in enumerate(pieces):
+        r = r if k == 0 else r[1:]              # each piece starts where the previous ended
+        if ph == CONTOUR:                       # from the at-rest start sample (the join)
+            layer_cycles[li] = (max(n - 1, 0), n + len(r))
+        rows.append(r)
+        phases.append(np.full(len(r), ph, np.int8))
+        layers.append(np.full(len(r), li if ph in (CONTOUR, STEP) else -1, np.int16))
+        n += len(r)
+    return (np.concatenate(rows), np.concatenate(phases), np.concatenate(layers), layer_cycles)
+
+
+def _summary(job: CleaningJob, machine: Machine, planned: list[_Layer], q, phase, layer_cycles,
+             stats, frame: TravelFrame, layers) -> dict:
+    T = machine.cycle_s
+    xyz = machine.kinematics.fk(q)[0]
+    step_len = np.linalg.norm(np.diff(xyz, axis=0), axis=1)
+    per_layer, warnings = [], []
+    for lay, (a, b) in zip(planned, layer_cycles):
+        peaks, _ = stream_peaks(q[a:b], T, machine.limits)
+        per_layer.append({
+            "index": lay.index, "depth_mm": lay.depth_mm, "z_mm": float(xyz[a, 2]),
+            "direction": "ccw" if lay.direction > 0 else "cw",
+            "waypoints": lay.n_waypoints, "first_cycle": int(a), "end_cycle": int(b),
+            "duration_s": (int(b) - int(a) - 1) * T,
+            "path_length_mm": float(step_len[a:b - 1].sum()),
+            "max_v": _axis_dict(peaks["v"]), "max_a": _axis_dict(peaks["a"]),
+            "max_j": _axis_dict(peaks["j"]),
+            "max_deviation_mm": lay.dev_max, "rms_deviation_mm": lay.dev_rms,
+            "waypoint_error_mm": lay.waypoint_error_mm,
+            "binding": lay.binding_axis, "binding_shares": lay.binding,
+        })
+    if job.interpolation == "bspline":
+        warnings.append("traditional B-spline: the path does not pass through the waypoints "
+                        f"(max deviation {max(l.dev_max for l in planned):.3f} mm)")
+    if layers.pitch_mm is not None and job.layer_pitch_mm and layers.pitch_mm < job.layer_pitch_mm - 1e-9:
+        warnings.append(f"layer pitch {layers.pitch_mm:.3f} mm (requested ≤ "
+                        f"{job.layer_pitch_mm:g} mm) so the first and last layers sit flush "
+                        "with rim and bottom")
+    by_phase = {name: float(np.count_nonzero(phase == k) * T) for k, name in enumerate(PHASES)}
+    return {
+        "n_layers": len(planned), "n_cycles": int(len(q)), "cycle_s": T,
+        "duration_s": (len(q) - 1) * T, "phase_durations_s": by_phase,
+        "phases": list(PHASES), "axes": list(AXES),
+        "interpolation": job.interpolation, "direction": job.direction,
+        "brush_offset_mm": brush_offset_mm(job.brush_diameter_mm, job.press_mm),
+        "layer_pitch_mm": layers.pitch_mm,
+        "path_length_mm": float(step_len.sum()),
+        "contour_length_mm": float(sum(l["path_length_mm"] for l in per_layer)),
+        "max_v": _axis_dict(stats.max_v), "max_a": _axis_dict(stats.max_a),
+        "max_j": _axis_dict(stats.max_j),
+        "limits": {"v_max": _axis_dict(machine.limits.v_max),
+                   "a_max": _axis_dict(machine.limits.a_max),
+                   "j_max": {a: (float(v) if np.isfinite(v) else None)
+                             for a, v in zip(AXES, machine.limits.j_max)}},
+        "q_min": _axis_dict(stats.q_lo), "q_max": _axis_dict(stats.q_hi),
+        "max_deviation_mm": max(l.dev_max for l in planned),
+        "travel": {"center_mm": [float(v) for v in frame.center_xy],
+                   "safe_z_mm": frame.safe_z_mm},
+        "pulses_per_unit": _axis_dict(machine.pulses_per_unit),
+        "layers": per_layer, "warnings": warnings,
+    }
