@@ -27,20 +27,24 @@ class Hardware:
         self.sim_options = dict(sim_options or {})
         self.sim: Any = None
         self.system: Any = None
-        self._sim_bus: Any = None
         self._lock = threading.RLock()
         self.last_error: str = ""
 
     # ---- life cycle ----------------------------------------------------------------------
     def open(self) -> "Hardware":
-        from drivers.system import DriveSystem, open_bus
+        from drivers.system import DriveSystem
 
         cfg = self.config
         if self.simulated:
             from drivers.sim import SimulatedDrives
 
-            self._sim_bus = open_bus(cfg.interface, cfg.channel, cfg.bitrate)
-            self.sim = SimulatedDrives(self._sim_bus, self.config, **self.sim_options)
+            park = np.asarray(self.settings.machine.park, dtype=float)
+            ppu = np.array([self.settings.axis(a.name).pulses_per_unit for a in cfg.axes])
+            opts = {"positions": {a.node_id: float(np.rint(p * k))
+                                  for a, p, k in zip(cfg.axes, park, ppu)},
+                    "heartbeat_ms": cfg.drive_heartbeat_ms, "host_node_id": cfg.host_node_id,
+                    **self.sim_options}
+            self.sim = SimulatedDrives((cfg.interface, cfg.channel), cfg.node_ids, **opts)
             self.sim.start()
         self.system = DriveSystem(cfg)
         self.system.open()
@@ -58,9 +62,6 @@ class Hardware:
             if self.sim is not None:
                 self.sim.stop()
                 self.sim = None
-            if self._sim_bus is not None:
-                self._sim_bus.shutdown()
-                self._sim_bus = None
 
     def ensure_commissioned(self, raise_: bool = True) -> bool:
         with self._lock:

@@ -90,8 +90,17 @@ def http_for(exc: BaseException) -> tuple[int, dict]:
     return 500, error_body("internal_error", "internal error; see the service log")
 
 
+_SOURCES = ("body", "query", "path", "header", "cookie")
+
+
 def _validation_response(exc: RequestValidationError) -> JSONResponse:
-    found = problems(exc.errors())
+    errors = []
+    for err in exc.errors():
+        loc = list(err.get("loc", ()))
+        if loc and loc[0] in _SOURCES:  # "query.limit" → "limit": the name the client sent
+            loc = loc[1:]
+        errors.append({**err, "loc": tuple(loc)})
+    found = problems(errors)
     first = found[0] if found else None
     body = error_body("validation_error", str(first) if first else "invalid request",
                       first.field if first else None,

@@ -1,12 +1,14 @@
-"""ASGI middleware: refuse request bodies above a size limit (413) before they are parsed."""
+"""ASGI middleware: refuse request bodies above a size limit (413) before they are parsed.
+
+The body (≤ the limit, 64 KiB by default) is read up front and replayed to the app, so a
+chunked upload without Content-Length is cut off at the limit, and the app never sees it.
+"""
 from __future__ import annotations
 
 import json
 
 
 class BodySizeLimit:
-    """Checks Content-Length up front and counts chunked bodies as they arrive."""
-
     def __init__(self, app, max_bytes: int) -> None:
         self.app = app
         self.max_bytes = max_bytes
@@ -19,39 +21,37 @@ class BodySizeLimit:
                 try:
                     declared = int(value)
                 except ValueError:
-                    return await self._refuse(send, "invalid Content-Length header", 400,
-                                              "bad_request")
+                    return await _refuse(send, 400, "bad_request", "invalid Content-Length")
                 if declared > self.max_bytes:
-                    return await self._refuse(send, self._detail(declared))
+                    return await _refuse(send, 413, "payload_too_large", self._detail(declared))
+        buffered = []
         seen = 0
-        refused = False
-
-        async def limited_receive():
-            nonlocal seen, refused
+        while True:
             message = await receive()
-            if message["type"] == "http.request":
-                seen += len(message.get("body", b""))
-                if seen > self.max_bytes:
-                    refused = True
-                    raise _TooLarge()
-            return message
+            buffered.append(message)
+            if message["type"] != "http.request":
+                break
+            seen += len(message.get("body", b""))
+            if seen > self.max_bytes:
+                return await _refuse(send, 413, "payload_too_large", self._detail(seen))
+            if not message.get("more_body", False):
+                break
 
-        try:
-            await self.app(scope, limited_receive, send)
-        except _TooLarge:
-            await self._refuse(send, self._detail(seen))
+        async def replay():
+            if buffered:
+                return buffered.pop(0)
+            return await receive()
+
+        await self.app(scope, replay, send)
 
     def _detail(self, n: int) -> str:
-        return f"request body of {n} bytes exceeds the limit of {self.max_bytes} bytes"
-
-    @staticmethod
-    async def _refuse(send, detail: str, status: int = 413, code: str = "payload_too_large"):
-        body = json.dumps({"error": code, "detail": detail}).encode()
-        await send({"type": "http.response.start", "status": status,
-                    "headers": [(b"content-type", b"application/json"),
-                                (b"content-length", str(len(body)).encode())]})
-        await send({"type": "http.response.body", "body": body})
+        return f"request body of {n} bytes or more exceeds the limit of {self.max_bytes} bytes"
 
 
-class _TooLarge(Exception):
-    pass
+async def _refuse(send, status: int, code: str, detail: str) -> None:
+    body = json.dumps({"error": code, "detail": detail}).encode()
+    await send({"type": "http.response.start", "status": status,
+                "headers": [(b"content-type", b"application/json"),
+                            (b"content-length", str(len(body)).encode()),
+                            (b"connection", b"close")]})
+    await send({"type": "http.response.body", "body": body})
