@@ -15,7 +15,7 @@ import numpy as np
 
 from ..planfiles import read_plan_dir, save_plan
 from ..storage import Storage, new_id
-from .errors import NotFound
+from .errors import NotFound, PlanMismatch
 
 
 class PlanLibrary:
@@ -67,8 +67,26 @@ class PlanLibrary:
                 return self._cache[plan_id]
         row = self.record(plan_id)
         stored = read_plan_dir(row["files_dir"])
-        self._remember(plan_id, stored)
-        return stored
+        plan = self._replan(row, stored) if row["request"] else stored
+        self._remember(plan_id, plan)
+        return plan
+
+    def _replan(self, row: dict, stored):
+        """After a restart: plan the stored request again (deterministic) to get the full Plan
+        (travel frame for re-entry moves), and insist it is the stream on disk, cycle by cycle:
+        what was previewed and partly run is exactly what continues."""
+        from ..planning.plan import make_plan
+        from ..schemas import PlanRequest
+
+        if row["machine_hash"] != self.machine_hash:
+            return stored  # not runnable here anyway (refused by the runner); keep the files
+        plan = make_plan(PlanRequest.model_validate(row["request"]).to_job(), self.machine)
+        if plan.pulses.shape != stored.pulses.shape or not np.array_equal(plan.pulses,
+                                                                        stored.pulses):
+            raise PlanMismatch(f"plan {row['id']}: planning its request again no longer gives "
+                               "the stored stream (planner changed?); plan it again",
+                               field="plan_id")
+        return plan
 
     def waypoints(self, plan_id: str) -> list[np.ndarray]:
         """Waypoints per layer, each shape (n, 3) machine xyz [mm] (from waypoints.csv)."""

@@ -48,8 +48,7 @@ def first_cycle_of(plan, start_layer: int) -> int:
 
 def build_segment(plan, machine, actual: np.ndarray, start_layer: int) -> Segment:
     """Move from ``actual`` (int64 counts, shape (4,)) to the run's start, then the plan."""
-    from ..planning.plan import make_connecting_move, make_reentry
-
+    connect, reentry = _moves()
     lc = layer_cycles(plan)
     if not 0 <= start_layer <= len(lc):
         raise PlanMismatch(f"start_layer {start_layer} outside 0..{len(lc) - 1}",
@@ -58,9 +57,9 @@ def build_segment(plan, machine, actual: np.ndarray, start_layer: int) -> Segmen
     q_actual = np.asarray(actual, dtype=float) / ppu
     first = first_cycle_of(plan, start_layer)
     if 0 < start_layer < len(lc):
-        move = make_reentry(q_actual, plan, machine, start_layer)
+        move = reentry(q_actual, plan, machine, start_layer)
     else:
-        move = make_connecting_move(q_actual, plan.q[first], machine)
+        move = connect(q_actual, plan.q[first], machine, plan)
     move = np.asarray(move, dtype=float).reshape(-1, 4)
     tail = np.asarray(plan.pulses[first:], dtype=np.int64)
     if len(move) == 0:
@@ -74,6 +73,29 @@ def build_segment(plan, machine, actual: np.ndarray, start_layer: int) -> Segmen
     targets = np.vstack([move_p[:-1], tail]) if len(tail) else move_p
     return Segment(np.ascontiguousarray(targets, dtype=np.int64), len(move_p) - 1, first,
                    start_layer)
+
+
+def _moves():
+    """(connect(q_from, q_to, machine, plan), reentry(q_actual, plan, machine, layer)).
+
+    The planning core's ``make_connecting_move`` / ``make_reentry``; until they exist there, the
+    same limit-checked safe transfer (up out of the mold, across above the rim, down) from
+    ``planning.travel`` with the plan's travel frame."""
+    from ..planning import plan as planning
+
+    if hasattr(planning, "make_connecting_move") and hasattr(planning, "make_reentry"):
+        return (lambda q_from, q_to, machine, plan:
+                planning.make_connecting_move(q_from, q_to, machine)), planning.make_reentry
+    from ..planning.travel import make_transfer
+
+    def connect(q_from, q_to, machine, plan):
+        return make_transfer(q_from, q_to, machine, plan.travel)
+
+    def reentry(q_actual, plan, machine, layer):
+        start = plan.q[int(layer_cycles(plan)[layer, 0])]
+        return make_transfer(q_actual, start, machine, plan.travel)
+
+    return connect, reentry
 
 
 def acked_row(snap) -> float:

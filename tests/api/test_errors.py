@@ -45,7 +45,7 @@ def test_invalid_plan_bodies_name_field_and_rule(client, path, value, field, wor
 
 
 def test_infeasible_plan_is_422_with_the_planner_reason(client):
-    body = with_("cleaning.brush_diameter_mm", 170)  # brush wider than the round mold
+    body = with_("cleaning.brush_diameter_mm", 190)  # brush wider than the round mold
     r = post_plan(client, body)
     assert r.status_code == 422, r.text
     err = r.json()
