@@ -124,16 +124,20 @@ class Cycler:
         self._queue.append(msg)
 
     def wait_for(self, predicate: Callable[[], bool], timeout: float) -> bool:
+        """Re-evaluate ``predicate`` after every cycle (outside any lock the cycle thread
+        needs) until it holds; False after ``timeout`` s or when the thread has stopped."""
         deadline = time.monotonic() + timeout
-        with self._cond:
-            while not predicate():
-                if not self.alive:
-                    return predicate()
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    return False
-                self._cond.wait(min(left, 0.05))
-            return True
+        while True:
+            if predicate():
+                return True
+            if not self.alive:
+                return predicate()
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return False
+            with self._cond:
+                seen = self.cycles
+                self._cond.wait_for(lambda: self.cycles != seen or not self.alive, min(left, 0.05))
 
     def wait_syncs(self, n: int, timeout: float) -> bool:
         target = self.sync_index + n

@@ -11,6 +11,7 @@ import ctypes
 import ctypes.util
 import gc
 import os
+import sys
 import time
 
 CLOCK_MONOTONIC = 1
@@ -74,22 +75,29 @@ def try_sched_fifo(priority: int) -> str:
 
 
 class GcGuard:
-    """Freeze and disable the garbage collector during motion; restores the previous state."""
+    """During motion: freeze and disable the garbage collector and shorten the GIL switch
+    interval (so the cycle thread gets the GIL within ``switch_s`` of waking even while another
+    thread computes). Process-wide; the previous state is restored on exit."""
 
-    def __init__(self) -> None:
+    def __init__(self, switch_s: float = 0.0005) -> None:
         self._was_enabled = False
         self._active = False
+        self._switch_s = switch_s
+        self._old_switch = 0.005
 
     def __enter__(self) -> GcGuard:
         self._was_enabled = gc.isenabled()
+        self._old_switch = sys.getswitchinterval()
         gc.freeze()
         gc.disable()
+        sys.setswitchinterval(min(self._switch_s, self._old_switch))
         self._active = True
         return self
 
     def __exit__(self, *exc) -> None:
         if self._active:
             self._active = False
+            sys.setswitchinterval(self._old_switch)
             gc.unfreeze()
             if self._was_enabled:
                 gc.enable()
@@ -124,21 +132,34 @@ class Histogram:
     def _bin_value(cls, i: int) -> int:
         return i if i < cls.FINE else cls.FINE + (i - cls.FINE) * 100
 
-    def percentile(self, p: float, bins: list[int] | None = None) -> int:
+    def percentiles(self, ps: tuple[float, ...], bins: list[int] | None = None) -> list[int]:
+        """Values at the given percentiles, one pass over a copy of the bins."""
         bins = list(self.bins) if bins is None else bins
         total = sum(bins)
+        out = [0] * len(ps)
         if not total:
-            return 0
-        need = p / 100 * total
+            return out
+        needs = sorted((p / 100 * total, i) for i, p in enumerate(ps))
+        j = 0
         acc = 0
-        for i, c in enumerate(bins):
+        for b, c in enumerate(bins):
+            if not c:
+                continue
             acc += c
-            if acc >= need:
-                return self._bin_value(i)
-        return self._bin_value(len(bins) - 1)
+            while j < len(needs) and acc >= needs[j][0]:
+                out[needs[j][1]] = self._bin_value(b)
+                j += 1
+            if j == len(needs):
+                break
+        for k in range(j, len(needs)):
+            out[needs[k][1]] = self._bin_value(len(bins) - 1)
+        return out
+
+    def percentile(self, p: float) -> int:
+        return self.percentiles((p,))[0]
 
     def summary(self) -> dict[str, int]:
         bins = list(self.bins)
-        return {"p50_us": self.percentile(50, bins), "p99_us": self.percentile(99, bins),
-                "p999_us": self.percentile(99.9, bins), "max_us": self.max_us,
+        p50, p99, p999 = self.percentiles((50, 99, 99.9), bins)
+        return {"p50_us": p50, "p99_us": p99, "p999_us": p999, "max_us": self.max_us,
                 "count": sum(bins)}

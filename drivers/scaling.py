@@ -39,10 +39,11 @@ class PathScaler:
         self.u = 0.0
         self.r = 1.0
         self.goal = 1.0
+        self.emitted_end = False  # the last output row was the final sample
 
     @property
     def at_end(self) -> bool:
-        return self.u >= self.n - 1
+        return self.emitted_end
 
     @property
     def standstill(self) -> bool:
@@ -75,6 +76,7 @@ class PathScaler:
         k = int(u)
         if k >= n - 1:
             self.u = float(n - 1)
+            self.emitted_end = True
             out = self.targets[n - 1].tolist()
         else:
             f = u - k

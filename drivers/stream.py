@@ -171,8 +171,7 @@ class StreamRun:
             self.sync0 = sync_index + 1
         self.sent += 1
         self.last_row = row
-        if self.final_sync is None and sc.at_end and self.stop_kind is None \
-                and row == sc.targets[-1].tolist():
+        if self.final_sync is None and sc.at_end and self.stop_kind is None:
             self.final_sync = sync_index + 1
         if self.state == "holding" and sc.standstill:
             self._set_state("held", "held at standstill")
@@ -182,7 +181,7 @@ class StreamRun:
 
     def standstill(self) -> bool:
         sc = self.scaler
-        return sc.r == 0.0 or (sc.at_end and self.final_sync is not None) or sc.at_end
+        return sc.r == 0.0 or sc.at_end
 
     def finish(self, reason: str, message: str) -> None:
         self.result = StreamResult(reason, self.acked, self.fault, message)

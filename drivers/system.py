@@ -134,8 +134,12 @@ class DriveSystem:
 
     def _crash_for_test(self) -> None:
         """Test hook: stop the cycle thread *without* any shutdown frames (like ``kill -9``)."""
-        if self._cycler is not None:
-            self._cycler.close()
+        cy = self._cycler
+        if cy is not None:
+            cy.close()
+            run = cy.stream
+            if run is not None and not run.done.is_set():
+                run.finish("stopped", "host stopped without shutdown (test crash)")
         self.commissioned = False
 
     # --- helpers ------------------------------------------------------------------------

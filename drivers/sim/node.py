@@ -94,8 +94,10 @@ class SimNode:
     def __init__(self, node_id: int, *, position: float = 0.0, heartbeat_ms: int = 50,
                  v_max: float = 1e7, a_max: float = 1e9, step_limit: int | None = None,
                  sync_loss_periods: float | None = 3.0, rpdo_loss_syncs: int | None = 3,
-                 homing_cycles: int = 20, host_node_id: int = 127):
+                 homing_cycles: int = 20, host_node_id: int = 127,
+                 supported_modes: int = SUPPORTED_MODES):
         self.node_id = node_id
+        self.supported_modes = supported_modes
         self.heartbeat_ms = heartbeat_ms
         self.od = _default_od(node_id, heartbeat_ms)
         self.pos = float(position)
@@ -166,6 +168,7 @@ class SimNode:
     def boot(self, now: float) -> list[tuple[int, bytes]]:
         """Power-on / NMT reset: objects to defaults, boot-up message, then PRE-OPERATIONAL."""
         self.od = _default_od(self.node_id, self.heartbeat_ms)
+        self.od[(0x6502, 0)][1] = self.supported_modes
         self.nmt = codec.NmtState.PRE_OPERATIONAL
         if self.state not in (State.FAULT, State.FAULT_REACTION_ACTIVE):
             self.state = State.SWITCH_ON_DISABLED

@@ -13,6 +13,10 @@ from drivers.system import DriveSystem
 CYCLE_S = float(os.environ.get("MOLDCLEAN_TEST_CYCLE_S", "0.004"))
 NODES = (1, 2, 3, 4)
 START = {1: 1000, 2: -2000, 3: 0, 4: 12345}
+# The host running the tests is shared: tolerate scheduler stalls of a few cycles in the protocol
+# tests (the deadline-miss rule itself is tested with the production default of 2).
+MAX_MISSES = int(os.environ.get("MOLDCLEAN_TEST_MAX_MISSES", "10"))
+SIM_SYNC_LOSS_PERIODS = float(os.environ.get("MOLDCLEAN_TEST_SYNC_LOSS_PERIODS", "12"))
 
 
 def axis(name: str, node: int, **kw) -> AxisDriveConfig:
@@ -24,6 +28,7 @@ def axis(name: str, node: int, **kw) -> AxisDriveConfig:
 
 def make_config(interface: str, channel: str, **kw) -> BusConfig:
     axes = kw.pop("axes", None) or tuple(axis(n, i) for n, i in zip("xyzc", NODES))
+    kw.setdefault("max_consecutive_misses", MAX_MISSES)
     return BusConfig(interface=interface, channel=channel, bitrate=1_000_000,
                      cycle_s=kw.pop("cycle_s", CYCLE_S), axes=axes, **kw)
 
@@ -33,6 +38,7 @@ def running(config: BusConfig, *, enable: bool = True, sim_kw: dict | None = Non
     """Simulated drives + a commissioned (and enabled) DriveSystem on the test's channel."""
     sim_kw = dict(sim_kw or {})
     sim_kw.setdefault("positions", START)
+    sim_kw.setdefault("sync_loss_periods", SIM_SYNC_LOSS_PERIODS)
     sim = SimulatedDrives((config.interface, config.channel), [a.node_id for a in config.axes],
                           **sim_kw)
     with sim, DriveSystem(config) as ds:
