@@ -389,12 +389,17 @@ def snippet(socketcan: SocketCan) -> Iterator[Callable[..., Snippet]]:
 
 def send_retrying(bus: can.BusABC, msg: can.Message, deadline: float,
                   pause_s: float = 0.0005) -> int:
-    """Send ``msg``, retrying while the kernel answers ENOBUFS (TX queue full); returns retries.
-    python-can raises ENOBUFS at once whatever ``timeout`` says, so the loop is ours."""
+    """Send ``msg`` by ``deadline`` (time.monotonic), retrying while the kernel answers ENOBUFS
+    (qdisc queue full); returns the number of retries.
+
+    python-can raises ENOBUFS at once whatever ``timeout`` says, so that loop is ours. A full
+    socket send buffer is the other case (a qdisc whose limit exceeds SO_SNDBUF): there
+    ``send(timeout=...)`` waits in select() and raises "Transmit buffer full" with
+    ``error_code`` None only when the time is up."""
     retries = 0
     while True:
         try:
-            bus.send(msg)
+            bus.send(msg, timeout=max(0.0, deadline - time.monotonic()))
             return retries
         except can.CanOperationError as exc:
             if exc.error_code != errno.ENOBUFS or time.monotonic() > deadline:
