@@ -212,6 +212,7 @@ class JobRunner:
         else:
             out["timing"] = row["stats"].get("timing")
         out["cycle"] = cycle
+        out["last_event_id"] = self.broker.last_seq(job_id)  # subscribe from here (SSE)
         out["percent"] = round(100.0 * (cycle + 1) / total, 2) if total else 0.0
         out["eta_s"] = round(max(0, total - 1 - cycle) * cycle_s, 3) if live else None
         return out
