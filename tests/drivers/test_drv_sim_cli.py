@@ -1,0 +1,103 @@
+"""drives-sim CLI (main(argv)) and ENOBUFS handling of the cycle thread."""
+import csv
+import errno
+import os
+import signal
+import threading
+
+import can
+import numpy as np
+from drv_support import make_config, ramp, running
+
+from drivers import codec
+from drivers.sim.cli import main
+
+
+def test_cli_runs_until_sigterm_and_writes_trace(tmp_path, can_channel):
+    interface, channel = can_channel
+    trace = tmp_path / "trace.csv"
+    problems = []
+    bus = can.Bus(interface=interface, channel=channel)  # listening before the nodes boot
+
+    def wait_heartbeats(state: bytes) -> bool:
+        seen = set()
+        while seen != {1, 2, 3, 4}:
+            m = bus.recv(5)
+            if m is None:
+                return False
+            if m.arbitration_id & 0x780 == 0x700 and bytes(m.data) == state:
+                seen.add(m.arbitration_id & 0x7F)
+        return True
+
+    def host():
+        try:
+            if not wait_heartbeats(b"\x00"):
+                problems.append("no boot-up")
+                return
+            bus.send(can.Message(arbitration_id=0, data=codec.encode_nmt(codec.NmtCommand.START),
+                                 is_extended_id=False))
+            if not wait_heartbeats(b"\x05"):
+                problems.append("not operational")
+                return
+            for _ in range(3):
+                bus.send(can.Message(arbitration_id=0x80, data=b"", is_extended_id=False))
+            if not wait_heartbeats(b"\x05"):  # frames are handled in order: SYNCs are done
+                problems.append("silent after SYNC")
+        finally:
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    t = threading.Thread(target=host)
+    t.start()
+    try:
+        rc = main(["--interface", interface, "--channel", channel, "--nodes", "1,2,3,4",
+                   "--trace", str(trace)])
+    finally:
+        t.join()
+        bus.shutdown()
+    assert rc == 0 and not problems
+    rows = list(csv.reader(trace.open()))
+    assert rows[0] == ["sync", "t_s", "target_1", "target_2", "target_3", "target_4"]
+    assert [r[0] for r in rows[1:]] == ["0", "1", "2"]
+
+
+class EnobufsBus(can.BusABC):
+    """Wraps a bus; the first ``fail`` sends raise ENOBUFS like a full SocketCAN TX queue."""
+
+    def __init__(self, inner: can.BusABC, fail: int):
+        self.inner = inner
+        self.fail = fail
+        super().__init__(channel=inner.channel_info)
+
+    def send(self, msg, timeout=None):
+        if self.fail:
+            self.fail -= 1
+            raise can.CanOperationError("Failed to transmit: No buffer space available", errno.ENOBUFS)
+        self.inner.send(msg, timeout)
+
+    def _recv_internal(self, timeout):
+        return self.inner._recv_internal(timeout)
+
+    def shutdown(self):
+        super().shutdown()
+        self.inner.shutdown()
+
+
+def test_enobufs_is_retried_and_counted(can_channel):
+    cfg = make_config(*can_channel)
+    from drivers.sim import SimulatedDrives
+    from drivers.system import DriveSystem, open_bus
+    bus = EnobufsBus(open_bus(cfg.interface, cfg.channel), 0)
+    try:
+        with SimulatedDrives(can_channel, (1, 2, 3, 4)) as sim, DriveSystem(cfg, bus=bus) as ds:
+            ds.commission()
+            ds.enable()
+            tg = ramp(ds.actual_positions(), [20, 20, 20, 20], 200)
+            h = ds.start_stream(tg)
+            bus.fail = 5
+            res = h.wait(10)
+            assert res.reason == "completed"
+            assert h.snapshot().enobufs_retries >= 5
+            rows = {r[0]: r[2:] for r in sim.trace()}
+            assert (np.array([rows[h.first_sync + k] for k in range(len(tg))]) == tg).all()
+    finally:
+        bus.shutdown()
