@@ -188,15 +188,15 @@ def main():
 
     print("\n## with j_max = 10 000 mm/s³ on X and Y (stays on the path)\n")
     print("| path | duration [s] | vs toppra v/a optimum | sampled violations (v/a/j) | "
-          "max \\|j\\| x, y [mm/s³] | contour deviation [mm] | planning [s] | chosen α, W |")
+          "max \\|j\\| x, y [mm/s³] | contour deviation [mm] | planning [ms] | chosen α, W |")
     print("|---|---|---|---|---|---|---|---|")
     for name, path in (("c2_spline", c2), ("improved_bspline", imp)):
-        pj, elj = timed(lambda: make_profile(path, LIM_J, T), reps=1)
+        pj, elj = timed(lambda: make_profile(path, LIM_J, T), reps=3)
         st = verify_stream(pj.q, T, LIM_J)
         dev = deviation(pj.q)
         print(f"| {name} | {pj.duration_s:.3f} | {pj.duration_s / ref_T:.4f} | "
               f"{violations(pj.q, LIM_J)} | {st.max_j[0]:.0f}, {st.max_j[1]:.0f} | {dev:.4f} | "
-              f"{elj:.2f} | {pj.jerk['acc_scale']:g}, {pj.jerk['window_s'] * 1e3:.0f} ms |")
+              f"{elj * 1e3:.0f} | {pj.jerk['acc_scale']:g}, {pj.jerk['window_s'] * 1e3:.0f} ms |")
 
 
 if __name__ == "__main__":

@@ -1,153 +1,197 @@
 """Jerk-limited s(t) that stays exactly on the path: q(t) = path(s(t)).
 
-Per-axis jerk along a path is  q⃛ = q''' ṡ³ + 3 q'' ṡ s̈ + q' s⃛.  Stage 1 plans the TOPP base
-schedule (:func:`app.planning.profile.solve_schedule`) with a reduced acceleration budget
-α·a_max and the geometric speed cap  ṡ ≤ ∛(γ·j_max / |q'''|)  on every jerk-limited axis (the cap
-is smoothed by a running minimum over ``cap_window`` segments, so the speed does not ripple with
-the curvature). Stage 2 runs a moving-average (FIR, width W) over the path parameter s(t): the
-average of a monotone s(t) is monotone, so the motion stays on the path; ṡ and s̈ become
-continuous, s⃛ = Δs̈/W is bounded, and the motion starts and ends at rest with zero
-acceleration. Rest points split the path into pieces that are filtered separately.
+Along a path the per-axis jerk is  q⃛ = q''' ṡ³ + 3 q'' ṡ s̈ + q' s⃛.  The profile is one TOPP
+solve (:func:`app.planning.profile.solve_schedule`, acceleration budget α·a_max) against a
+*jerk-consistent speed cap*, then a moving average (FIR, width W) over s(t)
+(:func:`app.planning.sampling.filtered_schedule`), then a uniform stretch until the sampled
+stream passes every v/a/j limit (:func:`app.planning.sampling.sample_schedule`).
 
-Each candidate (α, γ, W) is sampled at the servo cycle and uniformly stretched until the sampled
-stream meets every v/a/j limit (``verify.stream_peaks``); the fastest candidate wins. The
-result is therefore always feasible; the search only decides how fast.
+The cap, per grid interval i (n intervals, ṡ² units):
+
+1. *Windowed geometry.* The filtered speed at s is an average of the base speed over about
+   ±ṡ·W/2 around s, so every |q'|, |q''|, |q'''| (per jerk-limited axis, max over the interval's
+   start/middle/end) is replaced by its maximum over that s-window: c1, c2, c3 (n, m).
+2. *Geometric cap* x ≤ (j / c3)^(2/3): the q''' ṡ³ term alone stays within j_max. Also the
+   velocity cap (v / |q'|)² of the jerk-limited axes and the tangential feed cap, so that TOPP
+   never has to switch hard between caps.
+3. *Transition envelope.* Where the cap changes, the speed must change slowly enough that the
+   other two terms fit into what the geometric term leaves: with base s̈ bounded by σ, the FIR
+   gives |s⃛| ≤ κ·σ / W, so σ(x) = min_k (j_k − c3_k x^{3/2}) / (κ c1_k / W + 3 c2_k √x). A
+   forward and a backward pass limit the cap's slope: x_{i+1} ≤ x_i + 2 Δs_i σ_i(x_i).
+4. *Transition lines.* The same budget enters TOPP as lines |s̈| ≤ j (1 − x/x_j) / (κ c1/W +
+   3 c2 √cap) (conservative, since j − c3 x^{3/2} is concave in x), so the ramps from rest and
+   any TOPP switch are jerk-consistent too.
+
+Candidates are window widths W = f·α·min(a_max / j_max) for f in ``window_factors`` (default
+two); the fastest sampled result wins. The stretch makes every candidate feasible; the cap only
+decides how fast. Rest points split the path into pieces filtered separately, so the motion
+starts and ends (and passes every rest point) at rest with zero acceleration.
 """
 from __future__ import annotations
 
 import math
 
 import numpy as np
-from scipy.ndimage import maximum_filter1d, minimum_filter1d
 
 from .errors import InfeasiblePlan
 from .machine import AXES, AxisLimits
-from .profile import (GridInfo, Profile, auto_per_segment, binding_shares, make_grid,
-                      sample_schedule, solve_schedule)
+from .profile import Profile, auto_per_segment, binding_shares, make_grid, solve_schedule
+from .sampling import filtered_schedule, sample_schedule
 
-DEFAULT_ACC_SCALES = (0.5, 0.8, 1.0)
-DEFAULT_JERK_SCALES = (1.0,)
-DEFAULT_WINDOW_FACTORS = (1.0, 1.5, 2.0, 4.0)   # W = factor · α·a_max / j_max (tightest axis)
-
-
-def _antiderivative(sched, c: float):
-    """Gridpoint values of S̃(t) = ∫_0^t (s(τ) − c·τ) dτ (subtracting c·τ keeps S̃ small)."""
-    dt = np.diff(sched.t)
-    sd = np.sqrt(sched.x[:-1])
-    inc = sched.s[:-1] * dt + sd * dt ** 2 / 2 + sched.u * dt ** 3 / 6 - c * (
-        sched.t[1:] ** 2 - sched.t[:-1] ** 2) / 2
-    return np.r_[0.0, np.cumsum(inc)]
+DEFAULT_ACC_SCALE = 0.9
+DEFAULT_WINDOW_FACTORS = (1.0, 1.25)    # W = factor · α · min(a_max / j_max) over jerk axes
+DEFAULT_SPREAD = 0.5                   # half-width of the geometry window, in units of ṡ·W
+DEFAULT_KAPPA = 1.0                    # |Δs̈| over one window, in units of the s̈ bound σ
 
 
-def _filtered(sched, W: float, rests: np.ndarray):
-    """Return (at(t), duration) of the FIR-filtered schedule, pieces split at rest times."""
-    T = sched.duration_s
-    c = float(sched.s[-1]) / T
-    S = _antiderivative(sched, c)
+def range_max(v: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Maximum of v[lo_i : hi_i + 1] along axis 0 for every query i (inclusive bounds, clipped).
 
-    def S_of(t):      # t within [0, T]
-        i = np.clip(np.searchsorted(sched.t, t, side="right") - 1, 0, len(sched.u) - 1)
-        tau = t - sched.t[i]
-        return (S[i] + sched.s[i] * tau + np.sqrt(sched.x[i]) * tau ** 2 / 2
-                + sched.u[i] * tau ** 3 / 6 - c * (t ** 2 - sched.t[i] ** 2) / 2)
-
-    # piece boundaries in base time: 0, every rest time, T
-    tr = np.interp(rests, sched.s, sched.t) if rests.size else np.zeros(0)
-    bounds = np.r_[0.0, tr, T]
-    starts = np.r_[0.0, np.cumsum(np.diff(bounds) + W)][:-1]   # filtered piece start times
-
-    def at(t):
-        t = np.asarray(t, float)
-        p = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, len(bounds) - 2)
-        tb = bounds[p] + (t - starts[p])          # base time of the window's right edge
-        hi = np.minimum(tb, bounds[p + 1])
-        lo = np.maximum(tb - W, bounds[p])
-        s_lo = np.interp(bounds[p], sched.t, sched.s)
-        s_hi = np.interp(bounds[p + 1], sched.t, sched.s)
-        inside = (S_of(hi) - S_of(lo)) + c * (hi ** 2 - lo ** 2) / 2
-        before = s_lo * np.maximum(bounds[p] - (tb - W), 0.0)
-        after = s_hi * np.maximum(tb - bounds[p + 1], 0.0)
-        return np.clip((inside + before + after) / W, s_lo, s_hi)
-
-    def to_filtered(tb):    # base time → filtered time of the window's right edge
-        return tb + W * np.clip(np.searchsorted(bounds, tb, side="right") - 1, 0,
-                                len(bounds) - 2)
-
-    return at, float(bounds[-1] + W * (len(bounds) - 1)), to_filtered
+    v : (n,) or (n, m);  lo, hi : (q,) int → (q,) or (q, m). Sparse table, O(n log n + q).
+    """
+    n = len(v)
+    lo = np.clip(lo, 0, n - 1)
+    hi = np.clip(hi, lo, n - 1)
+    table, k = [v], 1
+    while 2 * k <= n:
+        prev = table[-1]
+        table.append(np.maximum(prev[:-k], prev[k:]))
+        k *= 2
+    level = np.floor(np.log2(hi - lo + 1)).astype(int)
+    out = np.empty((len(lo),) + v.shape[1:])
+    for lev in np.unique(level):
+        sel = level == lev
+        t = table[lev]
+        out[sel] = np.maximum(t[lo[sel]], t[hi[sel] - (1 << lev) + 1])
+    return out
 
 
-def _jerk_cap(path, s, limits: AxisLimits, gamma: float, window: int):
-    """(3, n) extra ṡ² caps from |q''' ṡ³| ≤ γ·j_max, min-filtered over ``window`` intervals."""
-    mids = 0.5 * (s[1:] + s[:-1])
-    d3 = np.abs(path(mids, 3))
-    j = np.asarray(limits.j_max, float)
-    fin = np.isfinite(j)
+def _interval_abs(path, s: np.ndarray, order: int) -> np.ndarray:
+    """(n, dof) max |d^order q / ds^order| over the start, middle and end of every interval."""
+    n = len(s) - 1
+    ds = np.diff(s)
+    eps = 1e-9 * ds
+    pts = np.concatenate([s[:-1] + eps, s[:-1] + 0.5 * ds, s[1:] - eps])
+    return np.abs(path(pts, order)).reshape(3, n, -1).max(axis=0)
+
+
+def _envelope(x: np.ndarray, ds: np.ndarray, c1, c2, c3, j: np.ndarray, W: float,
+              kappa: float) -> np.ndarray:
+    """Slope-limit the cap x (n,) [ṡ²]: x_{i±1} ≤ x_i + 2 Δs σ(x_i) (see module doc).
+    c1, c2, c3 : (n, m) windowed |q'|, |q''|, |q'''| of the m jerk axes;  j : (m,) j_max."""
+    a1 = (kappa * c1 / W).tolist()
+    a2 = (3.0 * c2).tolist()
+    a3 = c3.tolist()
+    jl = j.tolist()
+    xl, dl = x.tolist(), ds.tolist()
+
+    def sigma(xv: float, i: int) -> float:
+        r = math.sqrt(xv)
+        best = math.inf
+        for jk, p1, p2, p3 in zip(jl, a1[i], a2[i], a3[i]):
+            budget = jk - p3 * xv * r
+            if budget <= 0.0:
+                return 0.0
+            den = p1 + p2 * r
+            if den > 0.0 and budget < best * den:
+                best = budget / den
+        return best
+
+    n = len(xl)
+    for i in range(1, n):                       # rising: limited by interval i's budget
+        if xl[i] > xl[i - 1]:
+            lim = xl[i - 1] + 2.0 * dl[i] * sigma(xl[i - 1], i)
+            if lim < xl[i]:
+                xl[i] = lim
+    for i in range(n - 2, -1, -1):              # falling: reached before interval i + 1
+        if xl[i] > xl[i + 1]:
+            lim = xl[i + 1] + 2.0 * dl[i] * sigma(xl[i + 1], i)
+            if lim < xl[i]:
+                xl[i] = lim
+    return np.array(xl)
+
+
+def jerk_cap(path, s: np.ndarray, limits: AxisLimits, W: float, *, feed_mm_s=None,
+             feed_axes=(0, 1, 2), spread: float = DEFAULT_SPREAD,
+             kappa: float = DEFAULT_KAPPA, acc_scale: float | None = None) -> np.ndarray:
+    """Jerk-consistent cap on ṡ² per interval of the grid ``s`` (n+1,) for a FIR of width ``W``
+    [s] (module doc). Returns (cap (n,) [units²/s²], +inf where nothing caps;
+    lines (p, r), each (n, m): the TOPP bounds |s̈| ≤ p + r·ṡ² of step 4)."""
+    j_all = np.asarray(limits.j_max, float)
+    fin = np.isfinite(j_all)
+    j = j_all[fin]
+    d1 = _interval_abs(path, s, 1)
+    d2_all = _interval_abs(path, s, 2)
+    d2 = d2_all[:, fin]
+    d3 = _interval_abs(path, s, 3)[:, fin]
     with np.errstate(divide="ignore"):
-        cap = np.min((gamma * j[fin] / d3[:, fin]) ** (2.0 / 3.0), axis=1)
-    if window > 1:
-        cap = minimum_filter1d(cap, size=window, mode="nearest")
-    prev = np.r_[cap[:1], cap[:-1]]
-    nxt = np.r_[cap[1:], cap[-1:]]
-    return np.stack([np.minimum(cap, prev), cap, np.minimum(cap, nxt)])
+        x = np.min((j / d3) ** (2.0 / 3.0), axis=1)
+        x = np.minimum(x, np.min((np.asarray(limits.v_max, float)[fin] / d1[:, fin]) ** 2,
+                                 axis=1))
+        if feed_mm_s is not None:
+            x = np.minimum(x, feed_mm_s ** 2 / np.sum(d1[:, list(feed_axes)] ** 2, axis=1))
+    mid = 0.5 * (s[1:] + s[:-1])
+    half = spread * W * np.sqrt(np.minimum(x, 1e300))
+    lo = np.searchsorted(s, mid - half, side="right") - 1
+    hi = np.searchsorted(s, mid + half, side="left") - 1
+    c1, c2, c3 = (range_max(d, lo, hi) for d in (d1[:, fin], d2, d3))
+    with np.errstate(divide="ignore"):
+        xw = np.min((j / c3) ** (2.0 / 3.0), axis=1)
+        if acc_scale is not None:     # curvature cap |q''| ṡ² ≤ α·a_max (all axes)
+            a = np.asarray(limits.a_max, float) * acc_scale
+            xw = np.minimum(xw, np.min(a / range_max(d2_all, lo, hi), axis=1))
+    cap = _envelope(np.minimum(x, xw), np.diff(s), c1, c2, c3, j, W, kappa)
+    # transition budget as lines in (ṡ², s̈): j − c3 x^{3/2} ≥ j (1 − x / x_j) (concave), and
+    # √x ≤ √cap, so |s̈| ≤ j (1 − x / x_j) / (κ c1 / W + 3 c2 √cap) is conservative
+    with np.errstate(divide="ignore", invalid="ignore"):
+        den = kappa * c1 / W + 3.0 * c2 * np.sqrt(np.minimum(cap, 1e300))[:, None]
+        p = np.where(den > 0, j / den, np.inf)
+        xj = (j / c3) ** (2.0 / 3.0)
+        r = np.where(np.isfinite(p) & np.isfinite(xj), -p / xj, 0.0)
+    p = np.where(np.isfinite(p), p, 1e300)
+    return cap, (p, r)
 
 
 def make_jerk_profile(path, limits: AxisLimits, cycle_s: float, *, feed_mm_s=None,
                       feed_axes=(0, 1, 2), max_duration_s: float = 3600.0,
                       intervals_per_segment: int | None = None,
-                      acc_scales=DEFAULT_ACC_SCALES, jerk_scales=DEFAULT_JERK_SCALES,
-                      window_factors=DEFAULT_WINDOW_FACTORS, cap_window_segments: int = 12,
-                      refine_iters: int = 0, refine_margin: float = 0.01) -> Profile:
-    """Jerk-limited :class:`Profile` (same fields as ``make_profile``; ``jerk`` holds the chosen
-    acc_scale α, jerk_scale γ, window_s W, the base TOPP duration and the candidates tried).
+                      acc_scale: float = DEFAULT_ACC_SCALE,
+                      window_factors=DEFAULT_WINDOW_FACTORS, spread: float = DEFAULT_SPREAD,
+                      kappa: float = DEFAULT_KAPPA, transition_lines: bool = True) -> Profile:
+    """Jerk-limited :class:`Profile` (same fields as ``make_profile``).
 
-    acc_scales, jerk_scales, window_factors : candidate values searched (see module doc)
-    cap_window_segments : running-min width of the ∛ speed cap, in path segments
-    refine_iters : (experimental, off by default: it did not pay on the plum layer) local
-        refinements: where the sampled filtered stream exceeds a limit by a
-        factor f (time-scale units), the base speed cap over the FIR window that produced it
-        is lowered to ṡ/f·(1 − refine_margin) and the base schedule re-solved
+    acc_scale : α, the TOPP acceleration budget α·a_max (the FIR averages accelerations, so it
+        keeps a little room);  window_factors : candidate W = f·α·min(a_max/j_max) [s]
+    spread, kappa : cap window half-width (× ṡ·W) and transition factor (module doc)
+    ``Profile.jerk`` holds acc_scale, window_s W, base_s (TOPP duration), filtered_s, the
+    peak/limit ratios of the sampled stream and the candidates (W, duration_s) tried.
+    Raises InfeasiblePlan if the base schedule would exceed ``max_duration_s``.
     """
     per = intervals_per_segment or auto_per_segment(path)
-    fin = np.isfinite(limits.j_max)
-    jtight = float(np.min(np.asarray(limits.j_max)[fin] / np.asarray(limits.a_max)[fin]))
+    fin = np.isfinite(np.asarray(limits.j_max, float))
+    tau = float(np.min(np.asarray(limits.a_max, float)[fin] / np.asarray(limits.j_max)[fin]))
     rests = np.asarray(path.rest_points, float)
-    best, tried = None, []
     grid = make_grid(path, per)
-    for alpha in acc_scales:
-        for gamma in jerk_scales:
-            cap0 = _jerk_cap(path, grid, limits, gamma, max(1, cap_window_segments * per))
-            for wf in window_factors:
-                W = max(wf * alpha / jtight, 2 * cycle_s)
-                cap = cap0
-                for it in range(refine_iters + 1):
-                    sched, info, L = solve_schedule(path, limits, per_segment=per,
-                                                    feed_mm_s=feed_mm_s, feed_axes=feed_axes,
-                                                    acc_scale=alpha, x_cap_extra=cap)
-                    T0 = sched.duration_s
-                    if not math.isfinite(T0) or T0 > max_duration_s:
-                        if it == 0:
-                            raise InfeasiblePlan(
-                                f"needs {T0:.6g} s > max_duration_s {max_duration_s:g}; a limit "
-                                "is too low for the path to move", field="limits")
-                        break
-                    at, Tf, to_f = _filtered(sched, W, rests)
-                    s, q, K, lam, peaks = sample_schedule(path, at, Tf, cycle_s, limits,
-                                                          feed_mm_s, feed_axes)
-                    tried.append((alpha, gamma, W, K * cycle_s, it))
-                    if best is None or K < best[0]:
-                        best = (K, s, q, lam, peaks, Tf, sched, info, L, alpha, gamma, W)
-                    elif it > 0:
-                        break      # refinement stopped paying off
-                    if it == refine_iters:
-                        break
-                    factor = _local_slowdown(path, at, Tf, to_f, sched, W, cycle_s, limits)
-                    if factor is None:
-                        break
-                    xg = np.where(factor > 1.0, sched.x / factor ** 2 * (1.0 - refine_margin),
-                                  np.inf)
-                    cap = np.minimum(cap, np.stack([xg[:-1], np.minimum(xg[:-1], xg[1:]),
-                                                    xg[1:]]))
-    K, s, q, lam, peaks, Tf, sched, info, L, alpha, gamma, W = best
+    best, tried = None, []
+    for wf in window_factors:
+        W = max(wf * acc_scale * tau, 2.0 * cycle_s)
+        cap, lines = jerk_cap(path, grid, limits, W, feed_mm_s=feed_mm_s, feed_axes=feed_axes,
+                       spread=spread, kappa=kappa, acc_scale=acc_scale)
+        sched, info, L = solve_schedule(path, limits, per_segment=per, feed_mm_s=feed_mm_s,
+                                        feed_axes=feed_axes, acc_scale=acc_scale,
+                                        x_cap_extra=np.stack([cap, cap, cap]),
+                                        u_lines=lines if transition_lines else None, refine=0)
+        T0 = sched.duration_s
+        if not math.isfinite(T0) or T0 > max_duration_s:
+            raise InfeasiblePlan(f"needs {T0:.6g} s > max_duration_s {max_duration_s:g}; a "
+                                 "limit is too low for the path to move", field="limits")
+        at, Tf, _ = filtered_schedule(sched, W, rests)
+        s, q, K, lam, peaks = sample_schedule(path, at, Tf, cycle_s, limits, feed_mm_s,
+                                              feed_axes)
+        tried.append((W, K * cycle_s))
+        if best is None or K < best[0]:
+            best = (K, s, q, lam, peaks, Tf, sched, info, L, W)
+    K, s, q, lam, peaks, Tf, sched, info, L, W = best
     shares = binding_shares(sched, L, limits, feed_mm_s, feed_axes)
     ratios = {}
     for name, attr in (("v", "v_max"), ("a", "a_max"), ("j", "j_max")):
@@ -156,37 +200,10 @@ def make_jerk_profile(path, limits: AxisLimits, cycle_s: float, *, feed_mm_s=Non
             if math.isfinite(lim[k]):
                 ratios[f"{AXES[k]}.{name}"] = float(peaks[name][k] / lim[k])
     top = max(ratios, key=ratios.get)
-    jerk = dict(acc_scale=alpha, jerk_scale=gamma, window_s=W, base_s=sched.duration_s,
-                filtered_s=Tf, peak_ratios=ratios, candidates=tried)
+    jerk = dict(acc_scale=acc_scale, window_s=W, base_s=sched.duration_s, filtered_s=Tf,
+                peak_ratios=ratios, candidates=tried)
     return Profile(s, q, float(cycle_s), K * float(cycle_s), Tf, lam, shares, top, peaks,
                    info, jerk)
 
 
-def _local_slowdown(path, at, Tf, to_f, sched, W, cycle_s, limits):
-    """Per base gridpoint, the time-scale factor f ≥ 1 its speed must shrink by so the filtered
-    stream stays in limits (max over the filtered samples its FIR window feeds); None if the
-    stream already passes."""
-    K = max(1, int(math.ceil(Tf / cycle_s)))
-    tk = np.arange(K + 1) * (Tf / K)
-    q = path(at(tk), 0)
-    f = np.ones(K + 1)
-    d = q
-    for order, attr in ((1, "v_max"), (2, "a_max"), (3, "j_max")):
-        d = np.diff(d, axis=0)
-        lim = np.asarray(getattr(limits, attr), float)
-        fin = np.isfinite(lim)
-        if not fin.any() or len(d) == 0:
-            continue
-        r = (np.abs(d[:, fin]) / (Tf / K) ** order / lim[fin]).max(axis=1) ** (1.0 / order)
-        for off in range(order + 1):
-            f[off:off + len(r)] = np.maximum(f[off:off + len(r)], r)
-    if f.max() <= 1.0:
-        return None
-    m = int(math.ceil(W / (Tf / K))) + 1
-    # base time tb feeds filtered samples in [tb, tb + W]: forward-looking running max
-    fwd = maximum_filter1d(f, size=m, origin=-(m // 2), mode="nearest")
-    idx = np.clip(np.rint(to_f(sched.t) / (Tf / K)).astype(int), 0, K)
-    return fwd[idx]
-
-
-__all__ = ["make_jerk_profile", "GridInfo"]
+__all__ = ["make_jerk_profile", "jerk_cap", "range_max"]

@@ -30,7 +30,7 @@ import numpy as np
 
 from .errors import InfeasiblePlan, InvalidRequest
 from .machine import AXES, AxisLimits
-from .verify import stream_peaks
+from .sampling import sample_schedule
 
 #: limits are planned at (1 − MARGIN) of their value so float rounding never trips a check
 MARGIN = 1e-7
@@ -153,7 +153,7 @@ def _validate(path, limits: AxisLimits, cycle_s, feed_mm_s, per_segment) -> None
         raise InvalidRequest("intervals_per_segment must be ≥ 2", field="intervals_per_segment")
 
 
-def _lines(path, s, limits, feed, feed_axes, x_cap_extra, acc_scale):
+def _lines(path, s, limits, feed, feed_axes, x_cap_extra, acc_scale, u_lines=None):
     """Per-interval constraint lines. Returns dict with forward lines (α, β): x_{i+1} ≤ α + β x_i,
     backward lines (c, d): x_i ≤ c x_{i+1} + d, the caps X (n+1,) and the raw derivatives."""
     n = len(s) - 1
@@ -188,6 +188,8 @@ def _lines(path, s, limits, feed, feed_axes, x_cap_extra, acc_scale):
                          (-1.0 / ds)[:, None], (-0.5 / ds)[:, None]], axis=1)
     pl = -pU.transpose(1, 0, 2).reshape(n, -1)       # lower lines u ≥ pl + rl x
     rl = ru[:, :-2]
+    if u_lines is not None:
+        pu, ru, pl, rl = _add_u_lines(pu, ru, pl, rl, u_lines, ds)
     # maximum-velocity curve: largest x with max lower ≤ min upper
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         den = rl[:, :, None] - ru[:, None, :]
@@ -208,6 +210,20 @@ def _lines(path, s, limits, feed, feed_axes, x_cap_extra, acc_scale):
         bc = np.where(good, 1.0 / np.where(good, den_b, 1.0), 0.0)   # x_i ≤ bc x_{i+1} + bd
         bd = np.where(good, -two * pl * bc, np.inf)
     return dict(fa=fa, fb=fb, bc=bc, bd=bd, X=X, d1=d1, d2=d2, A=A, cap=cap, xb=xb, mvc=mvc)
+
+
+def _add_u_lines(pu, ru, pl, rl, u_lines, ds):
+    """Append |u| ≤ p + r·x (p, r : (n, m), r ≤ 0, x the local ṡ²) imposed at the start and
+    the end of every interval (x_end = x_i + 2u·Δs), as lines in (x_i, u)."""
+    p, r = u_lines
+    d = ds[:, None]
+    ge = 1.0 - 2.0 * r * d                       # ≥ 1: upper line at the end
+    gl = np.maximum(1.0 + 2.0 * r * d, 0.05)     # lower line at the end (clamped: looser)
+    pu = np.concatenate([pu, p, p / ge], axis=1)
+    ru = np.concatenate([ru, r, r / ge], axis=1)
+    pl = np.concatenate([pl, -p, -p / gl], axis=1)
+    rl = np.concatenate([rl, -r, -r / gl], axis=1)
+    return pu, ru, pl, rl
 
 
 def _prune(a, b, lo, hi, cap):
@@ -262,18 +278,22 @@ def _passes(X, fa, fb, bc, bd, rest_idx):
 
 def solve_schedule(path, limits: AxisLimits, *, per_segment: int = 16, feed_mm_s=None,
                    feed_axes=(0, 1, 2), x_cap_extra=None, acc_scale: float = 1.0,
+                   u_lines=None,
                    refine: int = 1):
     """TOPP core: the discrete time-optimal :class:`Schedule` plus (GridInfo, raw line data).
 
     x_cap_extra : optional (3, n) extra caps on ṡ² at the start/mid/end of each interval (the
     jerk stage passes ∛-caps here); acc_scale scales a_max (≤ 1 leaves room for jerk filtering).
+    u_lines : optional (p, r), each (n, m): extra bounds |s̈| ≤ p + r·ṡ² (r ≤ 0) on every
+    interval (the jerk stage's transition budget); only with refine = 0 (grid unchanged).
     refine : passes that split every interval where an acceleration limit binds (and its two
     neighbours) into REFINE_SPLIT parts and re-solve: constant s̈ per interval loses O(Δs) time
     at every accelerate/brake switch, so the grid is made finer only there.
     """
     while True:
         s = make_grid(path, per_segment)
-        out = _solve(path, s, limits, per_segment, feed_mm_s, feed_axes, x_cap_extra, acc_scale)
+        out = _solve(path, s, limits, per_segment, feed_mm_s, feed_axes, x_cap_extra, acc_scale,
+                     u_lines)
         # two adjacent zero speeds (a coarse-grid artifact on sharply curved intervals): refine
         if math.isfinite(out[0].duration_s) or per_segment >= AUTO_MAX or x_cap_extra is not None:
             break
@@ -305,8 +325,9 @@ def _accel_active(sched, L, limits, acc_scale) -> np.ndarray:
     return (ratio >= 1.0 - BINDING_RTOL).any(axis=(0, 2))
 
 
-def _solve(path, s, limits, per_segment, feed_mm_s, feed_axes, x_cap_extra, acc_scale):
-    L = _lines(path, s, limits, feed_mm_s, feed_axes, x_cap_extra, acc_scale)
+def _solve(path, s, limits, per_segment, feed_mm_s, feed_axes, x_cap_extra, acc_scale,
+           u_lines=None):
+    L = _lines(path, s, limits, feed_mm_s, feed_axes, x_cap_extra, acc_scale, u_lines)
     X = L["X"]
     z = np.zeros(len(s) - 1)
     fa, fb, mf = _prune(L["fa"], L["fb"], z, X[:-1], X[1:])    # x_{i+1} ≤ fa + fb·x_i
@@ -357,28 +378,6 @@ def _binding_axis_at_zero(L, limits, s) -> str:
     with np.errstate(divide="ignore"):
         k = int(np.argmin((np.asarray(limits.v_max) / np.abs(L["d1"][0][i])) ** 2))
     return f"axis {AXES[k]} v_max {limits.v_max[k]:g} (near path parameter s = {s[i]:.6g})"
-
-
-def sample_schedule(path, at, duration: float, cycle_s: float, limits: AxisLimits,
-                    feed_mm_s=None, feed_axes=(0, 1, 2)):
-    """Sample s(t) = at(t) stretched to a whole number of cycles; grow the stretch until the
-    sampled stream is within limits (and the chord speed on ``feed_axes`` within feed_mm_s).
-    Returns (s, q, K, stretch, peaks)."""
-    K = max(1, int(math.ceil(duration / cycle_s * (1.0 - 1e-12))))
-    for _ in range(8):
-        lam = K * cycle_s / duration
-        tk = np.arange(K + 1) * (duration / K)
-        s = at(tk)
-        s[0], s[-1] = 0.0, float(path.s_end)
-        q = path(s, 0)
-        peaks, worst = stream_peaks(q, cycle_s, limits)
-        if feed_mm_s is not None and K > 0:
-            chord = np.linalg.norm(np.diff(q[:, list(feed_axes)], axis=0), axis=1).max()
-            worst = max(worst, chord / cycle_s / feed_mm_s)
-        if worst <= 1.0:
-            return s, q, K, lam, peaks
-        K = int(math.ceil(K * worst * (1.0 + 1e-9)))
-    raise InfeasiblePlan(f"sampled stream still exceeds limits by {worst:.6g}×", field="profile")
 
 
 def make_profile(path, limits: AxisLimits, cycle_s: float, *, feed_mm_s=None,

@@ -9,7 +9,7 @@ from app.planning.verify import verify_stream
 from .conftest import make_c2, make_polyline, make_random_smooth, plum_waypoints
 
 INF = np.inf
-FAST = dict(acc_scales=(0.8,), window_factors=(1.5,))
+FAST = dict(window_factors=(1.5,))
 
 
 def check(path, lim, pr, cycle):
@@ -60,3 +60,30 @@ def test_jerk_profile_no_faster_than_unjerked_and_reasonable():
     check(path, jl, p1, 1e-3)
     assert p1.duration_s >= p0.duration_s
     assert p1.duration_s < 1.2 * p0.duration_s
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2 ** 31), n=st.integers(1, 60))
+def test_range_max_matches_brute_force(seed, n):
+    from app.planning.jerk import range_max
+    rng = np.random.default_rng(seed)
+    v = rng.normal(size=(n, 3))
+    lo = rng.integers(-3, n + 3, 20)
+    hi = lo + rng.integers(-2, n, 20)
+    got = range_max(v, lo, hi)
+    for i in range(20):
+        a = min(max(lo[i], 0), n - 1)
+        b = min(max(hi[i], a), n - 1)
+        np.testing.assert_array_equal(got[i], v[a:b + 1].max(axis=0))
+
+
+def test_jerk_on_every_axis_with_feed_cap():
+    """All four axes jerk-limited (the shipped gantry config) plus a feed cap: still exact,
+    v/a/j and chord speed within limits on the sampled stream at 2 ms."""
+    path = make_c2(plum_waypoints(40, r0=300.0, amp=30.0))
+    lim = AxisLimits(np.array([250, 250, 150, 180.0]), np.array([1000, 1000, 600, 720.0]),
+                     np.array([1e4, 1e4, 6e3, 7.2e3]), np.full(4, -1e5), np.full(4, 1e5))
+    pr = make_profile(path, lim, 2e-3, feed_mm_s=200.0)
+    check(path, lim, pr, 2e-3)
+    chord = np.linalg.norm(np.diff(pr.q[:, :3], axis=0), axis=1) / 2e-3
+    assert chord.max() <= 200.0 * (1 + 1e-9)
