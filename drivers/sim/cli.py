@@ -1,6 +1,9 @@
 """``moldclean drives-sim``: run simulated drives until SIGTERM/SIGINT, then write the trace.
 
     moldclean drives-sim --interface socketcan --channel vcan0 --nodes 1,2,3,4 --trace trace.csv
+
+``--control`` answers the remote fault-injection/observation protocol of
+:mod:`drivers.sim.control` (29-bit IDs), so a test in another process can drive the faults.
 """
 from __future__ import annotations
 
@@ -9,6 +12,7 @@ import signal
 import sys
 import threading
 
+from .control import DEFAULT_CONTROL_BASE, validate_base
 from .drives import SimulatedDrives
 
 
@@ -22,7 +26,33 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--heartbeat-ms", type=int, default=50, help="power-on 0x1017")
     p.add_argument("--step-limit", type=int, default=None,
                    help="fault (EMCY 0xFF01) on a target step above this many counts per SYNC")
+    p.add_argument("--positions", default=None, metavar="NODE:COUNTS,...",
+                   help="initial position actual per node, e.g. 1:1000,2:-2000")
+    p.add_argument("--sync-loss-periods", type=float, default=3.0,
+                   help="fault (EMCY 0x8100) after this many 0x1006 periods without SYNC; 0 = off")
+    p.add_argument("--rpdo-loss-syncs", type=int, default=3,
+                   help="fault (EMCY 0x8250) after this many SYNCs without RPDO1; 0 = off")
+    p.add_argument("--control", nargs="?", type=lambda t: validate_base(int(t, 0)),
+                   const=DEFAULT_CONTROL_BASE, default=None, metavar="BASE",
+                   help="answer remote control frames on 29-bit IDs BASE|cmd<<8|node "
+                        f"(default BASE 0x{DEFAULT_CONTROL_BASE:08X}; see drivers.sim.control)")
     return p
+
+
+def parse_positions(text: str | None, nodes: tuple[int, ...]) -> dict[int, int]:
+    if not text:
+        return {}
+    out: dict[int, int] = {}
+    for item in text.split(","):
+        node, sep, counts = item.partition(":")
+        try:
+            n, c = int(node), int(counts)
+        except ValueError:
+            raise SystemExit(f"--positions: {item!r} is not NODE:COUNTS") from None
+        if not sep or n not in nodes:
+            raise SystemExit(f"--positions: {item!r} must name one of the nodes {list(nodes)}")
+        out[n] = c
+    return out
 
 
 def parse_nodes(text: str) -> tuple[int, ...]:
@@ -38,13 +68,18 @@ def parse_nodes(text: str) -> tuple[int, ...]:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     nodes = parse_nodes(args.nodes)
+    positions = parse_positions(args.positions, nodes)
     stop = threading.Event()
     previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGTERM, signal.SIGINT)}
     try:
-        sim = SimulatedDrives((args.interface, args.channel), nodes,
-                              heartbeat_ms=args.heartbeat_ms, step_limit=args.step_limit)
+        sim = SimulatedDrives((args.interface, args.channel), nodes, positions=positions,
+                              heartbeat_ms=args.heartbeat_ms, step_limit=args.step_limit,
+                              sync_loss_periods=args.sync_loss_periods or None,
+                              rpdo_loss_syncs=args.rpdo_loss_syncs or None,
+                              control_base=args.control)
         with sim:
-            print(f"drives-sim: nodes {list(nodes)} on {args.interface}:{args.channel}",
+            control = "" if args.control is None else f", control 0x{args.control:08X}"
+            print(f"drives-sim: nodes {list(nodes)} on {args.interface}:{args.channel}{control}",
                   file=sys.stderr, flush=True)
             while not stop.wait(0.2):
                 if sim.error is not None:
@@ -52,7 +87,8 @@ def main(argv: list[str] | None = None) -> int:
                     return 1
         if args.trace:
             n = sim.write_trace(args.trace)
-            print(f"drives-sim: {n} SYNC rows written to {args.trace}", file=sys.stderr)
+            print(f"drives-sim: {n} SYNC rows written to {args.trace}", file=sys.stderr,
+                  flush=True)
         return 0
     finally:
         for s, h in previous.items():

@@ -6,6 +6,7 @@ time-driven behaviour. Every applied target is recorded per SYNC (:meth:`trace`)
 from __future__ import annotations
 
 import csv
+import errno
 import threading
 import time
 from collections.abc import Callable, Iterable
@@ -14,6 +15,7 @@ import can
 
 from .. import codec
 from ..cia402 import State
+from . import control
 from .node import SimNode
 
 TRACE_COLUMNS_PREFIX = ("sync", "t_s")
@@ -24,11 +26,17 @@ class SimulatedDrives:
 
     ``positions``: initial position per node; ``node_options``: per node keyword overrides for
     :class:`SimNode` (e.g. ``{2: {"step_limit": 50}}``); other keywords apply to every node.
+    ``control_base``: answer the remote control protocol of :mod:`drivers.sim.control` on
+    29-bit IDs ``control_base | cmd << 8 | node`` (None = off). ``tx_retry_s``: like a CAN
+    controller that keeps a frame until it wins the bus, a send refused for a full queue
+    (ENOBUFS under a qdisc, full socket buffer) is retried for up to this long (counted in
+    ``tx_retries``; frames given up are counted in ``tx_dropped``).
     """
 
     def __init__(self, bus: can.BusABC | tuple[str, str], nodes: Iterable[int] = (1, 2, 3, 4), *,
                  positions: dict[int, float] | None = None,
-                 node_options: dict[int, dict] | None = None, **options):
+                 node_options: dict[int, dict] | None = None, control_base: int | None = None,
+                 tx_retry_s: float = 0.005, **options):
         if isinstance(bus, tuple):
             self._spec: tuple[str, str] | None = bus
             self.bus: can.BusABC | None = None
@@ -51,6 +59,10 @@ class SimulatedDrives:
         self.error: BaseException | None = None
         self.frames_in = 0
         self.frames_out = 0
+        self.control_base = None if control_base is None else control.validate_base(control_base)
+        self.tx_retry_s = tx_retry_s
+        self.tx_retries = 0
+        self.tx_dropped = 0
 
     # --- lifecycle ----------------------------------------------------------------------
     def start(self) -> SimulatedDrives:
@@ -80,13 +92,27 @@ class SimulatedDrives:
         self.stop()
 
     # --- the thread ---------------------------------------------------------------------
-    def _send(self, frames: list[tuple[int, bytes]]) -> None:
+    def _send(self, frames: list[tuple[int, bytes]], extended: bool = False) -> None:
+        retry = self.tx_retry_s > 0
         for cid, data in frames:
-            try:
-                self.bus.send(can.Message(arbitration_id=cid, data=data, is_extended_id=False))
-                self.frames_out += 1
-            except can.CanError:
-                pass  # a real drive would retry in hardware; the bus layer will show the loss
+            msg = can.Message(arbitration_id=cid, data=data, is_extended_id=extended)
+            deadline = time.monotonic() + self.tx_retry_s
+            while True:
+                try:
+                    self.bus.send(msg)
+                    self.frames_out += 1
+                    break
+                except can.CanOperationError as exc:
+                    full = exc.error_code in (errno.ENOBUFS, None)  # None: socket buffer full
+                    if not (retry and full and time.monotonic() < deadline):
+                        self.tx_dropped += 1
+                        retry = retry and not full  # the queue stays full: no more waiting now
+                        break
+                    self.tx_retries += 1
+                    time.sleep(0.0002)
+                except can.CanError:
+                    self.tx_dropped += 1  # the bus layer shows the loss
+                    break
 
     def _run(self) -> None:
         bus = self.bus
@@ -112,6 +138,11 @@ class SimulatedDrives:
                 self._cond.notify_all()
 
     def _handle(self, msg: can.Message) -> None:
+        if (msg.is_extended_id and self.control_base is not None and not msg.is_error_frame
+                and msg.arbitration_id & control.BASE_MASK == self.control_base
+                and not (msg.arbitration_id >> 8) & control.REPLY_FLAG):
+            self._send([control.handle(self, msg.arbitration_id, bytes(msg.data))], extended=True)
+            return
         if msg.is_error_frame or msg.is_extended_id or msg.is_remote_frame:
             return
         self.frames_in += 1
@@ -138,6 +169,11 @@ class SimulatedDrives:
                     return predicate()
                 self._cond.wait(min(left, 0.05))
             return True
+
+    @property
+    def sync_index(self) -> int:
+        """Index of the last SYNC recorded in the trace (-1 before the first)."""
+        return self._sync_index
 
     def node(self, node_id: int) -> SimNode:
         return self.nodes[node_id]
