@@ -72,6 +72,7 @@ def decode_heartbeat(data: bytes) -> NmtState:
 
 # --- PDOs of the cyclic exchange ----------------------------------------------------------
 _CW_POS = struct.Struct("<Hi")
+PDO1_LAYOUT = _CW_POS  # RPDO1/TPDO1 layout; the cycle thread packs/unpacks in place with it
 
 
 def encode_rpdo1(controlword: int, target: int) -> bytes:

@@ -5,6 +5,16 @@ drive with the controlword and the target for the *next* SYNC, the host heartbea
 most a few queued frames (NMT/SDO from the control thread), then a non-blocking drain of every
 pending frame (TPDO1, EMCY, heartbeat, SDO answers, error frames), then the stop checks.
 A late wake-up skips the missed deadlines, never bursts.
+
+Per-cycle cost (the loop must stay far below the cycle): the SYNC and the RPDO1 ``can.Message``
+objects are built once and their 6 data bytes rewritten in place (``struct.pack_into``); this
+relies on ``bus.send`` being synchronous (python-can's interfaces encode or copy the frame before
+returning, the virtual bus deep-copies it). Received frames are dispatched through one dict
+lookup by COB-ID, pulled with the bus's ``_recv_internal(0)`` (python-can's documented
+extension point; the ``recv`` wrapper only adds timing, logging and software filtering that the
+dispatch makes redundant), statuswords are decoded through a memo, and configuration values are
+resolved once. The status tuple is replaced (one reference store) every cycle; readers never
+take a lock the cycle thread needs.
 """
 from __future__ import annotations
 
@@ -20,6 +30,7 @@ import can
 
 from . import codec, rt
 from .cia402 import CW_OMS4, State, decode_statusword
+from .codec import PDO1_LAYOUT as _CW_POS
 from .config import BusConfig
 from .errors import FaultInfo
 from .stream import EventQueue, StreamEvent, StreamRun
@@ -29,6 +40,19 @@ MAX_RX_PER_CYCLE = 256
 MAX_QUEUED_PER_CYCLE = 4
 IDLE_NS = 500_000
 
+_TPDO, _EMCY, _HB, _SDO = range(4)
+_STATE_OF: dict[int, State] = {}  # statusword -> State memo (at most 65536 entries)
+# Enum member access goes through the class (~70 ns each); the checks use bound names
+_FAULT, _FAULT_REACTION, _OP_ENABLED = State.FAULT, State.FAULT_REACTION_ACTIVE, State.OPERATION_ENABLED
+
+
+def state_of(statusword: int) -> State:
+    """:func:`decode_statusword` through a memo (the cycle thread decodes 4 words a cycle)."""
+    st = _STATE_OF.get(statusword)
+    if st is None:
+        st = _STATE_OF[statusword] = decode_statusword(statusword)
+    return st
+
 
 def position_losing(code: int) -> bool:
     """EMCY codes after which the drive's position reference can no longer be trusted
@@ -36,7 +60,7 @@ def position_losing(code: int) -> bool:
     return code & 0xFF00 == 0x7300 or code & 0xF000 in (0x5000, 0x6000)
 
 
-@dataclass
+@dataclass(slots=True)
 class AxisLive:
     """Per-drive live data. Written by the cycle thread; ``controlword``, ``hold_target`` and
     ``track_actual`` are also written by the control thread (single int assignments)."""
@@ -87,10 +111,14 @@ class Cycler:
         self.sched = "other"
         self.timer_slack = False
         self.hist = rt.Histogram()
-        self.cpu_ns_total = 0
+        # opt-in (benchmarks): thread CPU of the per-cycle work only, excluding the sleep/wake
+        self.measure_work = False
+        self.work_ns_total = 0
+        self.work_cycles = 0
         self._queue: collections.deque[can.Message] = collections.deque()
         self._sync_wall = [0.0] * RING
         self._cond = threading.Condition()
+        self._waiting = 0  # threads inside wait_for (guarded by _cond)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._hb_period_ns = config.host_heartbeat_ms * 1_000_000
@@ -100,6 +128,25 @@ class Cycler:
                                    data=codec.encode_heartbeat(codec.NmtState.OPERATIONAL),
                                    is_extended_id=False)
         self._rpdo_ids = [codec.RPDO1_BASE + a.node_id for a in self.axes]
+        # reused every cycle, data rewritten in place (see the module docstring)
+        self._rpdo_msgs = [can.Message(arbitration_id=cob, data=bytearray(6), is_extended_id=False)
+                           for cob in self._rpdo_ids]
+        self._rx_map: dict[int, tuple[int, AxisLive]] = {}
+        for a in self.axes:
+            n = a.node_id
+            self._rx_map[codec.TPDO1_BASE + n] = (_TPDO, a)
+            self._rx_map[codec.EMCY_BASE + n] = (_EMCY, a)
+            self._rx_map[codec.HEARTBEAT_BASE + n] = (_HB, a)
+            self._rx_map[codec.SDO_TX_BASE + n] = (_SDO, a)
+        self._fe_windows = [a.following_error_window for a in config.axes]
+        self._hb_limit_ns = config.heartbeat_timeout_ms * 1_000_000
+        self._tpdo_timeout = config.tpdo_timeout_cycles
+        self._half_cycle_ns = self.cycle_ns // 2
+        self._bus_send = bus.send
+        if type(bus).recv is can.BusABC.recv:
+            self._recv = bus._recv_internal
+        else:  # a bus that overrides recv() itself: go through it
+            self._recv = lambda timeout: (bus.recv(timeout), True)
         self.error: BaseException | None = None
         self.published: tuple = ()
         self.on_bootup: Callable[[AxisLive], None] | None = None
@@ -119,6 +166,11 @@ class Cycler:
     def alive(self) -> bool:
         return self._thread is not None and self._thread.is_alive()
 
+    def thread_cpu_ns(self) -> int | None:
+        """CPU time the cycle thread has used so far (read from outside: free for the loop)."""
+        t = self._thread
+        return rt.thread_cpu_ns(t.ident if t is not None else None)
+
     # --- control-thread API -------------------------------------------------------------
     def enqueue(self, msg: can.Message) -> None:
         self._queue.append(msg)
@@ -136,8 +188,13 @@ class Cycler:
             if left <= 0:
                 return False
             with self._cond:
-                seen = self.cycles
-                self._cond.wait_for(lambda: self.cycles != seen or not self.alive, min(left, 0.05))
+                self._waiting += 1
+                try:
+                    seen = self.cycles
+                    self._cond.wait_for(lambda: self.cycles != seen or not self.alive,
+                                        min(left, 0.05))
+                finally:
+                    self._waiting -= 1
 
     def wait_syncs(self, n: int, timeout: float) -> bool:
         target = self.sync_index + n
@@ -149,16 +206,23 @@ class Cycler:
         if self.cfg.sched_fifo:
             self.sched = rt.try_sched_fifo(self.cfg.sched_priority)
         cyc = self.cycle_ns
-        next_ns = time.monotonic_ns() + cyc
+        sleep_until = rt.AbsSleeper().sleep_until_ns
+        mono = time.monotonic_ns
+        cpu = time.thread_time_ns
+        hist_add = self.hist.add
+        cond = self._cond
+        stop = self._stop
+        next_ns = mono() + cyc
         try:
-            while not self._stop.is_set():
-                rt.sleep_until_ns(next_ns)
-                now = time.monotonic_ns()
+            while not stop.is_set():
+                sleep_until(next_ns)
+                now = mono()
                 late = now - next_ns
                 if not self.sync_enabled:  # pre-operational: poll fast for SDO/NMT, no deadlines
                     self._cycle(now)
-                    with self._cond:
-                        self._cond.notify_all()
+                    with cond:
+                        if self._waiting:
+                            cond.notify_all()
                     next_ns = max(next_ns + IDLE_NS, now)
                     continue
                 if late >= cyc:  # missed at least one deadline: skip, never burst
@@ -170,16 +234,22 @@ class Cycler:
                     self._on_miss(missed)
                 else:
                     self.consecutive_misses = 0
-                t0 = time.thread_time_ns()
-                self.hist.add(late // 1000)
+                measure = self.measure_work
+                if measure:
+                    t0 = cpu()
+                late_us = late // 1000
+                hist_add(late_us)
                 run = self.stream
                 if run is not None:
-                    run.hist.add(late // 1000)
+                    run.hist.add(late_us)
                 self._cycle(now)
-                self.cpu_ns_total += time.thread_time_ns() - t0
+                if measure:
+                    self.work_ns_total += cpu() - t0
+                    self.work_cycles += 1
                 self.cycles += 1
-                with self._cond:
-                    self._cond.notify_all()
+                with cond:  # uncontended: waiters hold it only between their checks
+                    if self._waiting:
+                        cond.notify_all()
                 next_ns += cyc
         except BaseException as exc:  # noqa: BLE001 - reported, never silent (F7)
             self.error = exc
@@ -204,7 +274,7 @@ class Cycler:
         """Send now; on ENOBUFS retry until ``budget_end_ns`` (counted). False = not sent."""
         while True:
             try:
-                self.bus.send(msg)
+                self._bus_send(msg)
                 return True
             except can.CanOperationError as exc:
                 if exc.error_code != errno.ENOBUFS:
@@ -224,17 +294,19 @@ class Cycler:
             run.stop("stopped", message)
 
     def _cycle(self, now_ns: int) -> None:
-        budget_end = now_ns + self.cycle_ns // 2
+        budget_end = now_ns + self._half_cycle_ns
         failures_before = self.send_failures
         run = self.stream
+        send = self._send
         if self.sync_enabled:
             wall = time.time()
-            if self._send(self._sync_msg, budget_end):
+            if send(self._sync_msg, budget_end):
                 s = self.sync_index = self.sync_index + 1
                 self._sync_wall[s % RING] = wall
                 row = run.next_row(s) if run is not None and run.result is None else None
                 nxt = (s + 1) % RING
-                for ax, cob in zip(self.axes, self._rpdo_ids):
+                pack = _CW_POS.pack_into
+                for ax, msg in zip(self.axes, self._rpdo_msgs):
                     if row is not None:
                         tgt = row[ax.index]
                     else:
@@ -245,31 +317,35 @@ class Cycler:
                     if ax.ip_mode and cw & 0x0F == 0x0F:
                         cw |= CW_OMS4
                     ax.ring[nxt] = tgt
-                    self._send(can.Message(arbitration_id=cob, data=codec.encode_rpdo1(cw, tgt),
-                                           is_extended_id=False), budget_end)
+                    pack(msg.data, 0, cw, tgt)  # == codec.encode_rpdo1(cw, tgt), in place
+                    send(msg, budget_end)
         if now_ns >= self._next_hb:
             self._next_hb = now_ns + self._hb_period_ns
-            self._send(self._hb_msg, budget_end)
-        for _ in range(MAX_QUEUED_PER_CYCLE):
-            if not self._queue:
-                break
-            self._send(self._queue.popleft(), budget_end)
+            send(self._hb_msg, budget_end)
+        q = self._queue
+        if q:
+            for _ in range(MAX_QUEUED_PER_CYCLE):
+                if not q:
+                    break
+                send(q.popleft(), budget_end)
         if self.send_failures - failures_before:
             self._bus_problem(f"persistent ENOBUFS / send failure "
                               f"({self.send_failures - failures_before} frame(s) this cycle)")
         self._drain()
         if self.monitoring:
             self._check(time.monotonic_ns())
+        # published before the stream step so a reader woken by finish() sees this cycle's data
+        self.published = (self.sync_index, tuple([(a.statusword, a.actual, a.fe, a.tpdo_sync)
+                                                  for a in self.axes]))
         if run is not None and run.result is None:
             self._after_stream_cycle(run)
-        self.published = (self.sync_index, tuple((a.statusword, a.actual, a.fe, a.tpdo_sync)
-                                                 for a in self.axes))
 
     def _drain(self) -> None:
-        bus = self.bus
+        recv = self._recv
+        rx_map = self._rx_map
         s = self.sync_index
         for _ in range(MAX_RX_PER_CYCLE):
-            msg = bus.recv(timeout=0)
+            msg = recv(0.0)[0]
             if msg is None:
                 return
             if msg.is_error_frame:
@@ -278,27 +354,32 @@ class Cycler:
                 if cond.error_passive or cond.bus_off:
                     self._bus_problem(f"bus {'off' if cond.bus_off else 'error-passive'}")
                 continue
-            cid = msg.arbitration_id
             if msg.is_extended_id:
                 continue
-            base, node = codec.split_cob_id(cid)
-            ax = self.by_node.get(node)
-            if ax is None:
+            hit = rx_map.get(msg.arbitration_id)
+            if hit is None:
                 continue
-            data = bytes(msg.data)
-            if base == codec.TPDO1_BASE and len(data) == 6:
-                ax.statusword, ax.actual = codec.decode_tpdo1(data)
+            kind, ax = hit
+            data = msg.data
+            if kind == _TPDO:
+                if len(data) != 6:
+                    continue
+                ax.statusword, actual = _CW_POS.unpack(data)
+                ax.actual = actual
                 ts = msg.timestamp
                 answered = s - RING + 1
+                wall = self._sync_wall
                 for back in range(0, 3):
-                    if s - back >= 0 and ts >= self._sync_wall[(s - back) % RING]:
+                    if s - back >= 0 and ts >= wall[(s - back) % RING]:
                         answered = s - back
                         break
                 if answered >= ax.tpdo_sync:
                     ax.tpdo_sync = answered
-                    ax.fe = ax.ring[answered % RING] - ax.actual if answered >= 0 else 0
+                    ax.fe = ax.ring[answered % RING] - actual if answered >= 0 else 0
                 ax.tpdo_rx += 1
-            elif base == codec.EMCY_BASE and len(data) == 8:
+            elif kind == _EMCY:
+                if len(data) != 8:
+                    continue
                 em = codec.decode_emcy(data)
                 ax.emcy = em
                 ax.emcy_count += 1
@@ -306,7 +387,9 @@ class Cycler:
                     self._alarm(ax, "emcy", f"EMCY 0x{em.code:04X} {em.text}", emcy=em)
                     if position_losing(em.code):
                         ax.referenced = False
-            elif base == codec.HEARTBEAT_BASE and len(data) == 1:
+            elif kind == _HB:
+                if len(data) != 1:
+                    continue
                 st = codec.decode_heartbeat(data)
                 ax.hb_state = st
                 ax.hb_ns = time.monotonic_ns()
@@ -315,8 +398,8 @@ class Cycler:
                     ax.referenced = False
                     if self.monitoring:
                         self._alarm(ax, "nmt", "unexpected boot-up (drive reset)")
-            elif base == codec.SDO_TX_BASE and len(data) == 8:
-                self.sdo_responses[node].put(data)
+            elif len(data) == 8:  # _SDO
+                self.sdo_responses[ax.node_id].put(bytes(data))
 
     def _alarm(self, ax: AxisLive, source: str, text: str, emcy: codec.Emcy | None = None) -> None:
         em = emcy or ax.emcy if source in ("emcy", "statusword") else emcy
@@ -337,13 +420,15 @@ class Cycler:
 
     def _check(self, now_ns: int) -> None:
         s = self.sync_index
-        hb_limit = self.cfg.heartbeat_timeout_ms * 1_000_000
+        hb_limit = self._hb_limit_ns
+        tpdo_timeout = self._tpdo_timeout
+        sync_enabled = self.sync_enabled
         run = self.stream
         streaming = run is not None and run.result is None and run.stop_kind is None
-        for ax in self.axes:
+        for ax, window in zip(self.axes, self._fe_windows):
             if ax.alarm:
                 continue
-            if self.sync_enabled and s - ax.tpdo_sync > self.cfg.tpdo_timeout_cycles:
+            if sync_enabled and s - ax.tpdo_sync > tpdo_timeout:
                 self._alarm(ax, "tpdo-timeout",
                             f"no TPDO1 for {s - ax.tpdo_sync} cycles (last answered SYNC {ax.tpdo_sync})")
                 continue
@@ -351,22 +436,23 @@ class Cycler:
                 self._alarm(ax, "heartbeat-timeout",
                             f"no heartbeat for {(now_ns - ax.hb_ns) / 1e6:.0f} ms")
                 continue
-            if ax.statusword is not None:
-                st = decode_statusword(ax.statusword)
-                if st in (State.FAULT, State.FAULT_REACTION_ACTIVE):
+            sw = ax.statusword
+            if sw is not None:
+                st = _STATE_OF.get(sw)
+                if st is None:
+                    st = state_of(sw)
+                if st is _FAULT or st is _FAULT_REACTION:
                     self._alarm(ax, "statusword", f"drive in {st.value}")
                     continue
-                if streaming and st == State.OPERATION_ENABLED and \
-                        abs(ax.fe) > self.cfg.axes[ax.index].following_error_window:
+                if streaming and st is _OP_ENABLED and abs(ax.fe) > window:
                     self._alarm(ax, "following-error",
-                                f"following error {ax.fe} counts above window "
-                                f"{self.cfg.axes[ax.index].following_error_window}")
-                elif streaming and st != State.OPERATION_ENABLED:
+                                f"following error {ax.fe} counts above window {window}")
+                elif streaming and st is not _OP_ENABLED:
                     self._alarm(ax, "statusword", f"drive left operation enabled ({st.value})")
 
     def _after_stream_cycle(self, run: StreamRun) -> None:
         s = self.sync_index
-        acked_sync = min(a.tpdo_sync for a in self.axes)
+        acked_sync = min([a.tpdo_sync for a in self.axes])
         if run.sync0 is not None:
             run.acked = max(run.acked, min(acked_sync - run.sync0, run.sent - 1))
         if run.stop_kind is None:

@@ -12,6 +12,7 @@ import ctypes.util
 import gc
 import os
 import sys
+import threading
 import time
 
 CLOCK_MONOTONIC = 1
@@ -55,6 +56,43 @@ def sleep_until_ns(deadline_ns: int) -> None:
         time.sleep(remaining / 1e9)
 
 
+class AbsSleeper:
+    """:func:`sleep_until_ns` for one thread, without per-call allocations: the timespec and
+    the libc function are bound once. A deadline already past returns at once *without* a
+    syscall (on virtualised hosts arming a timer costs tens of µs of CPU even when it has
+    already expired). Not thread-safe: each thread owns its own sleeper."""
+
+    def __init__(self) -> None:
+        lib = _lib()
+        self._fn = lib.clock_nanosleep if lib and hasattr(lib, "clock_nanosleep") else None
+        self._ts = _Timespec(0, 0)
+        self._ref = ctypes.byref(self._ts)
+
+    def sleep_until_ns(self, deadline_ns: int) -> None:
+        if time.monotonic_ns() >= deadline_ns:
+            return
+        fn = self._fn
+        if fn is None:
+            sleep_until_ns(deadline_ns)
+            return
+        ts = self._ts
+        ts.tv_sec, ts.tv_nsec = divmod(deadline_ns, 1_000_000_000)
+        ref = self._ref
+        while fn(CLOCK_MONOTONIC, TIMER_ABSTIME, ref, None) == EINTR:
+            pass
+
+
+def thread_cpu_ns(thread_ident: int | None) -> int | None:
+    """CPU time (user + system) consumed so far by the thread ``thread_ident``, read from
+    another thread through its CPU-time clock (no cost inside the measured thread)."""
+    if thread_ident is None or not hasattr(time, "pthread_getcpuclockid"):
+        return None
+    try:
+        return time.clock_gettime_ns(time.pthread_getcpuclockid(thread_ident))
+    except (OSError, ValueError):
+        return None
+
+
 def set_timer_slack_ns(slack_ns: int = 1) -> bool:
     """prctl(PR_SET_TIMERSLACK) for the calling thread; False where unavailable."""
     lib = _lib()
@@ -76,31 +114,59 @@ def try_sched_fifo(priority: int) -> str:
 
 class GcGuard:
     """During motion: freeze and disable the garbage collector and shorten the GIL switch
-    interval (so the cycle thread gets the GIL within ``switch_s`` of waking even while another
-    thread computes). Process-wide; the previous state is restored on exit."""
+    interval. Process-wide and reference-counted: the first active guard saves the state and
+    applies it, the last one to exit restores it (two systems streaming at once must not
+    re-enable the collector under each other); ``__exit__`` is idempotent.
+
+    Why: a full collection over the service's objects pauses *every* thread (53 ms measured
+    with 300 k objects), far beyond a 2 ms cycle, so ``gc.freeze()`` moves the objects that
+    exist at stream start out of the collector's reach and ``gc.disable()`` stops allocation-
+    triggered collections during the stream (the cycle thread itself allocates almost nothing).
+    The cycle thread wakes from ``clock_nanosleep`` needing the GIL; if another thread runs pure
+    Python it only drops the GIL every switch interval (default 5 ms), so 0.5 ms bounds that
+    wait to a quarter of a 2 ms cycle. Both are restored after the stream so the service does
+    not carry an unbounded heap or extra GIL hand-offs while idle. The collector is *not* run
+    on exit: ``__exit__`` is called by the cycle thread, which must never pause for it."""
+
+    _lock = threading.Lock()
+    _depth = 0
+    _saved: tuple[bool, float] = (True, 0.005)
 
     def __init__(self, switch_s: float = 0.0005) -> None:
-        self._was_enabled = False
         self._active = False
         self._switch_s = switch_s
-        self._old_switch = 0.005
 
     def __enter__(self) -> GcGuard:
-        self._was_enabled = gc.isenabled()
-        self._old_switch = sys.getswitchinterval()
-        gc.freeze()
-        gc.disable()
-        sys.setswitchinterval(min(self._switch_s, self._old_switch))
-        self._active = True
+        cls = GcGuard
+        with cls._lock:
+            if self._active:
+                return self
+            if cls._depth == 0:
+                cls._saved = (gc.isenabled(), sys.getswitchinterval())
+                gc.freeze()
+                gc.disable()
+            sys.setswitchinterval(min(self._switch_s, sys.getswitchinterval()))
+            cls._depth += 1
+            self._active = True
         return self
 
     def __exit__(self, *exc) -> None:
-        if self._active:
+        cls = GcGuard
+        with cls._lock:
+            if not self._active:
+                return
             self._active = False
-            sys.setswitchinterval(self._old_switch)
-            gc.unfreeze()
-            if self._was_enabled:
-                gc.enable()
+            cls._depth -= 1
+            if cls._depth == 0:
+                was_enabled, old_switch = cls._saved
+                sys.setswitchinterval(old_switch)
+                gc.unfreeze()
+                if was_enabled:
+                    gc.enable()
+
+    @classmethod
+    def active_count(cls) -> int:
+        return cls._depth
 
 
 class Histogram:

@@ -34,8 +34,15 @@ class PathScaler:
     def __init__(self, targets: np.ndarray, a_max: np.ndarray, cycle_s: float):
         self.targets = np.ascontiguousarray(targets, dtype=np.int64)
         self.n = int(self.targets.shape[0])
+        self.m = int(self.targets.shape[1])
         self._tf = self.targets.astype(np.float64)
         self._a = np.asarray(a_max, dtype=np.float64) * cycle_s * cycle_s  # counts/cycle²
+        # The cycle thread reads rows through flat memoryviews: a slice's ``tolist()`` gives
+        # Python ints/floats directly (no per-row ndarray, no numpy scalars, no extra copy of
+        # the whole plan); the arithmetic below is the same IEEE double sequence as numpy's.
+        self._flat = memoryview(self.targets.reshape(-1))
+        self._flat_f = memoryview(self._tf.reshape(-1))
+        self._a_list = self._a.tolist()
         self.u = 0.0
         self.r = 1.0
         self.goal = 1.0
@@ -53,38 +60,62 @@ class PathScaler:
         self.goal = 1.0 if goal >= 1.0 else 0.0
 
     def _rate_step(self, k: int) -> float:
-        """Largest |Δr| per cycle the axis limits allow at segment k."""
-        tf = self._tf
-        k1 = min(k + 1, self.n - 1)
-        d = tf[k1] - tf[k]
+        """Largest |Δr| per cycle the axis limits allow at segment k.
+
+        Per axis i with d = q[k+1] − q[k], dd = q[k+1] − 2·q[k] + q[k−1] (clamped at the ends):
+        budget = max(a − r²·max(0, ±sign(d)·dd), MIN_BUDGET·a) and the step is
+        min(1, min over moving axes of budget / |d|). Plain floats: 4 axes are cheaper in
+        Python than through numpy's per-call overhead (this runs every cycle of a ramp)."""
+        m = self.m
+        tf = self._flat_f
+        n = self.n
+        k1 = min(k + 1, n - 1)
         k0 = max(k - 1, 0)
-        dd = tf[k1] - 2.0 * tf[k] + tf[k0]
+        q1 = tf[k1 * m:k1 * m + m].tolist()
+        q = tf[k * m:k * m + m].tolist()
+        q0 = tf[k0 * m:k0 * m + m].tolist()
         # planned acceleration in the direction of the ramp's own term (-d for a slow-down)
         direction = 1.0 if self.goal > self.r else -1.0
-        aligned = np.maximum(0.0, direction * np.sign(d) * dd)
-        budget = np.maximum(self._a - self.r * self.r * aligned, MIN_BUDGET * self._a)
-        ad = np.abs(d)
-        moving = ad > 1e-12
-        if not moving.any():
+        rr = self.r * self.r
+        best = math.inf
+        for i, a in enumerate(self._a_list):
+            x = q[i]
+            d = q1[i] - x
+            ad = abs(d)
+            if ad > 1e-12:
+                dd = q1[i] - 2.0 * x + q0[i]
+                aligned = direction * (1.0 if d > 0.0 else -1.0) * dd
+                if aligned < 0.0:
+                    aligned = 0.0
+                budget = a - rr * aligned
+                floor = MIN_BUDGET * a
+                if budget < floor:
+                    budget = floor
+                step = budget / ad
+                if step < best:
+                    best = step
+        if best == math.inf:
             return 1.0
-        return float(min(1.0, np.min(budget[moving] / ad[moving])))
+        return min(1.0, best)
 
     def next(self) -> list[int]:
         """Targets for this cycle (Python ints), then advance ``u`` by the updated rate."""
         n = self.n
+        m = self.m
         u = self.u
         k = int(u)
         if k >= n - 1:
             self.u = float(n - 1)
             self.emitted_end = True
-            out = self.targets[n - 1].tolist()
+            out = self._flat[(n - 1) * m:n * m].tolist()
         else:
             f = u - k
             if f == 0.0:
-                out = self.targets[k].tolist()
+                out = self._flat[k * m:k * m + m].tolist()
             else:
-                row = self._tf[k] + f * (self._tf[k + 1] - self._tf[k])
-                out = [int(math.floor(x + 0.5)) for x in row.tolist()]
+                a = self._flat_f[k * m:k * m + m].tolist()
+                b = self._flat_f[k * m + m:k * m + 2 * m].tolist()
+                out = [int(math.floor(x + f * (y - x) + 0.5)) for x, y in zip(a, b)]
         if self.r != self.goal:
             step = self._rate_step(min(k, n - 1))
             if self.goal > self.r:

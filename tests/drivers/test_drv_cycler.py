@@ -1,0 +1,238 @@
+"""The cycle thread's fast paths keep the exact behaviour: reused RPDO frames, dict dispatch,
+statusword memo, pure-Python path scaling, GC/GIL guard restored after every kind of stream end."""
+from __future__ import annotations
+
+import gc
+import math
+import struct
+import sys
+import time
+
+import can
+import numpy as np
+import pytest
+from drv_support import make_config, ramp, running
+
+from drivers import rt
+from drivers.cia402 import decode_statusword
+from drivers.cycler import state_of
+from drivers.scaling import MIN_BUDGET, PathScaler
+from drivers.system import DriveSystem, open_bus
+
+
+class NumpyScaler:
+    """The previous, numpy-per-cycle implementation of PathScaler: the reference."""
+
+    def __init__(self, targets, a_max, cycle_s):
+        self.targets = np.ascontiguousarray(targets, dtype=np.int64)
+        self.n = int(self.targets.shape[0])
+        self._tf = self.targets.astype(np.float64)
+        self._a = np.asarray(a_max, dtype=np.float64) * cycle_s * cycle_s
+        self.u, self.r, self.goal = 0.0, 1.0, 1.0
+
+    def set_goal(self, goal):
+        self.goal = 1.0 if goal >= 1.0 else 0.0
+
+    def _rate_step(self, k):
+        tf = self._tf
+        k1, k0 = min(k + 1, self.n - 1), max(k - 1, 0)
+        d = tf[k1] - tf[k]
+        dd = tf[k1] - 2.0 * tf[k] + tf[k0]
+        direction = 1.0 if self.goal > self.r else -1.0
+        aligned = np.maximum(0.0, direction * np.sign(d) * dd)
+        budget = np.maximum(self._a - self.r * self.r * aligned, MIN_BUDGET * self._a)
+        ad = np.abs(d)
+        moving = ad > 1e-12
+        if not moving.any():
+            return 1.0
+        return float(min(1.0, np.min(budget[moving] / ad[moving])))
+
+    def next(self):
+        n, u = self.n, self.u
+        k = int(u)
+        if k >= n - 1:
+            self.u = float(n - 1)
+            out = self.targets[n - 1].tolist()
+        else:
+            f = u - k
+            if f == 0.0:
+                out = self.targets[k].tolist()
+            else:
+                row = self._tf[k] + f * (self._tf[k + 1] - self._tf[k])
+                out = [int(math.floor(x + 0.5)) for x in row.tolist()]
+        if self.r != self.goal:
+            step = self._rate_step(min(k, n - 1))
+            self.r = min(self.goal, self.r + step) if self.goal > self.r else max(self.goal, self.r - step)
+        self.u = min(u + self.r, float(n - 1))
+        return out
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_scaler_is_bit_identical_to_the_numpy_reference(seed):
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(2, 200))
+    path = np.cumsum(rng.integers(-60, 61, size=(n, 4)), axis=0) + rng.integers(-10**6, 10**6, 4)
+    path[rng.integers(0, n, 5) % n] = path[0]  # some standstill rows / jumps back
+    a = rng.uniform(1e4, 5e6, 4)
+    new, ref = PathScaler(path, a, 0.002), NumpyScaler(path, a, 0.002)
+    toggles = set(rng.integers(0, 2 * n, 6).tolist())
+    for i in range(3 * n + 50):
+        if i in toggles:
+            g = 0.0 if new.goal == 1.0 else 1.0
+            new.set_goal(g)
+            ref.set_goal(g)
+        assert new.next() == ref.next(), i
+        assert (new.r, new.u) == (ref.r, ref.u)
+    assert all(type(x) is int for x in new.next())
+
+
+def test_statusword_memo_matches_the_table():
+    for sw in range(1 << 16):
+        assert state_of(sw) is decode_statusword(sw)
+
+
+class RecordingBus(can.BusABC):
+    """Wraps a bus; records (id, bytes, object id) of every frame *at send time*."""
+
+    def __init__(self, inner):
+        self.inner = inner
+        self.sent: list[tuple[int, bytes, int]] = []
+        super().__init__(channel=inner.channel_info)
+
+    def send(self, msg, timeout=None):
+        self.sent.append((msg.arbitration_id, bytes(msg.data), id(msg)))
+        self.inner.send(msg, timeout)
+
+    def _recv_internal(self, timeout):
+        return self.inner._recv_internal(timeout)
+
+    def shutdown(self):
+        super().shutdown()
+        self.inner.shutdown()
+
+
+def test_reused_rpdo_frames_carry_every_cycles_target(can_channel):
+    cfg = make_config(*can_channel)
+    from drivers.sim import SimulatedDrives
+    bus = RecordingBus(open_bus(cfg.interface, cfg.channel))
+    try:
+        with SimulatedDrives(can_channel, (1, 2, 3, 4)) as sim, DriveSystem(cfg, bus=bus) as ds:
+            ds.commission()
+            ds.enable()
+            tg = ramp(ds.actual_positions(), [7, -5, 3, 11], 120)
+            h = ds.start_stream(tg)
+            assert h.wait(10).reason == "completed"
+            rows = {r[0]: r[2:] for r in sim.trace()}
+            assert (np.array([rows[h.first_sync + k] for k in range(len(tg))]) == tg).all()
+        for i, node in enumerate((1, 2, 3, 4)):
+            frames = [(d, o) for cid, d, o in bus.sent if cid == 0x200 + node]
+            assert len({o for _, o in frames}) == 1  # one Message object, rewritten in place
+            sent = [struct.unpack("<Hi", d)[1] for d, _ in frames]
+            col = tg[:, i].tolist()
+            starts = [j for j in range(len(sent) - len(col) + 1) if sent[j:j + len(col)] == col]
+            assert starts, f"node {node}: the streamed targets are not in the RPDO frames"
+            assert all(struct.unpack("<Hi", d)[0] == 0x000F for d, _ in frames[starts[0]:][:len(col)])
+    finally:
+        bus.shutdown()
+
+
+class RecvOverrideBus(can.BusABC):
+    """A bus that implements recv() itself (no _recv_internal): the cycler must use recv()."""
+
+    def __init__(self, inner):
+        self.inner = inner
+        self.recv_calls = 0
+        super().__init__(channel=inner.channel_info)
+
+    def send(self, msg, timeout=None):
+        self.inner.send(msg, timeout)
+
+    def recv(self, timeout=None):
+        self.recv_calls += 1
+        return self.inner.recv(timeout)
+
+    def shutdown(self):
+        super().shutdown()
+        self.inner.shutdown()
+
+
+def test_bus_with_its_own_recv_is_honoured(can_channel):
+    cfg = make_config(*can_channel)
+    from drivers.sim import SimulatedDrives
+    bus = RecvOverrideBus(open_bus(cfg.interface, cfg.channel))
+    try:
+        with SimulatedDrives(can_channel, (1, 2, 3, 4)), DriveSystem(cfg, bus=bus) as ds:
+            ds.commission()
+            ds.enable()
+            h = ds.start_stream(ramp(ds.actual_positions(), [5, 5, 5, 5], 40))
+            assert h.wait(10).reason == "completed"
+        assert bus.recv_calls > 0
+    finally:
+        bus.shutdown()
+
+
+def _gc_state():
+    return gc.isenabled(), sys.getswitchinterval(), gc.get_freeze_count()
+
+
+@pytest.mark.parametrize("ending", ["completed", "aborted", "faulted", "closed"])
+def test_gc_and_switch_interval_restored_after_the_stream(config, ending):
+    before = _gc_state()
+    assert before[0], "the test process must start with the collector enabled"
+    with running(config) as (sim, ds):
+        cy = ds.cycler
+        h = ds.start_stream(ramp(ds.actual_positions(), [20, 20, 20, 20], 400))
+        assert not gc.isenabled() and sys.getswitchinterval() == pytest.approx(0.0005)
+        assert rt.GcGuard.active_count() == 1
+        assert cy.wait_for(lambda: h.snapshot().cycle_sent >= 10, 5)
+        if ending == "completed":
+            assert h.wait(10).reason == "completed"
+        elif ending == "aborted":
+            h.abort()
+            assert h.wait(10).reason == "aborted"
+        elif ending == "faulted":
+            sim.raise_emcy(2, 0x2310)
+            assert h.wait(10).reason == "faulted"
+        else:
+            ds.close()
+            assert h.done
+        assert _gc_state() == before
+        assert rt.GcGuard.active_count() == 0
+    assert _gc_state() == before
+
+
+def test_gc_guards_overlapping_restore_only_after_the_last():
+    before = _gc_state()
+    a, b = rt.GcGuard(), rt.GcGuard()
+    a.__enter__()
+    b.__enter__()
+    a.__exit__(None, None, None)
+    assert not gc.isenabled() and sys.getswitchinterval() == pytest.approx(0.0005)
+    a.__exit__(None, None, None)  # idempotent: does not release b's hold
+    assert not gc.isenabled()
+    b.__exit__(None, None, None)
+    assert _gc_state() == before
+
+
+def test_abs_sleeper_waits_for_the_deadline_and_skips_a_past_one():
+    s = rt.AbsSleeper()
+    for _ in range(5):
+        deadline = time.monotonic_ns() + 1_000_000
+        s.sleep_until_ns(deadline)
+        assert time.monotonic_ns() >= deadline
+    t0 = time.monotonic_ns()
+    s.sleep_until_ns(t0 - 10_000_000)
+    assert time.monotonic_ns() - t0 < 5_000_000
+
+
+def test_cycle_thread_cpu_is_measurable_from_outside(config):
+    with running(config) as (_sim, ds):
+        cy = ds.cycler
+        c0 = cy.thread_cpu_ns()
+        cy.measure_work = True
+        n0 = cy.work_cycles
+        assert cy.wait_syncs(20, 5)
+        c1 = cy.thread_cpu_ns()
+        assert c0 is not None and c1 > c0
+        assert cy.work_cycles > n0 and cy.work_ns_total > 0
+    assert cy.thread_cpu_ns() is None  # thread gone
