@@ -90,7 +90,8 @@ def _open_context(settings, data_dir: Path, stack: contextlib.ExitStack):
     hardware = Hardware(settings)
     stack.callback(hardware.close)
     hardware.open()
-    library = PlanLibrary(storage, data_dir / "plans", machine, settings.config_hash())
+    library = PlanLibrary(storage, data_dir / "plans", machine, settings.config_hash(),
+                          planner=_planner_process(stack))
     runner = JobRunner(storage, broker, hardware, machine, library)
     stack.callback(runner.close)
     for job_id in runner.recover():
@@ -98,6 +99,23 @@ def _open_context(settings, data_dir: Path, stack: contextlib.ExitStack):
     return Context(settings=settings, machine=machine, data_dir=data_dir, storage=storage,
                    tokens=tokens, broker=broker, hardware=hardware, library=library,
                    runner=runner, started_at=time.time())
+
+
+def _planner_process(stack: contextlib.ExitStack):
+    """Planning in one spawned worker process: numpy/scipy calls that hold the GIL for tens of
+    ms would otherwise delay the cycle thread (the drives see SYNC loss)."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    from .planning.plan import make_plan
+
+    pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"))
+    stack.callback(pool.shutdown, wait=True, cancel_futures=True)
+
+    def plan(job, machine):
+        return pool.submit(make_plan, job, machine).result()
+
+    return plan
 
 
 def serve(machine: str | None = None, data_dir: str | None = None,

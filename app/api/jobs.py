@@ -46,7 +46,8 @@ async def start_job(body: JobCreate, ctx: Context = Depends(get_ctx),
 
 
 @router.get("/jobs", responses=ERRORS, summary="list jobs (newest first)")
-def list_jobs(limit: int = Query(50, ge=1, le=500), offset: int = Query(0, ge=0),
+def list_jobs(limit: int = Query(50, ge=1, le=500),
+              offset: int = Query(0, ge=0, le=1_000_000),
               state: JobState | None = Query(None), ctx: Context = Depends(get_ctx),
               _: Principal = Depends(viewer)) -> dict:
     rows = ctx.storage.list_jobs(limit, offset, None if state is None else [state.value])

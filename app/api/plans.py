@@ -53,7 +53,8 @@ async def create_plan(body: PlanRequest, ctx: Context = Depends(get_ctx),
 
 
 @router.get("/plans", responses=ERRORS, summary="list plans (newest first)")
-def list_plans(limit: int = Query(50, ge=1, le=500), offset: int = Query(0, ge=0),
+def list_plans(limit: int = Query(50, ge=1, le=500),
+              offset: int = Query(0, ge=0, le=1_000_000),
                ctx: Context = Depends(get_ctx), _: Principal = Depends(viewer)) -> dict:
     return {"items": [_brief(r) for r in ctx.storage.list_plans(limit, offset)]}
 

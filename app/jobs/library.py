@@ -20,7 +20,9 @@ from .errors import NotFound, PlanMismatch
 
 class PlanLibrary:
     def __init__(self, storage: Storage, root: Path, machine, machine_hash: str,
-                 cache_size: int = 4) -> None:
+                 cache_size: int = 4, planner=None) -> None:
+        """``planner(job, machine) -> Plan``; the service runs it in a worker *process* so
+        long numeric calls that hold the GIL never delay the cycle thread (SYNC loss)."""
         self.storage = storage
         self.root = Path(root)
         self.machine = machine
@@ -28,14 +30,13 @@ class PlanLibrary:
         self._cache: OrderedDict[str, Any] = OrderedDict()
         self._cache_size = cache_size
         self._lock = threading.Lock()
+        self._planner = planner
 
     def create(self, request: dict, job) -> dict:
         """Plan ``job`` (the request's value objects), store it, return ``{id, summary}``.
 
         Raises the planning errors (InvalidRequest, InfeasiblePlan …) with nothing stored."""
-        from ..planning.plan import make_plan
-
-        plan = make_plan(job, self.machine)
+        plan = self._plan(job)
         plan_id = new_id("p")
         folder = self.root / plan_id
         save_plan(plan, folder, fmt="npz", request=request, config_hash=self.machine_hash)
@@ -75,12 +76,11 @@ class PlanLibrary:
         """After a restart: plan the stored request again (deterministic) to get the full Plan
         (travel frame for re-entry moves), and insist it is the stream on disk, cycle by cycle:
         what was previewed and partly run is exactly what continues."""
-        from ..planning.plan import make_plan
         from ..schemas import PlanRequest
 
         if row["machine_hash"] != self.machine_hash:
             return stored  # not runnable here anyway (refused by the runner); keep the files
-        plan = make_plan(PlanRequest.model_validate(row["request"]).to_job(), self.machine)
+        plan = self._plan(PlanRequest.model_validate(row["request"]).to_job())
         if plan.pulses.shape != stored.pulses.shape or not np.array_equal(plan.pulses,
                                                                         stored.pulses):
             raise PlanMismatch(f"plan {row['id']}: planning its request again no longer gives "
@@ -100,6 +100,13 @@ class PlanLibrary:
                     [float(r["x_mm"]), float(r["y_mm"]), float(r["z_mm"])])
         return [np.array(rows.get(i, []), dtype=float).reshape(-1, 3)
                 for i in range(max(rows, default=-1) + 1)]
+
+    def _plan(self, job):
+        if self._planner is not None:
+            return self._planner(job, self.machine)
+        from ..planning.plan import make_plan
+
+        return make_plan(job, self.machine)
 
     def _remember(self, plan_id: str, plan: Any) -> None:
         with self._lock:

@@ -6,11 +6,23 @@ never see each other's frames. Waiting is always on events (SSE, thread joins), 
 from __future__ import annotations
 
 import json
+import os
+import signal
+import socket
+import subprocess
+import sys
 import threading
+import time
 import uuid
+from pathlib import Path
 from typing import Iterator
 
+import httpx
+
 from app.settings import load_settings, parse_settings
+
+ROOT = Path(__file__).resolve().parents[2]
+CHILD = ROOT / "tests" / "jobs" / "serve_child.py"
 
 OPERATOR = "test-operator-token-0123456789"
 VIEWER = "test-viewer-token-9876543210"
@@ -88,3 +100,56 @@ def is_state(*states):
 
 def thread_names() -> set[str]:
     return {t.name for t in threading.enumerate()}
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Service:
+    def __init__(self, settings_file: Path, data: Path):
+        self.port = free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        env = dict(os.environ, PYTHONPATH=str(ROOT))
+        self.log = Path(data).parent / f"service-{self.port}.log"  # a file: a pipe would fill
+        self._log = open(self.log, "wb")
+        self.proc = subprocess.Popen([sys.executable, str(CHILD), str(settings_file), str(data),
+                                      str(self.port)], cwd=ROOT, env=env,
+                                     stdout=self._log, stderr=subprocess.STDOUT)
+        self.http = httpx.Client(base_url=self.url, timeout=30.0)
+        deadline = time.monotonic() + 30
+        while True:  # wait for the listening socket (connection refused until then)
+            try:
+                if self.http.get("/healthz").status_code == 200:
+                    break
+            except httpx.TransportError:
+                pass
+            assert self.proc.poll() is None, self.log.read_text()
+            assert time.monotonic() < deadline, "service did not come up"
+            time.sleep(0.05)
+
+    def events(self, job_id: str, stop, last_id: str | None = None) -> list[dict]:
+        h = dict(VW, **({"Last-Event-ID": last_id} if last_id else {}))
+        out = []
+        with self.http.stream("GET", f"/api/v1/jobs/{job_id}/events", headers=h) as r:
+            for ev in parse_sse(r.iter_lines()):
+                out.append(ev)
+                if stop(ev):
+                    break
+        return out
+
+    def kill9(self) -> None:
+        self.http.close()
+        self.proc.send_signal(signal.SIGKILL)
+        assert self.proc.wait(10) == -signal.SIGKILL
+        self._log.close()
+
+    def stop(self) -> int:
+        self.http.close()
+        self.proc.send_signal(signal.SIGTERM)
+        try:
+            return self.proc.wait(20)
+        finally:
+            self._log.close()

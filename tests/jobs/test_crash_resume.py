@@ -11,67 +11,9 @@ layers. On real drives the drives' own heartbeat consumers quick-stop them when 
 from __future__ import annotations
 
 import json
-import os
 import signal
-import socket
-import subprocess
-import sys
-import time
-from pathlib import Path
 
-import httpx
-
-from tests.api.support import OP, VW, is_state, parse_sse, service_settings, small_request
-
-ROOT = Path(__file__).resolve().parents[2]
-CHILD = Path(__file__).with_name("serve_child.py")
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class Service:
-    def __init__(self, settings_file: Path, data: Path):
-        self.port = free_port()
-        self.url = f"http://127.0.0.1:{self.port}"
-        env = dict(os.environ, PYTHONPATH=str(ROOT))
-        self.proc = subprocess.Popen([sys.executable, str(CHILD), str(settings_file), str(data),
-                                      str(self.port)], cwd=ROOT, env=env,
-                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-        self.http = httpx.Client(base_url=self.url, timeout=30.0)
-        deadline = time.monotonic() + 30
-        while True:  # wait for the listening socket (connection refused until then)
-            try:
-                if self.http.get("/healthz").status_code == 200:
-                    break
-            except httpx.TransportError:
-                pass
-            assert self.proc.poll() is None, self.proc.stdout.read().decode()
-            assert time.monotonic() < deadline, "service did not come up"
-            time.sleep(0.05)
-
-    def events(self, job_id: str, stop, last_id: str | None = None) -> list[dict]:
-        h = dict(VW, **({"Last-Event-ID": last_id} if last_id else {}))
-        out = []
-        with self.http.stream("GET", f"/api/v1/jobs/{job_id}/events", headers=h) as r:
-            for ev in parse_sse(r.iter_lines()):
-                out.append(ev)
-                if stop(ev):
-                    break
-        return out
-
-    def kill9(self) -> None:
-        self.http.close()
-        self.proc.send_signal(signal.SIGKILL)
-        assert self.proc.wait(10) == -signal.SIGKILL
-
-    def stop(self) -> int:
-        self.http.close()
-        self.proc.send_signal(signal.SIGTERM)
-        return self.proc.wait(20)
+from tests.api.support import OP, VW, Service, is_state, service_settings, small_request
 
 
 def test_kill9_mid_job_then_resume_runs_exactly_the_remaining_layers(tmp_path):
