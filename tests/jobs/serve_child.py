@@ -9,6 +9,7 @@ import uvicorn
 from app.main import create_app
 from app.settings import parse_settings
 
-settings = parse_settings(json.loads(open(sys.argv[1]).read()))
-uvicorn.run(create_app(settings, sys.argv[2]), host="127.0.0.1", port=int(sys.argv[3]),
-            workers=1, log_level="warning", lifespan="on")
+if __name__ == "__main__":  # the planner's spawned worker re-imports this file
+    settings = parse_settings(json.loads(open(sys.argv[1]).read()))
+    uvicorn.run(create_app(settings, sys.argv[2]), host="127.0.0.1", port=int(sys.argv[3]),
+                workers=1, log_level="warning", lifespan="on")
