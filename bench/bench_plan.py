@@ -17,17 +17,23 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 
 CASE = r'''
-import json, resource, sys, time, copy, tomllib
+import dataclasses, json, resource, sys, time, copy, tomllib
+import numpy as np
 sys.path.insert(0, {root!r})
 from app.settings import CONFIG_DIR, parse_settings
 from app.schemas import PlanRequest
 from app.planning.plan import make_plan
 cfg = tomllib.loads((CONFIG_DIR / "gantry.toml").read_text())
-cfg["machine"]["cycle_ms"] = {cycle_ms}
 if not {jerk}:
     for ax in cfg["axes"].values():
         ax.pop("j_max", None)
 machine = parse_settings(cfg).to_machine()
+# a 1 ms cycle does not fit on one CAN bus with four drives (the config refuses it); the
+# planner itself is measured at any cycle
+cyc = {cycle_ms} / 1000
+machine = dataclasses.replace(machine, cycle_s=cyc,
+                              max_pulses_per_cycle=np.floor(machine.max_pulses_per_cycle
+                                                            * cyc / machine.cycle_s))
 body = {{"mold": {{"shape": "plum_blossom", "petals": 6, "r0_mm": 500, "amplitude_mm": 50,
         "height_mm": {height}, "taper_mm": {taper}, "center_mm": [1000, 900], "rim_z_mm": 500}},
         "cleaning": {{"brush_diameter_mm": 80, "press_mm": 0, "layer_pitch_mm": 60,

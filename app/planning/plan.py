@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import InfeasiblePlan, VerificationFailed
+from .jerk import DEFAULT_WINDOW_FACTORS
 from .layers import make_layers
 from .machine import AXES, Machine
 from .mold import Mold
@@ -133,7 +134,14 @@ def _plan_layer(job: CleaningJob, machine: Machine, index: int, depth: float, di
         return _Layer(index, depth, direction, wp.p, q, base.dev_max, base.dev_rms,
                       base.t_dev_max, base.binding_axis, base.binding, wp.n,
                       base.waypoint_error_mm)
-    prof = make_profile(path, machine.limits, machine.cycle_s, feed_mm_s=job.feed_mm_s)
+    prof = make_profile(path, machine.limits, machine.cycle_s, feed_mm_s=job.feed_mm_s,
+                        jerk_options=cache.get("jerk_options"))
+    if prof.jerk and "jerk_options" not in cache:
+        # neighbouring sections differ only by the taper: the filter window that won on the
+        # first layer wins on the others too, so later layers try only that one
+        windows = [w for w, _ in prof.jerk["candidates"]]
+        won = DEFAULT_WINDOW_FACTORS[windows.index(prof.jerk["window_s"])]
+        cache["jerk_options"] = {"window_factors": (won,)}
     p_xyz, _ = kin.fk(prof.q)
     dev = contour_deviation(contour, p_xyz[:, :2])
     k = int(np.argmax(dev))
