@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import sys
 import tomllib
 from pathlib import Path
 from typing import Literal
@@ -19,7 +20,20 @@ from .validation import first_problem
 
 AXIS_NAMES = ("x", "y", "z", "c")
 CAN_BITRATES = (10_000, 20_000, 50_000, 100_000, 125_000, 250_000, 500_000, 800_000, 1_000_000)
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+
+
+def _config_dir() -> Path:
+    """The shipped configs: beside the package in a checkout, else where a wheel installs them
+    (``<prefix>/share/moldclean/configs``)."""
+    candidates = [Path(__file__).resolve().parent.parent / "configs",
+                  Path(sys.prefix) / "share" / "moldclean" / "configs"]
+    for c in candidates:
+        if (c / "simulator.toml").is_file():
+            return c
+    return candidates[0]
+
+
+CONFIG_DIR = _config_dir()
 EMBEDDED_DEFAULT = CONFIG_DIR / "simulator.toml"
 
 
