@@ -87,8 +87,8 @@ def main(argv: list[str] | None = None) -> int:
                     return 1
         if args.trace:
             n = sim.write_trace(args.trace)
-            print(f"drives-sim: {n} SYNC rows written to {args.trace}", file=sys.stderr,
-                  flush=True)
+            print(f"drives-sim: {n} SYNC rows written to {args.trace} (tx retries "
+                  f"{sim.tx_retries}, tx dropped {sim.tx_dropped})", file=sys.stderr, flush=True)
         return 0
     finally:
         for s, h in previous.items():

@@ -19,6 +19,7 @@ from . import control
 from .node import SimNode
 
 TRACE_COLUMNS_PREFIX = ("sync", "t_s")
+MAX_FRAMES_PER_TICK = 32  # a simulator that falls behind still sends its heartbeats
 
 
 class SimulatedDrives:
@@ -120,18 +121,29 @@ class SimulatedDrives:
             now = time.monotonic()
             for n in self.nodes.values():
                 self._send(n.boot(now))
+            wait = 0.0
             while not self._stop.is_set():
-                msg = bus.recv(timeout=0.002)
+                msg = bus.recv(timeout=wait)
                 with self._lock:
+                    handled = 0
                     while msg is not None:
                         self._handle(msg)
+                        handled += 1
+                        if handled == MAX_FRAMES_PER_TICK:  # tick even when behind
+                            break
                         msg = bus.recv(timeout=0)
+                    backlog = handled == MAX_FRAMES_PER_TICK
                     now = time.monotonic()
                     while self._commands:
                         self._send(self._commands.pop(0)(now))
                     for n in self.nodes.values():
                         self._send(n.tick(now))
+                    due = min(n.next_due(now) for n in self.nodes.values())
                     self._cond.notify_all()
+                # sleep in recv until a frame arrives or a node has time-driven work (<= 20 ms,
+                # so stop() and queued commands are seen quickly)
+                wait = 0.0 if self._commands or backlog else \
+                    min(max(due - time.monotonic(), 0.0), 0.02)
         except BaseException as exc:  # noqa: BLE001 - surfaced through .error and wait_for
             self.error = exc
             with self._lock:

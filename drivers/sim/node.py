@@ -409,10 +409,13 @@ class SimNode:
     def _autonomous(self, dt: float, now: float, out: list) -> None:
         """Quick stop / fault reaction ramps at 0x6085, then the follow-up state."""
         if self.state in (State.QUICK_STOP_ACTIVE, State.FAULT_REACTION_ACTIVE):
-            dec = self._get(0x6085) * dt
+            # exact constant deceleration at 0x6085 over dt (stopping within dt if it can)
+            dec = float(self._get(0x6085))
             v = self.vel
-            v = 0.0 if abs(v) <= dec else v - math.copysign(dec, v)
-            self.pos += v * dt
+            dv = min(abs(v), dec * dt)
+            t = dv / dec if dec > 0 else dt
+            self.pos += math.copysign(abs(v) * t - 0.5 * dec * t * t, v)
+            v = 0.0 if dv >= abs(v) else v - math.copysign(dv, v)
             self.vel = v
             if v == 0.0:
                 if self.state == State.FAULT_REACTION_ACTIVE:
@@ -452,6 +455,25 @@ class SimNode:
                     self._autonomous(dt, now, out)
                     self.last_plant = now
         return out
+
+    def next_due(self, now: float) -> float:
+        """When :meth:`tick` next has something to do (the owner may sleep until then or until
+        a frame arrives): heartbeat, host heartbeat timeout, SYNC-loss limit, a running ramp."""
+        due = [now + 0.1]
+        if self.nmt == codec.NmtState.BOOTUP:
+            return due[0]
+        if self._get(0x1017):
+            due.append(self.next_hb)
+        consumer = self._get(0x1016, 1)
+        if consumer and self.last_host_hb is not None and not self.host_hb_lost:
+            due.append(self.last_host_hb + (consumer & 0xFFFF) / 1000 + 1e-4)
+        period = self._get(0x1006) / 1e6
+        if (self.sync_loss_periods is not None and period and self.last_sync is not None
+                and self.state == State.OPERATION_ENABLED):
+            due.append(self.last_sync + self.sync_loss_periods * period + 1e-4)
+        if self.state in (State.QUICK_STOP_ACTIVE, State.FAULT_REACTION_ACTIVE):
+            due.append(now + 0.002)
+        return min(due)
 
     def _abort_connection(self, code: int, now: float) -> list[tuple[int, bytes]]:
         option = self._get(0x6007)

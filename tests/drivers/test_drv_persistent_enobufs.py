@@ -1,0 +1,25 @@
+"""Persistent ENOBUFS must end a stream ("stopped", reason named) even when not even SYNC gets
+out: found by the HIL scenario under a starving tbf qdisc (tests/hil/test_drives_hil.py)."""
+from drv_support import make_config, ramp
+from test_drv_sim_control import FlakyTx
+
+from drivers.sim import SimulatedDrives
+from drivers.system import DriveSystem, open_bus
+
+
+def test_persistent_enobufs_stops_the_stream(can_channel):
+    cfg = make_config(*can_channel)
+    bus = FlakyTx(open_bus(cfg.interface, cfg.channel), fail=0)
+    try:
+        with SimulatedDrives(can_channel, (1, 2, 3, 4)), DriveSystem(cfg, bus=bus) as ds:
+            ds.commission()
+            ds.enable()
+            h = ds.start_stream(ramp(ds.actual_positions(), [50, 50, 50, 50], 3000))
+            assert ds.cycler.wait_for(lambda: h.snapshot().cycle_sent >= 20, 5)
+            bus.fail = 10**9  # from now on every send is refused with ENOBUFS
+            res = h.wait(5)  # DriveTimeout "stream still stopping" = the bug
+            assert res.reason == "stopped" and "ENOBUFS" in res.message, res
+            assert h.snapshot().enobufs_retries > 0
+            bus.fail = 0  # let close() talk to the drives again
+    finally:
+        bus.shutdown()
