@@ -28,6 +28,7 @@ START_ROW = np.array([START[n] for n in NODES], dtype=np.int64)
 # Simulator SYNC-loss monitor for the scenarios that are not about SYNC loss: 20 periods
 # (200 ms), so that a scheduler hiccup of the single UML vCPU does not fault the drives.
 TOLERANT = {"sync_loss_periods": 20}
+SLOW_CYCLE_S = 0.02  # for the scenarios whose rule is "3 cycles"
 
 
 @pytest.fixture
@@ -232,7 +233,9 @@ def test_step_fault_on_one_axis_stops_the_others_along_the_path(bench, host):
 # --- (5) ---------------------------------------------------------------------------------------
 def test_silent_drive_detected_within_three_cycles(bench, host):
     sim, ctl, channel = bench(**TOLERANT)
-    ds = host(channel, tpdo_timeout_cycles=3)  # the production value, the rule under test
+    # the production rule (3 cycles) at a 20 ms cycle: at 10 ms a loaded UML delays a healthy
+    # drive's TPDO by 3 cycles now and then (35 ms measured), which would be a false alarm
+    ds = host(channel, tpdo_timeout_cycles=3, cycle_s=SLOW_CYCLE_S)
     tg = move(ds.actual_positions(), [60, 60, 60, 60], 1500, 50)
     h = ds.start_stream(tg)
     wait_sent(ds, h, 80)
@@ -249,7 +252,7 @@ def test_silent_drive_detected_within_three_cycles(bench, host):
     ds.close()
     rows = sim.stop()
     got = np.array([r[2:] for r in rows[first:]], dtype=np.int64)
-    assert_stopped_along_path(got, tg, [0, 1, 3], A_MAX * CYCLE_S ** 2)
+    assert_stopped_along_path(got, tg, [0, 1, 3], A_MAX * SLOW_CYCLE_S ** 2)
 
 
 HOST_VELOCITY = [100, 100, 50, 100]  # |counts per cycle| of the HOST snippet's cruise
@@ -298,9 +301,11 @@ def _emcy_from_all(code):
 
 # --- (6) ---------------------------------------------------------------------------------------
 def test_host_stall_over_three_cycles_faults_the_drives(bench, snippet, recorder):
-    sim, ctl, channel = bench()  # the simulator's production SYNC-loss monitor: 3 periods
+    # the simulator's production SYNC-loss monitor (3 periods of 0x1006) at a 20 ms cycle
+    sim, ctl, channel = bench(sync_loss_periods=3)
     rec = recorder(channel, [codec.SYNC_ID] + EMCY_IDS)
-    proc = snippet(HOST, channel=channel, env={"HOST_CONFIG": "{}"}, timeout=60)
+    proc = snippet(HOST, channel=channel, env={"HOST_CONFIG": json.dumps(
+        {"cycle_s": SLOW_CYCLE_S})}, timeout=60)
     os.kill(proc.pid, signal.SIGSTOP)  # the whole host process stalls
     try:
         assert rec.wait_for(_emcy_from_all(0x8100), 5), \
@@ -313,7 +318,7 @@ def test_host_stall_over_three_cycles_faults_the_drives(bench, snippet, recorder
                     and codec.decode_emcy(bytes(m.data)).code == 0x8100)
         last_sync = max(m.timestamp for m in frames
                         if m.arbitration_id == codec.SYNC_ID and m.timestamp < emcy.timestamp)
-        assert emcy.timestamp - last_sync >= 3 * CYCLE_S  # faulted only after 3 silent periods
+        assert emcy.timestamp - last_sync >= 3 * SLOW_CYCLE_S  # only after 3 silent periods
         assert "communication" in codec.decode_emcy(bytes(emcy.data)).register_bits
         assert ctl.wait_for(lambda: ctl.report(n).state == State.FAULT, 5), ctl.report(n)
     result = _line(proc, "RESULT ")  # the host resumes, sees the faults and ends the stream
