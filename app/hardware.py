@@ -1,8 +1,12 @@
-"""The hardware the service owns: one CAN bus, the DriveSystem on it and, for the embedded
-default (``[bus] simulated = true``), four simulated CiA 402 drives on the same bus.
+"""The hardware the service owns: one motion process (:class:`drivers.process.DriveProcess`)
+with the CAN bus and the DriveSystem and, for the embedded default (``[bus] simulated = true``),
+four simulated CiA 402 drives on the same bus inside that process.
 
-Created and opened only in the lifespan (or by ``moldclean run``), closed there. Knows counts and
-drives, not molds. Every call here runs in a worker thread, never on the event loop.
+The cycle thread runs in that process, so it never shares a GIL with uvicorn, the API threads
+or the job thread here. Created and opened only in the lifespan (or by ``moldclean run``),
+closed there. Knows counts and drives, not molds. Every call here runs in a worker thread, never
+on the event loop. If the motion process dies, every axis reads as faulted with the reason and
+``reset()`` starts a new one (re-commissioning the drives).
 """
 from __future__ import annotations
 
@@ -32,24 +36,25 @@ class Hardware:
 
     # ---- life cycle ----------------------------------------------------------------------
     def open(self) -> "Hardware":
-        from drivers.system import DriveSystem
+        with self._lock:
+            self._start_process()
+        self.ensure_commissioned(raise_=False)
+        return self
+
+    def _start_process(self) -> None:
+        from drivers.process import DriveProcess
 
         cfg = self.config
+        opts = None
         if self.simulated:
-            from drivers.sim import SimulatedDrives
-
             park = np.asarray(self.settings.machine.park, dtype=float)
             ppu = np.array([self.settings.axis(a.name).pulses_per_unit for a in cfg.axes])
             opts = {"positions": {a.node_id: float(np.rint(p * k))
                                   for a, p, k in zip(cfg.axes, park, ppu)},
                     "heartbeat_ms": cfg.drive_heartbeat_ms, "host_node_id": cfg.host_node_id,
                     **self.sim_options}
-            self.sim = SimulatedDrives((cfg.interface, cfg.channel), cfg.node_ids, **opts)
-            self.sim.start()
-        self.system = DriveSystem(cfg)
-        self.system.open()
-        self.ensure_commissioned(raise_=False)
-        return self
+        self.system = DriveProcess(cfg, simulated=self.simulated, sim_options=opts).open()
+        self.sim = self.system.sim  # the simulator's calls, forwarded into the motion process
 
     def close(self) -> None:
         with self._lock:
@@ -57,10 +62,8 @@ class Hardware:
                 try:
                     self.system.close()
                 except Exception:  # pragma: no cover - best effort on shutdown
-                    log.exception("closing the drive system")
+                    log.exception("closing the motion process")
                 self.system = None
-            if self.sim is not None:
-                self.sim.stop()
                 self.sim = None
 
     def ensure_commissioned(self, raise_: bool = True) -> bool:
@@ -90,6 +93,8 @@ class Hardware:
         motion — an axis that is not referenced."""
         if self.system is None:
             return False, "drive system not open"
+        if self.system.failure:
+            return False, f"{self.system.failure}; POST /api/v1/drives/reset restarts it"
         if not self.system.commissioned:
             return False, self.last_error or "drives not commissioned: POST /api/v1/drives/reset"
         drives = self.drive_snapshots()
@@ -145,6 +150,10 @@ class Hardware:
 
     def reset(self) -> None:
         with self._lock:
+            if self.system.failure:  # the motion process died: a new one, drives re-commissioned
+                log.warning("restarting the motion process after: %s", self.system.failure)
+                self.system.close()
+                self._start_process()
             if not self.system.commissioned:
                 self.ensure_commissioned()
                 return

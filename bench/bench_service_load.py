@@ -1,11 +1,13 @@
 """Streamer lateness with and without 50 HMI clients polling during a job.
 
-Starts the real service (child process, simulated drives on the virtual bus), runs the same
-job twice: once quiet, once with N clients each polling GET /jobs/{id} in a loop plus N/5 SSE
-event streams. Reports the streamer's p50/p99/max wake-up lateness and deadline misses from
-the job's timing stats (the drive layer's 1 µs-bin histogram).
+Starts the real service (child process, simulated drives on the virtual bus — inside the
+service's motion process), runs the same job quiet and loaded, ``--repeat`` times each
+(alternating): loaded = N clients each polling GET /jobs/{id} in a loop plus N/5 SSE event
+streams. Reports the streamer's p50/p99/max wake-up lateness and deadline misses from the job's
+timing stats (the drive layer's 1 µs-bin histogram), the job's end state (with the reason when
+it did not complete) and the poll rate.
 
-    python3 bench/bench_service_load.py [--clients 50] [--cycle-ms 4] [--layers 3]
+    python3 bench/bench_service_load.py [--clients 50] [--cycle-ms 4] [--layers 3] [--repeat 1]
 """
 from __future__ import annotations
 
@@ -54,8 +56,23 @@ def run_job(svc: Service, plan_id: str, clients: int) -> dict:
     for t in threads:
         t.join()
     rec = svc.http.get(f"/api/v1/jobs/{job['id']}", headers=VW).json()
+    if rec["state"] != "completed":  # e.g. faulted on deadline misses: say why, then recover
+        print(f"  job {rec['state']}: {rec['reason']}", file=sys.stderr)
+        ready(svc)
     return {"errors": errors[0], "state": rec["state"], "timing": rec["timing"], "polls": sum(polls),
             "duration_s": rec["history"][-1]["at"] - rec["history"][2]["at"]}
+
+
+def ready(svc: Service) -> None:
+    """Fault reset and homing until the drives are ready for motion (the bench needs them)."""
+    for _ in range(3):
+        health = svc.http.get("/api/v1/drives", headers=VW).json()
+        if health["ready"]:
+            return
+        print(f"  drives not ready: {health['reason']}", file=sys.stderr)
+        svc.http.post("/api/v1/drives/reset", headers=OP)
+        svc.http.post("/api/v1/drives/home", headers=OP, json={})
+    raise SystemExit("the drives do not get ready: " + health["reason"])
 
 
 def main() -> int:
@@ -63,6 +80,7 @@ def main() -> int:
     ap.add_argument("--clients", type=int, default=50)
     ap.add_argument("--cycle-ms", type=float, default=4.0)
     ap.add_argument("--layers", type=int, default=3)
+    ap.add_argument("--repeat", type=int, default=1)
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         cfg = Path(tmp) / "settings.json"
@@ -72,8 +90,11 @@ def main() -> int:
             p = svc.http.post("/api/v1/plans", headers=OP,
                               json=small_request(layers=args.layers)).json()
             svc.http.post("/api/v1/drives/home", headers=OP, json={})
-            rows = [("quiet", run_job(svc, p["id"], 0)),
-                    (f"{args.clients} clients", run_job(svc, p["id"], args.clients))]
+            ready(svc)
+            rows = []
+            for _ in range(args.repeat):
+                rows.append(("quiet", run_job(svc, p["id"], 0)))
+                rows.append((f"{args.clients} clients", run_job(svc, p["id"], args.clients)))
         finally:
             svc.stop()
             log = svc.log.read_text()
@@ -88,9 +109,13 @@ def main() -> int:
         print(f"| {name} | {r['state']} | {t.get('lateness_p50_us')} | {t.get('lateness_p99_us')}"
               f" | {t.get('lateness_max_us')} | {t.get('deadline_misses')} | {rate:.0f} |"
               f" {r['errors']} |")
-    q, l = rows[0][1]["timing"] or {}, rows[1][1]["timing"] or {}
-    if q.get("lateness_p99_us"):
-        print(f"\np99 ratio loaded/quiet: {l['lateness_p99_us'] / q['lateness_p99_us']:.2f}")
+    def median_p99(name):
+        v = sorted((r["timing"] or {}).get("lateness_p99_us") or 0 for n, r in rows if n == name)
+        return v[len(v) // 2]
+
+    q, loaded = median_p99("quiet"), median_p99(f"{args.clients} clients")
+    if q:
+        print(f"\np99 median quiet {q} µs, loaded {loaded} µs: ratio loaded/quiet {loaded / q:.2f}")
     return 0
 
 

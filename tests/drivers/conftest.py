@@ -6,6 +6,7 @@ Bus selection (the HIL harness sets these to run the same tests on real SocketCA
 """
 from __future__ import annotations
 
+import multiprocessing
 import os
 import threading
 import time
@@ -19,16 +20,19 @@ from drivers.config import BusConfig
 
 @pytest.fixture(autouse=True)
 def no_thread_left():
-    """Every test must leave no thread running (bus, simulator and cycle threads closed)."""
+    """Every test must leave no thread running (bus, simulator and cycle threads closed) and no
+    child process (the motion process of ``drivers.process`` joined)."""
     before = set(threading.enumerate())
     yield
     deadline = time.monotonic() + 3.0
     while time.monotonic() < deadline:
         extra = [t for t in threading.enumerate() if t not in before and t.is_alive()]
         if not extra:
-            return
+            break
         extra[0].join(0.05)
     assert not extra, f"threads left running: {[t.name for t in extra]}"
+    children = multiprocessing.active_children()
+    assert children == [], f"processes left running: {children}"
 
 
 @pytest.fixture

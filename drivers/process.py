@@ -1,0 +1,487 @@
+"""DriveProcess: the drive layer in its own *motion process*.
+
+The cycle thread must not share a GIL with a web server: with 50 HTTP clients in the same
+process its p99 lateness rose 77 %. ``DriveProcess(config, simulated=..., sim_options=...)``
+spawns (multiprocessing "spawn") a child that owns the bus, a :class:`~drivers.system.DriveSystem`
+and — simulated — the :class:`~drivers.sim.SimulatedDrives` on the same channel
+(:mod:`drivers.process_child`). This object mirrors the DriveSystem API:
+
+=======================  ============================================================
+``commission/enable/``   command pipe, one request at a time; the child's own timeouts
+``disable/reset_faults/``  apply, the pipe waits ``3 × timeout + 10 s`` at most
+``home/start_stream``
+``snapshot()``,          query pipe (never behind a homing); ``snapshot()`` of a dead
+``actual_positions()``   child reports every axis faulted with the reason
+``start_stream`` →       :class:`RemoteStream`: hold/resume/abort/wait/snapshot/events/
+                         state/done/first_sync like :class:`~drivers.stream.StreamHandle`
+``events``               system :class:`~drivers.stream.EventQueue`, fed from the event pipe
+``sim``                  :class:`SimProxy`: the simulator's methods by name (copies back)
+``commissioned``         as of the last answer; False once the child is gone
+=======================  ============================================================
+
+Errors raised in the child come back as the same ``drivers.errors`` types with the same fields
+(``DriveFault.fault``, ``DriveTimeout.node_id/observed``, ``StreamRefused.axis/index``,
+``ConfigError.key``) and the child's traceback as ``__cause__``. A target array (up to
+~300 000 × 4 int64, ≈ 10 MB) crosses once per stream.
+
+Child gone (killed, crashed): every stream ends ``faulted`` with a ``FaultInfo`` of source
+``"motion-process"``, every axis shows ``fault`` with the reason, calls raise
+:class:`MotionProcessDied`; on a real bus the drives' heartbeat consumers (0x1016, 0x6007)
+quick-stop them. Parent gone: the child aborts along the path and closes (see the child module).
+No process exists before :meth:`open`.
+"""
+from __future__ import annotations
+
+import atexit
+import itertools
+import logging
+import multiprocessing
+import os
+import signal
+import threading
+import time
+from dataclasses import replace
+
+import numpy as np
+
+from .config import BusConfig
+from .errors import BusError, DriveError, DriveTimeout, FaultInfo
+from .process_child import child_main, unpack_error
+from .stream import EventQueue, StreamEvent, StreamResult, StreamSnapshot
+
+log = logging.getLogger("drivers.process")
+START_TIMEOUT_S = 30.0
+QUERY_TIMEOUT_S = 5.0
+STREAM_START_TIMEOUT_S = 30.0
+JOIN_TIMEOUT_S = 15.0
+SOURCE = "motion-process"
+
+
+class MotionProcessDied(BusError):
+    """The motion process is gone (killed or crashed): no bus, no drives until reopened."""
+
+
+def _rpc_timeout(timeout_s: float | None, default: float) -> float:
+    return 3.0 * (default if timeout_s is None else timeout_s) + 10.0
+
+
+class _Channel:
+    """One pipe, one request at a time (lock), answers matched by request id."""
+
+    def __init__(self, owner: DriveProcess, name: str, conn):
+        self.owner, self.name, self.conn = owner, name, conn
+        self.lock = threading.Lock()
+        self.ids = itertools.count(1)
+
+    def call(self, name: str, args: tuple = (), kwargs: dict | None = None,
+             timeout: float = QUERY_TIMEOUT_S):
+        owner = self.owner
+        with self.lock:
+            if owner._failure is not None:
+                raise owner._died()
+            rid = next(self.ids)
+            try:
+                self.conn.send((rid, name, args, kwargs or {}))
+            except (OSError, EOFError, ValueError) as exc:
+                raise owner._died(f"{self.name} pipe: {exc}") from None
+            deadline = time.monotonic() + timeout
+            while True:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise DriveTimeout(f"motion process did not answer {name!r} within "
+                                       f"{timeout:.1f} s", observed="no answer")
+                try:
+                    if not self.conn.poll(min(left, 0.25)):
+                        if owner._failure is not None:
+                            raise owner._died()
+                        continue
+                    got, ok, payload, commissioned = self.conn.recv()
+                except (OSError, EOFError) as exc:
+                    raise owner._died(f"{self.name} pipe: {type(exc).__name__}") from None
+                if got != rid:
+                    continue  # the late answer to a request that timed out
+                owner._commissioned = commissioned
+                if ok:
+                    return payload
+                raise unpack_error(*payload)
+
+
+class RemoteStream:
+    """The parent's handle of a stream run by the motion process (``StreamHandle`` API)."""
+
+    def __init__(self, owner: DriveProcess, sid: int):
+        self._owner, self._sid = owner, sid
+        self._events = EventQueue(owner.config.events_maxsize)
+        self._done = threading.Event()
+        self._result: StreamResult | None = None
+        self._state = "running"
+        self._sync0: int | None = None
+        self._snap: StreamSnapshot | None = None
+
+    # --- commands (like StreamHandle: never raise; a dead child already ended the stream) ----
+    def _request(self, what: str) -> None:
+        if self._done.is_set():
+            return
+        try:
+            self._owner._query.call("stream", (self._sid, what))
+        except MotionProcessDied:
+            pass
+
+    def hold(self) -> None:
+        """Decelerate along the path to standstill and keep position (drives stay enabled)."""
+        self._request("hold")
+
+    def resume(self) -> None:
+        """Ramp the rate back to 1 from a hold, continuing on the planned path."""
+        self._request("resume")
+
+    def abort(self) -> None:
+        """Decelerate along the path to standstill, then disable the drives (0x0006)."""
+        self._request("abort")
+
+    # --- observation ------------------------------------------------------------------
+    def wait(self, timeout_s: float | None = None) -> StreamResult:
+        if not self._done.wait(timeout_s):
+            raise DriveTimeout(f"stream still {self._state} after {timeout_s} s",
+                               observed=self._state)
+        assert self._result is not None
+        return self._result
+
+    @property
+    def first_sync(self) -> int | None:
+        if self._sync0 is None and not self._done.is_set() and self._owner._failure is None:
+            try:
+                self._sync0 = self._owner._query.call("stream", (self._sid, "first_sync"))
+            except MotionProcessDied:
+                pass
+        return self._sync0
+
+    @property
+    def done(self) -> bool:
+        return self._done.is_set()
+
+    @property
+    def state(self) -> str:
+        return self._state
+
+    def events(self) -> EventQueue:
+        return self._events
+
+    def snapshot(self) -> StreamSnapshot:
+        if self._owner._failure is None:
+            try:
+                self._snap = self._owner._query.call("stream", (self._sid, "snapshot"))
+                return self._snap
+            except MotionProcessDied:
+                pass
+        last = self._snap or StreamSnapshot(self._state, 0, -1, 0.0, 0.0, 0, 0, 0, 0, 0, (), "")
+        return replace(last, state=self._state, message=self._owner._failure or last.message)
+
+    # --- fed by the event reader ----------------------------------------------------------
+    def _on_events(self, evs: list[StreamEvent]) -> None:
+        for ev in evs:
+            if ev.kind == "state" and ev.state:
+                self._state = ev.state
+            self._events.put(ev)
+
+    def _finish(self, result: StreamResult, first_sync: int | None) -> None:
+        if self._done.is_set():
+            return
+        self._result = result
+        if first_sync is not None:
+            self._sync0 = first_sync
+        self._state = result.reason
+        self._done.set()
+
+
+class SimProxy:
+    """The simulated drives inside the motion process: any public method of
+    :class:`~drivers.sim.SimulatedDrives` by name (``raise_emcy``, ``silence``, ``drop_tpdo``,
+    ``trace``, ``state``, ``actual``, ``write_trace`` — a path in the child's file system …);
+    results are copies. :meth:`wait_for` evaluates its predicate here, in the parent."""
+
+    def __init__(self, owner: DriveProcess):
+        self._owner = owner
+
+    def __getattr__(self, name: str):
+        if name.startswith("_"):
+            raise AttributeError(name)
+
+        def call(*args, **kwargs):
+            return self._owner._query.call("sim", (name, args, kwargs))
+
+        call.__name__ = name
+        return call
+
+    @property
+    def sync_index(self) -> int:
+        return self._owner._query.call("sim", ("sync_index", (), {}))
+
+    def wait_for(self, predicate, timeout: float) -> bool:
+        """Poll ``predicate()`` (evaluated in the parent) every 5 ms until true or timeout."""
+        deadline = time.monotonic() + timeout
+        while not predicate():
+            if time.monotonic() >= deadline:
+                return bool(predicate())
+            time.sleep(0.005)
+        return True
+
+
+class DriveProcess:
+    """The drives on one bus, driven from a spawned motion process. Context manager;
+    ``close()`` stops any stream along the path, disables the drives, NMT PRE-OPERATIONAL,
+    joins the child (kills it as a last resort)."""
+
+    def __init__(self, config: BusConfig, *, simulated: bool = False,
+                 sim_options: dict | None = None, exit_report: str | None = None):
+        self.config = config.validate()
+        self.simulated = bool(simulated)
+        self.sim_options = dict(sim_options or {})
+        self.exit_report = exit_report  # the child writes a JSON report there when it ends
+        self.events = EventQueue(config.events_maxsize)
+        self.sim = SimProxy(self) if self.simulated else None
+        self._proc = None
+        self._cmd: _Channel | None = None
+        self._query: _Channel | None = None
+        self._ev_conn = None
+        self._reader: threading.Thread | None = None
+        self._streams: dict[int, RemoteStream] = {}
+        self._sids = itertools.count(1)
+        self._commissioned = False
+        self._failure: str | None = None
+        self._closing = False
+        self._bye: str | None = None
+        self._last: object | None = None  # last SystemSnapshot
+        self._lock = threading.Lock()
+
+    # --- life cycle -----------------------------------------------------------------------
+    def open(self) -> DriveProcess:
+        if self._proc is not None:
+            return self
+        ctx = multiprocessing.get_context("spawn")
+        cmd_p, cmd_c = ctx.Pipe()
+        q_p, q_c = ctx.Pipe()
+        ev_r, ev_w = ctx.Pipe(duplex=False)
+        proc = ctx.Process(target=child_main, name=f"motion-{self.config.channel}", daemon=True,
+                           args=(self.config, self.simulated, self.sim_options, cmd_c, q_c, ev_w,
+                                 os.getpid(), self.exit_report))
+        proc.start()
+        for c in (cmd_c, q_c, ev_w):  # the child holds these now: its death gives EOF here
+            c.close()
+        self._proc, self._ev_conn = proc, ev_r
+        self._cmd, self._query = _Channel(self, "command", cmd_p), _Channel(self, "query", q_p)
+        try:
+            if not cmd_p.poll(START_TIMEOUT_S):
+                raise DriveTimeout(f"motion process did not start within {START_TIMEOUT_S} s",
+                                   observed="no answer")
+            _, ok, payload, _ = cmd_p.recv()
+            if not ok:
+                raise unpack_error(*payload)
+        except (EOFError, OSError):
+            self._terminate()
+            raise MotionProcessDied(f"motion process exited while starting "
+                                    f"({_exit_text(proc.exitcode)})") from None
+        except BaseException:
+            self._terminate()
+            raise
+        self._reader = threading.Thread(target=self._read_events, name="drivers-process-events",
+                                        daemon=True)
+        self._reader.start()
+        atexit.register(self.close)
+        return self
+
+    def __enter__(self) -> DriveProcess:
+        return self.open()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self, timeout_s: float = 2.0) -> None:
+        """Controlled abort, Shutdown, NMT pre-operational in the child, then join it."""
+        if self._closing:
+            return
+        self._closing = True
+        atexit.unregister(self.close)
+        proc = self._proc
+        if proc is None:
+            return
+        if self._failure is None and proc.is_alive():
+            try:
+                self._cmd.call("close", (timeout_s,), timeout=_rpc_timeout(timeout_s, 2.0) + 10)
+            except DriveError as exc:
+                log.warning("motion process close: %s", exc)
+        self._terminate()
+        for s in list(self._streams.values()):
+            s._finish(StreamResult("stopped", -1, None, "motion process closed"), None)
+        self._commissioned = False
+
+    def _terminate(self) -> None:
+        proc = self._proc
+        proc.join(JOIN_TIMEOUT_S if self._failure is None else 1.0)
+        if proc.is_alive():
+            log.error("motion process %s did not exit: killing it", proc.pid)
+            proc.kill()
+            proc.join(5.0)
+        if self._reader is not None and self._reader is not threading.current_thread():
+            self._reader.join(5.0)
+        for ch in (self._cmd, self._query):
+            if ch is not None:
+                ch.conn.close()
+        if self._ev_conn is not None and (self._reader is None or not self._reader.is_alive()):
+            self._ev_conn.close()
+
+    # --- state ------------------------------------------------------------------------------
+    @property
+    def pid(self) -> int | None:
+        return None if self._proc is None else self._proc.pid
+
+    @property
+    def alive(self) -> bool:
+        return self._proc is not None and self._failure is None and self._proc.is_alive()
+
+    @property
+    def failure(self) -> str | None:
+        """Why the motion process is gone (None while it runs or after a normal close)."""
+        return self._failure
+
+    @property
+    def commissioned(self) -> bool:
+        return self._failure is None and not self._closing and self._commissioned
+
+    def _died(self, why: str = "") -> MotionProcessDied:
+        self._mark_dead(why or "no answer")
+        return MotionProcessDied(self._failure or "motion process closed")
+
+    def _mark_dead(self, why: str) -> None:
+        with self._lock:
+            if self._failure is not None or self._closing:
+                return
+            proc = self._proc
+            proc.join(0.5)
+            self._failure = (f"motion process (pid {proc.pid}) died ({_exit_text(proc.exitcode)},"
+                             f" {why}); a real bus quick-stops the drives on the lost host "
+                             "heartbeat")
+            self._commissioned = False
+        log.error("%s", self._failure)
+        fault = FaultInfo(self.config.host_node_id, SOURCE, text=self._failure)
+        self.events.put(StreamEvent("fault", time.monotonic(), -1, self._failure, fault=fault))
+        for s in list(self._streams.values()):
+            last = s._snap.cycle_acked if s._snap is not None else -1
+            s._on_events([StreamEvent("state", time.monotonic(), -1, self._failure,
+                                      state="faulted", fault=fault)])
+            s._finish(StreamResult("faulted", last, fault, self._failure), None)
+
+    def _read_events(self) -> None:
+        conn = self._ev_conn
+        while True:
+            try:
+                msg = conn.recv()
+            except (EOFError, OSError):
+                break
+            kind = msg[0]
+            if kind == "sys":
+                for ev in msg[1]:
+                    self.events.put(ev)
+            elif kind == "stream":
+                s = self._streams.get(msg[1])
+                if s is not None:
+                    s._on_events(msg[2])
+            elif kind == "sync0":
+                s = self._streams.get(msg[1])
+                if s is not None:
+                    s._sync0 = msg[2]
+            elif kind == "done":
+                s = self._streams.get(msg[1])
+                if s is not None:
+                    s._finish(msg[2], msg[3])
+            elif kind == "bye":
+                self._bye = msg[1]
+        if self._bye is None and not self._closing:
+            self._mark_dead("event pipe closed")
+
+    # --- commands -----------------------------------------------------------------------------
+    def commission(self, timeout_s: float = 5.0) -> None:
+        self._cmd.call("commission", (timeout_s,), timeout=_rpc_timeout(timeout_s, 5.0))
+
+    def enable(self, timeout_s: float | None = None, axes=None) -> None:
+        axes = None if axes is None else list(axes)
+        self._cmd.call("enable", (timeout_s, axes),
+                       timeout=_rpc_timeout(timeout_s, 8 * self.config.step_timeout_s))
+
+    def disable(self, timeout_s: float = 1.0) -> None:
+        self._cmd.call("disable", (timeout_s,), timeout=_rpc_timeout(timeout_s, 1.0))
+
+    def reset_faults(self, timeout_s: float = 2.0) -> None:
+        self._cmd.call("reset_faults", (timeout_s,), timeout=_rpc_timeout(5 * timeout_s, 2.0))
+
+    def home(self, axes=None, timeout_s: float = 30.0) -> None:
+        axes = None if axes is None else list(axes)
+        self._cmd.call("home", (axes, timeout_s),
+                       timeout=_rpc_timeout(len(axes or self.config.axes) * timeout_s, 30.0))
+
+    def start_stream(self, targets: np.ndarray, *, first_cycle: int = 0) -> RemoteStream:
+        """Like ``DriveSystem.start_stream`` (validated in the child: ``StreamRefused`` with
+        ``axis``/``index`` before any frame); the array crosses the pipe once."""
+        sid = next(self._sids)
+        stream = RemoteStream(self, sid)
+        self._streams[sid] = stream
+        for old in sorted(self._streams)[:-8]:
+            if self._streams[old].done:
+                del self._streams[old]
+        try:
+            stream._sync0 = self._cmd.call("start_stream", (sid, np.asarray(targets)),
+                                           {"first_cycle": first_cycle},
+                                           timeout=STREAM_START_TIMEOUT_S)
+        except BaseException:
+            self._streams.pop(sid, None)
+            raise
+        return stream
+
+    # --- observation ----------------------------------------------------------------------
+    def actual_positions(self) -> np.ndarray:
+        """Position actual of every axis, shape (n_axes,), int64 counts (latest TPDO1)."""
+        return self._query.call("actual_positions")
+
+    def snapshot(self):
+        """``SystemSnapshot`` from the child; once the child is gone: every axis ``fault``
+        with ``last_fault.source == "motion-process"`` and the reason."""
+        if self._proc is None or (self._closing and self._failure is None):
+            from .system import SystemSnapshot
+
+            return SystemSnapshot(False, -1, 0, 0, False, ())
+        if self._failure is None:
+            try:
+                self._last = self._query.call("snapshot")
+                return self._last
+            except MotionProcessDied:
+                pass
+        return self._dead_snapshot()
+
+    def _dead_snapshot(self):
+        from .system import DriveSnapshot, SystemSnapshot
+
+        last = self._last
+        prev = {d.node_id: d for d in last.drives} if last is not None else {}
+        drives = []
+        for a in self.config.axes:
+            d = prev.get(a.node_id)
+            drives.append(DriveSnapshot(
+                name=a.name, node_id=a.node_id, state="fault", statusword=None,
+                actual=None if d is None else d.actual, following_error=0,
+                last_fault=FaultInfo(a.node_id, SOURCE, text=self._failure or ""), alarm=True,
+                referenced=False, tpdo_age_cycles=None, heartbeat_state=None,
+                heartbeat_age_ms=None))
+        return SystemSnapshot(False, -1 if last is None else last.sync_index,
+                              0 if last is None else last.deadline_misses,
+                              0 if last is None else last.enobufs_retries, False, tuple(drives))
+
+
+def _exit_text(code: int | None) -> str:
+    if code is None:
+        return "still running"
+    if code < 0:
+        try:
+            return f"killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"killed by signal {-code}"
+    return f"exit code {code}"
