@@ -15,11 +15,20 @@ extension point; the ``recv`` wrapper only adds timing, logging and software fil
 dispatch makes redundant), statuswords are decoded through a memo, and configuration values are
 resolved once. The status tuple is replaced (one reference store) every cycle; readers never
 take a lock the cycle thread needs.
+
+On a python-can SocketCAN bus the cycle thread talks to the bus's raw socket itself
+(:class:`SocketcanIO`): one non-blocking ``send`` of a prebuilt 16-byte frame per CAN frame and
+one non-blocking ``recvmsg`` per received frame, parsed by python-can's own ``capture_message``
+(same timestamps and flags). python-can's ``send``/``recv`` add a ``select`` and clock reads per
+frame, which is half of the syscalls of a cycle (each costs ≈ 20 µs in UML). Errors map exactly
+as python-can maps them: ENOBUFS → ``CanOperationError(error_code=ENOBUFS)`` (retried within
+the cycle), a full socket buffer → "Transmit buffer full" (``error_code`` None, a send failure).
 """
 from __future__ import annotations
 
 import collections
 import errno
+import socket
 import queue
 import threading
 import time
@@ -52,6 +61,59 @@ def state_of(statusword: int) -> State:
     if st is None:
         st = _STATE_OF[statusword] = decode_statusword(statusword)
     return st
+
+
+class SocketcanIO:
+    """Direct, non-blocking I/O on a python-can ``SocketcanBus``'s bound raw socket (classic
+    frames only), for the cycle thread. The socket is switched to non-blocking for the cycle
+    thread's lifetime; python-can's own send/recv still work on it (they select first)."""
+
+    def __init__(self, bus: can.BusABC):
+        from can.interfaces.socketcan.socketcan import build_can_frame, capture_message
+
+        self.bus = bus
+        self.sock: socket.socket = bus.socket
+        self.build = build_can_frame
+        self._capture = capture_message
+        self._was_blocking = self.sock.getblocking()
+        self.sock.setblocking(False)
+        self._send = self.sock.send
+
+    @staticmethod
+    def usable(bus: can.BusABC) -> bool:
+        try:
+            from can.interfaces.socketcan.socketcan import SocketcanBus
+        except ImportError:  # pragma: no cover - python-can without socketcan support
+            return False
+        return (type(bus) is SocketcanBus and isinstance(getattr(bus, "socket", None), socket.socket)
+                and bool(getattr(bus, "channel", "")) and not getattr(bus, "fd", False))
+
+    def send(self, frame) -> None:
+        """Send one prebuilt frame (bytes/bytearray from :attr:`build`) at once."""
+        try:
+            self._send(frame)
+        except BlockingIOError:
+            raise can.CanOperationError("Transmit buffer full") from None
+        except OSError as error:
+            raise can.CanOperationError(f"Failed to transmit: {error.strerror}", error.errno) from error
+
+    def recv_internal(self, timeout: float) -> tuple[can.Message | None, bool]:
+        """The next pending frame or None (never waits; ``timeout`` is ignored)."""
+        try:
+            msg = self._capture(self.sock, False)
+        except can.CanOperationError as error:
+            if error.error_code in (errno.EAGAIN, errno.EWOULDBLOCK):
+                return None, True
+            raise
+        if msg is not None and not msg.channel:
+            msg.channel = self.bus.channel
+        return msg, True
+
+    def close(self) -> None:
+        try:
+            self.sock.setblocking(self._was_blocking)
+        except OSError:
+            pass
 
 
 def position_losing(code: int) -> bool:
@@ -119,6 +181,7 @@ class Cycler:
         self._sync_wall = [0.0] * RING
         self._cond = threading.Condition()
         self._waiting = 0  # threads inside wait_for (guarded by _cond)
+        self.sync_fail_streak = 0  # consecutive cycles whose SYNC could not be sent
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._hb_period_ns = config.host_heartbeat_ms * 1_000_000
@@ -142,11 +205,27 @@ class Cycler:
         self._hb_limit_ns = config.heartbeat_timeout_ms * 1_000_000
         self._tpdo_timeout = config.tpdo_timeout_cycles
         self._half_cycle_ns = self.cycle_ns // 2
+        # transmit "frames": can.Message for bus.send, or raw 16-byte frames on SocketCAN
+        self.raw_io: SocketcanIO | None = None
         self._bus_send = bus.send
+        self._frame_of: Callable[[can.Message], object] = lambda m: m
         if type(bus).recv is can.BusABC.recv:
             self._recv = bus._recv_internal
         else:  # a bus that overrides recv() itself: go through it
             self._recv = lambda timeout: (bus.recv(timeout), True)
+        if SocketcanIO.usable(bus):
+            self.raw_io = io = SocketcanIO(bus)
+            self._bus_send = io.send
+            self._recv = io.recv_internal
+            self._frame_of = io.build
+        self._sync_tx = self._frame_of(self._sync_msg)
+        self._hb_tx = self._frame_of(self._hb_msg)
+        if self.raw_io is not None:  # patch the data bytes (offset 8) of each prebuilt frame
+            self._rpdo_tx = [bytearray(self.raw_io.build(m)) for m in self._rpdo_msgs]
+            self._rpdo_buf = [(f, 8) for f in self._rpdo_tx]
+        else:
+            self._rpdo_tx = list(self._rpdo_msgs)
+            self._rpdo_buf = [(m.data, 0) for m in self._rpdo_msgs]
         self.error: BaseException | None = None
         self.published: tuple = ()
         self.on_bootup: Callable[[AxisLive], None] | None = None
@@ -158,9 +237,12 @@ class Cycler:
 
     def close(self, timeout: float = 2.0) -> None:
         self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout)
+        t = self._thread
+        if t is not None:
+            t.join(timeout)
             self._thread = None
+        if self.raw_io is not None and (t is None or not t.is_alive()):
+            self.raw_io.close()
 
     @property
     def alive(self) -> bool:
@@ -270,8 +352,9 @@ class Cycler:
         if run is not None and self.consecutive_misses > self.cfg.max_consecutive_misses:
             run.stop("stopped", f"{self.consecutive_misses} consecutive deadline misses")
 
-    def _send(self, msg: can.Message, budget_end_ns: int) -> bool:
-        """Send now; on ENOBUFS retry until ``budget_end_ns`` (counted). False = not sent."""
+    def _send(self, msg, budget_end_ns: int) -> bool:
+        """Send ``msg`` (a transmit frame: see ``_frame_of``) now; on ENOBUFS retry until
+        ``budget_end_ns`` (counted). False = not sent."""
         while True:
             try:
                 self._bus_send(msg)
@@ -300,13 +383,20 @@ class Cycler:
         send = self._send
         if self.sync_enabled:
             wall = time.time()
-            if send(self._sync_msg, budget_end):
+            if not send(self._sync_tx, budget_end):
+                self.sync_fail_streak += 1
+                if run is not None and run.result is None and \
+                        self.sync_fail_streak > self.cfg.max_consecutive_misses:
+                    self._abandon(run)
+                    run = None
+            else:
+                self.sync_fail_streak = 0
                 s = self.sync_index = self.sync_index + 1
                 self._sync_wall[s % RING] = wall
                 row = run.next_row(s) if run is not None and run.result is None else None
                 nxt = (s + 1) % RING
                 pack = _CW_POS.pack_into
-                for ax, msg in zip(self.axes, self._rpdo_msgs):
+                for ax, tx, (buf, off) in zip(self.axes, self._rpdo_tx, self._rpdo_buf):
                     if row is not None:
                         tgt = row[ax.index]
                     else:
@@ -317,17 +407,17 @@ class Cycler:
                     if ax.ip_mode and cw & 0x0F == 0x0F:
                         cw |= CW_OMS4
                     ax.ring[nxt] = tgt
-                    pack(msg.data, 0, cw, tgt)  # == codec.encode_rpdo1(cw, tgt), in place
-                    send(msg, budget_end)
+                    pack(buf, off, cw, tgt)  # == codec.encode_rpdo1(cw, tgt), in place
+                    send(tx, budget_end)
         if now_ns >= self._next_hb:
             self._next_hb = now_ns + self._hb_period_ns
-            send(self._hb_msg, budget_end)
+            send(self._hb_tx, budget_end)
         q = self._queue
         if q:
             for _ in range(MAX_QUEUED_PER_CYCLE):
                 if not q:
                     break
-                send(q.popleft(), budget_end)
+                send(self._frame_of(q.popleft()), budget_end)
         if self.send_failures - failures_before:
             self._bus_problem(f"persistent ENOBUFS / send failure "
                               f"({self.send_failures - failures_before} frame(s) this cycle)")
@@ -473,6 +563,18 @@ class Cycler:
         if healthy_left or s - run.disable_sync > max(10, round(self.cfg.step_timeout_s / self.cfg.cycle_s)):
             run.finish(run.stop_kind, run.message)
             self.stream = None
+
+    def _abandon(self, run: StreamRun) -> None:
+        """No SYNC gets out (persistent ENOBUFS, bus-off): no set-point can reach the drives, so
+        a stop along the path is impossible. End the stream now; the drives' own SYNC-loss /
+        heartbeat monitoring (0x6007) stops them, and Shutdown is sent once frames flow again."""
+        run.stop("stopped", f"no SYNC could be sent for {self.sync_fail_streak} cycles")
+        for ax in self.axes:
+            ax.controlword = 0x0006
+        self._release(run, keep_enabled=False)
+        run.finish(run.stop_kind or "stopped",
+                   f"{run.message}; abandoned: no SYNC sent for {self.sync_fail_streak} cycles")
+        self.stream = None
 
     def _release(self, run: StreamRun, keep_enabled: bool) -> None:
         row = run.last_row

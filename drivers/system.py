@@ -277,6 +277,11 @@ class DriveSystem:
         todo = self._axes(axes)
         for ax in todo:
             ax.track_actual = True
+        # judge states only by statuswords that answer a SYNC after the current controlwords
+        # were applied (an RPDO sent after SYNC k acts at SYNC k+1): a stale Operation Enabled
+        # from before e.g. reset_faults()' Disable Voltage must not end the walk early
+        seen_from = cy.sync_index + 2
+        cy.wait_for(lambda: all(a.tpdo_sync >= seen_from for a in todo), step_s)
         step_deadline = {ax.node_id: time.monotonic() + step_s for ax in todo}
         expected: dict[int, State | None] = {ax.node_id: None for ax in todo}
         while True:

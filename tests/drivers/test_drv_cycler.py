@@ -111,8 +111,12 @@ class RecordingBus(can.BusABC):
         self.inner.shutdown()
 
 
+# these tests are about frames and restored state, not the miss rule: a loaded host must not stop them
+PATIENT = 1000
+
+
 def test_reused_rpdo_frames_carry_every_cycles_target(can_channel):
-    cfg = make_config(*can_channel)
+    cfg = make_config(*can_channel, max_consecutive_misses=PATIENT)
     from drivers.sim import SimulatedDrives
     bus = RecordingBus(open_bus(cfg.interface, cfg.channel))
     try:
@@ -157,7 +161,7 @@ class RecvOverrideBus(can.BusABC):
 
 
 def test_bus_with_its_own_recv_is_honoured(can_channel):
-    cfg = make_config(*can_channel)
+    cfg = make_config(*can_channel, max_consecutive_misses=PATIENT)
     from drivers.sim import SimulatedDrives
     bus = RecvOverrideBus(open_bus(cfg.interface, cfg.channel))
     try:
@@ -176,7 +180,8 @@ def _gc_state():
 
 
 @pytest.mark.parametrize("ending", ["completed", "aborted", "faulted", "closed"])
-def test_gc_and_switch_interval_restored_after_the_stream(config, ending):
+def test_gc_and_switch_interval_restored_after_the_stream(can_channel, ending):
+    config = make_config(*can_channel, max_consecutive_misses=PATIENT)
     before = _gc_state()
     assert before[0], "the test process must start with the collector enabled"
     with running(config) as (sim, ds):
@@ -231,8 +236,60 @@ def test_cycle_thread_cpu_is_measurable_from_outside(config):
         c0 = cy.thread_cpu_ns()
         cy.measure_work = True
         n0 = cy.work_cycles
-        assert cy.wait_syncs(20, 5)
-        c1 = cy.thread_cpu_ns()
-        assert c0 is not None and c1 > c0
-        assert cy.work_cycles > n0 and cy.work_ns_total > 0
+        assert c0 is not None
+        # CPU clocks tick coarsely on some kernels (UML: per scheduler tick): wait for a change
+        assert cy.wait_for(lambda: cy.thread_cpu_ns() > c0 and cy.work_ns_total > 0, 5)
+        assert cy.work_cycles > n0
     assert cy.thread_cpu_ns() is None  # thread gone
+
+
+class FakeSock:
+    """Stands in for the raw CAN socket: records frames, raises what it is told to."""
+
+    def __init__(self, fail=()):
+        self.sent: list[bytes] = []
+        self.fail = list(fail)
+        self.blocking = True
+
+    def setblocking(self, flag):
+        self.blocking = flag
+
+    def getblocking(self):
+        return self.blocking
+
+    def send(self, frame):
+        if self.fail:
+            raise self.fail.pop(0)
+        self.sent.append(bytes(frame))
+        return len(frame)
+
+
+def test_socketcan_io_frames_and_errors_map_like_python_can():
+    import errno as e
+
+    from can.interfaces.socketcan.socketcan import build_can_frame
+
+    from drivers.cycler import SocketcanIO
+
+    io = SocketcanIO.__new__(SocketcanIO)  # no AF_CAN on this kernel: inject the socket
+    io.sock = FakeSock([OSError(e.ENOBUFS, "No buffer space available"), BlockingIOError(e.EAGAIN, "x"),
+                        OSError(e.ENETDOWN, "Network is down")])
+    io._send, io.build, io._was_blocking = io.sock.send, build_can_frame, True
+    msg = can.Message(arbitration_id=0x203, data=bytearray(6), is_extended_id=False)
+    frame = bytearray(build_can_frame(msg))
+    struct.pack_into("<Hi", frame, 8, 0x000F, -123456)  # what the cycle thread patches
+    assert bytes(frame) == build_can_frame(can.Message(arbitration_id=0x203, is_extended_id=False,
+                                                       data=struct.pack("<Hi", 0x000F, -123456)))
+    with pytest.raises(can.CanOperationError) as enobufs:
+        io.send(frame)
+    assert enobufs.value.error_code == e.ENOBUFS  # retried within the cycle, counted
+    with pytest.raises(can.CanOperationError) as full:
+        io.send(frame)
+    assert full.value.error_code is None and "Transmit buffer full" in str(full.value)
+    with pytest.raises(can.CanOperationError) as down:
+        io.send(frame)
+    assert down.value.error_code == e.ENETDOWN
+    io.send(frame)
+    assert io.sock.sent == [bytes(frame)]
+    io.close()
+    assert io.sock.blocking is True
