@@ -144,6 +144,12 @@ class SimulatedDrives:
                 # so stop() and queued commands are seen quickly)
                 wait = 0.0 if self._commands or backlog else \
                     min(max(due - time.monotonic(), 0.0), 0.02)
+            with self._lock:  # stopped: what had arrived is still handled and recorded
+                for _ in range(100_000):
+                    msg = bus.recv(timeout=0)
+                    if msg is None:
+                        break
+                    self._handle(msg)
         except BaseException as exc:  # noqa: BLE001 - surfaced through .error and wait_for
             self.error = exc
             with self._lock:

@@ -179,3 +179,53 @@ def test_simulator_retries_a_full_tx_queue(can_channel):
         flaky.shutdown()
         rx.shutdown()
     assert struct.calcsize("<BBHi") == 8
+
+
+def test_quick_stop_ramp_is_exact_constant_deceleration():
+    """One autonomous step longer than the ramp still moves v²/(2·0x6085) (the first step after
+    a silent host spans the whole heartbeat timeout)."""
+    from drivers.sim import SimNode
+
+    node = SimNode(1, position=1000)
+    node.od[(0x6085, 0)][1] = 200_000
+    node.state = State.QUICK_STOP_ACTIVE
+    node.vel = -10_000.0
+    node._autonomous(0.15, 0.0, [])
+    assert node.vel == 0.0 and node.pos == pytest.approx(1000 - 250)
+    assert node.state == State.SWITCH_ON_DISABLED  # 0x605A = 2
+    node = SimNode(2)
+    node.od[(0x6085, 0)][1] = 200_000
+    node.state, node.vel = State.FAULT_REACTION_ACTIVE, 10_000.0
+    node._autonomous(0.01, 0.0, [])  # 10 ms of a 50 ms ramp
+    assert node.vel == pytest.approx(8_000.0) and node.pos == pytest.approx(90.0)
+
+
+def test_stop_handles_what_had_arrived(can_channel):
+    """Frames received before stop() are still handled and recorded (the CLI writes the trace
+    right after SIGTERM; a simulator lagging behind must not lose the last SYNCs)."""
+    host = can.Bus(interface=can_channel[0], channel=can_channel[1])
+    try:
+        sim = SimulatedDrives(can_channel, (1,))
+        with sim:
+            host.send(can.Message(arbitration_id=0, data=codec.encode_nmt(codec.NmtCommand.START),
+                                  is_extended_id=False))
+            assert sim.wait_for(lambda: sim.node(1).nmt == codec.NmtState.OPERATIONAL, 2)
+            with sim._lock:  # hold the simulator thread while 200 SYNCs queue up
+                sync(host, 200)
+        assert len(sim.trace()) == 200
+    finally:
+        host.shutdown()
+
+
+def test_next_due_names_the_nearest_time_driven_event():
+    from drivers.sim import SimNode
+
+    node = SimNode(1, sync_loss_periods=3)
+    node.boot(10.0)
+    assert node.next_due(10.0) == pytest.approx(10.05)  # first heartbeat (50 ms)
+    node.od[(0x1006, 0)][1] = 10_000
+    node.od[(0x1016, 1)][1] = (127 << 16) | 150
+    node.state, node.last_sync, node.last_host_hb = State.OPERATION_ENABLED, 10.0, 10.0
+    assert node.next_due(10.0) == pytest.approx(10.03, abs=1e-3)  # SYNC loss after 30 ms
+    node.state = State.QUICK_STOP_ACTIVE
+    assert node.next_due(10.0) == pytest.approx(10.002)  # a running ramp

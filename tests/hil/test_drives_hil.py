@@ -134,7 +134,7 @@ def test_multi_axis_move_is_received_exactly_as_planned(bench, host):
     tg = move(start, [150, -90, 40, 300], 400, 80)
     h = ds.start_stream(tg)
     res = h.wait(60)
-    end = ds.actual_positions()
+    settled = ds.cycler.wait_for(lambda: (ds.actual_positions() == tg[-1]).all(), 2)
     first = h.first_sync
     ds.close()
     last_sync = ds.snapshot().sync_index
@@ -144,7 +144,7 @@ def test_multi_axis_move_is_received_exactly_as_planned(bench, host):
     bad = np.nonzero((seg != tg[:len(seg)]).any(axis=1))[0]
     assert res.reason == "completed", (res, f"first mismatching rows {bad[:5]}")
     assert res.last_cycle_acked == len(tg) - 1
-    assert (end == tg[-1]).all()
+    assert settled, f"host reports {ds.actual_positions()} != planned end {tg[-1]}"
     assert_consecutive(rows, last_sync)  # every SYNC the host sent, recorded once, in order
     assert (got[first:first + len(tg)] == tg).all()  # the move, cycle by cycle, unaltered
     assert (got[:first] == start).all()  # enabled and held at the actual position before
@@ -227,6 +227,9 @@ def test_step_fault_on_one_axis_stops_the_others_along_the_path(bench, host):
     rows = sim.stop()
     got = np.array([r[2:] for r in rows[first:]], dtype=np.int64)
     assert_stopped_along_path(got, tg, [0, 2, 3], A_MAX * CYCLE_S ** 2)
+    speed = np.abs(np.diff(got[:, 0]))
+    print(f"HIL step: node 2 faulted at step {vendor_step}; x stopped over "
+          f"{int((speed[int(np.argmax(speed)):] > 0).sum())} cycles")
     assert np.abs(np.diff(got[:, 1])).max() <= 50  # node 2 never applied the offending step
 
 
@@ -244,6 +247,8 @@ def test_silent_drive_detected_within_three_cycles(bench, host):
     assert ev.fault.source == "tpdo-timeout", ev
     missing = ev.sync_index - silenced_after - 1  # TPDO cycles missed when the host alarmed
     assert 1 <= missing <= 3, (silenced_after, ev.sync_index)
+    print(f"HIL silent: node 3 silent after SYNC {silenced_after}, tpdo-timeout at SYNC "
+          f"{ev.sync_index} ({missing} TPDO cycles missed)")
     res = h.wait(30)
     assert res.reason == "faulted"
     # (on a loaded UML another drive's TPDO may also come 3 cycles late: the first fault wins)
@@ -319,6 +324,8 @@ def test_host_stall_over_three_cycles_faults_the_drives(bench, snippet, recorder
         last_sync = max(m.timestamp for m in frames
                         if m.arbitration_id == codec.SYNC_ID and m.timestamp < emcy.timestamp)
         assert emcy.timestamp - last_sync >= 3 * SLOW_CYCLE_S  # only after 3 silent periods
+        print(f"HIL stall: node {n} EMCY 0x8100 {1e3 * (emcy.timestamp - last_sync):.0f} ms "
+              "after the last SYNC")
         assert "communication" in codec.decode_emcy(bytes(emcy.data)).register_bits
         assert ctl.wait_for(lambda: ctl.report(n).state == State.FAULT, 5), ctl.report(n)
     result = _line(proc, "RESULT ")  # the host resumes, sees the faults and ends the stream
@@ -354,6 +361,8 @@ def test_kill9_of_the_streaming_host_quick_stops_the_drives(bench, snippet, reco
         emcy = next(m for m in frames if m.arbitration_id == codec.EMCY_BASE + n)
         assert codec.decode_emcy(bytes(emcy.data)).code == 0x8130
         assert emcy.timestamp >= last_sync and emcy.timestamp - last_hb >= 0.300
+        print(f"HIL kill9: node {n} EMCY 0x8130 {1e3 * (emcy.timestamp - last_hb):.0f} ms after "
+              "the last host heartbeat")
     finals = {n: ctl.report(n).actual for n in NODES}
     rows = sim.stop()
     last = np.array(rows[-1][2:], dtype=float)
@@ -365,6 +374,8 @@ def test_kill9_of_the_streaming_host_quick_stops_the_drives(bench, snippet, reco
         moved = finals[n] - last[i]
         assert abs(v) >= 0.9 * HOST_VELOCITY[i] / CYCLE_S, f"node {n} was not moving ({v})"
         assert abs(moved - expected) <= 0.25 * abs(expected) + 5, (n, moved, expected)
+        print(f"HIL kill9: node {n} quick-stop distance {moved:.0f} counts "
+              f"(v²/2·0x6085 = {expected:.0f})")
 
 
 # --- (8) ---------------------------------------------------------------------------------------
@@ -401,9 +412,11 @@ def test_emcy_is_decoded_and_reported(bench, host):
 # --- (9) ---------------------------------------------------------------------------------------
 def test_enobufs_under_tbf_is_retried_within_the_cycle(bench, host, netctl):
     sim, ctl, channel = bench(**TOLERANT)
-    ds = host(channel)
+    # 20 ms cycle: the retry budget is half a cycle, and UML's qdisc watchdog timer, which
+    # releases the tbf queue, now and then fires several ms late on a loaded machine
+    ds = host(channel, cycle_s=SLOW_CYCLE_S)
     start = ds.actual_positions()
-    tg = move(start, [80, -80, 40, 120], 300, 60)
+    tg = move(start, [80, -80, 40, 120], 200, 40)
     before = ds.snapshot().enobufs_retries
     # 400 kbit/s, a bucket of 2 frames and a queue of 2 more: the host's SYNC + 4 RPDO burst
     # overruns it every cycle, but the queue drains within the half-cycle retry budget.
@@ -412,13 +425,17 @@ def test_enobufs_under_tbf_is_retried_within_the_cycle(bench, host, netctl):
         h = ds.start_stream(tg)
         res = h.wait(60)
         retries = h.snapshot().enobufs_retries - before
+        end_sync = ds.snapshot().sync_index
     assert res.reason == "completed", (res, retries)
     assert retries > 0, "the tbf queue never overflowed: the scenario tested nothing"
+    print(f"HIL enobufs: {retries} ENOBUFS retries over {len(tg)} cycles, stream completed")
     first = h.first_sync
     ds.close()
     rows = sim.stop()
-    assert_consecutive(rows, ds.snapshot().sync_index)
-    assert (applied(rows, first, len(tg)) == tg).all()  # no RPDO lost or repeated
+    # (removing the qdisc afterwards purges the frames still queued in it: only the SYNCs up
+    # to the end of the stream are sure to arrive)
+    assert [r[0] for r in rows[:end_sync + 1]] == list(range(end_sync + 1))
+    assert (applied(rows, first, len(tg)) == tg).all()  # no SYNC or RPDO lost or repeated
 
 
 def test_persistent_enobufs_stops_the_job(bench, host, netctl):
@@ -472,7 +489,10 @@ def test_fault_reset_and_restart_from_the_actual_position(bench, host, recorder)
     h2 = ds.start_stream(tg2)
     res2 = h2.wait(60)
     assert res2.reason == "completed", res2
-    assert (ds.actual_positions() == tg[-1]).all()
+    # (the host acknowledges by TPDO timestamps: a TPDO the simulator sends a few cycles late
+    # counts for a later SYNC, so the final actual may show a moment after "completed")
+    assert ds.cycler.wait_for(lambda: (ds.actual_positions() == tg[-1]).all(), 2), \
+        (ds.actual_positions(), tg[-1])
     first2 = h2.first_sync
     ds.close()
     rows = sim.stop()
