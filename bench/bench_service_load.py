@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import tempfile
 import threading
@@ -25,6 +26,7 @@ from tests.api.support import OP, VW, Service, is_state, service_settings, small
 
 
 def run_job(svc: Service, plan_id: str, clients: int) -> dict:
+    ready(svc)
     job = svc.http.post("/api/v1/jobs", headers=OP, json={"plan_id": plan_id}).json()
     assert "id" in job, job
     stop = threading.Event()
@@ -81,11 +83,20 @@ def main() -> int:
     ap.add_argument("--cycle-ms", type=float, default=4.0)
     ap.add_argument("--layers", type=int, default=3)
     ap.add_argument("--repeat", type=int, default=1)
+    ap.add_argument("--client-nice", type=int, default=0,
+                    help="nice the load generator's own threads (the HMI clients are other machines"
+                         " in production; on a 2-vCPU host they compete with the service)")
+    ap.add_argument("--sched-fifo", action="store_true",
+                    help="[bus] sched_fifo = true (the cycle thread in SCHED_FIFO; needs CAP_SYS_NICE)")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         cfg = Path(tmp) / "settings.json"
-        cfg.write_text(json.dumps(service_settings(cycle_ms=args.cycle_ms).model_dump(mode="json")))
+        settings = service_settings(cycle_ms=args.cycle_ms).model_dump(mode="json")
+        settings["bus"]["sched_fifo"] = args.sched_fifo
+        cfg.write_text(json.dumps(settings))
         svc = Service(cfg, Path(tmp) / "data")
+        if args.client_nice:
+            os.nice(args.client_nice)  # after the service started: it keeps nice 0
         try:
             p = svc.http.post("/api/v1/plans", headers=OP,
                               json=small_request(layers=args.layers)).json()
@@ -100,14 +111,19 @@ def main() -> int:
             log = svc.log.read_text()
             if "Traceback" in log:
                 print(log[-3000:], file=sys.stderr)
-    print(f"cycle {args.cycle_ms} ms, plan {p['summary']['n_cycles']} cycles\n")
-    print("| load | job | p50 µs | p99 µs | max µs | misses | GET /jobs/{id} per s | errors |")
+    print(f"cycle {args.cycle_ms} ms, sched_fifo {args.sched_fifo}, "
+          f"plan {p['summary']['n_cycles']} cycles\n")
+    print("| load | job | p50 µs | p99 µs | max µs | misses since the previous job |"
+          " GET /jobs/{id} per s | errors |")
     print("|---|---|---|---|---|---|---|---|")
+    prev = 0
     for name, r in rows:
         t = r["timing"] or {}
+        misses = (t.get("deadline_misses") or 0) - prev  # the counter is the motion process's
+        prev = t.get("deadline_misses") or 0
         rate = r["polls"] / r["duration_s"] if r["duration_s"] > 0 else 0
         print(f"| {name} | {r['state']} | {t.get('lateness_p50_us')} | {t.get('lateness_p99_us')}"
-              f" | {t.get('lateness_max_us')} | {t.get('deadline_misses')} | {rate:.0f} |"
+              f" | {t.get('lateness_max_us')} | {misses} | {rate:.0f} |"
               f" {r['errors']} |")
     def median_p99(name):
         v = sorted((r["timing"] or {}).get("lateness_p99_us") or 0 for n, r in rows if n == name)

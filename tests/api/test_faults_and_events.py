@@ -108,3 +108,44 @@ def test_plan_views_trajectory_waypoints_preview(client):
     assert "limit 400" in svg.text and "<polygon" in svg.text  # limits and the wall contour
     m = client.get("/api/v1/machine", headers=VW).json()
     assert m["cycle_ms"] == 10.0 and 0 < m["bus_load_percent"] < 50
+
+
+def test_motion_process_killed_mid_job_then_reset_restarts_it(homed):
+    """The drive layer runs in its own process: its death faults the job and every axis with
+    the reason; POST /drives/reset starts a new motion process (fresh drives, to be homed)."""
+    import os
+    import signal
+
+    client = homed
+    hw = client.app.state.ctx.hardware
+    p = plan(client)
+    job = start(client, p["id"])
+    events_until(client, job["id"], running_past(30))
+    old_pid = hw.system.pid
+    os.kill(old_pid, signal.SIGKILL)
+    events = events_until(client, job["id"], is_state("faulted", "completed"))
+    assert events[-1]["data"]["state"] == "faulted"
+    assert "motion process" in events[-1]["data"]["reason"]
+    assert "SIGKILL" in events[-1]["data"]["reason"]
+    drives = client.get("/api/v1/drives", headers=VW).json()
+    assert drives["ready"] is False and "motion process" in drives["reason"]
+    assert [d["state"] for d in drives["drives"]] == ["fault"] * 4
+    assert all(d["last_fault"]["source"] == "motion-process" for d in drives["drives"])
+    health = client.get("/healthz").json()
+    assert health["status"] == "degraded" and "SIGKILL" in health["reason"]
+    r = client.post("/api/v1/jobs", headers=OP, json={"plan_id": p["id"]})
+    assert r.status_code == 409 and r.json()["error"] == "not_ready"
+
+    r = client.post("/api/v1/drives/reset", headers=OP)
+    assert r.status_code == 200, r.text
+    assert hw.system.pid != old_pid and hw.system.alive
+    drives = client.get("/api/v1/drives", headers=VW).json()
+    assert drives["ready"] is True and not any(d["referenced"] for d in drives["drives"])
+    r = client.post("/api/v1/jobs", headers=OP, json={"plan_id": p["id"]})  # fresh drives
+    assert r.status_code == 409 and "not referenced" in r.json()["detail"], r.text
+    assert client.post("/api/v1/drives/home", headers=OP, json={}).status_code == 200
+    r = client.post(f"/api/v1/jobs/{job['id']}/resume", headers=OP)
+    assert r.status_code == 202, r.text
+    events = events_until(client, job["id"], is_state("completed", "faulted"),
+                          last_id=str(r.json()["last_event_id"]))
+    assert events[-1]["data"]["state"] == "completed", events[-1]
