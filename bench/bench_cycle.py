@@ -164,10 +164,14 @@ def stream(ds: DriveSystem, duration: float, cycle: float, work_cpu: bool) -> di
     load0 = loadavg()
     give_up = time.monotonic() + 2 * duration + 120
     while left > 0 and time.monotonic() < give_up:
-        for attempt in range(5):
+        for attempt in range(8):
             if segments or attempt:  # the previous stream stopped early: recover like an operator
-                ds.reset_faults()
-                ds.enable()
+                try:
+                    ds.reset_faults()
+                    ds.enable()
+                except DriveError as exc:  # e.g. an enable step timed out on a starved host
+                    refused[type(exc).__name__] += 1
+                    continue
             tg = sine_targets(ds.actual_positions(), left)
             cy.measure_work = work_cpu
             w0, wn0 = getattr(cy, "work_ns_total", 0), getattr(cy, "work_cycles", 0)
