@@ -1,6 +1,6 @@
 """Controlled stops along the path: properties of the time-scaled target sequence."""
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from drivers.scaling import PathScaler
@@ -17,6 +17,20 @@ def polyline_distance(points: np.ndarray, path: np.ndarray) -> float:
     t = np.clip(t, 0.0, 1.0)
     gap = np.abs(a[None] + t[..., None] * d[None] - points[:, None, :]).max(axis=2)
     return float(gap.min(axis=1).max())
+
+
+def arc_position(points: np.ndarray, path: np.ndarray) -> np.ndarray:
+    """Arc length [counts, L2] along the polyline of each point's closest polyline point."""
+    a, d = path[:-1], np.diff(path, axis=0)
+    dd = np.einsum("ij,ij->i", d, d)
+    rel = points[:, None, :] - a[None, :, :]
+    t = np.where(dd > 0, np.einsum("psk,sk->ps", rel, d) / np.where(dd > 0, dd, 1), 0.0)
+    t = np.clip(t, 0.0, 1.0)
+    gap = np.linalg.norm(a[None] + t[..., None] * d[None] - points[:, None, :], axis=2)
+    k = gap.argmin(axis=1)
+    seglen = np.sqrt(dd)
+    start = np.concatenate([[0.0], np.cumsum(seglen)])[:-1]
+    return start[k] + t[np.arange(len(points)), k] * seglen[k]
 
 
 def corner_path(n: int, v: np.ndarray) -> np.ndarray:
@@ -37,6 +51,7 @@ def test_rate_one_reproduces_samples_exactly():
 
 
 @settings(max_examples=40, deadline=None)
+@example(hold_at=128, resume_after=0, v=[-33, -21, 25, -14], a=377174.0)  # hold through the corner
 @given(hold_at=st.integers(10, 200), resume_after=st.integers(0, 60),
        v=st.lists(st.integers(-40, 40), min_size=4, max_size=4), a=st.floats(2e5, 5e6))
 def test_hold_decelerates_on_path_and_resume_reaches_end(hold_at, resume_after, v, a):
@@ -65,11 +80,14 @@ def test_hold_decelerates_on_path_and_resume_reaches_end(hold_at, resume_after, 
     assert polyline_distance(out.astype(float), path.astype(float)) <= 1.0 + 1e-9
     # ends exactly on the planned end
     assert (out[-1] == path[-1]).all()
-    # per-cycle travel while holding never increases (rounding tolerance: 1 count)
+    # travel ALONG THE PATH per cycle never increases while holding (a chord across the corner
+    # is shorter than the arc it stands for, so per-axis steps are not the measure; rounding
+    # moves each point by ≤ 0.5 count per axis, i.e. ≤ 1 count of arc length each side)
     seg = np.array([out[hold_at - 1]] + hold_part) if hold_part else None
     if seg is not None and len(seg) > 2:
-        steps = np.abs(np.diff(seg, axis=0)).max(axis=1)
-        assert (np.diff(steps) <= 1).all()
+        steps = np.diff(arc_position(seg.astype(float), path.astype(float)))
+        assert (steps >= -2.0).all()
+        assert (np.diff(steps) <= 2.0 + 1e-9).all()
     # no jump anywhere larger than the planned maximum step (+1 rounding)
     assert np.abs(np.diff(out, axis=0)).max() <= np.abs(np.diff(path, axis=0)).max() + 1
 
