@@ -30,12 +30,16 @@ OP = {"Authorization": f"Bearer {OPERATOR}"}
 VW = {"Authorization": f"Bearer {VIEWER}"}
 
 # a round mold right below the park position: short approach, 4 ms cycle, few waypoints
+# 10 ms by default: at 4 ms the suite failed in 3 of 7 runs on the shared 2-vCPU host (a 12-52 ms
+# stall of the motion process trips the production timing rules), with or without SCHED_FIFO.
+CYCLE_MS = float(os.environ.get("MOLDCLEAN_TEST_SERVICE_CYCLE_MS", "10"))
+SCHED_FIFO = os.environ.get("MOLDCLEAN_TEST_SCHED_FIFO", "1") != "0"
 PARK = [0.0, 0.0, 0.0, 0.0]       # joint; brush tip at machine (300, 200, 400)
 CENTER = [420.0, 320.0]
 
 
-def service_settings(cycle_ms: float = 10.0, **service):
-    """The embedded default, on a fresh virtual channel, with a fast 4 ms machine."""
+def service_settings(cycle_ms: float = CYCLE_MS, **service):
+    """The embedded default, on a fresh virtual channel, with a fast machine (``CYCLE_MS``)."""
     data = load_settings(None).model_dump(mode="python")
     data["bus"]["channel"] = f"moldclean-test-{uuid.uuid4().hex[:10]}"
     data["machine"]["cycle_ms"] = cycle_ms
@@ -46,6 +50,11 @@ def service_settings(cycle_ms: float = 10.0, **service):
         ax.update(v_max=400.0, a_max=4000.0, j_max=None, max_pulse_rate_hz=1_000_000)
     data["axes"]["c"].update(v_max=720.0, a_max=7200.0, j_max=None)
     data["service"].update(operator_token=OPERATOR, viewer_token=VIEWER, **service)
+    # The motion process's cycle thread (and simulator thread) in SCHED_FIFO where permitted:
+    # the suite shares 2 vCPUs with other suites, and a 12 ms stall of a CFS process already
+    # trips the production rules at 4 ms (3 misses, SYNC loss after 3 periods). Without the
+    # permission it is the normal policy, as in production by default.
+    data["bus"]["sched_fifo"] = SCHED_FIFO
     return parse_settings(data)
 
 

@@ -107,7 +107,7 @@ def test_plan_views_trajectory_waypoints_preview(client):
     assert svg.text.startswith("<svg") and svg.text.count("<polyline") >= 2 + 8
     assert "limit 400" in svg.text and "<polygon" in svg.text  # limits and the wall contour
     m = client.get("/api/v1/machine", headers=VW).json()
-    assert m["cycle_ms"] == 10.0 and 0 < m["bus_load_percent"] < 50
+    assert m["cycle_ms"] == client.app.state.ctx.settings.machine.cycle_ms and 0 < m["bus_load_percent"] < 50
 
 
 def test_motion_process_killed_mid_job_then_reset_restarts_it(homed):

@@ -1,7 +1,8 @@
 """kill -9 of the service mid-job, restart → interrupted → resume runs exactly the remaining layers.
 
-The embedded simulated drives live inside the service process, so they die with it: the
-restarted service starts fresh simulated drives (not referenced, at the park position). What
+The embedded simulated drives live inside the service's motion process, which stops them along
+the path and exits when the service dies: the restarted service starts fresh simulated drives
+(not referenced, at the park position). What
 stays meaningful and is tested: the job record survives with its last committed layer, is marked
 interrupted, and a resume homes nothing by itself (409 until the operator homes), then makes a
 limit-checked re-entry move from the drives' actual position and runs only the unfinished
