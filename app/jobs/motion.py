@@ -1,7 +1,7 @@
 """What one run of a job streams, and how far the drives have got.
 
 A run = a limit-checked move from the drives' actual position to the start of the run (the
-plan's first point, or the start of a layer via ``make_reentry``) followed by every planned cycle
+plan's first point, or the start of a layer) followed by every planned cycle
 from there to the end, unchanged. Stream rows map to plan cycles by a fixed offset.
 """
 from __future__ import annotations
@@ -76,16 +76,10 @@ def build_segment(plan, machine, actual: np.ndarray, start_layer: int) -> Segmen
 
 
 def _moves():
-    """(connect(q_from, q_to, machine, plan), reentry(q_actual, plan, machine, layer)).
-
-    The planning core's ``make_connecting_move`` / ``make_reentry``; until they exist there, the
-    same limit-checked safe transfer (up out of the mold, across above the rim, down) from
-    ``planning.travel`` with the plan's travel frame."""
-    from ..planning import plan as planning
-
-    if hasattr(planning, "make_connecting_move") and hasattr(planning, "make_reentry"):
-        return (lambda q_from, q_to, machine, plan:
-                planning.make_connecting_move(q_from, q_to, machine)), planning.make_reentry
+    """(connect(q_from, q_to, machine, plan), reentry(q_actual, plan, machine, layer)): the
+    planning core's limit-checked safe transfer (into the mold axis, up above the rim, across,
+    down the axis, out) with the plan's travel frame — the same chain the plan uses for its own
+    approach and retract."""
     from ..planning.travel import make_transfer
 
     def connect(q_from, q_to, machine, plan):

@@ -2,7 +2,7 @@
 
 At most one job is active. A job runs in its own thread: enable the drives (homing the
 unreferenced axes when ``auto_home``), a limit-checked move from the drives' actual position to
-the start (``make_connecting_move``, or ``make_reentry`` for a later layer), then every planned
+the start (the plan's first point, or the start of a later layer; ``planning.travel``), then every planned
 cycle unchanged. While streaming it publishes progress at ``progress_hz`` (≥ 5 Hz), commits a
 checkpoint at every layer boundary the drives have acknowledged, and maps the stream's end to
 the job state: completed, aborted, faulted (decoded reason) or interrupted (service shutdown).
