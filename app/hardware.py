@@ -85,6 +85,10 @@ class Hardware:
     def bus_load(self) -> float:
         return float(self.config.bus_load())
 
+    def lateness_histogram(self):
+        """drivers' LatenessHistogram of the cycle thread, or None without a drive system."""
+        return None if self.system is None else self.system.lateness_histogram()
+
     def drive_snapshots(self) -> tuple:
         return () if self.system is None else self.system.snapshot().drives
 

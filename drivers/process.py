@@ -442,6 +442,14 @@ class DriveProcess:
         """Position actual of every axis, shape (n_axes,), int64 counts (latest TPDO1)."""
         return self._query.call("actual_positions")
 
+    def lateness_histogram(self):
+        """The child cycle thread's ``LatenessHistogram`` (see DriveSystem); empty when gone."""
+        from .system import LATENESS_BOUNDS_US, LatenessHistogram
+
+        if self._proc is None or self._failure is not None:
+            return LatenessHistogram(LATENESS_BOUNDS_US, (0,) * len(LATENESS_BOUNDS_US), 0, 0)
+        return self._query.call("lateness_histogram")
+
     def snapshot(self):
         """``SystemSnapshot`` from the child; once the child is gone: every axis ``fault``
         with ``last_fault.source == "motion-process"`` and the reason."""

@@ -220,6 +220,8 @@ class _Server:
             return self.system.snapshot()
         if name == "actual_positions":
             return self.system.actual_positions()
+        if name == "lateness_histogram":
+            return self.system.lateness_histogram()
         if name == "stream":
             sid, what = args
             with self.lock:

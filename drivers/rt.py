@@ -198,6 +198,19 @@ class Histogram:
     def _bin_value(cls, i: int) -> int:
         return i if i < cls.FINE else cls.FINE + (i - cls.FINE) * 100
 
+    def cumulative(self, bounds_us: tuple[int, ...]) -> tuple[tuple[int, ...], int, int]:
+        """(counts of samples ≤ each bound, total count, sum in µs at bin resolution) — the
+        shape of a Prometheus histogram. ``bounds_us`` increasing."""
+        bins = list(self.bins)
+        out, acc, b = [], 0, 0
+        for bound in bounds_us:
+            while b < len(bins) and self._bin_value(b) <= bound:
+                acc += bins[b]
+                b += 1
+            out.append(acc)
+        total = sum(bins)
+        return tuple(out), total, sum(self._bin_value(i) * c for i, c in enumerate(bins) if c)
+
     def percentiles(self, ps: tuple[float, ...], bins: list[int] | None = None) -> list[int]:
         """Values at the given percentiles, one pass over a copy of the bins."""
         bins = list(self.bins) if bins is None else bins

@@ -44,6 +44,10 @@ class DriveSnapshot:
     heartbeat_age_ms: float | None
 
 
+#: bucket bounds of the cycle-lateness histogram [µs]
+LATENESS_BOUNDS_US = (25, 50, 100, 200, 500, 1000, 2000, 5000, 10_000, 50_000)
+
+
 @dataclass(frozen=True)
 class SystemSnapshot:
     cycling: bool
@@ -52,6 +56,20 @@ class SystemSnapshot:
     enobufs_retries: int
     streaming: bool
     drives: tuple[DriveSnapshot, ...]
+
+
+@dataclass(frozen=True)
+class LatenessHistogram:
+    """Wake-up lateness of every cycle since the system opened (a Prometheus histogram).
+
+    bounds_us : bucket upper bounds [µs];  le : cycles with lateness ≤ each bound
+    count : all cycles;  sum_us : total lateness [µs] at bin resolution (1 µs below 1 ms)
+    """
+
+    bounds_us: tuple[int, ...]
+    le: tuple[int, ...]
+    count: int
+    sum_us: int
 
 
 def open_bus(interface: str, channel: str, bitrate: int | None = None) -> can.BusABC:
@@ -427,6 +445,15 @@ class DriveSystem:
                 heartbeat_age_ms=(now - ax.hb_ns) / 1e6 if ax.hb_ns else None))
         return SystemSnapshot(cy.sync_enabled, cy.sync_index, cy.deadline_misses,
                               cy.enobufs_retries, cy.stream is not None, tuple(drives))
+
+    def lateness_histogram(self) -> LatenessHistogram:
+        """Cumulative lateness histogram of the cycle thread (for metrics; O(bins), so ask for
+        it when scraping, not every poll)."""
+        cy = self._cycler
+        if cy is None:
+            return LatenessHistogram(LATENESS_BOUNDS_US, (0,) * len(LATENESS_BOUNDS_US), 0, 0)
+        le, count, total_us = cy.hist.cumulative(LATENESS_BOUNDS_US)
+        return LatenessHistogram(LATENESS_BOUNDS_US, le, count, total_us)
 
     # --- streaming ----------------------------------------------------------------------
     def start_stream(self, targets: np.ndarray, *, first_cycle: int = 0) -> StreamHandle:

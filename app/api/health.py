@@ -53,14 +53,22 @@ def metrics(ctx: Context = Depends(get_ctx), _: Principal = Depends(viewer)) -> 
     m = _Metrics()
     st = ctx.runner.stream_metrics()
     t = st["timing"] or {}
-    m.family("moldclean_cycle_lateness_seconds", "gauge",
-             "wake-up lateness of the cyclic streamer, quantiles of the current or last job "
-             "(from the streamer's 1 µs-bin histogram)")
+    h = ctx.hardware.lateness_histogram()
+    m.family("moldclean_cycle_lateness_seconds", "histogram",
+             "wake-up lateness of the cyclic streamer, every cycle since the drives opened")
+    if h is not None:
+        for bound, n in zip(h.bounds_us, h.le):
+            m.sample("moldclean_cycle_lateness_seconds_bucket", n, le=_fmt(bound / 1e6))
+        m.sample("moldclean_cycle_lateness_seconds_bucket", h.count, le="+Inf")
+        m.sample("moldclean_cycle_lateness_seconds_sum", h.sum_us / 1e6)
+        m.sample("moldclean_cycle_lateness_seconds_count", h.count)
+    m.family("moldclean_job_cycle_lateness_quantile_seconds", "gauge",
+             "wake-up lateness quantiles of the current or last job")
     for q, key in (("0.5", "lateness_p50_us"), ("0.99", "lateness_p99_us"),
                    ("1", "lateness_max_us")):
         value = t.get(key)
-        m.sample("moldclean_cycle_lateness_seconds", math.nan if value is None else value / 1e6,
-                 quantile=q)
+        m.sample("moldclean_job_cycle_lateness_quantile_seconds",
+                 math.nan if value is None else value / 1e6, quantile=q)
     m.family("moldclean_deadline_misses_total", "counter", "cycles the streamer missed")
     m.sample("moldclean_deadline_misses_total", st["misses_total"])
     m.family("moldclean_cycles_streamed_total", "counter", "cycles acknowledged by the drives")
