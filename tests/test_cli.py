@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 
 import numpy as np
 import pytest
@@ -17,7 +18,8 @@ from tests.planning.plan_fixtures import request_body
 @pytest.fixture
 def machine_toml(tmp_path):
     from app.settings import CONFIG_DIR
-    text = (CONFIG_DIR / "simulator.toml").read_text().replace("cycle_ms = 2.0", "cycle_ms = 4.0")
+    text = re.sub(r"(?m)^cycle_ms = [0-9.]+", "cycle_ms = 4.0",
+                  (CONFIG_DIR / "simulator.toml").read_text())
     p = tmp_path / "machine.toml"
     p.write_text(text)
     return p

@@ -14,10 +14,10 @@ def raw():
     return tomllib.loads((CONFIG_DIR / "gantry.toml").read_text())
 
 
-@pytest.mark.parametrize("name", ["gantry.toml", "simulator.toml"])
-def test_shipped_configs_load(name):
+@pytest.mark.parametrize("name,cycle_s", [("gantry.toml", 0.002), ("simulator.toml", 0.004)])
+def test_shipped_configs_load(name, cycle_s):
     s = load_settings(CONFIG_DIR / name)
-    assert s.cycle_s == pytest.approx(0.002)
+    assert s.cycle_s == pytest.approx(cycle_s)
     assert [s.axis(a).node_id for a in "xyzc"] == [1, 2, 3, 4]
     assert s.axis("x").max - s.axis("x").min == 2000
     assert s.axis("y").max - s.axis("y").min == 1800
