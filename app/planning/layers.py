@@ -43,6 +43,10 @@ class Layers:
         return int(self.depths_mm.size)
 
 
+#: more layers than this is not a cleaning job but a typo (explicit lists are capped the same)
+MAX_LAYERS = 10_000
+
+
 def _pitch_depths(height: float, brush: float, pitch: float) -> tuple[np.ndarray, float | None]:
     if pitch <= 0:
         raise InvalidRequest(f"layer_pitch_mm must be > 0, got {pitch}", field="cleaning.layer_pitch_mm")
@@ -53,8 +57,11 @@ def _pitch_depths(height: float, brush: float, pitch: float) -> tuple[np.ndarray
     span = height - brush
     if span <= 0:
         return np.array([height / 2.0]), None
-    m = int(np.ceil(span / pitch - _TOL))
-    m = max(m, 1)
+    ratio = span / pitch
+    if not ratio < MAX_LAYERS:
+        raise InvalidRequest(f"layer_pitch_mm {pitch:g} gives more than {MAX_LAYERS} layers for "
+                             f"a {height:g} mm mold", field="cleaning.layer_pitch_mm")
+    m = max(int(np.ceil(ratio - _TOL)), 1)
     return brush / 2.0 + span * np.arange(m + 1) / m, span / m
 
 

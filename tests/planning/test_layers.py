@@ -74,3 +74,14 @@ def test_refusals(kw, field):
     with pytest.raises(InvalidRequest) as e:
         make_layers(1000, 80, **kw)
     assert e.value.field == field
+
+
+def test_absurdly_small_pitch_is_refused_not_crashed():
+    # found by the API fuzz: 5e-324 mm made the layer count infinite (OverflowError → 500)
+    from app.planning.errors import InvalidRequest
+    from app.planning.layers import MAX_LAYERS, make_layers
+
+    with pytest.raises(InvalidRequest) as info:
+        make_layers(1.0, 0.5, layer_pitch_mm=5e-324)
+    assert info.value.field == "cleaning.layer_pitch_mm" and str(MAX_LAYERS) in str(info.value)
+    assert len(make_layers(1000.0, 80.0, layer_pitch_mm=920 / (MAX_LAYERS - 1))) == MAX_LAYERS
