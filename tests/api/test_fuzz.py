@@ -7,6 +7,7 @@ bounded to keep the run well under a minute.
 from __future__ import annotations
 
 import json
+import os
 
 import pytest
 import schemathesis
@@ -38,7 +39,8 @@ schema = schemathesis.pytest.from_fixture("api_schema")
 
 
 @schema.parametrize()
-@settings(max_examples=MAX_EXAMPLES, deadline=None,
+# reproducible in CI (the same examples every run); random elsewhere, to keep exploring
+@settings(max_examples=MAX_EXAMPLES, deadline=None, derandomize=bool(os.environ.get("CI")),
           suppress_health_check=list(HealthCheck))
 def test_no_server_error(case):
     if case.path.endswith("/events"):
