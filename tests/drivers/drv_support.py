@@ -2,8 +2,10 @@
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 
+import can
 import numpy as np
 
 from drivers.config import AxisDriveConfig, BusConfig
@@ -60,3 +62,36 @@ def ramp(start: np.ndarray, velocity_per_cycle, n: int, rest: int = 0) -> np.nda
     if rest:
         out = np.vstack([out, np.repeat(out[-1:], rest, axis=0)])
     return out
+
+
+class WrappedBus(can.BusABC):
+    """A python-can bus that forwards to ``inner``; subclasses override what they test."""
+
+    def __init__(self, inner: can.BusABC):
+        self.inner = inner
+        super().__init__(channel=inner.channel_info)
+
+    def send(self, msg, timeout=None):
+        self.inner.send(msg, timeout)
+
+    def _recv_internal(self, timeout):
+        return self.inner._recv_internal(timeout)
+
+    def shutdown(self):
+        super().shutdown()
+        self.inner.shutdown()
+
+
+class EnobufsBus(WrappedBus):
+    """The first ``fail`` sends raise ENOBUFS like a full SocketCAN TX queue (qdisc)."""
+
+    def __init__(self, inner: can.BusABC, fail: int):
+        self.fail = fail
+        super().__init__(inner)
+
+    def send(self, msg, timeout=None):
+        if self.fail:
+            self.fail -= 1
+            raise can.CanOperationError("Failed to transmit: No buffer space available",
+                                        errno.ENOBUFS)
+        self.inner.send(msg, timeout)

@@ -11,7 +11,7 @@ import time
 import can
 import numpy as np
 import pytest
-from drv_support import make_config, ramp, running
+from drv_support import WrappedBus, make_config, ramp, running
 
 from drivers import rt
 from drivers.cia402 import decode_statusword
@@ -91,24 +91,16 @@ def test_statusword_memo_matches_the_table():
         assert state_of(sw) is decode_statusword(sw)
 
 
-class RecordingBus(can.BusABC):
+class RecordingBus(WrappedBus):
     """Wraps a bus; records (id, bytes, object id) of every frame *at send time*."""
 
     def __init__(self, inner):
-        self.inner = inner
         self.sent: list[tuple[int, bytes, int]] = []
-        super().__init__(channel=inner.channel_info)
+        super().__init__(inner)
 
     def send(self, msg, timeout=None):
         self.sent.append((msg.arbitration_id, bytes(msg.data), id(msg)))
         self.inner.send(msg, timeout)
-
-    def _recv_internal(self, timeout):
-        return self.inner._recv_internal(timeout)
-
-    def shutdown(self):
-        super().shutdown()
-        self.inner.shutdown()
 
 
 # these tests are about frames and restored state, not the miss rule: a loaded host must not stop them

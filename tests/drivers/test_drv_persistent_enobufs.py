@@ -1,7 +1,7 @@
 """Persistent ENOBUFS must end a stream ("stopped", reason named) even when not even SYNC gets
 out: found by the HIL scenario under a starving tbf qdisc (tests/hil/test_drives_hil.py)."""
 from drv_support import make_config, ramp
-from test_drv_sim_control import FlakyTx
+from drv_support import EnobufsBus
 
 from drivers.sim import SimulatedDrives
 from drivers.system import DriveSystem, open_bus
@@ -9,7 +9,7 @@ from drivers.system import DriveSystem, open_bus
 
 def test_persistent_enobufs_stops_the_stream(can_channel):
     cfg = make_config(*can_channel)
-    bus = FlakyTx(open_bus(cfg.interface, cfg.channel), fail=0)
+    bus = EnobufsBus(open_bus(cfg.interface, cfg.channel), fail=0)
     try:
         with SimulatedDrives(can_channel, (1, 2, 3, 4)), DriveSystem(cfg, bus=bus) as ds:
             ds.commission()

@@ -1,13 +1,12 @@
 """drives-sim CLI (main(argv)) and ENOBUFS handling of the cycle thread."""
 import csv
-import errno
 import os
 import signal
 import threading
 
 import can
 import numpy as np
-from drv_support import make_config, ramp, running
+from drv_support import EnobufsBus, make_config, ramp, running
 
 from drivers import codec
 from drivers.sim.cli import main
@@ -58,28 +57,6 @@ def test_cli_runs_until_sigterm_and_writes_trace(tmp_path, can_channel):
     rows = list(csv.reader(trace.open()))
     assert rows[0] == ["sync", "t_s", "target_1", "target_2", "target_3", "target_4"]
     assert [r[0] for r in rows[1:]] == ["0", "1", "2"]
-
-
-class EnobufsBus(can.BusABC):
-    """Wraps a bus; the first ``fail`` sends raise ENOBUFS like a full SocketCAN TX queue."""
-
-    def __init__(self, inner: can.BusABC, fail: int):
-        self.inner = inner
-        self.fail = fail
-        super().__init__(channel=inner.channel_info)
-
-    def send(self, msg, timeout=None):
-        if self.fail:
-            self.fail -= 1
-            raise can.CanOperationError("Failed to transmit: No buffer space available", errno.ENOBUFS)
-        self.inner.send(msg, timeout)
-
-    def _recv_internal(self, timeout):
-        return self.inner._recv_internal(timeout)
-
-    def shutdown(self):
-        super().shutdown()
-        self.inner.shutdown()
 
 
 def test_enobufs_is_retried_and_counted(can_channel):

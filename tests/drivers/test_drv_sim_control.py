@@ -1,11 +1,10 @@
 """The simulator's remote control protocol (drivers.sim.control) and its ENOBUFS retry, on a real
 python-can bus: the control client and the simulator only share the bus, as across processes."""
-import errno
 import struct
 
 import can
 import pytest
-from drv_support import START, make_config
+from drv_support import START, EnobufsBus, make_config
 
 from drivers import codec
 from drivers.cia402 import State
@@ -136,32 +135,9 @@ def test_cli_options():
             parse_positions(bad, (1, 2, 3))
 
 
-class FlakyTx(can.BusABC):
-    """Raises ENOBUFS for the first ``fail`` sends, like a full qdisc."""
-
-    def __init__(self, inner: can.BusABC, fail: int):
-        self.inner = inner
-        self.fail = fail
-        super().__init__(channel=inner.channel_info)
-
-    def send(self, msg, timeout=None):
-        if self.fail:
-            self.fail -= 1
-            raise can.CanOperationError("Failed to transmit: No buffer space available",
-                                        errno.ENOBUFS)
-        self.inner.send(msg, timeout)
-
-    def _recv_internal(self, timeout):
-        return self.inner._recv_internal(timeout)
-
-    def shutdown(self):
-        super().shutdown()
-        self.inner.shutdown()
-
-
 def test_simulator_retries_a_full_tx_queue(can_channel):
     rx = can.Bus(interface=can_channel[0], channel=can_channel[1])
-    flaky = FlakyTx(can.Bus(interface=can_channel[0], channel=can_channel[1]), fail=3)
+    flaky = EnobufsBus(can.Bus(interface=can_channel[0], channel=can_channel[1]), fail=3)
     try:
         sim = SimulatedDrives(flaky, (1, 2), tx_retry_s=0.5)
         with sim:
