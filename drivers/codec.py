@@ -240,6 +240,11 @@ class SdoFrame:
     abort_code: int | None = None
 
 
+def _expedited_size(cs: int) -> int:
+    """Data bytes of an expedited transfer from its command specifier (size bit s, n bits)."""
+    return 4 - ((cs >> 2) & 3) if cs & 0x01 else 4
+
+
 def _decode_mux(data: bytes) -> tuple[int, int]:
     index, sub = struct.unpack_from("<HB", data, 1)
     return index, sub
@@ -253,7 +258,7 @@ def decode_sdo_request(data: bytes) -> SdoFrame:
     index, sub = _decode_mux(data)
     ccs = cs >> 5
     if ccs == 1 and cs & 0x02:  # initiate download, expedited
-        n = 4 - ((cs >> 2) & 3) if cs & 0x01 else 4
+        n = _expedited_size(cs)
         return SdoFrame("download", index, sub, bytes(data[4:4 + n]))
     if ccs == 2:
         return SdoFrame("upload", index, sub)
@@ -272,7 +277,7 @@ def decode_sdo_response(data: bytes) -> SdoFrame:
     if cs == 0x60:
         return SdoFrame("download-ok", index, sub)
     if scs == 2 and cs & 0x02:
-        n = 4 - ((cs >> 2) & 3) if cs & 0x01 else 4
+        n = _expedited_size(cs)
         return SdoFrame("upload-ok", index, sub, bytes(data[4:4 + n]))
     if cs == 0x80:
         return SdoFrame("abort", index, sub, abort_code=struct.unpack_from("<I", data, 4)[0])

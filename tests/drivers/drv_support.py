@@ -95,3 +95,13 @@ class EnobufsBus(WrappedBus):
             raise can.CanOperationError("Failed to transmit: No buffer space available",
                                         errno.ENOBUFS)
         self.inner.send(msg, timeout)
+
+
+def wait_state(handle, state: str, timeout: float = 5.0):
+    """The next event of ``handle`` whose state is ``state`` (fails on a quiet stream)."""
+    q = handle.events()
+    while True:
+        ev = q.get(timeout)
+        assert ev is not None, f"no {state!r} event (stream is {handle.state})"
+        if ev.state == state:
+            return ev

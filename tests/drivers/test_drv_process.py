@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from drv_support import SIM_SYNC_LOSS_PERIODS, START, make_config, ramp
+from drv_support import SIM_SYNC_LOSS_PERIODS, START, make_config, ramp, wait_state
 
 from drivers.cia402 import State
 from drivers.errors import (ConfigError, DriveError, DriveFault, DriveTimeout, FaultInfo,
@@ -40,15 +40,6 @@ def applied(dp, handle, n=None) -> np.ndarray:
     rows = {r[0]: r[2:] for r in dp.sim.trace()}
     last = max(rows) if n is None else handle.first_sync + n - 1
     return np.array([rows[k] for k in range(handle.first_sync, last + 1)], dtype=np.int64)
-
-
-def wait_state(handle, state, timeout=5.0):
-    q = handle.events()
-    while True:
-        ev = q.get(timeout)
-        assert ev is not None, f"no {state!r} event (stream is {handle.state})"
-        if ev.state == state:
-            return ev
 
 
 def wait_sent(handle, n, timeout=5.0):

@@ -4,7 +4,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from drv_support import START, axis, make_config, ramp, running
+from drv_support import START, axis, make_config, ramp, running, wait_state
 
 from drivers.cia402 import State
 from drivers.errors import (ConfigError, DriveFault, DriveTimeout, SdoAbort, StreamRefused)
@@ -130,22 +130,13 @@ def test_stream_received_exactly_as_sent(config):
         assert all(s == State.OPERATION_ENABLED for s in map(sim.state, (1, 2, 3, 4)))
 
 
-def _wait_state(h, state, timeout=5.0):
-    q = h.events()
-    while True:
-        ev = q.get(timeout)
-        assert ev is not None, f"no {state!r} event (stream is {h.state})"
-        if ev.state == state:
-            return ev
-
-
 def test_hold_resume_continuity(config):
     with running(config) as (sim, ds):
         tg = ramp(ds.actual_positions(), [150, 90, -60, 200], 300)
         h = ds.start_stream(tg)
         assert ds.cycler.wait_for(lambda: h.snapshot().cycle_sent >= 100, 5)
         h.hold()
-        _wait_state(h, "held")
+        wait_state(h, "held")
         assert ds.cycler.wait_syncs(3, 2)  # the last targets in flight are applied
         held_at = ds.actual_positions()
         assert ds.cycler.wait_syncs(5, 2)
