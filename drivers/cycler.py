@@ -404,8 +404,8 @@ class Cycler:
                             ax.hold_target = ax.actual
                         tgt = ax.hold_target if ax.hold_target is not None else 0
                     cw = ax.controlword
-                    if ax.ip_mode and cw & 0x0F == 0x0F:
-                        cw |= CW_OMS4
+                    if ax.ip_mode and cw & 0x0F == 0x0F and not ax.homing:
+                        cw |= CW_OMS4  # IP: enable interpolation (homing makes its own edge)
                     ax.ring[nxt] = tgt
                     pack(buf, off, cw, tgt)  # == codec.encode_rpdo1(cw, tgt), in place
                     send(tx, budget_end)

@@ -306,8 +306,9 @@ class DriveSystem:
             pending = []
             for ax in todo:
                 st = self._state(ax)
-                csp_follow = ax.ip_mode or (ax.statusword or 0) & SW_OMS12
-                if st == State.OPERATION_ENABLED and csp_follow:
+                # bit 12: CSP "follows the target", IP "interpolation active" (bit 4 applied)
+                follows = (ax.statusword or 0) & SW_OMS12
+                if st == State.OPERATION_ENABLED and follows:
                     ax.hold_target = ax.actual
                     ax.track_actual = False
                     continue

@@ -147,14 +147,22 @@ class SimNode:
     def mode(self) -> int:
         return self._get(0x6060)
 
+    @property
+    def follows_target(self) -> bool:
+        """Whether a received target is applied at the SYNC: CSP (8) whenever Operation
+        Enabled; IP (7, linear) only while controlword bit 4 "enable interpolation" is set,
+        otherwise the drive holds its position."""
+        return self.state == State.OPERATION_ENABLED and (
+            self.mode == 8 or (self.mode == 7 and bool(self.cw & CW_OMS4)))
+
     def statusword(self) -> int:
         if self.inject.stuck_statusword is not None:
             return self.inject.stuck_statusword
         sw = STATE_CODE.get(self.state, 0) | SW_REMOTE
         if self.state == State.OPERATION_ENABLED:
-            if self.mode in (7, 8):
-                sw |= SW_OMS12
-                if self.fe_flag:
+            if self.follows_target:
+                sw |= SW_OMS12  # CSP: follows the target; IP: interpolation active
+                if self.fe_flag and self.mode == 8:
                     sw |= SW_OMS13
                 if abs(self.target - self.pos) < 1.0 and abs(self.vel) < 1.0:
                     sw |= SW_TARGET_REACHED
@@ -307,7 +315,7 @@ class SimNode:
             if (self.state == State.OPERATION_ENABLED and self.rpdo_loss_syncs is not None
                     and self.rpdo_missing >= self.rpdo_loss_syncs):
                 out += self.fault(0x8250, now)
-        following = self.state == State.OPERATION_ENABLED and self.mode in (7, 8)
+        following = self.follows_target
         if following:
             if new_target is not None:
                 if (self.step_limit is not None and self.prev_target is not None
