@@ -52,6 +52,9 @@ class Hardware:
             opts = {"positions": {a.node_id: float(np.rint(p * k))
                                   for a, p, k in zip(cfg.axes, park, ppu)},
                     "heartbeat_ms": cfg.drive_heartbeat_ms, "host_node_id": cfg.host_node_id,
+                    # in-process drives stall with the host: they tolerate the SYNC gap the
+                    # host itself tolerates ([bus] max_consecutive_misses), never less than 3
+                    "sync_loss_periods": max(3.0, cfg.max_consecutive_misses + 1.0),
                     **self.sim_options}
         self.system = DriveProcess(cfg, simulated=self.simulated, sim_options=opts).open()
         self.sim = self.system.sim  # the simulator's calls, forwarded into the motion process

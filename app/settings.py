@@ -106,6 +106,8 @@ class BusSection(_Strict):
     drive_heartbeat_ms: int = Field(50, ge=1, le=65535)
     heartbeat_timeout_ms: int = Field(150, ge=1, le=65535)
     sched_fifo: bool = False
+    max_consecutive_misses: int = Field(2, ge=0, le=1000)
+    tpdo_timeout_cycles: int = Field(3, ge=1, le=1000)
     simulated: bool = False
 
     @model_validator(mode="after")
@@ -158,6 +160,13 @@ class MachineSettings(_Strict):
             if not ax.min <= park <= ax.max:
                 raise ValueError(f"machine.park: {name} = {park} is outside "
                                  f"axes.{name} {ax.min}..{ax.max}")
+        for key in ("max_consecutive_misses", "tpdo_timeout_cycles"):
+            n = getattr(self.bus, key)
+            gap_ms = (n + 1) * self.machine.cycle_ms
+            if gap_ms >= self.bus.heartbeat_timeout_ms:
+                raise ValueError(
+                    f"bus.{key}: {n} cycles at {self.machine.cycle_ms} ms allow a {gap_ms:g} ms "
+                    f"gap, not below bus.heartbeat_timeout_ms {self.bus.heartbeat_timeout_ms}")
         return self
 
     # --- views for the core ---------------------------------------------------------------
@@ -210,7 +219,9 @@ class MachineSettings(_Strict):
         return BusConfig(interface=b.interface, channel=b.channel, bitrate=b.bitrate,
                          cycle_s=self.cycle_s, axes=tuple(axes), host_node_id=b.host_node_id,
                          drive_heartbeat_ms=b.drive_heartbeat_ms,
-                         heartbeat_timeout_ms=b.heartbeat_timeout_ms, sched_fifo=b.sched_fifo)
+                         heartbeat_timeout_ms=b.heartbeat_timeout_ms, sched_fifo=b.sched_fifo,
+                         max_consecutive_misses=b.max_consecutive_misses,
+                         tpdo_timeout_cycles=b.tpdo_timeout_cycles)
 
     def config_hash(self) -> str:
         """Stable hash of the effective configuration (stored with every plan)."""

@@ -30,6 +30,19 @@ def test_embedded_default_is_the_simulator():
     assert s.bus.interface == "virtual" and s.bus.simulated
 
 
+def test_miss_rule_reaches_the_drive_layer():
+    """gantry.toml keeps the drive layer's rule (> 2 consecutive misses stop a stream); the
+    simulator's tolerance is its own, and both arrive in BusConfig unchanged."""
+    real = load_settings(CONFIG_DIR / "gantry.toml")
+    sim = load_settings(CONFIG_DIR / "simulator.toml")
+    assert real.bus.max_consecutive_misses == 2
+    assert real.to_bus_config().max_consecutive_misses == 2
+    assert real.to_bus_config().tpdo_timeout_cycles == 3
+    assert sim.to_bus_config().tpdo_timeout_cycles == sim.bus.tpdo_timeout_cycles
+    assert sim.to_bus_config().max_consecutive_misses == sim.bus.max_consecutive_misses
+    assert (sim.bus.max_consecutive_misses + 1) * sim.machine.cycle_ms < sim.bus.heartbeat_timeout_ms
+
+
 def _set(data, dotted, value):
     d = copy.deepcopy(data)
     node = d
@@ -59,6 +72,10 @@ def _set(data, dotted, value):
     ("bus.bitrate", 300_000, "bus.bitrate", "not a CANopen bit rate"),
     ("bus.heartbeat_timeout_ms", 40, "bus.heartbeat_timeout_ms", "must exceed"),
     ("kinematics.rows", [], "kinematics.rows", "at least 4"),
+    ("bus.max_consecutive_misses", -1, "bus.max_consecutive_misses", "greater than or equal to 0"),
+    ("bus.max_consecutive_misses", 75, "bus.max_consecutive_misses", "not below bus.heartbeat_timeout_ms"),
+    ("bus.tpdo_timeout_cycles", 0, "bus.tpdo_timeout_cycles", "greater than or equal to 1"),
+    ("bus.tpdo_timeout_cycles", 80, "bus.tpdo_timeout_cycles", "not below bus.heartbeat_timeout_ms"),
 ])
 def test_bad_keys_are_named(raw, key, value, expect_field, expect_text):
     with pytest.raises(SettingsError) as info:

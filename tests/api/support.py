@@ -55,6 +55,10 @@ def service_settings(cycle_ms: float = CYCLE_MS, **service):
     # trips the production rules at 4 ms (3 misses, SYNC loss after 3 periods). Without the
     # permission it is the normal policy, as in production by default.
     data["bus"]["sched_fifo"] = SCHED_FIFO
+    # the embedded default's tolerance of missed cycles, as many as the heartbeat timeout allows
+    hb = data["bus"]["heartbeat_timeout_ms"]
+    for key in ("max_consecutive_misses", "tpdo_timeout_cycles"):
+        data["bus"][key] = min(data["bus"][key], int(hb // cycle_ms) - 2)
     return parse_settings(data)
 
 
