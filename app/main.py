@@ -90,32 +90,104 @@ def _open_context(settings, data_dir: Path, stack: contextlib.ExitStack):
     hardware = Hardware(settings)
     stack.callback(hardware.close)
     hardware.open()
+    planner = _planner_process(stack)
     library = PlanLibrary(storage, data_dir / "plans", machine, settings.config_hash(),
-                          planner=_planner_process(stack))
+                          planner=planner)
     runner = JobRunner(storage, broker, hardware, machine, library)
     stack.callback(runner.close)
     for job_id in runner.recover():
         log.warning("job %s was active when the service stopped: marked interrupted", job_id)
     return Context(settings=settings, machine=machine, data_dir=data_dir, storage=storage,
                    tokens=tokens, broker=broker, hardware=hardware, library=library,
-                   runner=runner, started_at=time.time())
+                   runner=runner, started_at=time.time(), planner=planner)
 
 
-def _planner_process(stack: contextlib.ExitStack):
+def _planner_process(stack: contextlib.ExitStack) -> "PlannerPool":
+    planner = PlannerPool()
+    stack.callback(planner.close)
+    return planner
+
+
+class PlannerPool:
     """Planning in one spawned worker process: numpy/scipy calls that hold the GIL for tens of
-    ms would otherwise delay the cycle thread (the drives see SYNC loss)."""
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
+    ms would otherwise delay the cycle thread (the drives see SYNC loss).
 
-    from .planning.plan import make_plan
+    Calling it plans ``make_plan(job, machine)`` in the worker. If the worker dies (killed, OOM)
+    the pool is broken: the call raises ``BrokenProcessPool`` naming the worker and how it
+    ended (→ 503 ``planner_unavailable``; nothing was stored) and a fresh pool replaces the
+    broken one, so the next call plans again. The request is not retried here: the request
+    itself may be what killed the worker.
+    """
 
-    pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"))
-    stack.callback(pool.shutdown, wait=True, cancel_futures=True)
+    def __init__(self) -> None:
+        import threading
 
-    def plan(job, machine):
-        return pool.submit(make_plan, job, machine).result()
+        self._lock = threading.Lock()
+        self._pool = self._new_pool()
+        self._closed = False
 
-    return plan
+    @staticmethod
+    def _new_pool():
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        return ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"))
+
+    def __call__(self, job, machine):
+        from concurrent.futures.process import BrokenProcessPool
+
+        from .planning.plan import make_plan
+
+        with self._lock:
+            if self._closed:
+                raise BrokenProcessPool("the planner is shut down (service stopping)")
+            pool = self._pool
+            workers = dict(getattr(pool, "_processes", None) or {})
+        try:
+            future = pool.submit(make_plan, job, machine)
+            workers.update(getattr(pool, "_processes", None) or {})
+            return future.result()
+        except BrokenProcessPool as exc:
+            self._replace(pool)  # joins the dead worker: its exit code is known after this
+            died = ", ".join(_ended(p) for p in workers.values()) or "not started"
+            raise BrokenProcessPool(f"the planner worker process died ({died}); a new one is "
+                                    "started, retry the request") from exc
+
+    def _replace(self, broken) -> None:
+        """Swap in a fresh pool and shut the broken one down, unless another caller already did
+        (or the service stops: then ``close`` shuts it down)."""
+        with self._lock:
+            if self._closed or self._pool is not broken:
+                return
+            self._pool = self._new_pool()
+        broken.shutdown(wait=True, cancel_futures=True)
+
+    def worker_pids(self) -> list[int]:
+        """Pids of the current worker processes (none before the first plan). For tests and
+        diagnostics."""
+        with self._lock:
+            return sorted(getattr(self._pool, "_processes", None) or {})
+
+    def close(self) -> None:
+        """Shut the worker down and wait for it (lifespan exit)."""
+        with self._lock:
+            self._closed = True
+            pool = self._pool
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _ended(process) -> str:
+    code = process.exitcode
+    if code is None:
+        return f"pid {process.pid}"
+    if code < 0:
+        import signal
+
+        try:
+            return f"pid {process.pid}, killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"pid {process.pid}, killed by signal {-code}"
+    return f"pid {process.pid}, exit code {code}"
 
 
 def serve(machine: str | None = None, data_dir: str | None = None,

@@ -39,6 +39,7 @@ class Context:
     library: "PlanLibrary"
     runner: "JobRunner"
     started_at: float
+    planner: Any = None  #: the planner worker pool (``app.main.PlannerPool``)
 
 
 def get_ctx(request: Request) -> Context:

@@ -17,6 +17,7 @@ drives not ready / not referenced / fault    409     ``not_ready``
 command not valid in the job's state         409     ``invalid_state``
 plan for another machine, bad start layer    409     ``plan_mismatch``
 drive / bus fault (decoded EMCY)             503     ``drive_fault`` / ``bus_error`` / ``drive_timeout``
+planner worker process died (restarted)      503     ``planner_unavailable`` (``Retry-After``)
 body larger than the limit                   413     ``payload_too_large``
 anything else                                500     ``internal_error``
 ==========================================  ======  ==========================
@@ -24,6 +25,7 @@ anything else                                500     ``internal_error``
 from __future__ import annotations
 
 import logging
+from concurrent.futures import BrokenExecutor
 from typing import Any
 
 from fastapi import FastAPI, Request
@@ -87,6 +89,8 @@ def http_for(exc: BaseException) -> tuple[int, dict]:
         return 503, error_body("bus_error", str(exc))
     if isinstance(exc, DriveError):
         return 503, error_body("drive_error", str(exc))
+    if isinstance(exc, BrokenExecutor):  # the planner's worker process died; a new one starts
+        return 503, error_body("planner_unavailable", str(exc))
     return 500, error_body("internal_error", "internal error; see the service log")
 
 
@@ -120,7 +124,8 @@ def install_error_handlers(app: FastAPI) -> None:
 
     async def on_ours(_: Request, exc: Exception) -> JSONResponse:
         status, body = http_for(exc)
-        headers = {"WWW-Authenticate": "Bearer"} if status == 401 else None
+        headers = ({"WWW-Authenticate": "Bearer"} if status == 401 else
+                   {"Retry-After": "1"} if body["error"] == "planner_unavailable" else None)
         if status >= 500:
             log.warning("%s: %s", body["error"], body["detail"])
         return JSONResponse(body, status_code=status, headers=headers)
@@ -132,7 +137,7 @@ def install_error_handlers(app: FastAPI) -> None:
 
     app.add_exception_handler(RequestValidationError, on_validation)
     app.add_exception_handler(StarletteHTTPException, on_http)
-    for tree in (AuthError, PlanningError, JobError, DriveError):
+    for tree in (AuthError, PlanningError, JobError, DriveError, BrokenExecutor):
         app.add_exception_handler(tree, on_ours)
     app.add_exception_handler(Exception, on_any)
 

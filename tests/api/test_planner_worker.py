@@ -1,0 +1,67 @@
+"""The planner's worker process: a dead worker is a 503 for that request, never a 500, nothing is
+stored, and the next request plans again in a new worker; the lifespan ends the worker."""
+from __future__ import annotations
+
+import os
+import signal
+import time
+
+from fastapi.testclient import TestClient
+
+from app.main import create_app
+
+from .support import OP, VW, service_settings, small_request
+
+
+def _gone(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    return False
+
+
+def _wait_gone(pid: int, timeout_s: float = 10.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not _gone(pid):
+        assert time.monotonic() < deadline, f"process {pid} still exists"
+        time.sleep(0.02)
+
+
+def _plan_dirs(data_dir) -> list[str]:
+    root = data_dir / "plans"
+    return sorted(p.name for p in root.iterdir()) if root.exists() else []
+
+
+def test_killed_planner_worker_is_503_then_the_next_plan_succeeds(tmp_path):
+    data = tmp_path / "data"
+    with TestClient(create_app(service_settings(), data)) as client:
+        planner = client.app.state.ctx.planner
+        first = client.post("/api/v1/plans", headers=OP, json=small_request())
+        assert first.status_code == 201, first.text
+        [pid] = planner.worker_pids()
+
+        os.kill(pid, signal.SIGKILL)
+        r = client.post("/api/v1/plans", headers=OP, json=small_request())
+        assert r.status_code == 503, r.text
+        body = r.json()
+        assert body["error"] == "planner_unavailable", body
+        assert f"pid {pid}" in body["detail"] and "SIGKILL" in body["detail"], body
+        assert set(body) <= {"error", "detail", "field"}
+        assert r.headers["retry-after"] == "1"
+        # nothing half-done: no plan record, no plan directory
+        listed = client.get("/api/v1/plans", headers=VW).json()["items"]
+        assert [p["id"] for p in listed] == [first.json()["id"]]
+        assert _plan_dirs(data) == [first.json()["id"]]
+        _wait_gone(pid)  # the broken pool was shut down: the dead worker is reaped
+
+        again = client.post("/api/v1/plans", headers=OP, json=small_request())
+        assert again.status_code == 201, again.text
+        assert again.json()["summary"] == first.json()["summary"]
+        [new_pid] = planner.worker_pids()
+        assert new_pid != pid
+        listed = client.get("/api/v1/plans", headers=VW).json()["items"]
+        assert len(listed) == 2
+        assert _plan_dirs(data) == sorted([first.json()["id"], again.json()["id"]])
+    _wait_gone(new_pid)  # the lifespan shut the planner's worker down
+    assert planner.worker_pids() == []
