@@ -192,9 +192,8 @@ def _ended(process) -> str:
 
 def serve(machine: str | None = None, data_dir: str | None = None,
           host: str | None = "127.0.0.1", port: int | None = 8000) -> int:
-    """Run the service with uvicorn, exactly one worker. Returns the exit code."""
-    import uvicorn
-
+    """Run the service with uvicorn, exactly one worker. Returns the exit code: 0 after a
+    graceful shutdown (also on SIGTERM / SIGINT), 1 if the service did not start."""
     from .settings import SettingsError, load_settings
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
@@ -204,9 +203,53 @@ def serve(machine: str | None = None, data_dir: str | None = None,
         print(f"moldclean: error: invalid machine config: {exc}", file=sys.stderr)
         return 2
     app = create_app(settings, data_dir)
-    config = uvicorn.Config(app, host=host or settings.service.host,
-                            port=port or settings.service.port, workers=1,
-                            log_level="info", access_log=False, lifespan="on")
-    server = uvicorn.Server(config)
-    server.run()
-    return 0 if server.started else 1
+    started = run_server(app, host or settings.service.host, port or settings.service.port)
+    return 0 if started else 1
+
+
+def run_server(app: FastAPI, host: str, port: int, log_level: str = "info") -> bool:
+    """Serve ``app`` with one uvicorn worker until SIGTERM or SIGINT, then shut down gracefully
+    (the lifespan stops a running job along the path as ``interrupted`` and closes everything).
+    Returns whether the server had started.
+
+    uvicorn (>= 0.29) handles both signals itself and, after its graceful shutdown, restores the
+    previous handlers and raises the signal again, "to trigger the expected behaviour": with the
+    default handlers that is death by SIGTERM (exit −15) or a KeyboardInterrupt. Here the
+    previous handlers are ours: a signal *before* uvicorn listens asks the server to exit, the
+    re-raised one after the shutdown is a no-op, so a requested stop is a clean exit 0.
+    """
+    import signal
+    import threading
+
+    import uvicorn
+
+    class Server(uvicorn.Server):
+        async def shutdown(self, sockets=None) -> None:
+            # uvicorn waits for every open response before the lifespan shutdown, and an event
+            # stream ends only when its job settles: end the streams first, so the lifespan
+            # can stop a running job now (along the path, `interrupted`), not after it.
+            ctx = getattr(app.state, "ctx", None)
+            if ctx is not None:
+                ctx.broker.close()
+            await super().shutdown(sockets)
+
+    config = uvicorn.Config(app, host=host, port=port, workers=1, log_level=log_level,
+                            access_log=False, lifespan="on")
+    server = Server(config)
+
+    def on_signal(sig: int, _frame) -> None:
+        if server.should_exit and sig == signal.SIGINT:
+            server.force_exit = True  # a second Ctrl-C, as uvicorn does
+        server.should_exit = True
+
+    if threading.current_thread() is not threading.main_thread():
+        server.run()  # uvicorn installs no handlers off the main thread either
+        return server.started
+    handled = (signal.SIGINT, signal.SIGTERM)
+    previous = {sig: signal.signal(sig, on_signal) for sig in handled}
+    try:
+        server.run()
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    return server.started

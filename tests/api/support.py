@@ -132,11 +132,19 @@ class Service:
                                       str(self.port)], cwd=ROOT, env=env,
                                      stdout=self._log, stderr=subprocess.STDOUT)
         self.http = httpx.Client(base_url=self.url, timeout=30.0)
-        deadline = time.monotonic() + 30
+        try:
+            self._wait_up(30.0)
+        except BaseException:  # a service that did not come up must not be left running
+            if self.proc.poll() is None:
+                self.stop(signal.SIGKILL)
+            raise
+
+    def _wait_up(self, timeout_s: float) -> None:
+        deadline = time.monotonic() + timeout_s
         while True:  # wait for the listening socket (connection refused until then)
             try:
                 if self.http.get("/healthz").status_code == 200:
-                    break
+                    return
             except httpx.TransportError:
                 pass
             assert self.proc.poll() is None, self.log.read_text()
@@ -159,10 +167,19 @@ class Service:
         assert self.proc.wait(10) == -signal.SIGKILL
         self._log.close()
 
-    def stop(self) -> int:
+    def stop(self, sig: int = signal.SIGTERM, timeout_s: float = 20.0) -> int:
+        """Send ``sig`` and return the exit code (a graceful shutdown gives 0)."""
+        self.proc.send_signal(sig)
+        return self.wait(timeout_s)
+
+    def wait(self, timeout_s: float = 20.0) -> int:
+        """Wait for the service to exit; its exit code (killed if it does not in time)."""
         self.http.close()
-        self.proc.send_signal(signal.SIGTERM)
         try:
-            return self.proc.wait(20)
+            return self.proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:  # a failed test must not leave the service running
+            self.proc.kill()
+            self.proc.wait(10)
+            raise
         finally:
             self._log.close()

@@ -12,7 +12,6 @@ layers. On real drives the drives' own heartbeat consumers quick-stop them when 
 from __future__ import annotations
 
 import json
-import signal
 
 from tests.api.support import OP, VW, Service, is_state, service_settings, small_request
 
@@ -62,4 +61,4 @@ def test_kill9_mid_job_then_resume_runs_exactly_the_remaining_layers(tmp_path):
         assert history[-4:] == ["starting", "running", "completing", "completed"]
         assert "interrupted" in history
     finally:
-        assert b.stop() in (0, -signal.SIGTERM)  # uvicorn re-raises the signal it handled
+        assert b.stop() == 0  # SIGTERM: graceful shutdown, clean exit

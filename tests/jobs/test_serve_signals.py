@@ -1,0 +1,128 @@
+"""SIGTERM / SIGINT to the service: a graceful shutdown and exit code 0, never death by the
+signal (uvicorn >= 0.29 re-raises the signal it handled after its shutdown) — with a running job
+and an open event stream too: the job is stopped along the path by the lifespan as
+``interrupted``, the stream ends, and the data directory's SQLite is closed consistently."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+
+from tests.api.support import (OP, OPERATOR, ROOT, VW, Service, free_port, parse_sse,
+                               service_settings, small_request)
+from tests.planning.plan_fixtures import request_body
+
+DB = "moldclean.sqlite3"
+
+
+def _wait_healthy(proc: subprocess.Popen, url: str, log: Path, timeout_s: float = 60.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            if httpx.get(f"{url}/healthz", timeout=5.0).status_code == 200:
+                return
+        except httpx.TransportError:
+            pass
+        assert proc.poll() is None, log.read_text()
+        assert time.monotonic() < deadline, "service did not come up"
+        time.sleep(0.05)
+
+
+def _consistent(data: Path) -> sqlite3.Connection:
+    """The SQLite of a cleanly closed service: intact, no dangling references, WAL folded in."""
+    wal = data / f"{DB}-wal"
+    assert not wal.exists() or wal.stat().st_size == 0, "WAL not checkpointed: not closed"
+    db = sqlite3.connect(data / DB)
+    assert db.execute("PRAGMA integrity_check").fetchall() == [("ok",)]
+    assert db.execute("PRAGMA foreign_key_check").fetchall() == []
+    return db
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
+def test_moldclean_serve_exits_0_on_signal(tmp_path, sig):
+    data, port = tmp_path / "data", free_port()
+    url = f"http://127.0.0.1:{port}"
+    env = {k: v for k, v in os.environ.items() if not k.startswith("MOLDCLEAN_")}
+    env.update(PYTHONPATH=str(ROOT), MOLDCLEAN_OPERATOR_TOKEN=OPERATOR)
+    log = tmp_path / "serve.log"
+    with open(log, "wb") as out:
+        proc = subprocess.Popen([sys.executable, "-m", "app.cli", "serve", "--data-dir",
+                                 str(data), "--port", str(port)], cwd=ROOT, env=env,
+                                stdout=out, stderr=subprocess.STDOUT)
+        try:
+            _wait_healthy(proc, url, log)
+            # something stored and the planner worker started: both must be closed cleanly
+            r = httpx.post(f"{url}/api/v1/plans", headers=OP, json=request_body("round"),
+                           timeout=60.0)
+            assert r.status_code == 201, r.text
+            plan_id = r.json()["id"]
+            proc.send_signal(sig)
+            code = proc.wait(30)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait(10)
+    text = log.read_text()
+    assert code == 0, text
+    assert "Application shutdown complete" in text, text
+    assert "moldclean: error" not in text and "Traceback" not in text, text
+    db = _consistent(data)
+    try:
+        assert db.execute("SELECT id FROM plans").fetchall() == [(plan_id,)]
+    finally:
+        db.close()
+    assert (data / "plans" / plan_id).is_dir()
+
+
+def test_sigterm_during_a_job_with_an_open_event_stream_interrupts_it_and_exits_0(tmp_path):
+    settings_file = tmp_path / "settings.json"
+    settings_file.write_text(json.dumps(service_settings().model_dump(mode="json")))
+    data = tmp_path / "data"
+    svc = Service(settings_file, data)
+    stopped = False
+    try:
+        plan = svc.http.post("/api/v1/plans", headers=OP,
+                             json=small_request(layers=6, waypoints=24))
+        assert plan.status_code == 201, plan.text
+        n_layers = plan.json()["summary"]["n_layers"]
+        assert svc.http.post("/api/v1/drives/home", headers=OP, json={}).status_code == 200
+        job = svc.http.post("/api/v1/jobs", headers=OP, json={"plan_id": plan.json()["id"]})
+        assert job.status_code == 202, job.text
+        job_id = job.json()["id"]
+        seen = []
+        with svc.http.stream("GET", f"/api/v1/jobs/{job_id}/events", headers=VW) as r:
+            assert r.status_code == 200
+            for ev in parse_sse(r.iter_lines()):  # ends when the server ends the stream
+                seen.append(ev)
+                if not stopped and ev.get("event") == "state" and \
+                        ev["data"]["state"] == "running":
+                    svc.proc.send_signal(signal.SIGTERM)  # the job streams for ~10 s
+                    stopped = True
+        assert stopped, seen
+        assert not any(e.get("event") == "state" and e["data"]["state"] == "completed"
+                       for e in seen)
+        code = svc.wait(timeout_s=30)
+    finally:
+        if svc.proc.poll() is None:
+            svc.stop(signal.SIGKILL)
+    assert code == 0, svc.log.read_text()
+    db = _consistent(data)
+    try:
+        state, reason, last = db.execute(
+            "SELECT state, reason, last_completed_layer FROM jobs WHERE id = ?",
+            (job_id,)).fetchone()
+        assert state == "interrupted" and "service shut down" in reason, (state, reason)
+        assert last < n_layers - 1  # stopped, not run to the end
+        runs = db.execute("SELECT ended_at, result FROM job_runs WHERE job_id = ?",
+                          (job_id,)).fetchall()
+        assert len(runs) == 1 and runs[0][0] is not None and runs[0][1], runs
+    finally:
+        db.close()
