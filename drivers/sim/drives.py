@@ -228,6 +228,19 @@ class SimulatedDrives:
         """No heartbeat, TPDO, EMCY or SDO answer from the node (it still listens)."""
         self.nodes[node_id].inject.silent = silent
 
+    def mute_sdo(self, node_id: int, muted: bool = True) -> None:
+        """No SDO answers from the node; PDOs, EMCY and heartbeat go on."""
+        self.nodes[node_id].inject.mute_sdo = muted
+
+    def delay_sdo(self, node_id: int, seconds: float) -> None:
+        """Answer SDO requests ``seconds`` late (a slow SDO server; 0 = at once)."""
+        self.nodes[node_id].inject.sdo_delay_s = seconds
+
+    def abort_sdo(self, node_id: int, code: int | None = 0x08000020) -> None:
+        """Answer every SDO request with abort ``code`` (default "cannot be transferred");
+        None = normal."""
+        self.nodes[node_id].inject.sdo_abort = code
+
     def drop_tpdo(self, node_id: int, count: int = -1) -> None:
         """Drop the next ``count`` TPDO1 frames (-1 = all until cleared with 0)."""
         self.nodes[node_id].inject.drop_tpdo = count

@@ -88,6 +88,9 @@ class Injection:
     delay_tpdo: int = 0  # send each TPDO this many SYNCs late
     refuse_from: State | None = None  # the node will not leave this state
     stuck_statusword: int | None = None
+    mute_sdo: bool = False  # no SDO answers (everything else as usual)
+    sdo_abort: int | None = None  # answer every SDO request with this abort code
+    sdo_delay_s: float = 0.0  # answer SDO requests this much later (a slow SDO server)
 
 
 class SimNode:
@@ -130,6 +133,7 @@ class SimNode:
         self.homing_error = False
         self.emcy_log: list[codec.Emcy] = []
         self.tpdo_backlog: list[tuple[int, bytes]] = []
+        self.sdo_backlog: list[tuple[float, tuple[int, bytes]]] = []  # (due, frame), slow SDO
         self.sync_count = 0
 
     # --- helpers ------------------------------------------------------------------------
@@ -218,9 +222,18 @@ class SimNode:
                 self.latched = codec.decode_rpdo1(data)
             return []
         if can_id == codec.SDO_RX_BASE + self.node_id:
-            if self.nmt == codec.NmtState.STOPPED or self.inject.silent:
+            if self.nmt == codec.NmtState.STOPPED or self.inject.silent or self.inject.mute_sdo:
                 return []
-            return [self._msg(codec.SDO_TX_BASE, self._sdo(data))]
+            if self.inject.sdo_abort is not None:
+                req = codec.decode_sdo_request(data)
+                answer = self._msg(codec.SDO_TX_BASE, codec.encode_sdo_abort(
+                    req.index, req.subindex, self.inject.sdo_abort))
+            else:
+                answer = self._msg(codec.SDO_TX_BASE, self._sdo(data))
+            if self.inject.sdo_delay_s > 0:
+                self.sdo_backlog.append((now + self.inject.sdo_delay_s, answer))
+                return []
+            return [answer]
         if can_id == codec.HEARTBEAT_BASE + self.host_node_id:
             self.last_host_hb = now
             self.host_hb_lost = False
@@ -439,6 +452,9 @@ class SimNode:
         out: list[tuple[int, bytes]] = []
         if self.nmt == codec.NmtState.BOOTUP:
             return out
+        if self.sdo_backlog and min(d for d, _ in self.sdo_backlog) <= now:
+            out += [f for due, f in self.sdo_backlog if due <= now]
+            self.sdo_backlog = [(due, f) for due, f in self.sdo_backlog if due > now]
         hb = self._get(0x1017)
         if hb and now >= self.next_hb:
             self.next_hb = max(self.next_hb + hb / 1000, now)
@@ -470,6 +486,8 @@ class SimNode:
         due = [now + 0.1]
         if self.nmt == codec.NmtState.BOOTUP:
             return due[0]
+        if self.sdo_backlog:
+            due.append(min(d for d, _ in self.sdo_backlog))
         if self._get(0x1017):
             due.append(self.next_hb)
         consumer = self._get(0x1016, 1)
