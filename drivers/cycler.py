@@ -41,6 +41,7 @@ from . import codec, rt
 from .cia402 import CW_OMS4, State, decode_statusword
 from .codec import PDO1_LAYOUT as _CW_POS
 from .config import BusConfig
+from .diagnosis import FaultDiagnosis
 from .errors import FaultInfo
 from .stream import EventQueue, StreamEvent, StreamRun
 
@@ -146,6 +147,7 @@ class AxisLive:
     emcy_count: int = 0
     fault: FaultInfo | None = None
     alarm: bool = False
+    diag_pending: int = 0  # alarms whose 0x603F read (drivers.diagnosis) has not come back
     referenced: bool = False
     fe: int = 0
     ring: list[int] = field(default_factory=lambda: [0] * RING)
@@ -229,6 +231,7 @@ class Cycler:
         self.error: BaseException | None = None
         self.published: tuple = ()
         self.on_bootup: Callable[[AxisLive], None] | None = None
+        self.diagnosis: FaultDiagnosis | None = None  # reads 0x603F after an alarm (its thread)
 
     # --- lifecycle ----------------------------------------------------------------------
     def start(self) -> None:
@@ -422,6 +425,9 @@ class Cycler:
             self._bus_problem(f"persistent ENOBUFS / send failure "
                               f"({self.send_failures - failures_before} frame(s) this cycle)")
         self._drain()
+        diag = self.diagnosis
+        if diag is not None and diag.results:
+            diag.apply_results()
         if self.monitoring:
             self._check(time.monotonic_ns())
         # published before the stream step so a reader woken by finish() sees this cycle's data
@@ -507,6 +513,8 @@ class Cycler:
         run = self.stream
         if run is not None:
             run.stop("faulted", info.describe(), info)
+        if self.diagnosis is not None:  # after the stop is underway; never blocks
+            self.diagnosis.request(ax, info)
 
     def _check(self, now_ns: int) -> None:
         s = self.sync_index
@@ -560,6 +568,10 @@ class Cycler:
             return
         healthy_left = all(a.statusword is None or decode_statusword(a.statusword) != State.OPERATION_ENABLED
                            for a in self.axes if not a.alarm)
+        diag = self.diagnosis  # the result waits (bounded) for a 0x603F read still under way
+        if healthy_left and diag is not None and s - run.disable_sync <= diag.wait_cycles \
+                and diag.pending():
+            return
         if healthy_left or s - run.disable_sync > max(10, round(self.cfg.step_timeout_s / self.cfg.cycle_s)):
             run.finish(run.stop_kind, run.message)
             self.stream = None

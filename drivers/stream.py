@@ -24,8 +24,10 @@ FINAL = ("completed", "aborted", "faulted", "stopped")
 
 @dataclass(frozen=True)
 class StreamEvent:
-    """``kind``: "state" (stream state change), "fault" (a drive stop condition), "miss"
-    (deadline miss), "bus" (bus condition), "nmt" (unexpected boot-up), "info"."""
+    """``kind``: "state" (stream state change), "fault" (a drive stop condition; once the
+    drive's 0x603F has been read a second "fault" event for the node carries the completed
+    ``FaultInfo``), "miss" (deadline miss), "bus" (bus condition), "nmt" (unexpected boot-up),
+    "info"."""
 
     kind: str
     t_monotonic: float

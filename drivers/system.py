@@ -18,6 +18,7 @@ from .cia402 import (ENABLE_NEXT, ENABLE_PATH, SW_OMS12, SW_OMS13, SW_TARGET_REA
                      State, decode_statusword, describe_statusword)
 from .config import MODES, BusConfig
 from .cycler import AxisLive, Cycler
+from .diagnosis import FaultDiagnosis, diagnosis_timeout_s
 from .errors import (CommissioningError, ConfigError, DriveError, DriveFault, DriveTimeout,
                      FaultInfo, StreamRefused)
 from .sdo import SdoClient
@@ -99,6 +100,7 @@ class DriveSystem:
         self._owns_bus = bus is None
         self.events = EventQueue(config.events_maxsize)
         self._cycler: Cycler | None = None
+        self._diagnosis: FaultDiagnosis | None = None
         self.commissioned = False
         self._closed = False
 
@@ -111,6 +113,9 @@ class DriveSystem:
         self._cycler = Cycler(self._bus, self.config, self.events)
         self._sdo = SdoClient(self._cycler.enqueue, self._cycler.sdo_responses,
                               self.config.sdo_timeout_s)
+        self._diagnosis = FaultDiagnosis(self._cycler, self._sdo,
+                                         diagnosis_timeout_s(self.config.cycle_s))
+        self._cycler.diagnosis = self._diagnosis.start()
         self._cycler.start()
         return self
 
@@ -142,6 +147,8 @@ class DriveSystem:
                     cy.enqueue(self._nmt(codec.NmtCommand.ENTER_PRE_OPERATIONAL, 0))
                     cy.wait_for(lambda: not cy._queue, timeout_s)
         finally:
+            if self._diagnosis is not None:
+                self._diagnosis.close()
             if cy is not None:
                 cy.close()
                 run = cy.stream
@@ -153,6 +160,8 @@ class DriveSystem:
     def _crash_for_test(self) -> None:
         """Test hook: stop the cycle thread *without* any shutdown frames (like ``kill -9``)."""
         cy = self._cycler
+        if self._diagnosis is not None:
+            self._diagnosis.close()
         if cy is not None:
             cy.close()
             run = cy.stream

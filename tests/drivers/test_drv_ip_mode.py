@@ -77,7 +77,8 @@ def test_ip_homing_then_stream(can_channel):
         assert ds.actual_positions()[IP_NODE - 1] == 0
         tg = ramp(ds.actual_positions(), [20, 30, 20, 20], 60)
         h = ds.start_stream(tg)
-        assert h.wait(5).reason == "completed"
+        res = h.wait(5)
+        assert res.reason == "completed", res
         assert (stream_rows(sim, h, len(tg)) == tg).all()
 
 

@@ -151,10 +151,17 @@ def test_injected_fault_propagates_as_the_same_error(config):
         f = res.fault
         assert (f.node_id, f.emcy_code, f.error_register) == (4, 0x2310, 0x03)
         assert f.register_bits == ("generic", "current") and f.vendor == b"\x11\x22\x33\x44\x55"
+        assert f.error_code_603f == 0x2310 and "0x603F=0x2310" in f.describe()  # read by SDO
         assert dp.snapshot().drives[3].last_fault == f
+        ev = None
+        while ev is None or ev.kind != "fault" or ev.fault.error_code_603f is None:
+            ev = dp.events.get(5)  # the follow-up fault event crosses the pipe too
+            assert ev is not None
+        assert ev.fault == f
         with pytest.raises(DriveFault) as ei:
             dp.enable()
         assert ei.value.fault.node_id == 4 and ei.value.fault.emcy_code == 0x2310
+        assert ei.value.fault.error_code_603f == 0x2310
         assert "node 4" in str(ei.value) and isinstance(ei.value.__cause__, RemoteTraceback)
         dp.reset_faults()
         dp.enable()
