@@ -77,12 +77,11 @@ def test_no_sdo_answer_stop_completes_without_603f(config):
 
 
 def test_slow_sdo_answer_never_delays_the_stop(config):
-    """The drive answers the 0x603F read after ~25 cycles (inside the read's timeout): the axes
-    have stopped and been shut down long before; only the result waits for the code."""
+    """The drive answers the 0x603F read after half the read's timeout (25 cycles at 4 ms): the
+    axes have stopped long before; only the result waits for the code."""
     with running(config) as (sim, ds):
         h = streaming(ds)
-        delay = 25 * config.cycle_s
-        assert delay < ds._diagnosis.timeout_s
+        delay = 0.5 * ds._diagnosis.timeout_s
         sim.delay_sdo(3, delay)
         sim.raise_emcy(3, 0x2310)
         res = h.wait(5)
@@ -96,7 +95,8 @@ def test_slow_sdo_answer_never_delays_the_stop(config):
         applied = np.array([rows[k] for k in range(h.first_sync, completed.sync_index + 1)])
         moving = np.flatnonzero(np.abs(np.diff(applied, axis=0)).sum(axis=1))
         still_from = h.first_sync + int(moving[-1]) + 1  # the SYNC from which nothing moved
-        assert completed.sync_index - still_from >= 10  # standstill well before the answer
+        # standstill well before the answer (>= 12 cycles at 4 ms, >= 2 at 20 ms)
+        assert completed.sync_index - still_from >= max(1, round(delay / config.cycle_s) // 2)
         assert all(sim.state(n) == HEALTHY_STOPPED for n in (1, 2, 4))
 
 
