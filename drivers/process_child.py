@@ -23,6 +23,7 @@ or stops on its own when the parent is gone.
 from __future__ import annotations
 
 import builtins
+import gc
 import json
 import os
 import signal
@@ -142,6 +143,12 @@ class _Server:
             self._reply(self.cmd, 0, False, pack_error(exc))
             self._close_sim()
             return
+        # Everything that exists now (modules, the system, the simulator) lives as long as the
+        # process: out of the collector's reach, a collection between streams (when GcGuard has
+        # re-enabled it) only scans what was allocated since (5 ms → µs for ~30 k objects).
+        # Run before the drives cycle with deadlines (pre-operational, no SYNC yet).
+        gc.collect()
+        gc.freeze()
         self._reply(self.cmd, 0, True, os.getpid())
         self.forwarder = threading.Thread(target=self._forward, name="motion-forwarder",
                                           daemon=True)
