@@ -35,13 +35,13 @@ if TYPE_CHECKING:  # pragma: no cover
 
 log = logging.getLogger("drivers.diagnosis")
 ERROR_CODE = (0x603F, 0x00)
-MIN_TIMEOUT_S = 0.2      # SDO timeout floor [s]
+MIN_TIMEOUT_S = 0.5      # SDO timeout floor [s] (0.2 s flaked under a loaded test run)
 TIMEOUT_CYCLES = 10      # ... or this many cycles, whichever is longer (UML runs 20 ms cycles)
 
 
 def diagnosis_timeout_s(cycle_s: float) -> float:
     """SDO timeout [s] of the 0x603F read: a queued request goes out within one cycle and the
-    answer is drained in the next, so 10 cycles (at least 0.2 s) is ample for a live drive."""
+    answer is drained in the next, so 10 cycles (at least 0.5 s) is ample for a live drive."""
     return max(MIN_TIMEOUT_S, TIMEOUT_CYCLES * cycle_s)
 
 
