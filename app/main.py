@@ -18,6 +18,7 @@ from typing import AsyncIterator
 from fastapi import FastAPI
 
 from . import __version__
+from .planner import PlannerPool
 
 log = logging.getLogger("moldclean")
 
@@ -102,92 +103,10 @@ def _open_context(settings, data_dir: Path, stack: contextlib.ExitStack):
                    runner=runner, started_at=time.time(), planner=planner)
 
 
-def _planner_process(stack: contextlib.ExitStack) -> "PlannerPool":
+def _planner_process(stack: contextlib.ExitStack) -> PlannerPool:
     planner = PlannerPool()
     stack.callback(planner.close)
     return planner
-
-
-class PlannerPool:
-    """Planning in one spawned worker process: numpy/scipy calls that hold the GIL for tens of
-    ms would otherwise delay the cycle thread (the drives see SYNC loss).
-
-    Calling it plans ``make_plan(job, machine)`` in the worker. If the worker dies (killed, OOM)
-    the pool is broken: the call raises ``BrokenProcessPool`` naming the worker and how it
-    ended (→ 503 ``planner_unavailable``; nothing was stored) and a fresh pool replaces the
-    broken one, so the next call plans again. The request is not retried here: the request
-    itself may be what killed the worker.
-    """
-
-    def __init__(self) -> None:
-        import threading
-
-        self._lock = threading.Lock()
-        self._pool = self._new_pool()
-        self._closed = False
-
-    @staticmethod
-    def _new_pool():
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
-
-        return ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"))
-
-    def __call__(self, job, machine):
-        from concurrent.futures.process import BrokenProcessPool
-
-        from .planning.plan import make_plan
-
-        with self._lock:
-            if self._closed:
-                raise BrokenProcessPool("the planner is shut down (service stopping)")
-            pool = self._pool
-            workers = dict(getattr(pool, "_processes", None) or {})
-        try:
-            future = pool.submit(make_plan, job, machine)
-            workers.update(getattr(pool, "_processes", None) or {})
-            return future.result()
-        except BrokenProcessPool as exc:
-            self._replace(pool)  # joins the dead worker: its exit code is known after this
-            died = ", ".join(_ended(p) for p in workers.values()) or "not started"
-            raise BrokenProcessPool(f"the planner worker process died ({died}); a new one is "
-                                    "started, retry the request") from exc
-
-    def _replace(self, broken) -> None:
-        """Swap in a fresh pool and shut the broken one down, unless another caller already did
-        (or the service stops: then ``close`` shuts it down)."""
-        with self._lock:
-            if self._closed or self._pool is not broken:
-                return
-            self._pool = self._new_pool()
-        broken.shutdown(wait=True, cancel_futures=True)
-
-    def worker_pids(self) -> list[int]:
-        """Pids of the current worker processes (none before the first plan). For tests and
-        diagnostics."""
-        with self._lock:
-            return sorted(getattr(self._pool, "_processes", None) or {})
-
-    def close(self) -> None:
-        """Shut the worker down and wait for it (lifespan exit)."""
-        with self._lock:
-            self._closed = True
-            pool = self._pool
-        pool.shutdown(wait=True, cancel_futures=True)
-
-
-def _ended(process) -> str:
-    code = process.exitcode
-    if code is None:
-        return f"pid {process.pid}"
-    if code < 0:
-        import signal
-
-        try:
-            return f"pid {process.pid}, killed by {signal.Signals(-code).name}"
-        except ValueError:
-            return f"pid {process.pid}, killed by signal {-code}"
-    return f"pid {process.pid}, exit code {code}"
 
 
 def serve(machine: str | None = None, data_dir: str | None = None,

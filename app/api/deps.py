@@ -39,7 +39,7 @@ class Context:
     library: "PlanLibrary"
     runner: "JobRunner"
     started_at: float
-    planner: Any = None  #: the planner worker pool (``app.main.PlannerPool``)
+    planner: Any = None  #: the planner worker pool (``app.planner.PlannerPool``)
 
 
 def get_ctx(request: Request) -> Context:

@@ -13,7 +13,10 @@ from __future__ import annotations
 
 import json
 
-from tests.api.support import OP, VW, Service, is_state, service_settings, small_request
+import time
+
+from tests.api.support import (OP, VW, Service, alive, children, is_state, service_settings,
+                               small_request)
 
 
 def test_kill9_mid_job_then_resume_runs_exactly_the_remaining_layers(tmp_path):
@@ -27,8 +30,15 @@ def test_kill9_mid_job_then_resume_runs_exactly_the_remaining_layers(tmp_path):
         assert a.http.post("/api/v1/drives/home", headers=OP, json={}).status_code == 200
         job = a.http.post("/api/v1/jobs", headers=OP, json={"plan_id": p["id"]}).json()
         a.events(job["id"], lambda e: e.get("event") == "layer_done" and e["data"]["layer"] == 0)
+        kids = children(a.proc.pid)
+        assert len(kids) >= 2, kids  # the motion process and the planner worker
     finally:
         a.kill9()  # mid-job: layer 0 committed, layer 1 under way
+    # nothing of the dead service stays behind: motion process and planner worker exit too
+    deadline = time.monotonic() + 15
+    while any(alive(k) for k in kids) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not [k for k in kids if alive(k)], "orphaned child processes of the killed service"
 
     b = Service(settings_file, data)
     try:
