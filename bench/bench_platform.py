@@ -61,11 +61,12 @@ def loadavg() -> str:
     return f"{os.getloadavg()[0]:.2f}"
 
 
-def sleep_row(name: str, summary: list[int], note: str, before: str) -> str:
-    wakes, p50, p99, p999, mx, missed, stops, cpu = summary
+def sleep_row(name: str, run: tuple[list[list[int]], list[int]], note: str, before: str) -> str:
+    events, (wakes, p50, p99, p999, mx, missed, stops, cpu) = run
     us = lambda ns: f"{ns / 1000:.0f}"  # noqa: E731
+    longest = max((late for _t, late, _m in events), default=0)
     return (f"| {name} | {us(p50)} / {us(p99)} / {us(p999)} / {us(mx)} | {missed} | {stops} | "
-            f"{cpu / 1000:.1f} | {before}→{loadavg()} | {wakes} wake-ups{note} |")
+            f"{longest / 1e6:.1f} | {cpu / 1000:.1f} | {before}→{loadavg()} | {wakes} wake-ups{note} |")
 
 
 def coincident(a: list[list[int]], b: list[list[int]], window_ns: int) -> int:
@@ -85,20 +86,20 @@ def main(argv: list[str] | None = None) -> int:
         exe = build(Path(tmp))
         print(f"# sleep ({a.duration} s) …", file=sys.stderr)
         before = loadavg()
-        rows.append(sleep_row("C sleep loop, SCHED_OTHER", parse(start(exe, "sleep", d, cyc))[1], "", before))
+        rows.append(sleep_row("C sleep loop, SCHED_OTHER", parse(start(exe, "sleep", d, cyc)), "", before))
         print("# sleep fifo …", file=sys.stderr)
         before = loadavg()
         note = "" if os.geteuid() == 0 else " (not root: SCHED_FIFO refused, ran as OTHER)"
-        rows.append(sleep_row("C sleep loop, SCHED_FIFO 80", parse(start(exe, "sleep", d, cyc, "fifo"))[1],
+        rows.append(sleep_row("C sleep loop, SCHED_FIFO 80", parse(start(exe, "sleep", d, cyc, "fifo")),
                               note, before))
         print("# 2 sleepers …", file=sys.stderr)
         before = loadavg()
         p1, p2 = start(exe, "sleep", d, cyc), start(exe, "sleep", d, cyc)
-        (e1, s1), (e2, s2) = parse(p1), parse(p2)
-        both = coincident(e1, e2, a.cycle_us * 1000)
-        rows.append(sleep_row("C sleep loop 1 of 2 at once", s1,
-                              f"; {both} of its {s1[6]} stops coincide with a stop of loop 2", before))
-        rows.append(sleep_row("C sleep loop 2 of 2 at once", s2, "", before))
+        r1, r2 = parse(p1), parse(p2)
+        both = coincident(r1[0], r2[0], a.cycle_us * 1000)
+        rows.append(sleep_row("C sleep loop 1 of 2 at once", r1,
+                              f"; {both} of its {r1[1][6]} stops coincide with a stop of loop 2", before))
+        rows.append(sleep_row("C sleep loop 2 of 2 at once", r2, "", before))
         print("# busy …", file=sys.stderr)
         busy = []
         before = loadavg()
@@ -109,9 +110,10 @@ def main(argv: list[str] | None = None) -> int:
         busy.append(("2 spinners at once (spinner 2)", parse(b2)[1], before))
     print(f"\ncycle {a.cycle_us} µs, {a.duration} s per variant, {os.cpu_count()} CPU, "
           f"`{' '.join(os.uname()[2:3])}`\n")
-    print("| variant | wake lateness p50/p99/p99.9/max µs | deadlines missed | stops (≥ 3 missed at once) "
-          "| CPU per wake-up µs | load 1-min before→after | note |")
-    print("|---|---|---|---|---|---|---|")
+    print("| variant | wake lateness p50/p99/p99.9/max µs (after skipping) | deadlines missed "
+          "| stops (≥ 3 missed at once) | longest late wake-up ms | CPU per wake-up µs "
+          "| load 1-min before→after | note |")
+    print("|---|---|---|---|---|---|---|---|")
     print("\n".join(rows))
     print("\n| spinning clock reader | gaps > 2 ms | longest gap µs | load 1-min before→after |")
     print("|---|---|---|---|")
