@@ -261,7 +261,7 @@ def test_socketcan_io_frames_and_errors_map_like_python_can():
 
     from can.interfaces.socketcan.socketcan import build_can_frame
 
-    from drivers.cycler import SocketcanIO
+    from drivers.socketcan_io import SocketcanIO
 
     io = SocketcanIO.__new__(SocketcanIO)  # no AF_CAN on this kernel: inject the socket
     io.sock = FakeSock([OSError(e.ENOBUFS, "No buffer space available"), BlockingIOError(e.EAGAIN, "x"),
