@@ -91,7 +91,7 @@ def _open_context(settings, data_dir: Path, stack: contextlib.ExitStack):
     hardware = Hardware(settings)
     stack.callback(hardware.close)
     hardware.open()
-    planner = _planner_process(stack)
+    planner = _planner_process(stack, settings.service.planner_timeout_s)
     library = PlanLibrary(storage, data_dir / "plans", machine, settings.config_hash(),
                           planner=planner)
     runner = JobRunner(storage, broker, hardware, machine, library)
@@ -103,8 +103,8 @@ def _open_context(settings, data_dir: Path, stack: contextlib.ExitStack):
                    runner=runner, started_at=time.time(), planner=planner)
 
 
-def _planner_process(stack: contextlib.ExitStack) -> PlannerPool:
-    planner = PlannerPool()
+def _planner_process(stack: contextlib.ExitStack, timeout_s: float) -> PlannerPool:
+    planner = PlannerPool(timeout_s)
     stack.callback(planner.close)
     return planner
 

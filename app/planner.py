@@ -39,10 +39,14 @@ class PlannerPool:
     the pool is broken: the call raises ``BrokenProcessPool`` naming the worker and how it
     ended (→ 503 ``planner_unavailable``; nothing was stored) and a fresh pool replaces the
     broken one, so the next call plans again. The request is not retried here: the request
-    itself may be what killed the worker.
+    itself may be what killed the worker. A plan that takes longer than ``timeout_s`` kills the
+    worker the same way (a hung worker would otherwise hold every later request).
     """
 
-    def __init__(self) -> None:
+    def __init__(self, timeout_s: float = 120.0) -> None:
+        #: longest a plan may take [s] (``[service] planner_timeout_s``); a slower (hung) worker
+        #: is killed and replaced, and the request gets 503 ``planner_unavailable``
+        self.timeout_s = timeout_s
         self._lock = threading.Lock()
         self._pool = self._new_pool()
         self._closed = False
@@ -65,7 +69,14 @@ class PlannerPool:
         try:
             future = pool.submit(make_plan, job, machine)
             workers.update(getattr(pool, "_processes", None) or {})
-            return future.result()
+            return future.result(timeout=self.timeout_s)
+        except TimeoutError:  # hung or far too slow: the worker holds no state of ours
+            for p in workers.values():
+                p.kill()
+            self._replace(pool)
+            raise BrokenProcessPool(
+                f"planning took longer than {self.timeout_s:g} s (service.planner_timeout_s); "
+                "the planner worker was stopped and a new one is started") from None
         except BrokenProcessPool as exc:
             self._replace(pool)  # joins the dead worker: its exit code is known after this
             died = ", ".join(_ended(p) for p in workers.values()) or "not started"

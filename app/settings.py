@@ -125,6 +125,7 @@ class ServiceSection(_Strict):
     port: int = Field(8000, ge=1, le=65535)
     data_dir: str | None = None
     max_body_bytes: int = Field(65_536, ge=1024, le=16 * 1024 * 1024)
+    planner_timeout_s: float = Field(120.0, gt=0, le=3600)
     operator_token: str | None = None
     viewer_token: str | None = None
 

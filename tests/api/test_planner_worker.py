@@ -65,3 +65,31 @@ def test_killed_planner_worker_is_503_then_the_next_plan_succeeds(tmp_path):
         assert _plan_dirs(data) == sorted([first.json()["id"], again.json()["id"]])
     _wait_gone(new_pid)  # the lifespan shut the planner's worker down
     assert planner.worker_pids() == []
+
+
+def test_hung_planner_worker_is_killed_after_the_timeout_then_the_next_plan_succeeds(tmp_path):
+    """A worker that stops answering (SIGSTOP here; a hang in practice) would hold every later
+    request: after ``service.planner_timeout_s`` it is killed, the request is a 503 and the next
+    one plans in a new worker."""
+    data = tmp_path / "data"
+    timeout_s = 5.0
+    with TestClient(create_app(service_settings(planner_timeout_s=timeout_s), data)) as client:
+        planner = client.app.state.ctx.planner
+        first = client.post("/api/v1/plans", headers=OP, json=small_request())
+        assert first.status_code == 201, first.text
+        [pid] = planner.worker_pids()
+
+        os.kill(pid, signal.SIGSTOP)
+        t0 = time.monotonic()
+        r = client.post("/api/v1/plans", headers=OP, json=small_request())
+        waited = time.monotonic() - t0
+        assert r.status_code == 503, r.text
+        assert r.json()["error"] == "planner_unavailable"
+        assert "planner_timeout_s" in r.json()["detail"]
+        assert timeout_s <= waited < timeout_s + 10
+        _wait_gone(pid)  # killed (SIGKILL reaches a stopped process) and reaped
+        assert _plan_dirs(data) == [first.json()["id"]]
+
+        again = client.post("/api/v1/plans", headers=OP, json=small_request())
+        assert again.status_code == 201, again.text
+        assert planner.worker_pids() != [pid]
