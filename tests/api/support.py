@@ -29,10 +29,11 @@ VIEWER = "test-viewer-token-9876543210"
 OP = {"Authorization": f"Bearer {OPERATOR}"}
 VW = {"Authorization": f"Bearer {VIEWER}"}
 
-# a round mold right below the park position: short approach, 4 ms cycle, few waypoints
-# 10 ms by default: at 4 ms the suite failed in 3 of 7 runs on the shared 2-vCPU host (a 12-52 ms
-# stall of the motion process trips the production timing rules), with or without SCHED_FIFO.
-CYCLE_MS = float(os.environ.get("MOLDCLEAN_TEST_SERVICE_CYCLE_MS", "10"))
+# a round mold right below the park position: short approach, few waypoints, the embedded
+# default's 4 ms cycle and its tolerance of missed cycles (configs/simulator.toml). Until that
+# tolerance existed the suite ran at 10 ms: with the real-bus rules, 4 ms failed 3 of 7 runs on
+# the shared 2-vCPU host (VM stalls of 12-190 ms, docs/benchmarks.md).
+CYCLE_MS = float(os.environ.get("MOLDCLEAN_TEST_SERVICE_CYCLE_MS", "4"))
 SCHED_FIFO = os.environ.get("MOLDCLEAN_TEST_SCHED_FIFO", "1") != "0"
 PARK = [0.0, 0.0, 0.0, 0.0]       # joint; brush tip at machine (300, 200, 400)
 CENTER = [420.0, 320.0]
