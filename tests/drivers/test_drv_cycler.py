@@ -11,7 +11,7 @@ import time
 import can
 import numpy as np
 import pytest
-from drv_support import WrappedBus, make_config, ramp, running
+from drv_support import SIM_SYNC_LOSS_PERIODS, WrappedBus, make_config, ramp, running
 
 from drivers import rt
 from drivers.cia402 import decode_statusword
@@ -112,7 +112,8 @@ def test_reused_rpdo_frames_carry_every_cycles_target(can_channel):
     from drivers.sim import SimulatedDrives
     bus = RecordingBus(open_bus(cfg.interface, cfg.channel))
     try:
-        with SimulatedDrives(can_channel, (1, 2, 3, 4)) as sim, DriveSystem(cfg, bus=bus) as ds:
+        with SimulatedDrives(can_channel, (1, 2, 3, 4), sync_loss_periods=SIM_SYNC_LOSS_PERIODS) as sim, \
+                DriveSystem(cfg, bus=bus) as ds:
             ds.commission()
             ds.enable()
             tg = ramp(ds.actual_positions(), [7, -5, 3, 11], 120)
@@ -157,7 +158,8 @@ def test_bus_with_its_own_recv_is_honoured(can_channel):
     from drivers.sim import SimulatedDrives
     bus = RecvOverrideBus(open_bus(cfg.interface, cfg.channel))
     try:
-        with SimulatedDrives(can_channel, (1, 2, 3, 4)), DriveSystem(cfg, bus=bus) as ds:
+        with SimulatedDrives(can_channel, (1, 2, 3, 4), sync_loss_periods=SIM_SYNC_LOSS_PERIODS), \
+                DriveSystem(cfg, bus=bus) as ds:
             ds.commission()
             ds.enable()
             h = ds.start_stream(ramp(ds.actual_positions(), [5, 5, 5, 5], 40))

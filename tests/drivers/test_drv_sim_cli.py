@@ -6,7 +6,7 @@ import threading
 
 import can
 import numpy as np
-from drv_support import EnobufsBus, make_config, ramp, running
+from drv_support import SIM_SYNC_LOSS_PERIODS, EnobufsBus, make_config, ramp, running
 
 from drivers import codec
 from drivers.sim.cli import main
@@ -65,14 +65,15 @@ def test_enobufs_is_retried_and_counted(can_channel):
     from drivers.system import DriveSystem, open_bus
     bus = EnobufsBus(open_bus(cfg.interface, cfg.channel), 0)
     try:
-        with SimulatedDrives(can_channel, (1, 2, 3, 4)) as sim, DriveSystem(cfg, bus=bus) as ds:
+        with SimulatedDrives(can_channel, (1, 2, 3, 4), sync_loss_periods=SIM_SYNC_LOSS_PERIODS) as sim, \
+                DriveSystem(cfg, bus=bus) as ds:
             ds.commission()
             ds.enable()
             tg = ramp(ds.actual_positions(), [20, 20, 20, 20], 200)
             h = ds.start_stream(tg)
             bus.fail = 5
             res = h.wait(10)
-            assert res.reason == "completed"
+            assert res.reason == "completed", res.message
             assert h.snapshot().enobufs_retries >= 5
             rows = {r[0]: r[2:] for r in sim.trace()}
             assert (np.array([rows[h.first_sync + k] for k in range(len(tg))]) == tg).all()
