@@ -15,10 +15,13 @@ from drivers.system import DriveSystem
 CYCLE_S = float(os.environ.get("MOLDCLEAN_TEST_CYCLE_S", "0.004"))
 NODES = (1, 2, 3, 4)
 START = {1: 1000, 2: -2000, 3: 0, 4: 12345}
-# The host running the tests is shared: tolerate scheduler stalls of a few cycles in the protocol
-# tests (the deadline-miss rule itself is tested with the production default of 2).
-MAX_MISSES = int(os.environ.get("MOLDCLEAN_TEST_MAX_MISSES", "10"))
-SIM_SYNC_LOSS_PERIODS = float(os.environ.get("MOLDCLEAN_TEST_SYNC_LOSS_PERIODS", "12"))
+# The host running the tests is shared: its VM freezes every process for 20-190 ms now and then
+# (bench/bench_platform.py, docs/benchmarks.md), host and in-process simulator alike, so the
+# protocol tests tolerate 200 ms of it (the deadline-miss rule itself is tested with the
+# production default of 2, each monitor by the test that injects its fault).
+MAX_MISSES = int(os.environ.get("MOLDCLEAN_TEST_MAX_MISSES", "50"))
+SIM_SYNC_LOSS_PERIODS = float(os.environ.get("MOLDCLEAN_TEST_SYNC_LOSS_PERIODS", "55"))
+HEARTBEAT_TIMEOUT_MS = int(os.environ.get("MOLDCLEAN_TEST_HEARTBEAT_TIMEOUT_MS", "500"))
 
 
 def axis(name: str, node: int, **kw) -> AxisDriveConfig:
@@ -31,6 +34,7 @@ def axis(name: str, node: int, **kw) -> AxisDriveConfig:
 def make_config(interface: str, channel: str, **kw) -> BusConfig:
     axes = kw.pop("axes", None) or tuple(axis(n, i) for n, i in zip("xyzc", NODES))
     kw.setdefault("max_consecutive_misses", MAX_MISSES)
+    kw.setdefault("heartbeat_timeout_ms", HEARTBEAT_TIMEOUT_MS)
     return BusConfig(interface=interface, channel=channel, bitrate=1_000_000,
                      cycle_s=kw.pop("cycle_s", CYCLE_S), axes=axes, **kw)
 
