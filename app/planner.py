@@ -65,10 +65,10 @@ class PlannerPool:
             if self._closed:
                 raise BrokenProcessPool("the planner is shut down (service stopping)")
             pool = self._pool
-            workers = dict(getattr(pool, "_processes", None) or {})
+            workers = _workers(pool)
         try:
             future = pool.submit(make_plan, job, machine)
-            workers.update(getattr(pool, "_processes", None) or {})
+            workers.update(_workers(pool))
             return future.result(timeout=self.timeout_s)
         except TimeoutError:  # hung or far too slow: the worker holds no state of ours
             for p in workers.values():
@@ -96,7 +96,7 @@ class PlannerPool:
         """Pids of the current worker processes (none before the first plan). For tests and
         diagnostics."""
         with self._lock:
-            return sorted(getattr(self._pool, "_processes", None) or {})
+            return sorted(_workers(self._pool))
 
     def close(self) -> None:
         """Shut the worker down and wait for it (lifespan exit)."""
@@ -104,6 +104,12 @@ class PlannerPool:
             self._closed = True
             pool = self._pool
         pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _workers(pool: ProcessPoolExecutor) -> dict:
+    """pid → ``multiprocessing.Process`` of the pool's workers (a copy). The executor keeps
+    them in the private ``_processes``; an executor without it yields none."""
+    return dict(getattr(pool, "_processes", None) or {})
 
 
 def _ended(process) -> str:
