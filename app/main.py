@@ -2,8 +2,8 @@
 
 ``create_app(settings, data_dir)`` builds the app; nothing is opened at import time or in the
 factory. The lifespan owns everything with a life cycle — storage, the tokens, the bus with the
-drives (and the embedded simulated drives), the job runner thread — and closes all of it on
-shutdown. Exactly one uvicorn worker: only one process may own the CAN bus.
+drives (and the embedded simulated drives), the job runner thread — opened by the one
+composition root :func:`app.service.open_service` and closed on shutdown. Exactly one uvicorn worker: only one process may own the CAN bus.
 """
 from __future__ import annotations
 
@@ -11,14 +11,12 @@ import contextlib
 import logging
 import os
 import sys
-import time
 from pathlib import Path
 from typing import AsyncIterator
 
 from fastapi import FastAPI
 
 from . import __version__
-from .planner import PlannerPool
 
 log = logging.getLogger("moldclean")
 
@@ -41,6 +39,7 @@ def create_app(settings=None, data_dir: str | os.PathLike | None = None) -> Fast
     from .api import drives, health, jobs, machine, plans
     from .api.errors import install_error_handlers
     from .api.limits import BodySizeLimit
+    from .service import open_service
     from .settings import load_settings
 
     if settings is None:
@@ -50,7 +49,7 @@ def create_app(settings=None, data_dir: str | os.PathLike | None = None) -> Fast
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         with contextlib.ExitStack() as stack:
-            app.state.ctx = _open_context(settings, root, stack)
+            app.state.ctx = open_service(settings, stack, data_dir=root)
             try:
                 yield
             finally:
@@ -67,46 +66,6 @@ def create_app(settings=None, data_dir: str | os.PathLike | None = None) -> Fast
     for r in (plans.router, jobs.router, drives.router, machine.router):
         app.include_router(r, prefix=API_PREFIX)
     return app
-
-
-def _open_context(settings, data_dir: Path, stack: contextlib.ExitStack):
-    from .api.deps import Context
-    from .auth import load_tokens
-    from .hardware import Hardware
-    from .jobs.events import EventBroker
-    from .jobs.library import PlanLibrary
-    from .jobs.runner import JobRunner
-    from .storage import Storage
-
-    data_dir.mkdir(parents=True, exist_ok=True)
-    storage = Storage.in_dir(data_dir)
-    stack.callback(storage.close)
-    tokens = load_tokens(data_dir, config_operator=settings.service.operator_token,
-                         config_viewer=settings.service.viewer_token)
-    if tokens.generated_file is not None:
-        print(f"moldclean: operator token is in {tokens.generated_file} (mode 0600)",
-              file=sys.stderr)
-    broker = EventBroker()
-    machine = settings.to_machine()
-    hardware = Hardware(settings)
-    stack.callback(hardware.close)
-    hardware.open()
-    planner = _planner_process(stack, settings.service.planner_timeout_s)
-    library = PlanLibrary(storage, data_dir / "plans", machine, settings.config_hash(),
-                          planner=planner)
-    runner = JobRunner(storage, broker, hardware, machine, library)
-    stack.callback(runner.close)
-    for job_id in runner.recover():
-        log.warning("job %s was active when the service stopped: marked interrupted", job_id)
-    return Context(settings=settings, machine=machine, data_dir=data_dir, storage=storage,
-                   tokens=tokens, broker=broker, hardware=hardware, library=library,
-                   runner=runner, started_at=time.time(), planner=planner)
-
-
-def _planner_process(stack: contextlib.ExitStack, timeout_s: float) -> PlannerPool:
-    planner = PlannerPool(timeout_s)
-    stack.callback(planner.close)
-    return planner
 
 
 def serve(machine: str | None = None, data_dir: str | None = None,

@@ -10,10 +10,11 @@ from typing import Annotated, Literal, Union
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from .planning.layers import DIRECTIONS
+from .planning.mold import SHAPES
+from .planning.spline import METHODS as INTERPOLATIONS
 from .validation import DISCRIMINATOR_TAGS
 
-INTERPOLATIONS = ("improved_bspline", "bspline", "linear", "c2_spline")
-DIRECTIONS = ("alternate", "ccw", "cw")
 #: waypoints per layer when neither waypoints_per_layer nor tolerance_mm is given
 DEFAULT_WAYPOINTS = 120
 
@@ -75,7 +76,6 @@ class RoundedRectangleMold(_MoldCommon):
         return self
 
 
-SHAPES = ("plum_blossom", "round", "rounded_rectangle")
 DISCRIMINATOR_TAGS.update(SHAPES)
 
 Mold = Annotated[Union[PlumBlossomMold, RoundMold, RoundedRectangleMold],
@@ -87,12 +87,11 @@ class Cleaning(_Strict):
     press_mm: float = Field(0.0, ge=0, description="how far the brush is pressed into the wall")
     layer_pitch_mm: float | None = Field(None, gt=0)
     depths_mm: list[float] | None = Field(None, min_length=1, max_length=10_000)
-    interpolation: Literal["improved_bspline", "bspline", "linear", "c2_spline"] = \
-        "improved_bspline"
+    interpolation: Literal[INTERPOLATIONS] = "improved_bspline"
     waypoints_per_layer: int | None = Field(None, ge=6, le=5000)
     tolerance_mm: float | None = Field(None, gt=0)
     feed_mm_s: float | None = Field(None, gt=0, description="tangential feed cap; null = none")
-    direction: Literal["alternate", "ccw", "cw"] = "alternate"
+    direction: Literal[DIRECTIONS] = "alternate"
 
     @model_validator(mode="after")
     def _check(self) -> "Cleaning":

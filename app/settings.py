@@ -16,10 +16,10 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from .validation import first_problem
+from drivers.config import BITRATES as CAN_BITRATES
 
-AXIS_NAMES = ("x", "y", "z", "c")
-CAN_BITRATES = (10_000, 20_000, 50_000, 100_000, 125_000, 250_000, 500_000, 800_000, 1_000_000)
+from .planning.machine import AXES as AXIS_NAMES
+from .validation import first_problem
 
 
 def _config_dir() -> Path:

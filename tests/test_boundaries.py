@@ -2,7 +2,9 @@
 
 app.planning: numpy/scipy/stdlib only.  drivers: never app, never fastapi/pydantic.
 Imports flow app.api → app.jobs → app.planning and → drivers, never back.
-Importing any module starts no thread (the lifespan owns the hardware).
+No import cycle inside a package (module-level, function-level and TYPE_CHECKING imports
+alike: each is a dependency). Importing any module starts no thread (the lifespan owns the
+hardware).
 """
 from __future__ import annotations
 
@@ -95,12 +97,85 @@ def test_imports_flow_one_way():
         for imp in imports_of(f):
             if mod.startswith("app.jobs") and imp.startswith("app.api"):
                 bad.append(f"{mod} → {imp}")
-            if imp.startswith("app.api") and not (mod.startswith("app.api") or mod in
-                                                    {"app.main", "app.cli"}):
+            if imp.startswith("app.api") and not (mod.startswith("app.api") or mod == "app.main"):
                 bad.append(f"{mod} → {imp}")
             if top(imp) == "fastapi" and not (mod.startswith("app.api") or mod == "app.main"):
                 bad.append(f"{mod} → {imp} (FastAPI only in app.api / app.main)")
     assert bad == []
+
+
+def _modules() -> dict[str, Path]:
+    return {module_name(f): f for pkg in ("app", "drivers") for f in py_files(pkg)}
+
+
+def _internal_graph() -> dict[str, set[str]]:
+    """module → the project modules it imports (``from pkg import name`` resolved to the
+    module ``pkg.name`` where that is a module, else to ``pkg``)."""
+    mods = _modules()
+    graph: dict[str, set[str]] = {}
+    for mod, f in mods.items():
+        deps = set()
+        for imp in imports_of(f):
+            while imp and imp not in mods:
+                imp = imp.rpartition(".")[0]
+            if imp and imp != mod:
+                deps.add(imp)
+        graph[mod] = deps
+    return graph
+
+
+def _package_of(mod: str, graph) -> str:
+    return mod if any(m.startswith(mod + ".") for m in graph) else mod.rpartition(".")[0]
+
+
+def find_cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """Cycles among the modules of one package (the strongly connected components of more
+    than one module, or a module importing itself), each as a sorted list of modules."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on: set[str] = set()
+    out: list[list[str]] = []
+    counter = [0]
+
+    def strong(v: str) -> None:  # Tarjan, iterative enough for a few hundred modules
+        index[v] = low[v] = counter[0]
+        counter[0] += 1
+        stack.append(v)
+        on.add(v)
+        for w in graph.get(v, ()):
+            if _package_of(w, graph) != _package_of(v, graph):
+                continue
+            if w not in index:
+                strong(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            strong(v)
+    return out
+
+
+def test_no_import_cycle_inside_a_package():
+    assert find_cycles(_internal_graph()) == []
+
+
+def test_cycle_finder_finds_a_planted_cycle():
+    graph = {"app.jobs.a": {"app.jobs.b"}, "app.jobs.b": {"app.jobs.a"}, "app.jobs.c": set(),
+             "app.jobs": set()}
+    assert find_cycles(graph) == [["app.jobs.a", "app.jobs.b"]]
 
 
 def test_checker_detects_a_planted_violation(tmp_path):

@@ -9,8 +9,9 @@ import re
 import numpy as np
 import pytest
 
-from app.cli import EXIT_INFEASIBLE, EXIT_INVALID, EXIT_OK, main
-from app.planfiles import TRAJECTORY_COLUMNS, WAYPOINT_COLUMNS, read_plan_dir
+from app.cli import Exit, main
+from app.planfiles import TRAJECTORY_COLUMNS, WAYPOINT_COLUMNS, load_plan
+from app.settings import load_settings
 
 from tests.planning.plan_fixtures import request_body
 
@@ -34,7 +35,7 @@ def _write(tmp_path, body, name="req.json"):
 def test_plan_writes_the_contract_files(tmp_path, machine_toml, capsys):
     req = _write(tmp_path, request_body("plum_blossom"))
     out = tmp_path / "out"
-    assert main(["plan", str(req), "--machine", str(machine_toml), "--out", str(out)]) == EXIT_OK
+    assert main(["plan", str(req), "--machine", str(machine_toml), "--out", str(out)]) == Exit.OK
     assert "planned 3 layers" in capsys.readouterr().out
     summary = json.loads((out / "summary.json").read_text())
     with open(out / "trajectory.csv") as fh:
@@ -52,7 +53,7 @@ def test_plan_writes_the_contract_files(tmp_path, machine_toml, capsys):
     for key in ("duration_s", "path_length_mm", "waypoints", "max_v", "max_a", "max_j",
                 "max_deviation_mm"):
         assert key in summary["layers"][0]
-    stored = read_plan_dir(out)
+    stored = load_plan(out, load_settings(machine_toml).to_machine())
     # pulses come from the full-precision q; the CSV keeps 6 decimals (1 nm, 1e-6 deg)
     assert np.abs(stored.pulses - stored.q * [1000, 1000, 1000, 100]).max() <= 0.5 + 1e-3
 
@@ -63,37 +64,41 @@ def test_npz_format_round_trips(tmp_path, machine_toml):
     assert main(["plan", str(req), "--machine", str(machine_toml), "--out", str(a)]) == 0
     assert main(["plan", str(req), "--machine", str(machine_toml), "--out", str(b),
                  "--format", "npz"]) == 0
-    pa, pb = read_plan_dir(a), read_plan_dir(b)
+    machine = load_settings(machine_toml).to_machine()
+    pa, pb = load_plan(a, machine), load_plan(b, machine)
     assert (b / "trajectory.npz").exists() and not (b / "trajectory.csv").exists()
     assert np.array_equal(pa.pulses, pb.pulses) and np.array_equal(pa.phase, pb.phase)
     assert np.allclose(pa.q, pb.q, atol=5e-7)
 
 
 @pytest.mark.parametrize("mutate,code,field", [
-    (lambda b: b["mold"].update(r0_mm=-5), EXIT_INVALID, "mold.r0_mm"),
-    (lambda b: b["mold"].update(shape="hexagon"), EXIT_INVALID, "mold.shape"),
-    (lambda b: b["cleaning"].update(interpolation="spline"), EXIT_INVALID,
+    (lambda b: b["mold"].update(r0_mm=-5), Exit.INVALID, "mold.r0_mm"),
+    (lambda b: b["mold"].update(shape="hexagon"), Exit.INVALID, "mold.shape"),
+    (lambda b: b["cleaning"].update(interpolation="spline"), Exit.INVALID,
      "cleaning.interpolation"),
-    (lambda b: b["cleaning"].update(brush_diameter_mm=700), EXIT_INFEASIBLE,
+    (lambda b: b["cleaning"].update(brush_diameter_mm=700), Exit.INFEASIBLE,
      "cleaning.brush_diameter_mm"),
-    (lambda b: b["mold"].update(center_mm=[50, 900]), EXIT_INFEASIBLE, "mold.center_mm"),
-    (lambda b: b["cleaning"].update(layer_pitch_mm=500), EXIT_INVALID,
+    (lambda b: b["mold"].update(center_mm=[50, 900]), Exit.INFEASIBLE, "mold.center_mm"),
+    (lambda b: b["cleaning"].update(layer_pitch_mm=500), Exit.INVALID,
      "cleaning.layer_pitch_mm"),
 ])
 def test_bad_input_exits_nonzero_with_one_line_and_writes_nothing(tmp_path, machine_toml,
                                                                   capsys, mutate, code, field):
     body = request_body("round")
     mutate(body)
+    out = tmp_path / "out"                       # a previous result: must stay as it is
+    good = _write(tmp_path, request_body("round"), "good.json")
+    assert main(["plan", str(good), "--machine", str(machine_toml), "--out", str(out)]) == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    capsys.readouterr()
     req = _write(tmp_path, body)
-    out = tmp_path / "out"
-    out.mkdir()
-    (out / "keep.txt").write_text("previous result")
     rc = main(["plan", str(req), "--machine", str(machine_toml), "--out", str(out)])
     err = capsys.readouterr().err.strip()
     assert rc == code
     assert len(err.splitlines()) == 1 and field in err
-    assert sorted(p.name for p in out.iterdir()) == ["keep.txt"]
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["machine.toml", "out", "req.json"]
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["good.json", "machine.toml", "out",
+                                                           "req.json"]
 
 
 def test_bad_machine_config_is_named(tmp_path, machine_toml, capsys):
@@ -101,14 +106,14 @@ def test_bad_machine_config_is_named(tmp_path, machine_toml, capsys):
     bad.write_text(machine_toml.read_text().replace("v_max = 250.0", "v_max = -1.0", 1))
     req = _write(tmp_path, request_body("round"))
     rc = main(["plan", str(req), "--machine", str(bad), "--out", str(tmp_path / "o")])
-    assert rc == EXIT_INVALID
+    assert rc == Exit.INVALID
     assert "axes.x.v_max" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
 
 
 def test_unreadable_request(tmp_path, capsys):
     rc = main(["plan", str(tmp_path / "missing.json"), "--out", str(tmp_path / "o")])
-    assert rc == EXIT_INVALID and "cannot read request" in capsys.readouterr().err
+    assert rc == Exit.INVALID and "cannot read request" in capsys.readouterr().err
     p = tmp_path / "broken.json"
     p.write_text("{not json")
-    assert main(["plan", str(p), "--out", str(tmp_path / "o")]) == EXIT_INVALID
+    assert main(["plan", str(p), "--out", str(tmp_path / "o")]) == Exit.INVALID

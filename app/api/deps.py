@@ -1,23 +1,14 @@
 """Request dependencies: the service context, authentication by role, and the audit log."""
 from __future__ import annotations
 
-from dataclasses import dataclass
-from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable, TypeVar
+from typing import Any, Callable, TypeVar
 
 from fastapi import Depends, Request
 from fastapi.security import HTTPBearer
 
 from ..auth import Principal, Role, TokenStore
+from ..service import Service
 from .errors import http_for
-
-if TYPE_CHECKING:  # pragma: no cover
-    from ..hardware import Hardware
-    from ..jobs.events import EventBroker
-    from ..jobs.library import PlanLibrary
-    from ..jobs.runner import JobRunner
-    from ..settings import MachineSettings
-    from ..storage import Storage
 
 T = TypeVar("T")
 
@@ -25,21 +16,8 @@ T = TypeVar("T")
 _bearer = HTTPBearer(auto_error=False, description="Bearer token (role viewer or operator)")
 
 
-@dataclass
-class Context:
-    """Everything the lifespan owns; one per app instance (``app.state.ctx``)."""
-
-    settings: "MachineSettings"
-    machine: Any
-    data_dir: Path
-    storage: "Storage"
-    tokens: TokenStore
-    broker: "EventBroker"
-    hardware: "Hardware"
-    library: "PlanLibrary"
-    runner: "JobRunner"
-    started_at: float
-    planner: Any = None  #: the planner worker pool (``app.planner.PlannerPool``)
+#: what the lifespan opened (``app.state.ctx``): the composition root's :class:`Service`
+Context = Service
 
 
 def get_ctx(request: Request) -> Context:

@@ -11,7 +11,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..planning.plan import Plan
 from ..planning.pulses import to_pulses
+from ..planning.travel import make_transfer
 from .errors import PlanMismatch
 
 
@@ -32,13 +34,8 @@ class Segment:
         return int(math.floor(row)) + self.first_cycle - self.prefix
 
 
-def layer_cycles(plan) -> np.ndarray:
-    """(L, 2) int64 (first, end) cycle of each layer's contour."""
-    return np.asarray(plan.layer_cycles, dtype=np.int64).reshape(-1, 2)
-
-
-def first_cycle_of(plan, start_layer: int) -> int:
-    lc = layer_cycles(plan)
+def first_cycle_of(plan: Plan, start_layer: int) -> int:
+    lc = plan.layer_cycles
     if start_layer <= 0:
         return 0
     if start_layer < len(lc):
@@ -46,21 +43,21 @@ def first_cycle_of(plan, start_layer: int) -> int:
     return int(lc[-1, 1]) if len(lc) else 0  # every layer done: only the retract is left
 
 
-def build_segment(plan, machine, actual: np.ndarray, start_layer: int) -> Segment:
-    """Move from ``actual`` (int64 counts, shape (4,)) to the run's start, then the plan."""
-    connect, reentry = _moves()
-    lc = layer_cycles(plan)
+def build_segment(plan: Plan, machine, actual: np.ndarray, start_layer: int) -> Segment:
+    """Move from ``actual`` (int64 counts, shape (4,)) to the run's start (the plan's first
+    point, or the start of layer ``start_layer``), then the plan from there.
+
+    The move is the planning core's limit-checked safe transfer (into the mold axis, up above
+    the rim, across, down the axis, out) in the plan's travel frame — the same chain the plan
+    uses for its own approach and retract."""
+    lc = plan.layer_cycles
     if not 0 <= start_layer <= len(lc):
         raise PlanMismatch(f"start_layer {start_layer} outside 0..{len(lc) - 1}",
                            field="start_layer")
     ppu = np.asarray(machine.pulses_per_unit, dtype=float)
     q_actual = np.asarray(actual, dtype=float) / ppu
     first = first_cycle_of(plan, start_layer)
-    if 0 < start_layer < len(lc):
-        move = reentry(q_actual, plan, machine, start_layer)
-    else:
-        move = connect(q_actual, plan.q[first], machine, plan)
-    move = np.asarray(move, dtype=float).reshape(-1, 4)
+    move = make_transfer(q_actual, plan.q[first], machine, plan.travel)
     tail = np.asarray(plan.pulses[first:], dtype=np.int64)
     if len(move) == 0:
         move_p = np.asarray(actual, dtype=np.int64).reshape(1, 4)
@@ -75,23 +72,6 @@ def build_segment(plan, machine, actual: np.ndarray, start_layer: int) -> Segmen
                    start_layer)
 
 
-def _moves():
-    """(connect(q_from, q_to, machine, plan), reentry(q_actual, plan, machine, layer)): the
-    planning core's limit-checked safe transfer (into the mold axis, up above the rim, across,
-    down the axis, out) with the plan's travel frame — the same chain the plan uses for its own
-    approach and retract."""
-    from ..planning.travel import make_transfer
-
-    def connect(q_from, q_to, machine, plan):
-        return make_transfer(q_from, q_to, machine, plan.travel)
-
-    def reentry(q_actual, plan, machine, layer):
-        start = plan.q[int(layer_cycles(plan)[layer, 0])]
-        return make_transfer(q_actual, start, machine, plan.travel)
-
-    return connect, reentry
-
-
 def acked_row(snap) -> float:
     """A lower bound of the stream row the drives have acknowledged (−1: none yet).
 
@@ -103,15 +83,15 @@ def acked_row(snap) -> float:
     return max(-1.0, math.floor(snap.path_index) - lag)
 
 
-def layers_done(plan, plan_cycle: int) -> int:
+def layers_done(plan: Plan, plan_cycle: int) -> int:
     """Number of leading layers whose contour is acknowledged through its last cycle."""
-    lc = layer_cycles(plan)
+    lc = plan.layer_cycles
     return int(np.count_nonzero(lc[:, 1] <= plan_cycle))
 
 
-def layer_at(plan, plan_cycle: int) -> int:
+def layer_at(plan: Plan, plan_cycle: int) -> int:
     """The layer whose contour or preceding step is under way at ``plan_cycle`` (0..L−1)."""
-    lc = layer_cycles(plan)
+    lc = plan.layer_cycles
     if not len(lc):
         return -1
     return int(min(np.count_nonzero(lc[:, 1] <= plan_cycle), len(lc) - 1))

@@ -23,16 +23,19 @@ from drivers.errors import DriveError, DriveTimeout
 
 from ..hardware import fault_json
 from ..planning.errors import InvalidRequest, PlanningError
+from ..planning.plan import Plan
 from ..storage import Storage, new_id
 from .errors import Busy, InvalidTransition, NotFound, NotReady, PlanMismatch
 from .events import EventBroker
 from .library import PlanLibrary
-from .motion import Segment, acked_row, build_segment, first_cycle_of, layer_at, layer_cycles, \
-    layers_done
+from .motion import Segment, acked_row, build_segment, layer_at, layers_done
 from .states import ACTIVE, RESUMABLE, JobState, check_transition
 
 log = logging.getLogger("moldclean.jobs")
 S = JobState
+#: why a job ended faulted (``stats["cause"]``): a drive or bus stop, a move that does not fit
+#: the machine, a plan that does not match it, or a defect of ours
+CAUSE_DRIVE, CAUSE_INFEASIBLE, CAUSE_INVALID, CAUSE_INTERNAL = "drive", "infeasible", "invalid", "internal"
 ENABLE_TIMEOUT_S = 5.0
 HOME_TIMEOUT_S = 60.0
 JOIN_TIMEOUT_S = 15.0
@@ -42,7 +45,7 @@ JOIN_TIMEOUT_S = 15.0
 class _Active:
     job_id: str
     plan_id: str
-    plan: Any
+    plan: Plan
     start_layer: int
     state: JobState
     thread: threading.Thread | None = None
@@ -99,7 +102,7 @@ class JobRunner:
             self._refuse_if_busy()
             plan = self._plan_for_motion(plan_id)
             layer = start_layer or 0
-            n = len(layer_cycles(plan))
+            n = len(plan.layer_cycles)
             if not 0 <= layer < n:
                 raise InvalidRequest(f"must be within 0..{n - 1} (the plan has {n} layers), "
                                      f"got {layer}", field="start_layer")
@@ -176,6 +179,15 @@ class JobRunner:
         return {"drives": self.hardware.drives()}
 
     # ---- queries ---------------------------------------------------------------------------
+    def wait_idle(self, poll_s: float = 0.5) -> None:
+        """Block until no job is active (its thread has ended). Waits in slices so the main
+        thread still runs its signal handlers (Ctrl-C → controlled stop)."""
+        while True:
+            a = self._active
+            if a is None or a.thread is None:
+                return
+            a.thread.join(poll_s)
+
     def active_job(self) -> dict | None:
         a = self._active
         return None if a is None else {"id": a.job_id, "state": a.state.value}
@@ -255,12 +267,16 @@ class JobRunner:
                                                f"({seg.prefix} to reach layer {a.start_layer})")
             result = self._monitor(a)
             self._finish(a, result)
-        except (DriveError, PlanningError, PlanMismatch) as exc:
-            fault = getattr(exc, "fault", None)
-            self._fault(a, f"{type(exc).__name__}: {exc}", fault)
+        except DriveError as exc:
+            self._fault(a, f"{type(exc).__name__}: {exc}", getattr(exc, "fault", None))
+        except PlanningError as exc:  # e.g. the connecting move leaves the joint range
+            self._fault(a, f"{type(exc).__name__}: {exc}", None, cause=CAUSE_INFEASIBLE)
+        except PlanMismatch as exc:
+            self._fault(a, f"{type(exc).__name__}: {exc}", None, cause=CAUSE_INVALID)
         except Exception as exc:  # keep the service alive, the job record tells why
             log.exception("job %s failed", a.job_id)
-            self._fault(a, f"internal error: {type(exc).__name__}: {exc}", None)
+            self._fault(a, f"internal error: {type(exc).__name__}: {exc}", None,
+                        cause=CAUSE_INTERNAL)
         finally:
             with self._lock:
                 if self._active is a:
@@ -285,7 +301,7 @@ class JobRunner:
         a.plan_cycle = max(a.plan_cycle, c)
         done = layers_done(a.plan, a.plan_cycle)
         for layer in range(max(a.next_layer, a.start_layer), done):
-            end = int(layer_cycles(a.plan)[layer, 1])
+            end = int(a.plan.layer_cycles[layer, 1])
             self.storage.checkpoint(a.job_id, layer, max(a.plan_cycle, end - 1))
             self.broker.publish(a.job_id, "layer_done", {"layer": layer, "cycle": a.plan_cycle})
             a.next_layer = layer + 1
@@ -316,7 +332,7 @@ class JobRunner:
         if reason == "completed":
             with self._lock:
                 self._transition(a, S.COMPLETING, "last cycle acknowledged")
-            lc = layer_cycles(a.plan)
+            lc = a.plan.layer_cycles
             last = len(a.plan.q) - 1
             for layer in range(max(a.next_layer, a.start_layer), len(lc)):
                 self.storage.checkpoint(a.job_id, layer, last)
@@ -331,7 +347,9 @@ class JobRunner:
         else:  # faulted / stopped: a drive, bus or timing stop condition
             self._fault(a, result.message or reason, result.fault)
 
-    def _fault(self, a: _Active, message: str, fault) -> None:
+    def _fault(self, a: _Active, message: str, fault, cause: str = CAUSE_DRIVE) -> None:
+        """End the job as faulted. ``cause`` (stored in the job's stats) tells a drive or bus
+        stop from a refused move, a plan that does not fit, or an internal error."""
         detail = fault_json(fault)
         reason = f"drive fault: {fault.describe()}" if fault is not None else message
         if fault is not None and message and message not in reason:
@@ -343,15 +361,18 @@ class JobRunner:
             if a.shutdown and fault is None:
                 self._end(a, S.INTERRUPTED, f"service shut down: {message}")
             else:
-                self._end(a, S.FAULTED, reason)
+                self._end(a, S.FAULTED, reason, cause)
 
-    def _end(self, a: _Active, state: JobState, reason: str) -> None:
+    def _end(self, a: _Active, state: JobState, reason: str, cause: str | None = None) -> None:
         with self._lock:
             if a.run >= 0:
                 self.storage.end_run(a.job_id, a.run, state.value, a.plan_cycle)
             if a.plan_cycle >= 0:
                 self.storage.set_last_cycle(a.job_id, a.plan_cycle)
-            self._transition(a, state, reason, stats={"timing": _timing(a.snap)})
+            stats = {"timing": _timing(a.snap)}
+            if cause is not None:
+                stats["cause"] = cause
+            self._transition(a, state, reason, stats=stats)
             if self._active is a:
                 self._active = None
 
@@ -419,10 +440,3 @@ def _drives(snap) -> list[dict]:
     return [{"node_id": d.node_id, "statusword": d.statusword, "actual": d.actual,
              "following_error": d.following_error, "tpdo_age_cycles": d.tpdo_age_cycles}
             for d in snap.drives]
-
-
-def run_plan_dir(plan_dir: str, machine_path: str | None) -> int:
-    """``moldclean run PLAN_DIR --machine MACHINE.toml`` (see :mod:`app.jobs.cli_run`)."""
-    from .cli_run import run_plan_dir as _run
-
-    return _run(plan_dir, machine_path)

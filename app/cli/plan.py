@@ -1,0 +1,76 @@
+"""``moldclean plan REQUEST.json [--machine M.toml] --out DIR [--format csv|npz] [--force]``.
+
+Validates the request and the output path before any work, plans on the machine, and writes
+the plan directory atomically (``app.planfiles``). ``--out`` never destroys what this tool did
+not write: a plan directory is replaced as a whole, a new or empty directory is filled, and a
+file or any other non-empty directory is refused unless ``--force``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from .exits import Exit, fail
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("plan", help="plan a cleaning job and write it to a directory")
+    p.add_argument("request", metavar="REQUEST.json")
+    p.add_argument("--machine", metavar="MACHINE.toml", default=None,
+                   help="machine config (default: the embedded simulator config)")
+    p.add_argument("--out", metavar="DIR", required=True,
+                   help="plan directory to write (a plan directory there is replaced)")
+    p.add_argument("--format", choices=("csv", "npz"), default="csv",
+                   help="trajectory file format (npz for big jobs)")
+    p.add_argument("--force", action="store_true",
+                   help="also write over a file, or into a non-empty directory that is not a "
+                        "plan directory (only the plan's own files are replaced there)")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from pydantic import ValidationError
+
+    from ..planfiles import PlanFileError, check_out, save_plan
+    from ..planning.errors import InfeasiblePlan, InvalidRequest
+    from ..planning.plan import make_plan
+    from ..schemas import PlanRequest
+    from ..settings import SettingsError, load_settings
+    from ..validation import first_problem
+
+    try:
+        settings = load_settings(args.machine)
+    except SettingsError as exc:
+        return fail(Exit.INVALID, str(exc))
+    try:
+        body = json.loads(Path(args.request).read_text())
+    except OSError as exc:
+        return fail(Exit.INVALID, f"{args.request}: cannot read request ({exc.strerror})")
+    except ValueError as exc:
+        return fail(Exit.INVALID, f"{args.request}: not valid JSON ({exc})")
+    try:
+        request = PlanRequest.model_validate(body)
+        check_out(args.out, args.force)
+    except ValidationError as exc:
+        return fail(Exit.INVALID, str(first_problem(exc)))
+    except PlanFileError as exc:
+        return fail(Exit.INVALID, str(exc))
+    try:
+        plan = make_plan(request.to_job(), settings.to_machine())
+    except InvalidRequest as exc:
+        return fail(Exit.INVALID, str(exc))
+    except InfeasiblePlan as exc:
+        return fail(Exit.INFEASIBLE, str(exc))
+    try:
+        out = save_plan(plan, args.out, fmt=args.format, force=args.force, request=body,
+                        config_hash=settings.config_hash())
+    except PlanFileError as exc:
+        return fail(Exit.INVALID, str(exc))
+    except OSError as exc:
+        return fail(Exit.ERROR, f"--out {args.out}: cannot write the plan "
+                                f"({exc.strerror or exc})")
+    s = plan.summary
+    print(f"planned {s['n_layers']} layers, {s['duration_s']:.2f} s, {s['n_cycles']} cycles "
+          f"of {s['cycle_s'] * 1000:g} ms → {out}")
+    return Exit.OK

@@ -1,0 +1,24 @@
+"""``moldclean serve [--machine FILE] [--data-dir DIR] [--host H] [--port P]``."""
+from __future__ import annotations
+
+import argparse
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("serve", help="run the REST service and the console "
+                                     "(one process owns the bus)")
+    p.add_argument("--machine", metavar="FILE", default=None,
+                   help="machine config (default: the embedded simulator config)")
+    p.add_argument("--data-dir", metavar="DIR", default=None,
+                   help="SQLite database, plans and the generated token "
+                        "(default: $MOLDCLEAN_DATA_DIR, [service] data_dir, "
+                        "~/.local/share/moldclean)")
+    p.add_argument("--host", default=None, help="bind address (default [service] host)")
+    p.add_argument("--port", type=int, default=None, help="port (default [service] port)")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..main import serve
+
+    return serve(machine=args.machine, data_dir=args.data_dir, host=args.host, port=args.port)

@@ -1,0 +1,111 @@
+"""The one composition root: what ``moldclean serve`` and ``moldclean run`` both run.
+
+:func:`open_service` wires storage, events, the plan library, the hardware (the motion process
+with the bus and, for the embedded default, the simulated drives) and the one job runner, and
+registers every close on the caller's :class:`contextlib.ExitStack`, so whatever opened is
+closed in reverse order, also when a later step fails. The service's lifespan and the CLI's
+``run`` call it; neither wires anything of its own, so the CLI runs exactly the job code that
+the service runs.
+"""
+from __future__ import annotations
+
+import contextlib
+import logging
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .auth import TokenStore
+    from .hardware import Hardware
+    from .jobs.events import EventBroker
+    from .jobs.library import PlanLibrary
+    from .jobs.runner import JobRunner
+    from .settings import MachineSettings
+    from .storage import Storage
+
+log = logging.getLogger("moldclean")
+
+
+@dataclass
+class Service:
+    """Everything the composition root opened; one per service process or CLI run.
+
+    data_dir : the service's data directory (None for ``moldclean run``: storage in memory)
+    tokens : the bearer tokens (None for ``moldclean run``, which has no HTTP side)
+    planner : the planner worker pool (``app.planner.PlannerPool``; None without ``planner``)
+    """
+
+    settings: "MachineSettings"
+    machine: Any
+    data_dir: Path | None
+    storage: "Storage"
+    tokens: "TokenStore | None"
+    broker: "EventBroker"
+    hardware: "Hardware"
+    library: "PlanLibrary"
+    runner: "JobRunner"
+    started_at: float
+    planner: Any = None
+
+
+def open_service(settings: "MachineSettings", stack: contextlib.ExitStack, *,
+                 data_dir: Path | None, plans_dir: Path | None = None,
+                 planner: bool = True, auto_home: bool = False) -> Service:
+    """Open the service's parts on ``stack`` and return them.
+
+    ``data_dir`` given (the service): SQLite storage, the tokens and the plan directories
+    under it; jobs left active by a previous process are marked interrupted. ``data_dir`` None
+    (``moldclean run``): storage in memory, no tokens, plans registered from ``plans_dir``.
+    ``planner``: plan in a worker process (the service) rather than not at all (``run``).
+    ``auto_home``: the runner homes unreferenced axes before a job (``run``; the service
+    homes only on request). Commissioning failures do not raise here: the hardware reports
+    them as not ready (``Hardware.readiness``) until a reset.
+    """
+    from .hardware import Hardware
+    from .jobs.events import EventBroker
+    from .jobs.library import PlanLibrary
+    from .jobs.runner import JobRunner
+    from .storage import Storage
+
+    tokens = None
+    if data_dir is not None:
+        from .auth import load_tokens
+
+        data_dir.mkdir(parents=True, exist_ok=True)
+        storage = Storage.in_dir(data_dir)
+        stack.callback(storage.close)
+        tokens = load_tokens(data_dir, config_operator=settings.service.operator_token,
+                             config_viewer=settings.service.viewer_token)
+        if tokens.generated_file is not None:
+            print(f"moldclean: operator token is in {tokens.generated_file} (mode 0600)",
+                  file=sys.stderr)
+        plans_dir = data_dir / "plans"
+    else:
+        storage = Storage(None)
+        stack.callback(storage.close)
+    broker = EventBroker()
+    stack.callback(broker.close)
+    machine = settings.to_machine()
+    hardware = Hardware(settings)
+    stack.callback(hardware.close)
+    hardware.open()
+    pool = None
+    if planner:
+        from .planner import PlannerPool
+
+        pool = PlannerPool(settings.service.planner_timeout_s)
+        stack.callback(pool.close)
+    library = PlanLibrary(storage, plans_dir or Path.cwd(), machine, settings.config_hash(),
+                          planner=pool)
+    runner = JobRunner(storage, broker, hardware, machine, library, auto_home=auto_home)
+    stack.callback(runner.close)
+    if data_dir is not None:
+        for job_id in runner.recover():
+            log.warning("job %s was active when the service stopped: marked interrupted",
+                        job_id)
+    return Service(settings=settings, machine=machine, data_dir=data_dir, storage=storage,
+                   tokens=tokens, broker=broker, hardware=hardware, library=library,
+                   runner=runner, started_at=time.time(), planner=pool)
