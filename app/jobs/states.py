@@ -41,7 +41,7 @@ TRANSITIONS: dict[JobState, frozenset[JobState]] = {
     S.QUEUED: frozenset({S.STARTING, S.ABORTED, S.FAULTED, S.INTERRUPTED}),
     S.STARTING: frozenset({S.RUNNING, *_STOPS}),
     S.RUNNING: frozenset({S.HOLDING, S.COMPLETING, *_STOPS}),
-    S.HOLDING: frozenset({S.HELD, S.COMPLETING, *_STOPS}),
+    S.HOLDING: frozenset({S.HELD, S.RUNNING, S.COMPLETING, *_STOPS}),  # resume cancels a hold
     S.HELD: frozenset({S.RUNNING, S.COMPLETING, *_STOPS}),
     S.COMPLETING: frozenset({S.COMPLETED, S.FAULTED, S.INTERRUPTED}),
     S.ABORTING: frozenset({S.ABORTED, S.FAULTED, S.INTERRUPTED}),
