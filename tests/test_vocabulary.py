@@ -21,7 +21,6 @@ def readme_rule(field: str) -> str:
     return m.group(1)
 
 
-
 def test_the_request_schema_uses_the_core_tables():
     shapes = {typing.get_args(m.model_fields["shape"].annotation)[0]
               for m in typing.get_args(typing.get_args(schemas.Mold)[0])}
