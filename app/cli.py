@@ -97,6 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
     sv.add_argument("--host", default=None)
     sv.add_argument("--port", type=int, default=None)
     sv.set_defaults(func=cmd_serve)
+    __import__("app.cli_drives").cli_drives.add_drives_commands(sub)  # drives scan | check
     return p
 
 

@@ -47,15 +47,7 @@ class Hardware:
         cfg = self.config
         opts = None
         if self.simulated:
-            park = np.asarray(self.settings.machine.park, dtype=float)
-            ppu = np.array([self.settings.axis(a.name).pulses_per_unit for a in cfg.axes])
-            opts = {"positions": {a.node_id: float(np.rint(p * k))
-                                  for a, p, k in zip(cfg.axes, park, ppu)},
-                    "heartbeat_ms": cfg.drive_heartbeat_ms, "host_node_id": cfg.host_node_id,
-                    # in-process drives stall with the host: they tolerate the SYNC gap the
-                    # host itself tolerates ([bus] max_consecutive_misses), never less than 3
-                    "sync_loss_periods": max(3.0, cfg.max_consecutive_misses + 1.0),
-                    **self.sim_options}
+            opts = {**simulator_options(self.settings, cfg), **self.sim_options}
         self.system = DriveProcess(cfg, simulated=self.simulated, sim_options=opts).open()
         self.sim = self.system.sim  # the simulator's calls, forwarded into the motion process
 
@@ -176,6 +168,19 @@ class Hardware:
 
     def start_stream(self, targets: np.ndarray):
         return self.system.start_stream(targets)
+
+
+def simulator_options(settings, cfg) -> dict:
+    """Keyword options of the embedded simulated drives (``drivers.sim.SimulatedDrives``) for
+    ``settings`` and its bus config ``cfg``: at the park position, the configured heartbeat and
+    host node."""
+    park = np.asarray(settings.machine.park, dtype=float)
+    ppu = np.array([settings.axis(a.name).pulses_per_unit for a in cfg.axes])
+    return {"positions": {a.node_id: float(np.rint(p * k)) for a, p, k in zip(cfg.axes, park, ppu)},
+            "heartbeat_ms": cfg.drive_heartbeat_ms, "host_node_id": cfg.host_node_id,
+            # in-process drives stall with the host: they tolerate the SYNC gap the host
+            # itself tolerates ([bus] max_consecutive_misses), never less than 3
+            "sync_loss_periods": max(3.0, cfg.max_consecutive_misses + 1.0)}
 
 
 def fault_json(fault: FaultInfo | None) -> dict | None:

@@ -103,6 +103,8 @@ class DriveSystem:
         self._diagnosis: FaultDiagnosis | None = None
         self.commissioned = False
         self._closed = False
+        #: (node, index, sub, value) of every SDO write read back by the last commission()
+        self.writes: list[tuple[int, int, int, int]] = []
 
     # --- lifecycle ----------------------------------------------------------------------
     def open(self) -> DriveSystem:
@@ -197,6 +199,7 @@ class DriveSystem:
         if back != value:
             raise CommissioningError(f"node {node}: 0x{index:04X}:{sub:02X} wrote {value:#x}, "
                                      f"read back {back:#x}")
+        self.writes.append((node, index, sub, value))
 
     # --- commissioning ------------------------------------------------------------------
     def commission(self, timeout_s: float = 5.0) -> None:
@@ -205,6 +208,7 @@ class DriveSystem:
         cy = self.cycler
         cfg = self.config
         self.commissioned = False
+        self.writes = []
         cy.monitoring = False
         cy.sync_enabled = False
         before = {a.node_id: a.bootups for a in cy.axes}
