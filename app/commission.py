@@ -172,18 +172,23 @@ def run_check(settings, timeout_s: float = 5.0) -> CheckResult:
     from drivers.system import DriveSystem
 
     cfg = settings.to_bus_config()
-    result = CheckResult(cfg.interface, cfg.channel,
-                         [Step("commission"), Step("enable"), Step("hold"), Step("disable")])
-    steps = {s.name: s for s in result.steps}
     with simulated_drives(settings, cfg):
         try:
             system = DriveSystem(cfg).open()
         except (can.CanError, OSError, ValueError) as exc:
             raise DriveError(f"cannot open {cfg.interface}:{cfg.channel}: {exc}") from exc
         try:
-            _check_steps(system, cfg, steps, result, timeout_s)
+            return check_drives(system, cfg, timeout_s)
         finally:
             system.close()
+
+
+def check_drives(system, cfg: BusConfig, timeout_s: float = 5.0) -> CheckResult:
+    """The steps of :func:`run_check` on an open ``drivers.system.DriveSystem``; the caller
+    closes it (which disables the drives, also after a failed step)."""
+    result = CheckResult(cfg.interface, cfg.channel,
+                         [Step("commission"), Step("enable"), Step("hold"), Step("disable")])
+    _check_steps(system, cfg, {s.name: s for s in result.steps}, result, timeout_s)
     return result
 
 
