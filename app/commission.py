@@ -153,6 +153,9 @@ class CheckResult:
     steps: list[Step] = field(default_factory=list)
     writes: list[tuple[int, int, int, int]] = field(default_factory=list)
     drives: list[dict] = field(default_factory=list)
+    #: the cycle thread's scheduling policy ("fifo:80", "other") and whether the file asked FIFO
+    sched: str = ""
+    sched_fifo: bool = False
 
     @property
     def ok(self) -> bool:
@@ -189,6 +192,7 @@ def check_drives(system, cfg: BusConfig, timeout_s: float = 5.0) -> CheckResult:
     result = CheckResult(cfg.interface, cfg.channel,
                          [Step("commission"), Step("enable"), Step("hold"), Step("disable")])
     _check_steps(system, cfg, {s.name: s for s in result.steps}, result, timeout_s)
+    result.sched, result.sched_fifo = system.cycler.sched, cfg.sched_fifo
     return result
 
 
