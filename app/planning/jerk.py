@@ -1,7 +1,7 @@
 """Jerk-limited s(t) that stays exactly on the path: q(t) = path(s(t)).
 
 Along a path the per-axis jerk is  q⃛ = q''' ṡ³ + 3 q'' ṡ s̈ + q' s⃛.  The profile is one TOPP
-solve (:func:`app.planning.profile.solve_schedule`, acceleration budget α·a_max) against a
+solve (:func:`app.planning.topp.solve_schedule`, acceleration budget α·a_max) against a
 *jerk-consistent speed cap*, then a moving average (FIR, width W) over s(t)
 (:func:`app.planning.sampling.filtered_schedule`), then a uniform stretch until the sampled
 stream passes every v/a/j limit (:func:`app.planning.sampling.sample_schedule`).
@@ -35,7 +35,7 @@ import numpy as np
 
 from .errors import InfeasiblePlan
 from .machine import AXES, AxisLimits
-from .profile import Profile, auto_per_segment, binding_shares, make_grid, solve_schedule
+from .topp import Profile, auto_per_segment, binding_shares, make_grid, solve_schedule
 from .sampling import filtered_schedule, sample_schedule
 
 DEFAULT_ACC_SCALE = 0.9

@@ -1,138 +1,27 @@
-"""Time-optimal time parameterization s(t) of a joint-space path under per-axis limits.
+"""Time-optimal profile s(t) of a joint-space path under per-axis limits, sampled every cycle.
 
-TOPP on a grid aligned to ``path.breakpoints``: the state is x = ṡ² at gridpoints, the path
-acceleration u = s̈ is constant on every interval, so x is linear in s there and the motion stays
-exactly on the path. Constraints, all linear in (x_i, u_i), are imposed at the start, the middle
-and the end of every interval (so the continuous motion between gridpoints is checked, not only
-the gridpoints):
-
-    |q'_k ṡ| ≤ v_max_k,   |q'_k s̈ + q''_k ṡ²| ≤ a_max_k   (every axis k)
-    ‖q'_xyz‖ ṡ ≤ feed_mm_s                                (optional tangential cleaning feed)
-    ṡ = 0 at s = 0, s_end and every ``path.rest_points``
-
-A backward pass builds the largest controllable x per gridpoint, a greedy forward pass takes the
-largest reachable one (the discrete time-optimal solution for this constraint set). Per interval
-the constraints reduce to a few lines u ≤ p + r·x; dominated lines are pruned vectorized so the
-two scalar loops touch only the 1–3 lines that can bind.
-
-The schedule is then sampled at every servo cycle t_k = k·cycle_s after a uniform time stretch
-λ ≥ 1 to a whole number of cycles (λ scales v by 1/λ and a by 1/λ², never violating a limit),
-and the sampled stream is measured (``verify.stream_peaks``): if float rounding made any ratio
-exceed 1, the stretch grows until it does not. With ``limits.j_max`` finite on some axis the
-jerk-limited variant in :mod:`app.planning.jerk` is used.
+The continuous schedule comes from the TOPP solver in :mod:`app.planning.topp` (constraints,
+grid and passes are described there). It is then sampled at every servo cycle t_k = k·cycle_s
+after a uniform time stretch λ ≥ 1 to a whole number of cycles (λ scales v by 1/λ and a by 1/λ²,
+never violating a limit), and the sampled stream is measured (``verify.stream_peaks``): if float
+rounding made any ratio exceed 1, the stretch grows until it does not. With ``limits.j_max``
+finite on some axis the jerk-limited variant in :mod:`app.planning.jerk` is used (it runs the
+same solver against a jerk-consistent cap).
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 
 import numpy as np
 
 from .errors import InfeasiblePlan, InvalidRequest
+from .jerk import make_jerk_profile
 from .machine import AXES, AxisLimits
 from .sampling import sample_schedule
+from .topp import (GridInfo, Profile, Schedule, auto_per_segment, binding_axis_at_zero,
+                   binding_shares, solve_schedule)
 
-#: limits are planned at (1 − MARGIN) of their value so float rounding never trips a check
-MARGIN = 1e-7
-#: a constraint counts as binding in the time shares when within 0.5 % of its limit
-BINDING_RTOL = 5e-3
-
-
-@dataclass(frozen=True)
-class Schedule:
-    """Continuous time law on a grid: x = ṡ² at gridpoints, constant s̈ per interval.
-
-    s : (n+1,) gridpoints [path units];  x : (n+1,) ṡ² [units²/s²];  u : (n,) s̈ [units/s²]
-    t : (n+1,) time at each gridpoint [s]
-    """
-
-    s: np.ndarray
-    x: np.ndarray
-    u: np.ndarray
-    t: np.ndarray
-
-    @property
-    def duration_s(self) -> float:
-        return float(self.t[-1])
-
-    def at(self, times: np.ndarray) -> np.ndarray:
-        """s(t) for times in [0, duration] [s] → (m,) path parameter (exact piecewise quadratic)."""
-        i = np.clip(np.searchsorted(self.t, times, side="right") - 1, 0, len(self.u) - 1)
-        tau = times - self.t[i]
-        s = self.s[i] + np.sqrt(self.x[i]) * tau + 0.5 * self.u[i] * tau * tau
-        return np.clip(s, self.s[i], self.s[i + 1])
-
-
-@dataclass(frozen=True)
-class GridInfo:
-    """Grid diagnostics: n_intervals, intervals_per_segment, gridpoints s (n+1,), speed ṡ at them
-    (n+1,), the velocity/acceleration cap x_max = ṡ²_max per gridpoint (n+1,), and the number
-    of candidate constraint lines left after pruning (max per interval)."""
-
-    n_intervals: int
-    intervals_per_segment: int
-    s: np.ndarray
-    sdot: np.ndarray
-    x_max: np.ndarray
-    lines_kept: int
-
-
-@dataclass(frozen=True)
-class Profile:
-    """s(t) sampled at every servo cycle.
-
-    s : (K+1,) path parameter at t_k = k·cycle_s, s[0] = 0, s[-1] = s_end exactly
-    q : (K+1, dof) joint positions path(s) [mm, mm, mm, deg]
-    cycle_s : servo cycle [s];  duration_s = K·cycle_s [s]
-    optimal_s : duration of the continuous schedule before the stretch to whole cycles [s]
-    stretch : uniform time stretch λ ≥ 1 applied to it
-    binding : share of the motion time spent at each limit, keys like "x.v", "y.a", "feed",
-        "x.j" (values in [0, 1]; simultaneous limits both count)
-    binding_axis : the key with the largest share ("" if nothing binds)
-    peaks : measured per-axis maxima of the sampled stream, dict "v", "a", "j" → (dof,) arrays
-    grid : :class:`GridInfo`;  jerk : dict of jerk-stage parameters (empty without a jerk limit)
-    """
-
-    s: np.ndarray
-    q: np.ndarray
-    cycle_s: float
-    duration_s: float
-    optimal_s: float
-    stretch: float
-    binding: dict
-    binding_axis: str
-    peaks: dict
-    grid: GridInfo
-    jerk: dict = field(default_factory=dict)
-
-    @property
-    def t(self) -> np.ndarray:
-        """(K+1,) sample times [s]."""
-        return np.arange(len(self.s)) * self.cycle_s
-
-
-#: automatic grid: about this many intervals per path, at least AUTO_MIN per segment
-AUTO_TARGET, AUTO_MIN, AUTO_MAX = 1440, 4, 64
-REFINE_SPLIT = 4
-
-
-def _segments(path) -> np.ndarray:
-    b = np.unique(np.r_[0.0, np.asarray(path.breakpoints, float), float(path.s_end)])
-    return b[(b >= 0.0) & (b <= path.s_end)]
-
-
-def auto_per_segment(path) -> int:
-    """Intervals per segment for ≈ AUTO_TARGET intervals in all (clipped to [4, 64])."""
-    m = max(len(_segments(path)) - 1, 1)
-    return int(min(AUTO_MAX, max(AUTO_MIN, math.ceil(AUTO_TARGET / m))))
-
-
-def make_grid(path, per_segment: int) -> np.ndarray:
-    """Gridpoints (n+1,): ``per_segment`` equal intervals inside every breakpoint segment."""
-    b = _segments(path)
-    frac = np.arange(per_segment) / per_segment
-    g = (b[:-1, None] + np.diff(b)[:, None] * frac[None, :]).ravel()
-    return np.r_[g, b[-1]]
+__all__ = ["make_profile", "Profile", "Schedule", "GridInfo"]
 
 
 def _validate(path, limits: AxisLimits, cycle_s, feed_mm_s, per_segment) -> None:
@@ -153,233 +42,6 @@ def _validate(path, limits: AxisLimits, cycle_s, feed_mm_s, per_segment) -> None
         raise InvalidRequest("intervals_per_segment must be ≥ 2", field="intervals_per_segment")
 
 
-def _lines(path, s, limits, feed, feed_axes, x_cap_extra, acc_scale, u_lines=None):
-    """Per-interval constraint lines. Returns dict with forward lines (α, β): x_{i+1} ≤ α + β x_i,
-    backward lines (c, d): x_i ≤ c x_{i+1} + d, the caps X (n+1,) and the raw derivatives."""
-    n = len(s) - 1
-    ds = np.diff(s)
-    eps = 1e-9 * ds
-    pts = np.concatenate([s[:-1] + eps, s[:-1] + 0.5 * ds, s[1:] - eps])
-    d1 = path(pts, 1).reshape(3, n, -1)
-    d2 = path(pts, 2).reshape(3, n, -1)
-    amax = np.asarray(limits.a_max, float) * (acc_scale * (1.0 - MARGIN))
-    vmax = np.asarray(limits.v_max, float) * (1.0 - MARGIN)
-    h = np.array([0.0, 1.0, 2.0])[:, None, None] * ds[None, :, None]   # Δs offset of x at point
-    A = d1 + h * d2          # coefficient of u;   B = d2: coefficient of x_i
-    absA = np.abs(A)
-    thr = 1e-12 * np.maximum(absA.max(axis=(0, 1), keepdims=True), 1e-300)
-    ok = (absA > thr) & np.isfinite(amax)
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        pU = np.where(ok, amax / absA, np.inf)                    # (3, n, dof)
-        r = np.where(ok, -d2 / np.where(ok, A, 1.0), 0.0)
-        # axes whose u-coefficient vanishes: |q'' x| ≤ a  → x bound
-        xb = np.where(~ok & (np.abs(d2) > 0), amax / np.abs(d2), np.inf).min(axis=(0, 2))
-        # velocity caps x ≤ cap at the three points
-        cap = np.min((vmax / np.abs(d1)) ** 2, axis=2)              # (3, n)
-        if feed is not None:
-            sp2 = np.sum(d1[:, :, list(feed_axes)] ** 2, axis=2)
-            cap = np.minimum(cap, feed * feed / sp2)
-    if x_cap_extra is not None:
-        cap = np.minimum(cap, x_cap_extra)
-    # upper lines u ≤ p + r x: accelerations (3·dof) + mid/end velocity caps (2)
-    pu = np.concatenate([pU.transpose(1, 0, 2).reshape(n, -1),
-                         (cap[1] / ds)[:, None], (cap[2] / (2 * ds))[:, None]], axis=1)
-    ru = np.concatenate([r.transpose(1, 0, 2).reshape(n, -1),
-                         (-1.0 / ds)[:, None], (-0.5 / ds)[:, None]], axis=1)
-    pl = -pU.transpose(1, 0, 2).reshape(n, -1)       # lower lines u ≥ pl + rl x
-    rl = ru[:, :-2]
-    if u_lines is not None:
-        pu, ru, pl, rl = _add_u_lines(pu, ru, pl, rl, u_lines, ds)
-    # maximum-velocity curve: largest x with max lower ≤ min upper
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        den = rl[:, :, None] - ru[:, None, :]
-        num = pu[:, None, :] - pl[:, :, None]
-        mvc = np.where(den > 0, num / den, np.inf).min(axis=(1, 2))
-    two = 2.0 * ds[:, None]
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        fa, fb = two * pu, 1.0 + two * ru                      # x_{i+1} ≤ fa + fb x_i
-        # x_{i+1} ≥ 0 must stay reachable: fa + fb x ≥ 0 on every line
-        xr = np.where(fb < 0, fa / -fb, np.inf).min(axis=1)
-    X = np.empty(n + 1)
-    X[:-1] = np.minimum(np.minimum(np.minimum(cap[0], xb), mvc), xr)
-    X[-1] = 0.0
-    X = np.where(np.isnan(X), 0.0, X)
-    with np.errstate(invalid="ignore", over="ignore"):
-        den_b = 1.0 + two * rl
-        good = (den_b > 0) & np.isfinite(pl)
-        bc = np.where(good, 1.0 / np.where(good, den_b, 1.0), 0.0)   # x_i ≤ bc x_{i+1} + bd
-        bd = np.where(good, -two * pl * bc, np.inf)
-    return dict(fa=fa, fb=fb, bc=bc, bd=bd, X=X, d1=d1, d2=d2, A=A, cap=cap, xb=xb, mvc=mvc)
-
-
-def _add_u_lines(pu, ru, pl, rl, u_lines, ds):
-    """Append |u| ≤ p + r·x (p, r : (n, m), r ≤ 0, x the local ṡ²) imposed at the start and
-    the end of every interval (x_end = x_i + 2u·Δs), as lines in (x_i, u)."""
-    p, r = u_lines
-    d = ds[:, None]
-    ge = 1.0 - 2.0 * r * d                       # ≥ 1: upper line at the end
-    gl = np.maximum(1.0 + 2.0 * r * d, 0.05)     # lower line at the end (clamped: looser)
-    pu = np.concatenate([pu, p, p / ge], axis=1)
-    ru = np.concatenate([ru, r, r / ge], axis=1)
-    pl = np.concatenate([pl, -p, -p / gl], axis=1)
-    rl = np.concatenate([rl, -r, -r / gl], axis=1)
-    return pu, ru, pl, rl
-
-
-def _prune(a, b, lo, hi, cap):
-    """Keep lines y = a + b·x (n, m) that can be the minimum on [lo, hi] (n,); pad with +inf.
-    A line is dropped when over the whole domain it lies above another line's maximum or above
-    ``cap`` (n,), the bound the result is clipped to anyway."""
-    with np.errstate(invalid="ignore", over="ignore"):
-        v0, v1 = a + b * lo[:, None], a + b * hi[:, None]
-        v0 = np.where(np.isnan(v0), np.inf, v0)
-        v1 = np.where(np.isnan(v1), np.inf, v1)
-    best = np.minimum(np.maximum(v0, v1).min(axis=1), cap)[:, None]
-    keep = np.minimum(v0, v1) <= best
-    order = np.argsort(~keep, axis=1, kind="stable")
-    m = max(int(keep.sum(axis=1).max()), 1)
-    order = order[:, :m]
-    ka = np.take_along_axis(np.where(keep, a, np.inf), order, axis=1)
-    kb = np.take_along_axis(np.where(keep, b, 0.0), order, axis=1)
-    return ka, kb, m
-
-
-def _passes(X, fa, fb, bc, bd, rest_idx):
-    """Backward controllable-set pass then greedy forward pass; returns x (n+1,)."""
-    n = len(X) - 1
-    X = X.copy()
-    X[0] = 0.0
-    X[rest_idx] = 0.0
-    Xl = X.tolist()
-    BC, BD = bc.tolist(), bd.tolist()
-    beta = [0.0] * (n + 1)
-    y = 0.0
-    for i in range(n - 1, -1, -1):
-        lim = Xl[i]
-        for c, d in zip(BC[i], BD[i]):
-            v = c * y + d
-            if v < lim:
-                lim = v
-        y = lim if lim > 0.0 else 0.0
-        beta[i] = y
-    FA, FB = fa.tolist(), fb.tolist()
-    xs = [0.0] * (n + 1)
-    x = 0.0
-    for i in range(n):
-        lim = beta[i + 1]
-        for a, b in zip(FA[i], FB[i]):
-            v = a + b * x
-            if v < lim:
-                lim = v
-        x = lim if lim > 0.0 else 0.0
-        xs[i + 1] = x
-    return np.array(xs)
-
-
-def solve_schedule(path, limits: AxisLimits, *, per_segment: int = 16, feed_mm_s=None,
-                   feed_axes=(0, 1, 2), x_cap_extra=None, acc_scale: float = 1.0,
-                   u_lines=None,
-                   refine: int = 1):
-    """TOPP core: the discrete time-optimal :class:`Schedule` plus (GridInfo, raw line data).
-
-    x_cap_extra : optional (3, n) extra caps on ṡ² at the start/mid/end of each interval (the
-    jerk stage passes ∛-caps here); acc_scale scales a_max (≤ 1 leaves room for jerk filtering).
-    u_lines : optional (p, r), each (n, m): extra bounds |s̈| ≤ p + r·ṡ² (r ≤ 0) on every
-    interval (the jerk stage's transition budget); only with refine = 0 (grid unchanged).
-    refine : passes that split every interval where an acceleration limit binds (and its two
-    neighbours) into REFINE_SPLIT parts and re-solve: constant s̈ per interval loses O(Δs) time
-    at every accelerate/brake switch, so the grid is made finer only there.
-    """
-    while True:
-        s = make_grid(path, per_segment)
-        out = _solve(path, s, limits, per_segment, feed_mm_s, feed_axes, x_cap_extra, acc_scale,
-                     u_lines)
-        # two adjacent zero speeds (a coarse-grid artifact on sharply curved intervals): refine
-        if math.isfinite(out[0].duration_s) or per_segment >= AUTO_MAX or x_cap_extra is not None:
-            break
-        per_segment = min(AUTO_MAX, 2 * per_segment)
-    for _ in range(refine):
-        sched, _, L = out
-        act = _accel_active(sched, L, limits, acc_scale)
-        if not act.any() or not math.isfinite(sched.duration_s):
-            break
-        act = act | np.r_[act[1:], False] | np.r_[False, act[:-1]]
-        s = sched.s
-        frac = np.arange(REFINE_SPLIT) / REFINE_SPLIT
-        sub = (s[:-1][act, None] + np.diff(s)[act, None] * frac[None, 1:]).ravel()
-        s = np.union1d(s, sub)
-        cap = None
-        if x_cap_extra is not None:     # caps are per interval: carry them to the sub-intervals
-            owner = np.clip(np.searchsorted(sched.s, s[:-1], side="right") - 1, 0,
-                            len(sched.s) - 2)
-            c = x_cap_extra.min(axis=0)[owner]
-            cap = np.stack([c, c, c])
-        out = _solve(path, s, limits, per_segment, feed_mm_s, feed_axes, cap, acc_scale)
-    return out
-
-
-def _accel_active(sched, L, limits, acc_scale) -> np.ndarray:
-    """(n,) intervals where some axis is within BINDING_RTOL of its acceleration budget."""
-    acc = L["A"] * sched.u[None, :, None] + L["d2"] * sched.x[None, :-1, None]
-    ratio = np.abs(acc) / (np.asarray(limits.a_max, float) * acc_scale)
-    return (ratio >= 1.0 - BINDING_RTOL).any(axis=(0, 2))
-
-
-def _solve(path, s, limits, per_segment, feed_mm_s, feed_axes, x_cap_extra, acc_scale,
-           u_lines=None):
-    L = _lines(path, s, limits, feed_mm_s, feed_axes, x_cap_extra, acc_scale, u_lines)
-    X = L["X"]
-    z = np.zeros(len(s) - 1)
-    fa, fb, mf = _prune(L["fa"], L["fb"], z, X[:-1], X[1:])    # x_{i+1} ≤ fa + fb·x_i
-    bd, bc, mb = _prune(L["bd"], L["bc"], z, X[1:], X[:-1])    # x_i ≤ bd + bc·x_{i+1}
-    rest = np.asarray(path.rest_points, float)
-    rest_idx = np.searchsorted(s, rest) if rest.size else np.zeros(0, int)
-    rest_idx = rest_idx[(rest_idx > 0) & (rest_idx < len(s) - 1)]
-    x = _passes(X, fa, fb, bc, bd, rest_idx)
-    ds = np.diff(s)
-    u = (x[1:] - x[:-1]) / (2.0 * ds)
-    sd = np.sqrt(x)
-    with np.errstate(divide="ignore"):
-        dt = 2.0 * ds / (sd[:-1] + sd[1:])
-    t = np.r_[0.0, np.cumsum(dt)]
-    info = GridInfo(len(s) - 1, int(per_segment), s, sd, X, max(mf, mb))
-    return Schedule(s, x, u, t), info, L
-
-
-def binding_shares(sched: Schedule, L: dict, limits: AxisLimits, feed_mm_s, feed_axes) -> dict:
-    """Share of motion time at each limit ("x.v", "x.a", …, "feed"), from the three check points
-    of every interval; a limit binds when within BINDING_RTOL of its value."""
-    dt = np.diff(sched.t)
-    T = float(sched.t[-1])
-    ds = np.diff(sched.s)
-    xp = np.stack([sched.x[:-1], sched.x[:-1] + sched.u * ds, sched.x[1:]])       # (3, n)
-    spd = np.sqrt(np.maximum(xp, 0.0))[:, :, None]
-    vr = np.abs(L["d1"]) * spd / np.asarray(limits.v_max, float)
-    acc = L["A"] * sched.u[None, :, None] + L["d2"] * sched.x[None, :-1, None]
-    ar = np.abs(acc) / np.asarray(limits.a_max, float)
-    out = {}
-    thr = 1.0 - BINDING_RTOL
-    for k, ax in enumerate(AXES[: vr.shape[2]]):
-        for name, ratio in (("v", vr), ("a", ar)):
-            share = float(dt[(ratio[:, :, k] >= thr).any(axis=0)].sum() / T)
-            if share > 0:
-                out[f"{ax}.{name}"] = share
-    if feed_mm_s is not None:
-        fr = np.sqrt(np.sum(L["d1"][:, :, list(feed_axes)] ** 2, axis=2)) * spd[:, :, 0]
-        share = float(dt[(fr / feed_mm_s >= thr).any(axis=0)].sum() / T)
-        if share > 0:
-            out["feed"] = share
-    return out
-
-
-def _binding_axis_at_zero(L, limits, s) -> str:
-    """Name of the velocity limit behind the smallest speed cap (for infeasibility messages)."""
-    i = int(np.argmin(L["X"][:-1]))
-    with np.errstate(divide="ignore"):
-        k = int(np.argmin((np.asarray(limits.v_max) / np.abs(L["d1"][0][i])) ** 2))
-    return f"axis {AXES[k]} v_max {limits.v_max[k]:g} (near path parameter s = {s[i]:.6g})"
-
-
 def make_profile(path, limits: AxisLimits, cycle_s: float, *, feed_mm_s=None,
                  feed_axes=(0, 1, 2), intervals_per_segment: int | None = None,
                  max_duration_s: float = 3600.0, jerk_options: dict | None = None) -> Profile:
@@ -394,7 +56,6 @@ def make_profile(path, limits: AxisLimits, cycle_s: float, *, feed_mm_s=None,
     """
     _validate(path, limits, cycle_s, feed_mm_s, intervals_per_segment)
     if limits.has_jerk:
-        from .jerk import make_jerk_profile
         return make_jerk_profile(path, limits, cycle_s, feed_mm_s=feed_mm_s,
                                  feed_axes=feed_axes, max_duration_s=max_duration_s,
                                  **(jerk_options or {}))
@@ -405,7 +66,7 @@ def make_profile(path, limits: AxisLimits, cycle_s: float, *, feed_mm_s=None,
     if not math.isfinite(T) or T > max_duration_s:
         raise InfeasiblePlan(
             f"needs {T:.6g} s > max_duration_s {max_duration_s:g}: the path cannot move at a "
-            f"useful speed; binding: {_binding_axis_at_zero(L, limits, sched.s)}", field="limits")
+            f"useful speed; binding: {binding_axis_at_zero(L, limits, sched.s)}", field="limits")
     s, q, K, lam, peaks = sample_schedule(path, sched.at, T, cycle_s, limits, feed_mm_s,
                                           feed_axes)
     shares = binding_shares(sched, L, limits, feed_mm_s, feed_axes)

@@ -3,7 +3,7 @@ a uniform stretch to whole cycles.
 
 A *time law* here is any callable ``at(t)`` mapping times (m,) [s] to path parameters (m,) that is
 monotone from s = 0 at t = 0 to s_end at t = duration. Both helpers depend only on the ``Path``
-protocol (``path(s, order)``, ``s_end``) and on :class:`app.planning.profile.Schedule`'s arrays
+protocol (``path(s, order)``, ``s_end``) and on :class:`app.planning.topp.Schedule`'s arrays
 (s, x = ṡ², u = s̈, t at gridpoints).
 
 * :func:`filtered_schedule` — box filter of width W over s(t) of a piecewise-quadratic schedule,
