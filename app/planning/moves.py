@@ -18,6 +18,7 @@ import numpy as np
 
 from .errors import InfeasiblePlan, InvalidRequest
 from .machine import AXES, AxisLimits
+from .verify import distinct
 
 DEFAULT_RAMP_S = 0.05   # [s] jerk ramp time used where j_max is not set
 _MARGIN = 1e-9
@@ -90,9 +91,11 @@ def make_move(q0, q1, limits: AxisLimits, cycle_s: float) -> np.ndarray:
         out = (q < limits.q_min) | (q > limits.q_max)
         if out.any():
             k = int(np.argmax(out))
-            raise InfeasiblePlan(f"move {label} {AXES[k]} = {q[k]:.6g} is outside the joint range "
-                                 f"[{limits.q_min[k]:g}, {limits.q_max[k]:g}]",
-                                 field=f"axes.{AXES[k]}")
+            lim = limits.q_min[k] if q[k] < limits.q_min[k] else limits.q_max[k]
+            shown, _ = distinct(float(q[k]), float(lim))
+            raise InfeasiblePlan(f"move {label} {AXES[k]} = {shown} is outside the joint range "
+                                 f"[{limits.q_min[k]:g}, {limits.q_max[k]:g}] by "
+                                 f"{abs(q[k] - lim):.3g}", field=f"axes.{AXES[k]}")
     dq = q1 - q0
     mov = np.abs(dq) > 0
     if not mov.any():

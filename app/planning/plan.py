@@ -19,10 +19,9 @@ from .mold import Mold
 from .offset import brush_offset_mm, check_reach, contour_deviation, make_offset_contour
 from .profile import make_profile
 from .pulses import to_pulses
-from .spline import make_path
 from .travel import TravelFrame, chain_moves, make_transfer, make_travel_frame
 from .verify import stream_peaks, verify_stream
-from .waypoints import choose_waypoints, make_layer_waypoints
+from .waypoints import C_AXIS, choose_waypoints, layer_path, make_layer_waypoints
 
 PHASES = ("approach", "contour", "step", "retract")
 APPROACH, CONTOUR, STEP, RETRACT = range(4)
@@ -30,6 +29,9 @@ INTERPOLATING = ("improved_bspline", "linear", "c2_spline")
 #: without tolerance_mm, a path farther than this from the true contour is refused [mm]
 DEFAULT_DEVIATION_LIMIT_MM = 1.0
 WAYPOINT_HIT_MM = 1e-6
+#: a sampled position this close outside a joint limit is float noise of the evaluation (the
+#: paths never leave the range by construction) and is set onto the limit [mm, deg]
+RANGE_SNAP = 1e-9
 
 
 @dataclass(frozen=True)
@@ -95,13 +97,27 @@ def _axis_dict(values) -> dict:
     return {a: float(v) for a, v in zip(AXES, values)}
 
 
+def _c_range(machine: Machine) -> tuple[float, float]:
+    return float(machine.limits.q_min[C_AXIS]), float(machine.limits.q_max[C_AXIS])
+
+
+def _snap_to_range(q: np.ndarray, machine: Machine) -> np.ndarray:
+    """Positions within RANGE_SNAP outside a joint limit set onto it; shape kept."""
+    lo, hi = machine.limits.q_min, machine.limits.q_max
+    q = np.where((q < lo) & (q > lo - RANGE_SNAP), lo, q)
+    return np.where((q > hi) & (q < hi + RANGE_SNAP), hi, q)
+
+
 def _check_workspace(job: CleaningJob, machine: Machine, depths: np.ndarray,
-                     offset: float) -> None:
-    """Every brush-centre point of every layer must map inside the joint range (cheap, before
-    any profile is computed)."""
+                     offset: float, directions) -> None:
+    """Every brush-centre point of every layer must map inside the joint range, and the C sweep
+    of the first and last layer must fit the C range (cheap, before any profile is computed;
+    every layer's own waypoints check C again)."""
     kin, lim = machine.kinematics, machine.limits
     for d in (depths[0], depths[-1]):
         contour = make_offset_contour(job.mold, float(d), offset)
+        for direction in sorted(set(int(v) for v in directions)):
+            make_layer_waypoints(contour, kin, direction, 8, _c_range(machine))
         u = np.linspace(0.0, contour.period, 2049)
         xy = contour.point(u)
         p = np.column_stack([xy, np.full(len(u), contour.z_mm)])
@@ -122,10 +138,11 @@ def _plan_layer(job: CleaningJob, machine: Machine, index: int, depth: float, di
     contour = make_offset_contour(job.mold, depth, offset)
     if job.tolerance_mm is not None:
         wp, path, _ = choose_waypoints(contour, kin, direction, job.interpolation,
-                                       job.tolerance_mm)
+                                       job.tolerance_mm, c_range=_c_range(machine))
     else:
-        wp = make_layer_waypoints(contour, kin, direction, job.waypoints_per_layer or 120)
-        path = make_path(job.interpolation, wp.q, wp.drift)
+        wp = make_layer_waypoints(contour, kin, direction, job.waypoints_per_layer or 120,
+                                  _c_range(machine))
+        path = layer_path(job.interpolation, wp)
     key = (direction, wp.n) if job.mold.taper_mm == 0 else None
     if key is not None and key in cache:          # same section: reuse, only z differs
         base: _Layer = cache[key]
@@ -142,13 +159,14 @@ def _plan_layer(job: CleaningJob, machine: Machine, index: int, depth: float, di
         windows = [w for w, _ in prof.jerk["candidates"]]
         won = DEFAULT_WINDOW_FACTORS[windows.index(prof.jerk["window_s"])]
         cache["jerk_options"] = {"window_factors": (won,)}
-    p_xyz, _ = kin.fk(prof.q)
+    q_layer = _snap_to_range(prof.q, machine)
+    p_xyz, _ = kin.fk(q_layer)
     dev = contour_deviation(contour, p_xyz[:, :2])
     k = int(np.argmax(dev))
     hit = None
     if job.interpolation in INTERPOLATING:
         hit = float(np.max(np.abs(path(path.waypoint_s)[:, :3] - wp.q[:, :3])))
-    layer = _Layer(index, depth, direction, wp.p, prof.q, float(dev[k]),
+    layer = _Layer(index, depth, direction, wp.p, q_layer, float(dev[k]),
                    float(np.sqrt(np.mean(dev ** 2))), k * machine.cycle_s, prof.binding_axis,
                    {kk: float(v) for kk, v in prof.binding.items()}, wp.n, hit)
     if key is not None:
@@ -184,7 +202,7 @@ def make_plan(job: CleaningJob, machine: Machine) -> Plan:
     depths = np.asarray(layers.depths_mm, float)
     check_reach(job.mold, depths, job.brush_diameter_mm, job.press_mm)
     offset = brush_offset_mm(job.brush_diameter_mm, job.press_mm)
-    _check_workspace(job, machine, depths, offset)
+    _check_workspace(job, machine, depths, offset, layers.directions)
     frame = make_travel_frame(machine, job.mold.center_mm, job.mold.rim_z_mm)
     if frame.below_travel_height(machine.park_q):
         raise InfeasiblePlan("machine.park is below the travel height above this mold's rim",

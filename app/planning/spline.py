@@ -19,6 +19,21 @@ Methods (``s`` = path parameter, one unit per polynomial segment):
 
 Uniform cubic B-splines reproduce linear functions, which is why unrolling the control points
 with ``P_{j+kM} = P_j + k·drift`` gives the exact drift.
+
+Shape-preserving channels (``shape_preserving`` axes, the C axis of a layer): a joint whose
+waypoint values already span its whole range (C turns exactly one loop of the wall normal, on a
+±180° joint) must not overshoot them between waypoints. For the three smooth methods such a
+channel is the improved B-spline's construction with *limited* handles (``limited_handles``):
+``P_ia = P_i − m_i``, ``P_ib = P_i + m_i`` with the paper's ``m_i = h(P_{i+1} − P_{i−1})``
+clipped to ``[0, ½|Δ_{i−1}|]`` and ``[0, ½|Δ_i|]`` in the direction of the data, and ``m_i = 0``
+where the data turn or stay flat (Δ_{i−1}·Δ_i ≤ 0). The curve still passes through every P_i
+with q'' = 0 there and is C2 (any uniform cubic B-spline is), and on every waypoint interval
+the six control points P_ia, P_i, P_ib, P_{i+1,a}, P_{i+1}, P_{i+1,b} are monotone, so (the
+derivative of a B-spline is the B-spline of the control-point differences) the curve is
+monotone there and stays within [P_i, P_{i+1}]: no overshoot, anywhere, by construction. Where
+the data are smooth (neighbouring steps within a factor 2) the handles are the paper's. The
+channel has three segments per waypoint interval, i.e. breakpoints every 1/3 for the N-segment
+methods. ``linear`` channels are polylines and already shape-preserving.
 """
 from __future__ import annotations
 
@@ -32,6 +47,24 @@ from .errors import InvalidRequest
 
 H_AUX = 1.0 / 6.0
 METHODS = ("improved_bspline", "bspline", "linear", "c2_spline")
+
+
+class _Channels:
+    """q(s) of ``base`` (a scipy curve, (n, dof)) with the columns in ``over`` replaced by 1-D
+    curves of their own; ``derivative(k)`` differentiates every piece (scipy curve protocol)."""
+
+    def __init__(self, base, over: dict):
+        self.base, self.over = base, over
+
+    def __call__(self, s):
+        out = np.array(self.base(s), dtype=float).reshape(np.size(s), -1)
+        for k, curve in self.over.items():
+            out[:, k] = np.asarray(curve(s)).reshape(-1)
+        return out
+
+    def derivative(self, order: int) -> "_Channels":
+        return _Channels(self.base.derivative(order),
+                         {k: c.derivative(order) for k, c in self.over.items()})
 
 
 @dataclass(frozen=True)
@@ -102,6 +135,44 @@ def improved_control_points(q: np.ndarray, drift: np.ndarray, idx: np.ndarray) -
     return p + ((r - 1) * H_AUX)[:, None] * chord
 
 
+def limited_handles(p: np.ndarray, drift: float) -> np.ndarray:
+    """Handle lengths m_i (N,) of a shape-preserving channel (module doc) for waypoint values
+    p (N,) continuing as p_{i+N} = p_i + drift."""
+    ext = np.r_[p[-1] - drift, p, p[0] + drift]
+    back, fwd = np.diff(ext)[:-1], np.diff(ext)[1:]           # Δ_{i−1}, Δ_i
+    m = H_AUX * (back + fwd)
+    lim = 0.5 * np.minimum(np.abs(back), np.abs(fwd))
+    m = np.sign(m) * np.minimum(np.abs(m), lim)
+    return np.where(back * fwd > 0, m, 0.0)
+
+
+def shape_preserving_channel(p: ArrayLike, drift: float, step: float) -> BSpline:
+    """1-D C2 curve through p_i at s = i·step (N,) (p_{i+N} = p_i + drift) that never leaves
+    [p_i, p_{i+1}] between two waypoints: the improved B-spline with ``limited_handles``, three
+    uniform segments (knot spacing step/3) per waypoint interval."""
+    p = np.asarray(p, float).ravel()
+    n = p.size
+    m = limited_handles(p, float(drift))
+    idx = np.arange(3 * n + 3)
+    i, r = np.divmod(idx, 3)
+    k, w = np.divmod(i, n)
+    ctrl = p[w] + k * drift + (r - 1) * m[w]
+    knots = (np.arange(3 * n + 7, dtype=float) - 3.0) * (step / 3.0)
+    return BSpline(knots, ctrl, 3, extrapolate=True)
+
+
+def _with_channels(path: SplinePath, q: np.ndarray, d: np.ndarray, axes) -> SplinePath:
+    """``path`` with the columns ``axes`` rebuilt as shape-preserving channels (module doc)."""
+    axes = tuple(int(a) for a in axes)
+    if not axes or path.method == "linear":
+        return path
+    step = path.s_end / q.shape[0]                  # path parameter per waypoint interval
+    over = {a: shape_preserving_channel(q[:, a], d[a], step) for a in axes}
+    brk = np.union1d(path.breakpoints, np.arange(3 * q.shape[0] + 1) * (step / 3.0))
+    return SplinePath(path.method, path.s_end, brk, path.rest_points, path.waypoint_s, path.drift,
+                      _Channels(path._curve, over))
+
+
 def _check(q_waypoints: ArrayLike, drift: ArrayLike | None) -> tuple[np.ndarray, np.ndarray]:
     q = np.asarray(q_waypoints, dtype=float)
     if q.ndim == 1:
@@ -160,8 +231,11 @@ _FACTORIES = {"improved_bspline": make_improved_bspline, "bspline": make_uniform
               "linear": make_linear_path, "c2_spline": make_c2_spline}
 
 
-def make_path(method: str, q_waypoints: ArrayLike, drift: ArrayLike | None = None) -> SplinePath:
-    """Dispatch on ``method`` (one of ``METHODS``). q_waypoints shape (N, dof), drift (dof,)."""
+def make_path(method: str, q_waypoints: ArrayLike, drift: ArrayLike | None = None, *,
+              shape_preserving=()) -> SplinePath:
+    """Dispatch on ``method`` (one of ``METHODS``). q_waypoints shape (N, dof), drift (dof,).
+    shape_preserving : axis indices whose channel must not overshoot its waypoints (module doc;
+    a layer passes its C axis)."""
     try:
         factory = _FACTORIES[method]
     except KeyError:
@@ -171,7 +245,11 @@ def make_path(method: str, q_waypoints: ArrayLike, drift: ArrayLike | None = Non
     if q.shape[0] < 3:
         raise InvalidRequest(f"a closed loop needs at least 3 waypoints, got {q.shape[0]}",
                              field="cleaning.waypoints_per_layer")
-    return factory(q_waypoints, drift)
+    path = factory(q_waypoints, drift)
+    if shape_preserving:
+        q, d = _check(q_waypoints, drift)
+        path = _with_channels(path, q, d, shape_preserving)
+    return path
 
 
 # ---------------------------------------------------------------- closed forms (eq. 4–9)

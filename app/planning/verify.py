@@ -68,6 +68,16 @@ def stream_peaks(q: np.ndarray, cycle_s: float, limits: AxisLimits):
     return peaks, need
 
 
+def distinct(value: float, limit: float) -> tuple[str, str]:
+    """(value, limit) as text with just enough significant digits (≥ 6, ≤ 17) that two
+    different numbers never print alike (e.g. "-180.0000001" vs "-180", "360" vs "359.9999999")."""
+    for digits in range(6, 18):
+        v, lim = f"{value:.{digits}g}", f"{limit:.{digits}g}"
+        if v != lim or value == limit:
+            return v, lim
+    return repr(float(value)), repr(float(limit))
+
+
 def _label(value: float, d: int, k: int, axes) -> str:
     unit = UNITS[k] if k < len(UNITS) else "unit"
     return f"{value:.6g} {unit}/s" + ("" if d == 1 else ("²" if d == 2 else "³"))
@@ -121,7 +131,9 @@ def verify_stream(q, cycle_s: float, limits: AxisLimits, *, layer=None, t0_s: fl
         if d == 0:
             unit = UNITS[k] if k < len(UNITS) else "unit"
             word = "below q_min" if quantity == "q_min" else "above q_max"
-            msg = f"{where}: axis {ax} position {value:.6g} {unit} {word} {lim:g}"
+            vs, ls = distinct(value, lim)
+            msg = (f"{where}: axis {ax} position {vs} {unit} {word} {ls} (by "
+                   f"{abs(value - lim):.3g} {unit})")
         else:
             msg = (f"{where}: axis {ax} |{quantity}| = {_label(value, d, k, axes)} exceeds "
                    f"{quantity}_max {lim:g}")

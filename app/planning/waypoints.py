@@ -6,15 +6,32 @@ the paper, wall arc length for the rounded rectangle), in the traversal directio
 the START POINT.
 
 C (joint 4) is the brush facing angle turned into a joint value by the kinematics
-(facing = offset + sign·θ4, Table 1: facing = θ4) and the brush faces the OUTWARD wall normal. Over
-one ccw loop the normal turns +360°, so C winds by ``w = 360·sign·direction`` degrees; C runs from
-``−w/2`` to ``+w/2`` (joint 4 range ±180°): with Table 1 a ccw layer runs C −180° → +180° and a
-cw layer +180° → −180°. Both start where the outward normal points along facing
-``offset + 180°`` (with Table 1: the −X machine direction), i.e. at the wall's support point in
-that direction — the wall point with the smallest x for Table 1 (a petal tip at θ = 180° for the
-paper's 6-petal plum with phase 0, the middle of the −X side for a rounded rectangle). κ ≥ 0 at a
-support point, so the normal angle is monotone near the start. C is unwrapped continuously and
-ends exactly at ``C_0 + w``; x, y, z return, so the path drift is (0, 0, 0, w).
+(facing = offset + sign·θ4, Table 1: facing = θ4) and the brush faces the OUTWARD wall normal.
+Over one ccw loop the normal turns +360°, so C winds by ``w = 360·sign·direction`` degrees.
+
+Where the sweep sits in the joint range ``[lo, hi]`` (mid m = (lo + hi)/2): a layer starts where
+C is ``m − w/2`` and, for a convex wall, ends at ``m + w/2`` — the loop is centred in the range
+(Table 1, C ±180°: a ccw layer runs C −180° → +180°, a cw layer +180° → −180°). The start point
+is therefore the wall's support point whose outward normal points along facing
+``offset + sign·(m − w/2)`` (Table 1, ±180°: the −X direction, the wall point with the smallest
+x; a petal tip at θ = 180° for the paper's plum with phase 0, the middle of the −X side for a
+rounded rectangle). κ ≥ 0 at a support point, so the normal turns forward there. Both directions
+start at the same wall point, so alternating layers meet at the same C and a layer step moves
+no C. C is unwrapped continuously on a dense grid and ends exactly at ``C_0 + w``; x, y, z
+return, so the path drift is (0, 0, 0, w).
+
+The C sweep of a layer is the range of the dense unwrapped normal (float noise within
+``C_SNAP_DEG`` of a loop end is that end). A convex wall sweeps exactly 360°; a wall that bulges
+inward (a plum's valleys) can swing back behind its start or past its end. The sweep is placed
+by whole turns (k·360°, the same facing) as centrally as the range allows; a sweep wider than
+the range, or one that cannot be placed inside it, refuses the plan (``InfeasiblePlan``, field
+``axes.c``, naming the sweep in degrees and the range). A machine whose C range is less than one
+loop (< 360°) refuses every closed layer: the brush cannot face the normal all the way round
+without unwinding mid-layer, which this planner does not do.
+
+The C channel of a layer's path is shape-preserving (``spline.make_path(...,
+shape_preserving=(3,))``, see :func:`layer_path`): it passes every waypoint's C and never leaves
+the range of two neighbouring waypoints, so a plan whose waypoints fit never leaves the range.
 """
 from __future__ import annotations
 
@@ -26,6 +43,7 @@ from .errors import InfeasiblePlan, InvalidRequest
 from .kinematics import Kinematics
 from .offset import OffsetContour, contour_deviation
 from .spline import SplinePath, make_path
+from .verify import distinct
 
 N_MIN = 8
 N_MAX = 5000
@@ -55,38 +73,116 @@ class LayerWaypoints:
         return int(self.u.size)
 
 
-def start_parameter(contour: OffsetContour, kin: Kinematics) -> float:
+#: C values closer than this to a loop end are that end (float noise of the unwrap) [deg]
+C_SNAP_DEG = 1e-9
+#: the C axis: its joint index in q and its name in messages and error fields
+C_AXIS = 3
+
+
+#: dense samples per loop for the unwrapped normal (C sweep)
+DENSE = 8192
+
+
+def _normal_deg(contour: OffsetContour, u: np.ndarray) -> np.ndarray:
+    """Unwrapped outward-normal angle along increasing u, shape like u [deg]."""
+    nd = contour.normal(u)
+    return np.rad2deg(np.unwrap(np.arctan2(nd[:, 1], nd[:, 0])))
+
+
+def swing_excess(contour: OffsetContour, a: float) -> float:
+    """How much more than 360° the normal sweeps over a loop that starts and ends at u = a
+    (either direction) [deg]: how far it runs ahead of φ(a) over the loop behind a plus how
+    far it swings back behind φ(a) over the loop ahead (0 for a convex wall)."""
+    u = a + contour.period * np.arange(-DENSE, DENSE + 1) / DENSE
+    phi = _normal_deg(contour, u)
+    phi = phi - phi[DENSE]
+    return float(max(phi[:DENSE + 1].max(), 0.0) - min(phi[DENSE:].min(), 0.0))
+
+
+def start_parameter(contour: OffsetContour, kin: Kinematics, c_deg: float = -180.0) -> float:
     """Contour parameter of the start point: the wall support point whose outward normal points
-    along facing ``kin.facing_offset_deg + 180°`` (C = ±180°)."""
-    return contour.section.support_parameter(np.deg2rad(kin.facing_offset_deg + 180.0))
+    along the facing of joint value ``c_deg`` (default −180°: Table 1's −X direction)."""
+    facing = kin.facing_offset_deg + kin.facing_sign * c_deg
+    return contour.section.support_parameter(np.deg2rad(facing))
+
+
+def _snap_ends(c: np.ndarray, a: float, b: float) -> np.ndarray:
+    """Values within C_SNAP_DEG outside [min(a, b), max(a, b)] set onto that end."""
+    lo, hi = min(a, b), max(a, b)
+    c = np.where((c < lo) & (c > lo - C_SNAP_DEG), lo, c)
+    return np.where((c > hi) & (c < hi + C_SNAP_DEG), hi, c)
+
+
+def place_c_sweep(c_rel: np.ndarray, c_start: float, c_range, depth_mm: float,
+                  direction: int) -> float:
+    """Whole-turn shift (k·360°) of a layer's C sweep: the start value ``c_start + k·360``
+    whose sweep ``c_start + k·360 + [min c_rel, max c_rel]`` is most central in ``c_range``.
+    Raises InfeasiblePlan(field "axes.c") if the sweep does not fit (module doc)."""
+    lo, hi = float(c_range[0]), float(c_range[1])
+    a, b = float(c_rel.min()), float(c_rel.max())
+    k = np.round(((lo + hi) / 2.0 - (c_start + (a + b) / 2.0)) / 360.0)
+    c0 = c_start + 360.0 * float(k)
+    if c0 + a < lo - C_SNAP_DEG or c0 + b > hi + C_SNAP_DEG:
+        span, have = b - a, hi - lo
+        why = (f"less than one loop (360 deg): a closed wall cannot be cleaned facing its "
+               f"normal" if have < 360.0 else
+               "the sweep is wider than the range" if span > have + C_SNAP_DEG else
+               "the sweep cannot be placed inside the range by whole turns")
+        need_s, have_s = distinct(span, have)
+        raise InfeasiblePlan(
+            f"axis c needs {need_s} deg of range for the layer at depth {depth_mm:g} mm "
+            f"({'ccw' if direction > 0 else 'cw'}: the wall normal sweeps C over "
+            f"{c0 + a:.6f}..{c0 + b:.6f} deg); it has {have_s} deg ({lo:.10g}..{hi:.10g} deg): "
+            f"{why}",
+            field="axes.c")
+    return c0
+
+
+def c_start_deg(kin: Kinematics, direction: int, c_range) -> float:
+    """C where a layer in ``direction`` starts so that a one-loop sweep is centred in c_range."""
+    return (float(c_range[0]) + float(c_range[1])) / 2.0 - 180.0 * kin.facing_sign * direction
 
 
 def make_layer_waypoints(contour: OffsetContour, kin: Kinematics, direction: int,
-                         n_points: int) -> LayerWaypoints:
-    """N waypoints of one layer (see module doc). direction: +1 ccw, −1 cw."""
+                         n_points: int, c_range=(-180.0, 180.0),
+                         u_start: float | None = None) -> LayerWaypoints:
+    """N waypoints of one layer (see module doc). direction: +1 ccw, −1 cw; c_range : the C
+    joint's (q_min, q_max) [deg]; u_start : the start point's contour parameter if already
+    known (``start_parameter``). Raises InfeasiblePlan(field "axes.c") if the layer's C sweep
+    does not fit c_range."""
     n = int(n_points)
     if n < 3:
         raise InvalidRequest(f"waypoints_per_layer must be ≥ 3, got {n}", field="cleaning.waypoints_per_layer")
-    u0 = start_parameter(contour, kin)
+    wind = 360.0 * kin.facing_sign * direction
+    c_start = c_start_deg(kin, direction, c_range)
+    u0 = start_parameter(contour, kin, c_start) if u_start is None else float(u_start)
     # the normal angle is unwrapped on a dense grid through the waypoints (k samples per gap),
     # so C follows the true continuous normal even where it swings back between waypoints
-    k = max(1, int(np.ceil(8192 / n)))
+    k = max(1, int(np.ceil(DENSE / n)))
     ud = u0 + direction * contour.period * np.arange(n * k + 1) / (n * k)
     nd = contour.normal(ud)
     phi = np.unwrap(np.arctan2(nd[:, 1], nd[:, 0]))
     turn = np.rad2deg(phi[-1] - phi[0])
-    wind = 360.0 * kin.facing_sign * direction
     if abs(kin.facing_sign * turn - wind) > 1e-6:      # cannot happen for a simple closed wall
         raise InvalidRequest(f"wall normal turns {turn:g}° per loop, expected ±360°", field="mold")
+    c_rel = kin.facing_sign * np.rad2deg(phi - phi[0])
+    c_rel[0], c_rel[-1] = 0.0, wind
+    c_rel = _snap_ends(c_rel, 0.0, wind)
+    c0 = place_c_sweep(c_rel, c_start, c_range, contour.depth_mm, direction)
+    c = np.clip(c0 + c_rel[:-1:k], float(c_range[0]), float(c_range[1]))   # snap noise only
     u = ud[:-1:k]
     xy = contour.point(u)
-    c = -wind / 2.0 + kin.facing_sign * np.rad2deg(phi[:-1:k] - phi[0])
     facing = kin.facing_offset_deg + kin.facing_sign * c
     p = np.column_stack([xy, np.full(n, contour.z_mm)])
     q = kin.ik(p, facing)
-    q[:, 3] = c                                   # exact, not re-derived
+    q[:, C_AXIS] = c                                   # exact, not re-derived
     return LayerWaypoints(contour.depth_mm, contour.z_mm, int(direction), u, p, facing, q,
                           np.array([0.0, 0.0, 0.0, wind]))
+
+
+def layer_path(method: str, wp: LayerWaypoints) -> SplinePath:
+    """The layer's joint path by ``method``, its C channel shape-preserving (module doc)."""
+    return make_path(method, wp.q, wp.drift, shape_preserving=(C_AXIS,))
 
 
 def path_deviation(path: SplinePath, contour: OffsetContour, kin: Kinematics,
@@ -101,8 +197,8 @@ def path_deviation(path: SplinePath, contour: OffsetContour, kin: Kinematics,
 
 
 def choose_waypoints(contour: OffsetContour, kin: Kinematics, direction: int, method: str,
-                     tolerance_mm: float, n_max: int = N_MAX,
-                     samples_per_segment: int = 16) -> tuple[LayerWaypoints, SplinePath, float]:
+                     tolerance_mm: float, n_max: int = N_MAX, samples_per_segment: int = 16,
+                     c_range=(-180.0, 180.0)) -> tuple[LayerWaypoints, SplinePath, float]:
     """Smallest N (≥ N_MIN) whose ``method`` path stays within ``tolerance_mm`` of the contour.
 
     Two probes (64, 128) fit the power law dev ≈ c·N^−α, the estimate is refined by expanding
@@ -111,11 +207,12 @@ def choose_waypoints(contour: OffsetContour, kin: Kinematics, direction: int, me
     "cleaning.tolerance_mm") if even ``n_max`` waypoints are not within tolerance.
     """
     cache: dict[int, tuple[bool, LayerWaypoints, SplinePath, float]] = {}
+    u_start = start_parameter(contour, kin, c_start_deg(kin, direction, c_range))
 
     def test(n: int):
         if n not in cache:
-            wp = make_layer_waypoints(contour, kin, direction, n)
-            path = make_path(method, wp.q, wp.drift)
+            wp = make_layer_waypoints(contour, kin, direction, n, c_range, u_start)
+            path = layer_path(method, wp)
             dev = path_deviation(path, contour, kin, samples_per_segment)[0]
             cache[n] = (dev <= tolerance_mm, wp, path, dev)
         return cache[n]

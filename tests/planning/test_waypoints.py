@@ -8,7 +8,9 @@ from app.planning.kinematics import PAPER_TABLE1, MDHRow, make_kinematics
 from app.planning.mold import make_mold
 from app.planning.offset import contour_deviation, make_offset_contour
 from app.planning.spline import make_path
-from app.planning.waypoints import choose_waypoints, make_layer_waypoints, path_deviation
+from app.planning.waypoints import (C_SNAP_DEG, choose_waypoints, layer_path,
+                                    make_layer_waypoints, path_deviation, start_parameter,
+                                    swing_excess)
 
 FAST = settings(max_examples=25, deadline=None)
 KIN = make_kinematics()
@@ -36,7 +38,12 @@ def contours(draw):
 @FAST
 @given(contours(), st.integers(24, 300), st.sampled_from([1, -1]))
 def test_waypoints_on_contour_with_continuous_c(c, n, direction):
-    wp = make_layer_waypoints(c, KIN, direction, n)
+    try:
+        wp = make_layer_waypoints(c, KIN, direction, n)
+    except InfeasiblePlan as e:       # a wavy wall whose normal needs more than C's ±180°
+        assert e.field == "axes.c" and "the sweep is wider than the range" in e.message
+        assert swing_excess(c, start_parameter(c, KIN, -180.0 * direction)) > C_SNAP_DEG
+        return
     assert wp.q.shape == (n, 4) and wp.n == n
     assert np.allclose(wp.p[:, 2], c.z_mm) and np.allclose(wp.q[:, 2], c.z_mm - 400)
     assert np.max(contour_deviation(c, wp.p[:, :2])) < 1e-9
@@ -60,7 +67,11 @@ def test_waypoints_on_contour_with_continuous_c(c, n, direction):
 @FAST
 @given(contours())
 def test_start_is_the_min_x_support_point_with_table1(c):
-    wp = make_layer_waypoints(c, KIN, 1, 64)
+    try:
+        wp = make_layer_waypoints(c, KIN, 1, 64)
+    except InfeasiblePlan as e:       # the normal swings back behind the start within the loop
+        assert e.field == "axes.c" and swing_excess(c, start_parameter(c, KIN)) > C_SNAP_DEG
+        return
     dense = c.section.point(np.linspace(0, c.period, 20001))
     wall_start = c.section.point(wp.u[:1])[0]
     assert wall_start[0] <= dense[:, 0].min() + 1e-9
@@ -100,7 +111,9 @@ def test_flipped_brush_axis_reverses_the_winding():
 def test_c_follows_the_true_normal_even_with_few_waypoints():
     c = make_offset_contour(make_mold("plum_blossom", height_mm=100, petals=8, r0_mm=400,
                                       amplitude_mm=40), 0, 10)
-    few, many = make_layer_waypoints(c, KIN, 1, 8), make_layer_waypoints(c, KIN, 1, 8 * 64)
+    wide = (-360.0, 360.0)            # this wavy plum's normal sweeps more than 360° a loop
+    few = make_layer_waypoints(c, KIN, 1, 8, wide)
+    many = make_layer_waypoints(c, KIN, 1, 8 * 64, wide)
     assert np.allclose(few.q[:, 3], many.q[::64, 3], atol=1e-9)   # same unwrapped branch
     with pytest.raises(InvalidRequest) as e:
         make_layer_waypoints(c, KIN, 1, 2)

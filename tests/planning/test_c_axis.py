@@ -1,0 +1,217 @@
+"""The C axis follows the wall normal without ever refusing a plan by rounding.
+
+Checked against the construction (docs/planning-geometry.md, "The C axis"): the shape-preserving
+channel stays inside every waypoint interval, a layer's C sweep is placed by whole turns in the
+joint range, the start point is one the normal sweeps exactly one loop from, and a sweep that
+does not fit is refused naming the axis, what it needs and what it has.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from app.planning.errors import InfeasiblePlan
+from app.planning.kinematics import make_kinematics
+from app.planning.mold import make_mold
+from app.planning.offset import make_offset_contour
+from app.planning.plan import make_plan
+from app.planning.spline import (H_AUX, METHODS, limited_handles, make_improved_bspline,
+                                 shape_preserving_channel)
+from app.planning.verify import distinct, verify_stream
+from app.planning.waypoints import layer_path, make_layer_waypoints, start_parameter, swing_excess
+from app.settings import CONFIG_DIR, load_settings
+
+from .plan_fixtures import job, machine_settings
+
+KIN = make_kinematics()
+FAST = settings(max_examples=30, deadline=None)
+
+
+def _dense(step: float, n: int, per: int = 60) -> np.ndarray:
+    """Parameters covering n waypoint intervals of length ``step``, ``per`` per interval,
+    including every waypoint and every 1/3 knot."""
+    return np.arange(n * per + 1) * (step / per)
+
+
+# ------------------------------------------------------------ the shape-preserving channel
+
+@st.composite
+def channel_data(draw):
+    """Waypoint values with flats, monotone runs of uneven steps and turning points."""
+    n = draw(st.integers(4, 40))
+    steps = draw(st.lists(st.one_of(st.just(0.0), st.floats(-30, 30)), min_size=n, max_size=n))
+    p = np.concatenate([[0.0], np.cumsum(steps[:-1])]) - 180.0
+    drift = draw(st.sampled_from([0.0, 360.0, -360.0]))
+    return p, drift
+
+
+@FAST
+@given(channel_data(), st.sampled_from([1.0, 3.0]))
+def test_channel_never_leaves_a_waypoint_interval(data, step):
+    p, drift = data
+    n = p.size
+    curve = shape_preserving_channel(p, drift, step)
+    s = _dense(step, n)
+    c = curve(s)
+    ext = np.r_[p, p[0] + drift]
+    i = np.minimum((s // step).astype(int), n - 1)
+    lo, hi = np.minimum(ext[i], ext[i + 1]), np.maximum(ext[i], ext[i + 1])
+    tol = 1e-9 * max(1.0, np.abs(ext).max())
+    assert np.all(c >= lo - tol) and np.all(c <= hi + tol)
+    assert np.allclose(curve(np.arange(n + 1) * step), ext, atol=tol)   # through every P_i
+    assert np.allclose(curve(np.arange(n) * step, 2), 0.0, atol=1e-9)    # q'' = 0 there
+
+
+@FAST
+@given(channel_data())
+def test_channel_is_c2_and_closes_with_the_drift(data):
+    p, drift = data
+    n = p.size
+    curve = shape_preserving_channel(p, drift, 1.0)
+    knots = np.arange(3 * n + 1) / 3.0
+    for order in (0, 1, 2):
+        d = curve.derivative(order) if order else curve
+        left, right = d(knots - 1e-9), d(knots + 1e-9)
+        assert np.allclose(left, right, atol=1e-5 * max(1.0, np.abs(p).max()))
+    assert curve(float(n)) == pytest.approx(p[0] + drift, abs=1e-9)
+
+
+def test_handles_are_the_papers_where_the_data_are_smooth():
+    # steps within a factor 2 of each other: the limiter does not bite
+    p = np.cumsum(np.r_[0.0, 10 + 2 * np.sin(np.arange(1, 30))]) - 180.0
+    drift = 2 * p[-1] - p[-2] - p[0]      # continues with the same step
+    m = limited_handles(p, drift)
+    ext = np.r_[p[-1] - drift, p, p[0] + drift]
+    assert np.allclose(m, H_AUX * (ext[2:] - ext[:-2]))
+    ref = make_improved_bspline(p[:, None], [drift])
+    ours = shape_preserving_channel(p, drift, 3.0)
+    s = _dense(3.0, p.size)
+    assert np.allclose(ours(s), ref(s)[:, 0], atol=1e-9)
+
+
+def test_flat_data_give_a_flat_channel_and_turning_points_no_overshoot():
+    p = np.array([-180, -180, -180, -170, -150, -150, -160, -140, 180, 180], float)
+    curve = shape_preserving_channel(p, 0.0, 1.0)
+    s = np.linspace(0, 2, 601)
+    assert np.all(curve(s) == pytest.approx(-180.0, abs=1e-12))
+    around = np.linspace(4, 6, 601)                      # local max at 4..5, min at 6
+    assert curve(around).max() <= -150 + 1e-12 and curve(around).min() >= -160 - 1e-12
+
+
+# ------------------------------------------------------------ layers on a ±180° C axis
+
+def _contour(shape: str, taper: float = 0.0, depth: float = 40.0, offset: float = 40.0, **kw):
+    params = {"round": dict(r0_mm=300),
+              "plum_blossom": dict(petals=6, r0_mm=500, amplitude_mm=50),
+              "rounded_rectangle": dict(width_mm=800, depth_mm=600, corner_radius_mm=100)}[shape]
+    params.update(kw)
+    mold = make_mold(shape, height_mm=200, center_mm=(1000, 900), rim_z_mm=500,
+                     taper_mm=taper, **params)
+    return make_offset_contour(mold, depth, offset)
+
+
+@pytest.mark.parametrize("shape", ["round", "plum_blossom", "rounded_rectangle"])
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("direction", [1, -1])
+@pytest.mark.parametrize("n", [6, 37, 120])
+def test_every_methods_c_stays_inside_the_joint_range(shape, method, direction, n):
+    wp = make_layer_waypoints(_contour(shape), KIN, direction, n)
+    path = layer_path(method, wp)
+    s = _dense(path.s_end / n, n)
+    c = path(s)[:, 3]
+    assert c.min() >= -180 - 1e-12 and c.max() <= 180 + 1e-12
+    assert c[0] == pytest.approx(-180 * direction) and c[-1] == pytest.approx(180 * direction)
+    if method != "bspline":
+        assert np.allclose(path(path.waypoint_s)[:, 3], wp.q[:, 3], atol=1e-9)
+
+
+@pytest.mark.parametrize("c_range, start", [((-200, 200), -180), ((0, 360), 0),
+                                            ((-90, 630), 90)])
+def test_the_sweep_is_centred_in_a_wider_range_and_alternating_layers_meet(c_range, start):
+    c = _contour("rounded_rectangle")
+    ccw = make_layer_waypoints(c, KIN, 1, 60, c_range)
+    cw = make_layer_waypoints(c, KIN, -1, 60, c_range)
+    assert ccw.q[0, 3] == pytest.approx(start) and cw.q[0, 3] == pytest.approx(start + 360)
+    assert np.allclose(ccw.p[0], cw.p[0])                  # same wall point: a step moves no C
+    facing = np.deg2rad(start)
+    assert np.allclose(c.normal(ccw.u[:1])[0], [np.cos(facing), np.sin(facing)], atol=1e-9)
+
+
+def test_a_c_range_under_one_loop_is_refused_naming_need_and_range():
+    with pytest.raises(InfeasiblePlan) as e:
+        make_layer_waypoints(_contour("round"), KIN, 1, 60, (-150.0, 150.0))
+    assert e.value.field == "axes.c"
+    assert "axis c needs 360 deg" in e.value.message and "has 300 deg" in e.value.message
+    assert "less than one loop" in e.value.message
+
+
+def test_a_range_a_hair_short_of_one_loop_prints_digits_that_differ():
+    with pytest.raises(InfeasiblePlan) as e:
+        make_layer_waypoints(_contour("round"), KIN, 1, 60, (-179.9999999, 180.0))
+    assert "needs 360 deg" in e.value.message and "has 359.9999999 deg" in e.value.message
+
+
+def test_a_wall_whose_normal_swings_back_needs_more_than_one_loop():
+    wavy = _contour("plum_blossom", petals=8, amplitude_mm=50)
+    assert swing_excess(wavy, start_parameter(wavy, KIN)) == pytest.approx(13.294, abs=1e-2)
+    with pytest.raises(InfeasiblePlan) as e:
+        make_layer_waypoints(wavy, KIN, 1, 64)
+    assert e.value.field == "axes.c" and "needs 373.29" in e.value.message
+    assert "has 360 deg" in e.value.message
+    wp = make_layer_waypoints(wavy, KIN, 1, 64, (-200.0, 200.0))  # fits a wider axis
+    path = layer_path("c2_spline", wp)
+    c = path(_dense(1.0, 64))[:, 3]
+    assert c.min() >= -200 and c.max() <= 200
+
+
+# ------------------------------------------------------------ whole plans (issue 8 examples)
+
+@pytest.fixture(scope="module")
+def gantry():
+    return load_settings(CONFIG_DIR / "gantry.toml").to_machine()
+
+
+def _rect_job(**cleaning):
+    from app.schemas import PlanRequest
+    body = {"mold": {"shape": "rounded_rectangle", "width_mm": 800, "depth_mm": 600,
+                     "corner_radius_mm": 100, "height_mm": 200, "taper_mm": 0,
+                     "center_mm": [1000, 900], "rim_z_mm": 500},
+            "cleaning": dict({"brush_diameter_mm": 80, "layer_pitch_mm": 60}, **cleaning)}
+    return PlanRequest.model_validate(body).to_job()
+
+
+@pytest.mark.parametrize("direction", ["alternate", "ccw", "cw"])
+@pytest.mark.parametrize("method", ["improved_bspline", "c2_spline"])
+def test_rounded_rectangle_800x600_plans_on_the_gantry(gantry, direction, method):
+    plan = make_plan(_rect_job(direction=direction, interpolation=method), gantry)
+    assert plan.q[:, 3].min() >= -180.0 and plan.q[:, 3].max() <= 180.0
+    assert plan.q[:, 3].min() == -180.0 and plan.q[:, 3].max() == 180.0   # the whole loop
+    verify_stream(plan.q, gantry.cycle_s, gantry.limits)
+
+
+@pytest.mark.parametrize("method", ["c2_spline", "bspline"])
+def test_alternating_plum_layers_plan_on_the_gantry(gantry, method):
+    j = job("plum_blossom", interpolation=method, waypoints_per_layer=240, direction="alternate")
+    plan = make_plan(j, gantry)
+    assert plan.summary["n_layers"] == 3
+    assert plan.q[:, 3].min() >= -180.0 and plan.q[:, 3].max() <= 180.0
+
+
+def test_a_wavy_plum_plans_on_a_wider_c_axis_and_is_refused_on_180():
+    j = job("plum_blossom", waypoints_per_layer=96)
+    j = j.__class__(**{**j.__dict__, "mold": make_mold(
+        "plum_blossom", height_mm=200, center_mm=(1000, 900), rim_z_mm=500, petals=8,
+        r0_mm=500, amplitude_mm=50)})
+    with pytest.raises(InfeasiblePlan) as e:
+        make_plan(j, machine_settings().to_machine())
+    assert e.value.field == "axes.c" and "needs 373.29" in e.value.message
+    wide = machine_settings(c={"min": -200.0, "max": 200.0}).to_machine()
+    plan = make_plan(j, wide)
+    assert plan.q[:, 3].min() >= -200 and plan.q[:, 3].max() <= 200
+
+
+def test_a_position_past_its_limit_never_prints_as_the_limit():
+    assert distinct(-180.00000000000003, -180.0) == ("-180.00000000000003", "-180")
+    assert distinct(-180.0001, -180.0) == ("-180.0001", "-180")
+    assert distinct(360.0, 359.9999999) == ("360", "359.9999999")
