@@ -20,20 +20,19 @@ Methods (``s`` = path parameter, one unit per polynomial segment):
 Uniform cubic B-splines reproduce linear functions, which is why unrolling the control points
 with ``P_{j+kM} = P_j + k·drift`` gives the exact drift.
 
-Shape-preserving channels (``shape_preserving`` axes, the C axis of a layer): a joint whose
-waypoint values already span its whole range (C turns exactly one loop of the wall normal, on a
-±180° joint) must not overshoot them between waypoints. For the three smooth methods such a
-channel is the improved B-spline's construction with *limited* handles (``limited_handles``):
-``P_ia = P_i − m_i``, ``P_ib = P_i + m_i`` with the paper's ``m_i = h(P_{i+1} − P_{i−1})``
-clipped to ``[0, ½|Δ_{i−1}|]`` and ``[0, ½|Δ_i|]`` in the direction of the data, and ``m_i = 0``
-where the data turn or stay flat (Δ_{i−1}·Δ_i ≤ 0). The curve still passes through every P_i
-with q'' = 0 there and is C2 (any uniform cubic B-spline is), and on every waypoint interval
-the six control points P_ia, P_i, P_ib, P_{i+1,a}, P_{i+1}, P_{i+1,b} are monotone, so (the
-derivative of a B-spline is the B-spline of the control-point differences) the curve is
-monotone there and stays within [P_i, P_{i+1}]: no overshoot, anywhere, by construction. Where
-the data are smooth (neighbouring steps within a factor 2) the handles are the paper's. The
-channel has three segments per waypoint interval, i.e. breakpoints every 1/3 for the N-segment
-methods. ``linear`` channels are polylines and already shape-preserving.
+Bounded channels (``bounds``, the C axis of a layer): a joint whose waypoint values already span
+its whole range (C turns exactly one loop of the wall normal, on a ±180° joint) must not leave
+that range between waypoints. ``make_path(..., bounds={axis: (lo, hi)})`` keeps the method's own
+curve for that axis when its exact extremes (every cubic piece: ends and roots of q') lie within
+[lo, hi] (to ``BOUND_TOL``); otherwise the channel becomes the improved B-spline construction
+with its handles clipped to the bounds (``bounded_handles``): ``P_ia = P_i − m_i``,
+``P_ib = P_i + m_i`` with the paper's ``m_i = h(P_{i+1} − P_{i−1})`` clipped to
+``|m_i| ≤ min(P_i − lo, hi − P_i)``. Every control point is then inside [lo, hi], so by the
+convex-hull property of B-splines the curve is too; it still passes through every P_i with
+q'' = 0 there and is C2 (every uniform cubic B-spline is). Where the data stay away from the
+bounds the handles are the paper's. The channel has three segments per waypoint interval, i.e.
+breakpoints every 1/3 for the N-segment methods. ``linear`` channels never leave the hull of the
+data.
 """
 from __future__ import annotations
 
@@ -135,24 +134,28 @@ def improved_control_points(q: np.ndarray, drift: np.ndarray, idx: np.ndarray) -
     return p + ((r - 1) * H_AUX)[:, None] * chord
 
 
-def limited_handles(p: np.ndarray, drift: float) -> np.ndarray:
-    """Handle lengths m_i (N,) of a shape-preserving channel (module doc) for waypoint values
-    p (N,) continuing as p_{i+N} = p_i + drift."""
+#: a channel whose extremes are this close outside its bounds counts as inside (float noise)
+BOUND_TOL = 1e-9
+
+
+def bounded_handles(p: np.ndarray, drift: float, lo: float, hi: float) -> np.ndarray:
+    """Handle lengths m_i (N,) of a bounded channel (module doc) for waypoint values p (N,)
+    in [lo, hi] continuing as p_{i+N} = p_i + drift (P_N = P_0 + drift shares m_0)."""
     ext = np.r_[p[-1] - drift, p, p[0] + drift]
-    back, fwd = np.diff(ext)[:-1], np.diff(ext)[1:]           # Δ_{i−1}, Δ_i
-    m = H_AUX * (back + fwd)
-    lim = 0.5 * np.minimum(np.abs(back), np.abs(fwd))
-    m = np.sign(m) * np.minimum(np.abs(m), lim)
-    return np.where(back * fwd > 0, m, 0.0)
+    m = H_AUX * (ext[2:] - ext[:-2])
+    room = np.maximum(np.minimum(p - lo, hi - p), 0.0)
+    end = p[0] + drift
+    room[0] = min(room[0], max(min(end - lo, hi - end), 0.0))
+    return np.clip(m, -room, room)
 
 
-def shape_preserving_channel(p: ArrayLike, drift: float, step: float) -> BSpline:
+def bounded_channel(p: ArrayLike, drift: float, step: float, lo: float, hi: float) -> BSpline:
     """1-D C2 curve through p_i at s = i·step (N,) (p_{i+N} = p_i + drift) that never leaves
-    [p_i, p_{i+1}] between two waypoints: the improved B-spline with ``limited_handles``, three
-    uniform segments (knot spacing step/3) per waypoint interval."""
+    [lo, hi] on [0, N·step]: the improved B-spline with ``bounded_handles``, three uniform
+    segments (knot spacing step/3) per waypoint interval."""
     p = np.asarray(p, float).ravel()
     n = p.size
-    m = limited_handles(p, float(drift))
+    m = bounded_handles(p, float(drift), float(lo), float(hi))
     idx = np.arange(3 * n + 3)
     i, r = np.divmod(idx, 3)
     k, w = np.divmod(i, n)
@@ -161,13 +164,49 @@ def shape_preserving_channel(p: ArrayLike, drift: float, step: float) -> BSpline
     return BSpline(knots, ctrl, 3, extrapolate=True)
 
 
-def _with_channels(path: SplinePath, q: np.ndarray, d: np.ndarray, axes) -> SplinePath:
-    """``path`` with the columns ``axes`` rebuilt as shape-preserving channels (module doc)."""
-    axes = tuple(int(a) for a in axes)
-    if not axes or path.method == "linear":
+def channel_extremes(path: "SplinePath", axis: int) -> tuple[float, float]:
+    """Exact (min, max) of one channel of ``path`` over [0, s_end] (piecewise cubic: the ends of
+    every piece and the roots of q' inside it)."""
+    curve = path._curve
+    if isinstance(curve, _Channels) and axis in curve.over:
+        curve = curve.over[axis]
+    elif isinstance(curve, _Channels):
+        curve = curve.base
+    if isinstance(curve, BSpline):
+        c = np.asarray(curve.c)
+        pp = PPoly.from_spline(BSpline(curve.t, c if c.ndim == 1 else c[:, axis], curve.k))
+        coef, x = pp.c, pp.x
+    else:
+        coef, x = curve.c[..., axis], curve.x
+    coef = np.vstack([np.zeros((4 - coef.shape[0], coef.shape[1])), coef])   # (4, m): t³..1
+    keep = (x[1:] > 0.0) & (x[:-1] < path.s_end)
+    a, b, c, d = coef[:, keep]
+    x0 = np.maximum(x[:-1][keep], 0.0) - x[:-1][keep]
+    x1 = np.minimum(x[1:][keep], path.s_end) - x[:-1][keep]
+    cand = [x0, x1]
+    disc = (2 * b) ** 2 - 12 * a * c                    # roots of 3a t² + 2b t + c
+    with np.errstate(divide="ignore", invalid="ignore"):
+        sq = np.sqrt(np.where(disc >= 0, disc, np.nan))
+        for t in ((-2 * b + sq) / (6 * a), (-2 * b - sq) / (6 * a), -c / (2 * b)):
+            cand.append(np.where(np.isfinite(t) & (t > x0) & (t < x1), t, x0))
+    t = np.stack(cand)
+    v = ((a * t + b) * t + c) * t + d
+    return float(v.min()), float(v.max())
+
+
+def _bounded(path: SplinePath, q: np.ndarray, d: np.ndarray, bounds: dict) -> SplinePath:
+    """``path`` with each channel of ``bounds`` ({axis: (lo, hi)}) kept if it stays inside its
+    bounds, else rebuilt as a bounded channel (module doc)."""
+    if path.method == "linear":
         return path
     step = path.s_end / q.shape[0]                  # path parameter per waypoint interval
-    over = {a: shape_preserving_channel(q[:, a], d[a], step) for a in axes}
+    over = {}
+    for axis, (lo, hi) in bounds.items():
+        a, b = channel_extremes(path, int(axis))
+        if a < lo - BOUND_TOL or b > hi + BOUND_TOL:
+            over[int(axis)] = bounded_channel(q[:, axis], d[axis], step, lo, hi)
+    if not over:
+        return path
     brk = np.union1d(path.breakpoints, np.arange(3 * q.shape[0] + 1) * (step / 3.0))
     return SplinePath(path.method, path.s_end, brk, path.rest_points, path.waypoint_s, path.drift,
                       _Channels(path._curve, over))
@@ -232,10 +271,10 @@ _FACTORIES = {"improved_bspline": make_improved_bspline, "bspline": make_uniform
 
 
 def make_path(method: str, q_waypoints: ArrayLike, drift: ArrayLike | None = None, *,
-              shape_preserving=()) -> SplinePath:
+              bounds: dict | None = None) -> SplinePath:
     """Dispatch on ``method`` (one of ``METHODS``). q_waypoints shape (N, dof), drift (dof,).
-    shape_preserving : axis indices whose channel must not overshoot its waypoints (module doc;
-    a layer passes its C axis)."""
+    bounds : {axis: (lo, hi)} a channel must stay within on [0, s_end] (module doc; a layer
+    passes its C sweep); the waypoints of that axis must lie within them."""
     try:
         factory = _FACTORIES[method]
     except KeyError:
@@ -246,9 +285,9 @@ def make_path(method: str, q_waypoints: ArrayLike, drift: ArrayLike | None = Non
         raise InvalidRequest(f"a closed loop needs at least 3 waypoints, got {q.shape[0]}",
                              field="cleaning.waypoints_per_layer")
     path = factory(q_waypoints, drift)
-    if shape_preserving:
+    if bounds:
         q, d = _check(q_waypoints, drift)
-        path = _with_channels(path, q, d, shape_preserving)
+        path = _bounded(path, q, d, bounds)
     return path
 
 

@@ -29,9 +29,10 @@ the range, or one that cannot be placed inside it, refuses the plan (``Infeasibl
 loop (< 360°) refuses every closed layer: the brush cannot face the normal all the way round
 without unwinding mid-layer, which this planner does not do.
 
-The C channel of a layer's path is shape-preserving (``spline.make_path(...,
-shape_preserving=(3,))``, see :func:`layer_path`): it passes every waypoint's C and never leaves
-the range of two neighbouring waypoints, so a plan whose waypoints fit never leaves the range.
+The C channel of a layer's path (:func:`layer_path`) stays inside the layer's C sweep
+(``spline.make_path(..., bounds=...)``): the method's own curve when it does, else the improved
+B-spline construction with its handles clipped to the sweep (convex hull), so a plan whose
+waypoints fit never leaves the range.
 """
 from __future__ import annotations
 
@@ -57,6 +58,7 @@ class LayerWaypoints:
     u : shape (N,), contour parameters; p : shape (N, 3), machine brush-centre positions [mm]
     facing_deg : shape (N,), unwrapped facing angle [deg]; q : shape (N, 4), joints
     [mm, mm, mm, deg]; drift : shape (4,), q_{N} − q_0 = (0, 0, 0, ±360)
+    c_sweep : (lo, hi), the range of C over the layer's loop on the dense normal [deg]
     """
 
     depth_mm: float
@@ -67,6 +69,7 @@ class LayerWaypoints:
     facing_deg: np.ndarray
     q: np.ndarray
     drift: np.ndarray
+    c_sweep: tuple[float, float] = (-180.0, 180.0)
 
     @property
     def n(self) -> int:
@@ -169,7 +172,9 @@ def make_layer_waypoints(contour: OffsetContour, kin: Kinematics, direction: int
     c_rel[0], c_rel[-1] = 0.0, wind
     c_rel = _snap_ends(c_rel, 0.0, wind)
     c0 = place_c_sweep(c_rel, c_start, c_range, contour.depth_mm, direction)
-    c = np.clip(c0 + c_rel[:-1:k], float(c_range[0]), float(c_range[1]))   # snap noise only
+    sweep = (max(c0 + float(c_rel.min()), float(c_range[0])),
+             min(c0 + float(c_rel.max()), float(c_range[1])))         # snap noise only
+    c = np.clip(c0 + c_rel[:-1:k], *sweep)
     u = ud[:-1:k]
     xy = contour.point(u)
     facing = kin.facing_offset_deg + kin.facing_sign * c
@@ -177,12 +182,12 @@ def make_layer_waypoints(contour: OffsetContour, kin: Kinematics, direction: int
     q = kin.ik(p, facing)
     q[:, C_AXIS] = c                                   # exact, not re-derived
     return LayerWaypoints(contour.depth_mm, contour.z_mm, int(direction), u, p, facing, q,
-                          np.array([0.0, 0.0, 0.0, wind]))
+                          np.array([0.0, 0.0, 0.0, wind]), sweep)
 
 
 def layer_path(method: str, wp: LayerWaypoints) -> SplinePath:
-    """The layer's joint path by ``method``, its C channel shape-preserving (module doc)."""
-    return make_path(method, wp.q, wp.drift, shape_preserving=(C_AXIS,))
+    """The layer's joint path by ``method``, its C channel inside the C sweep (module doc)."""
+    return make_path(method, wp.q, wp.drift, bounds={C_AXIS: wp.c_sweep})
 
 
 def path_deviation(path: SplinePath, contour: OffsetContour, kin: Kinematics,

@@ -1,8 +1,8 @@
 """The C axis follows the wall normal without ever refusing a plan by rounding.
 
-Checked against the construction (docs/planning-geometry.md, "The C axis"): the shape-preserving
-channel stays inside every waypoint interval, a layer's C sweep is placed by whole turns in the
-joint range, the start point is one the normal sweeps exactly one loop from, and a sweep that
+Checked against the construction (docs/planning-geometry.md, "The C axis"): the bounded C
+channel never leaves its bounds and is the method's own curve where that fits, a layer's C sweep
+is placed by whole turns in the joint range, the start point is one the normal sweeps exactly one loop from, and a sweep that
 does not fit is refused naming the axis, what it needs and what it has.
 """
 from __future__ import annotations
@@ -16,8 +16,8 @@ from app.planning.kinematics import make_kinematics
 from app.planning.mold import make_mold
 from app.planning.offset import make_offset_contour
 from app.planning.plan import make_plan
-from app.planning.spline import (H_AUX, METHODS, limited_handles, make_improved_bspline,
-                                 shape_preserving_channel)
+from app.planning.spline import (H_AUX, METHODS, bounded_channel, bounded_handles,
+                                 channel_extremes, make_improved_bspline, make_path)
 from app.planning.verify import distinct, verify_stream
 from app.planning.waypoints import layer_path, make_layer_waypoints, start_parameter, swing_excess
 from app.settings import CONFIG_DIR, load_settings
@@ -34,69 +34,97 @@ def _dense(step: float, n: int, per: int = 60) -> np.ndarray:
     return np.arange(n * per + 1) * (step / per)
 
 
-# ------------------------------------------------------------ the shape-preserving channel
+# ------------------------------------------------------------ the bounded channel
 
 @st.composite
 def channel_data(draw):
-    """Waypoint values with flats, monotone runs of uneven steps and turning points."""
+    """Waypoint values inside [-180, 180] with flats on the bounds, monotone runs of uneven
+    steps and turning points, continuing with drift 0 or ±360 (then the loop ends on the
+    bounds, as a layer's C does)."""
     n = draw(st.integers(4, 40))
-    steps = draw(st.lists(st.one_of(st.just(0.0), st.floats(-30, 30)), min_size=n, max_size=n))
-    p = np.concatenate([[0.0], np.cumsum(steps[:-1])]) - 180.0
     drift = draw(st.sampled_from([0.0, 360.0, -360.0]))
-    return p, drift
+    inner = draw(st.lists(st.one_of(st.just(-180.0), st.just(180.0), st.floats(-180, 180)),
+                          min_size=n - 1, max_size=n - 1))
+    if drift:
+        inner = sorted(inner, reverse=drift < 0)
+        return np.array([-180.0 * np.sign(drift)] + inner), drift
+    return np.array([0.0] + inner), drift
 
 
 @FAST
 @given(channel_data(), st.sampled_from([1.0, 3.0]))
-def test_channel_never_leaves_a_waypoint_interval(data, step):
+def test_bounded_channel_stays_inside_its_bounds_and_passes_every_waypoint(data, step):
     p, drift = data
     n = p.size
-    curve = shape_preserving_channel(p, drift, step)
-    s = _dense(step, n)
-    c = curve(s)
+    curve = bounded_channel(p, drift, step, -180.0, 180.0)
+    c = curve(_dense(step, n))
+    assert c.min() >= -180 - 1e-9 and c.max() <= 180 + 1e-9
     ext = np.r_[p, p[0] + drift]
-    i = np.minimum((s // step).astype(int), n - 1)
-    lo, hi = np.minimum(ext[i], ext[i + 1]), np.maximum(ext[i], ext[i + 1])
-    tol = 1e-9 * max(1.0, np.abs(ext).max())
-    assert np.all(c >= lo - tol) and np.all(c <= hi + tol)
-    assert np.allclose(curve(np.arange(n + 1) * step), ext, atol=tol)   # through every P_i
+    assert np.allclose(curve(np.arange(n + 1) * step), ext, atol=1e-9)   # through every P_i
     assert np.allclose(curve(np.arange(n) * step, 2), 0.0, atol=1e-9)    # q'' = 0 there
 
 
 @FAST
 @given(channel_data())
-def test_channel_is_c2_and_closes_with_the_drift(data):
+def test_bounded_channel_is_c2_and_closes_with_the_drift(data):
     p, drift = data
     n = p.size
-    curve = shape_preserving_channel(p, drift, 1.0)
+    curve = bounded_channel(p, drift, 1.0, -180.0, 180.0)
     knots = np.arange(3 * n + 1) / 3.0
     for order in (0, 1, 2):
         d = curve.derivative(order) if order else curve
-        left, right = d(knots - 1e-9), d(knots + 1e-9)
-        assert np.allclose(left, right, atol=1e-5 * max(1.0, np.abs(p).max()))
+        assert np.allclose(d(knots - 1e-9), d(knots + 1e-9), atol=1e-4)
     assert curve(float(n)) == pytest.approx(p[0] + drift, abs=1e-9)
 
 
-def test_handles_are_the_papers_where_the_data_are_smooth():
-    # steps within a factor 2 of each other: the limiter does not bite
-    p = np.cumsum(np.r_[0.0, 10 + 2 * np.sin(np.arange(1, 30))]) - 180.0
+def test_handles_are_the_papers_away_from_the_bounds():
+    p = np.cumsum(np.r_[0.0, 10 + 5 * np.sin(np.arange(1, 30))]) - 170.0
     drift = 2 * p[-1] - p[-2] - p[0]      # continues with the same step
-    m = limited_handles(p, drift)
+    wide = bounded_handles(p, drift, -1e6, 1e6)
     ext = np.r_[p[-1] - drift, p, p[0] + drift]
-    assert np.allclose(m, H_AUX * (ext[2:] - ext[:-2]))
+    assert np.allclose(wide, H_AUX * (ext[2:] - ext[:-2]))
     ref = make_improved_bspline(p[:, None], [drift])
-    ours = shape_preserving_channel(p, drift, 3.0)
+    ours = bounded_channel(p, drift, 3.0, -1e6, 1e6)
     s = _dense(3.0, p.size)
     assert np.allclose(ours(s), ref(s)[:, 0], atol=1e-9)
+    tight = bounded_handles(p, drift, -170.0, 1e6)          # P_0 on the bound: its handle 0
+    assert tight[0] == 0.0 and np.allclose(tight[1:], wide[1:])
 
 
-def test_flat_data_give_a_flat_channel_and_turning_points_no_overshoot():
-    p = np.array([-180, -180, -180, -170, -150, -150, -160, -140, 180, 180], float)
-    curve = shape_preserving_channel(p, 0.0, 1.0)
-    s = np.linspace(0, 2, 601)
-    assert np.all(curve(s) == pytest.approx(-180.0, abs=1e-12))
-    around = np.linspace(4, 6, 601)                      # local max at 4..5, min at 6
-    assert curve(around).max() <= -150 + 1e-12 and curve(around).min() >= -160 - 1e-12
+@FAST
+@given(channel_data(), st.sampled_from(METHODS))
+def test_channel_extremes_are_exact(data, method):
+    p, drift = data
+    q = np.column_stack([p, p[::-1]])
+    path = make_path(method, q, [drift, 0.0])
+    s = np.union1d(np.linspace(0, path.s_end, 20001), path.breakpoints)   # corners included
+    dense = path(s)
+    for axis in (0, 1):
+        lo, hi = channel_extremes(path, axis)
+        assert lo <= dense[:, axis].min() + 1e-9 and hi >= dense[:, axis].max() - 1e-9
+        assert lo >= dense[:, axis].min() - 1e-3 and hi <= dense[:, axis].max() + 1e-3
+
+
+def test_a_channel_that_fits_keeps_the_methods_own_curve():
+    c = _contour("plum_blossom")                # the paper's plum: its own C fits ±180°
+    wp = make_layer_waypoints(c, KIN, 1, 120)
+    for method in METHODS:
+        own, ours = make_path(method, wp.q, wp.drift), layer_path(method, wp)
+        s = np.linspace(0, own.s_end, 5001)
+        assert np.allclose(own(s), ours(s), atol=1e-12), method
+
+
+def test_a_channel_that_overshoots_is_replaced_and_then_fits():
+    c = _contour("rounded_rectangle")           # starts on the -X side: C flat on -180°
+    wp = make_layer_waypoints(c, KIN, 1, 120)
+    for method in ("improved_bspline", "c2_spline"):
+        own = make_path(method, wp.q, wp.drift)
+        assert channel_extremes(own, 3)[0] < -180.5            # the paper's curve overshoots
+        ours = layer_path(method, wp)
+        lo, hi = channel_extremes(ours, 3)
+        assert lo >= -180 - 1e-9 and hi <= 180 + 1e-9
+        s = np.linspace(0, own.s_end, 5001)
+        assert np.allclose(own(s)[:, :3], ours(s)[:, :3])      # x, y, z: the method's own
 
 
 # ------------------------------------------------------------ layers on a ±180° C axis
@@ -120,7 +148,7 @@ def test_every_methods_c_stays_inside_the_joint_range(shape, method, direction, 
     path = layer_path(method, wp)
     s = _dense(path.s_end / n, n)
     c = path(s)[:, 3]
-    assert c.min() >= -180 - 1e-12 and c.max() <= 180 + 1e-12
+    assert c.min() >= -180 - 1e-9 and c.max() <= 180 + 1e-9
     assert c[0] == pytest.approx(-180 * direction) and c[-1] == pytest.approx(180 * direction)
     if method != "bspline":
         assert np.allclose(path(path.waypoint_s)[:, 3], wp.q[:, 3], atol=1e-9)
