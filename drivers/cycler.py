@@ -147,7 +147,8 @@ class Cycler:
             self._rx_map[codec.SDO_TX_BASE + n] = (_SDO, a)
         self._fe_windows = [a.following_error_window for a in config.axes]
         self._hb_limit_ns = config.heartbeat_timeout_ms * 1_000_000
-        self._tpdo_timeout = config.tpdo_timeout_cycles
+        #: TPDO freshness rule [cycles]; a plain attribute read every cycle (tests tighten it live)
+        self.tpdo_timeout_cycles = config.tpdo_timeout_cycles
         self._half_cycle_ns = self.cycle_ns // 2
         # transmit "frames": can.Message for bus.send, or raw 16-byte frames on SocketCAN
         self.raw_io: SocketcanIO | None = None
@@ -461,7 +462,7 @@ class Cycler:
     def _check(self, now_ns: int) -> None:
         s = self.sync_index
         hb_limit = self._hb_limit_ns
-        tpdo_timeout = self._tpdo_timeout
+        tpdo_timeout = self.tpdo_timeout_cycles
         sync_enabled = self.sync_enabled
         run = self.stream
         streaming = run is not None and run.result is None and run.stop_kind is None
@@ -494,7 +495,10 @@ class Cycler:
         s = self.sync_index
         acked_sync = min([a.tpdo_sync for a in self.axes])
         if run.sync0 is not None:
-            run.acked = max(run.acked, min(acked_sync - run.sync0, run.sent - 1))
+            # never past the stream's last cycle: the rows sent after it (while the final ack is
+            # awaited) repeat the end, and two TPDOs drained in one cycle may ack one of them
+            last = run.sent - 1 if run.final_sync is None else run.final_sync - run.sync0
+            run.acked = max(run.acked, min(acked_sync - run.sync0, last))
         if run.stop_kind is None:
             if run.final_sync is not None and acked_sync >= run.final_sync:
                 self._release(run, keep_enabled=True)
@@ -515,8 +519,8 @@ class Cycler:
                 and diag.pending():
             return
         if healthy_left or s - run.disable_sync > max(10, round(self.cfg.step_timeout_s / self.cfg.cycle_s)):
+            self.stream = None  # first: a thread woken by finish() finds no stream running
             run.finish(run.stop_kind, run.message)
-            self.stream = None
 
     def _abandon(self, run: StreamRun) -> None:
         """No SYNC gets out (persistent ENOBUFS, bus-off): no set-point can reach the drives, so
@@ -526,9 +530,9 @@ class Cycler:
         for ax in self.axes:
             ax.controlword = 0x0006
         self._release(run, keep_enabled=False)
+        self.stream = None
         run.finish(run.stop_kind or "stopped",
                    f"{run.message}; abandoned: no SYNC sent for {self.sync_fail_streak} cycles")
-        self.stream = None
 
     def _release(self, run: StreamRun, keep_enabled: bool) -> None:
         row = run.last_row

@@ -288,7 +288,7 @@ class _Server:
                     self.event_conn.send(("bye", self.reason))
             except (OSError, EOFError):
                 if not final:
-                    self._parent_gone("event pipe broken")
+                    self._parent_gone("parent gone: event pipe broken")
                 return
             if final:
                 return

@@ -15,17 +15,32 @@ from drivers.system import DriveSystem
 CYCLE_S = float(os.environ.get("MOLDCLEAN_TEST_CYCLE_S", "0.004"))
 NODES = (1, 2, 3, 4)
 START = {1: 1000, 2: -2000, 3: 0, 4: 12345}
-# The host running the tests is shared: its VM freezes every process for 20-190 ms now and then
-# (bench/bench_platform.py, docs/benchmarks.md), host and in-process simulator alike, so the
-# protocol tests tolerate 200 ms of it (the deadline-miss rule itself is tested with the
-# production default of 2, each monitor by the test that injects its fault).
-MAX_MISSES = int(os.environ.get("MOLDCLEAN_TEST_MAX_MISSES", "50"))
-SIM_SYNC_LOSS_PERIODS = float(os.environ.get("MOLDCLEAN_TEST_SYNC_LOSS_PERIODS", "55"))
-HEARTBEAT_TIMEOUT_MS = int(os.environ.get("MOLDCLEAN_TEST_HEARTBEAT_TIMEOUT_MS", "500"))
+# The host running the tests is shared (2 vCPUs, other sessions, a busy loop in CI): its VM
+# freezes every process for 20-190 ms now and then (bench/bench_platform.py), and a loaded run
+# measured the cycle thread held off for 520 ms (130 deadlines at 4 ms). The simulator is a
+# thread (or process) of its own and is scheduled late as well, while the host runs on: a healthy
+# simulated drive then answers a SYNC several cycles late, and the host (rightly, for a real
+# drive) reports a TPDO timeout, or compares the late position with a newer target (a following
+# error of up to v x lag). No wall-clock bound holds on such a machine, so the tests that are not
+# about a timing monitor run with every such monitor widened to STALL_TOLERANCE_S (deadline
+# misses, the drives' SYNC-loss watchdog, heartbeat time-outs, TPDO freshness, the host's
+# following-error window). Each monitor is still tested with its production rule by the test
+# that injects its fault (the miss rule with 2, TPDO freshness with 3: strict_tpdo_timeout).
+STALL_TOLERANCE_S = float(os.environ.get("MOLDCLEAN_TEST_STALL_TOLERANCE_S", "2.0"))
+_STALL_CYCLES = max(1, round(STALL_TOLERANCE_S / CYCLE_S))
+MAX_MISSES = int(os.environ.get("MOLDCLEAN_TEST_MAX_MISSES", str(_STALL_CYCLES)))
+SIM_SYNC_LOSS_PERIODS = float(os.environ.get("MOLDCLEAN_TEST_SYNC_LOSS_PERIODS",
+                                             str(_STALL_CYCLES + 5)))
+HEARTBEAT_TIMEOUT_MS = int(os.environ.get("MOLDCLEAN_TEST_HEARTBEAT_TIMEOUT_MS",
+                                          str(round(STALL_TOLERANCE_S * 1000))))
+TPDO_TIMEOUT_CYCLES = int(os.environ.get("MOLDCLEAN_TEST_TPDO_TIMEOUT_CYCLES", str(_STALL_CYCLES)))
+FOLLOWING_ERROR_WINDOW = int(os.environ.get("MOLDCLEAN_TEST_FOLLOWING_ERROR_WINDOW", "1000000"))
+PRODUCTION_TPDO_TIMEOUT = 3
 
 
 def axis(name: str, node: int, **kw) -> AxisDriveConfig:
-    base = dict(max_step=400, v_max=100_000.0, a_max=2_000_000.0, following_error_window=2000,
+    base = dict(max_step=400, v_max=100_000.0, a_max=2_000_000.0,
+                following_error_window=FOLLOWING_ERROR_WINDOW,
                 following_error_timeout_ms=20, quick_stop_decel=5_000_000, homing_method=35)
     base.update(kw)
     return AxisDriveConfig(name, node, **base)
@@ -35,6 +50,7 @@ def make_config(interface: str, channel: str, **kw) -> BusConfig:
     axes = kw.pop("axes", None) or tuple(axis(n, i) for n, i in zip("xyzc", NODES))
     kw.setdefault("max_consecutive_misses", MAX_MISSES)
     kw.setdefault("heartbeat_timeout_ms", HEARTBEAT_TIMEOUT_MS)
+    kw.setdefault("tpdo_timeout_cycles", TPDO_TIMEOUT_CYCLES)
     return BusConfig(interface=interface, channel=channel, bitrate=1_000_000,
                      cycle_s=kw.pop("cycle_s", CYCLE_S), axes=axes, **kw)
 
@@ -109,3 +125,26 @@ def wait_state(handle, state: str, timeout: float = 5.0):
         assert ev is not None, f"no {state!r} event (stream is {handle.state})"
         if ev.state == state:
             return ev
+
+
+def strict_tpdo_timeout(ds) -> int:
+    """Switch the running host to the production TPDO-timeout rule (3 cycles) right before a
+    test silences a drive: the rule is then exercised exactly, while a simulator scheduled late
+    before that moment raises no false alarm (see TPDO_TIMEOUT_CYCLES)."""
+    ds.cycler.tpdo_timeout_cycles = PRODUCTION_TPDO_TIMEOUT
+    return PRODUCTION_TPDO_TIMEOUT
+
+
+def applied_rows(sim, first: int, n: int, timeout: float = 5.0) -> np.ndarray:
+    """Targets the simulated drives applied at SYNCs ``first .. first+n-1`` (int64, n x axes),
+    once the simulator has processed all of them (it may run behind the host)."""
+    assert sim.wait_for(lambda: sim.sync_index >= first + n - 1, timeout), \
+        f"simulator at SYNC {sim.sync_index}, waiting for {first + n - 1}"
+    rows = {r[0]: r[2:] for r in sim.trace()}
+    return np.array([rows[first + k] for k in range(n)], dtype=np.int64)
+
+
+def feedback_reaches(ds, positions, timeout: float = 5.0) -> bool:
+    """Wait (on the host's received TPDOs) until every drive reports ``positions``."""
+    want = np.asarray(positions)
+    return ds.cycler.wait_for(lambda: (ds.actual_positions() == want).all(), timeout)

@@ -3,7 +3,7 @@ the FaultInfo of the stream result, the snapshot, DriveFault and the fault event
 when the drive does not answer, without holding up the stop."""
 import numpy as np
 import pytest
-from drv_support import ramp, running
+from drv_support import ramp, running, strict_tpdo_timeout
 
 from drivers.cia402 import State
 from drivers.errors import DriveFault
@@ -71,14 +71,18 @@ def test_no_sdo_answer_stop_completes_without_603f(config):
         assert "0x603F" not in f.describe() and "0x603F" not in res.message
         assert ds.cycler.stream is None
         assert all(sim.state(n) == HEALTHY_STOPPED for n in (1, 2, 3))
+        # the result waits for the read for a bounded number of cycles only, which a loaded
+        # machine may run through before the diagnosis thread's own SDO timeout: wait for it
+        assert ds.cycler.wait_for(lambda: not ds._diagnosis.pending(), 5)
         assert ds.snapshot().drives[3].last_fault.error_code_603f is None
         assert all(e.error_code_603f is None for e in fault_events(ds, 4))
         assert ds._diagnosis.failures == 1 and ds._diagnosis.reads == 0
 
 
 def test_slow_sdo_answer_never_delays_the_stop(config):
-    """The drive answers the 0x603F read after half the read's timeout (25 cycles at 4 ms): the
-    axes have stopped long before; only the result waits for the code."""
+    """The drive answers the 0x603F read after half the read's timeout (0.25 s): the axes have
+    stopped long before; only the result waits for the code. Measured in time on the
+    simulator's SYNC timestamps, not in cycles: a loaded host skips deadlines."""
     with running(config) as (sim, ds):
         h = streaming(ds)
         delay = 0.5 * ds._diagnosis.timeout_s
@@ -91,18 +95,22 @@ def test_slow_sdo_answer_never_delays_the_stop(config):
         final = next(ev for ev in events if ev.kind == "state" and ev.state == "faulted")
         assert completed.sync_index <= final.sync_index
         assert sim.wait_for(lambda: sim.sync_index >= completed.sync_index, 2)
-        rows = {r[0]: np.array(r[2:]) for r in sim.trace()}
+        trace = sim.trace()
+        rows = {r[0]: np.array(r[2:]) for r in trace}
+        t_sync = {r[0]: r[1] for r in trace}
         applied = np.array([rows[k] for k in range(h.first_sync, completed.sync_index + 1)])
         moving = np.flatnonzero(np.abs(np.diff(applied, axis=0)).sum(axis=1))
         still_from = h.first_sync + int(moving[-1]) + 1  # the SYNC from which nothing moved
-        # standstill well before the answer (>= 12 cycles at 4 ms, >= 2 at 20 ms)
-        assert completed.sync_index - still_from >= max(1, round(delay / config.cycle_s) // 2)
+        # standstill well before the answer: at least half the answer's delay
+        assert t_sync[completed.sync_index] - t_sync[still_from] >= 0.5 * delay, \
+            (still_from, completed.sync_index)
         assert all(sim.state(n) == HEALTHY_STOPPED for n in (1, 2, 4))
 
 
 def test_silent_drive_stop_completes_without_603f(config):
     with running(config) as (sim, ds):
         h = streaming(ds)
+        strict_tpdo_timeout(ds)
         sim.silence(1)  # no TPDO, heartbeat, EMCY or SDO answer
         res = h.wait(5)
         assert res.reason == "faulted"
@@ -122,6 +130,7 @@ def test_sdo_abort_leaves_603f_out(config):
         res = h.wait(5)
         assert res.reason == "faulted" and res.fault.emcy_code == 0x8611
         assert res.fault.error_code_603f is None
+        assert ds.cycler.wait_for(lambda: not ds._diagnosis.pending(), 5)
         assert ds._diagnosis.failures == 1
         assert sim.error is None
 

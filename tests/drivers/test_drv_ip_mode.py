@@ -3,7 +3,7 @@ simulated drives: commissioning, controlword bit 4 "enable interpolation", exact
 homing of an IP axis next to CSP axes."""
 import numpy as np
 import pytest
-from drv_support import axis, make_config, ramp, running
+from drv_support import applied_rows, axis, feedback_reaches, make_config, ramp, running
 
 from drivers.cia402 import CW_OMS4, SW_OMS12, Controlword, State
 from drivers import codec
@@ -19,8 +19,7 @@ def ip_config(can_channel, **kw):
 
 
 def stream_rows(sim, handle, n):
-    rows = {r[0]: r[2:] for r in sim.trace()}
-    return np.array([rows[handle.first_sync + k] for k in range(n)], dtype=np.int64)
+    return applied_rows(sim, handle.first_sync, n)
 
 
 def test_ip_axis_commissioned_in_mode_7(can_channel):
@@ -62,7 +61,7 @@ def test_ip_stream_applied_exactly_on_every_axis(can_channel):
         assert res.reason == "completed", res
         assert res.last_cycle_acked == len(tg) - 1
         assert (stream_rows(sim, h, len(tg)) == tg).all()  # the IP axis too, every cycle
-        assert (ds.actual_positions() == tg[-1]).all()
+        assert feedback_reaches(ds, tg[-1])
         assert sim.state(IP_NODE) == State.OPERATION_ENABLED
 
 

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from drv_support import SIM_SYNC_LOSS_PERIODS, START, make_config, ramp, wait_state
+from drv_support import SIM_SYNC_LOSS_PERIODS, START, applied_rows, make_config, ramp, wait_state
 
 from drivers.cia402 import State
 from drivers.errors import (ConfigError, DriveError, DriveFault, DriveTimeout, FaultInfo,
@@ -37,9 +37,18 @@ def enabled(dp: DriveProcess) -> DriveProcess:
 
 
 def applied(dp, handle, n=None) -> np.ndarray:
+    """Targets the simulator applied from the stream's first SYNC (``n`` rows: once it has
+    processed them all; it may run behind the host)."""
+    if n is not None:
+        return applied_rows(dp.sim, handle.first_sync, n)
     rows = {r[0]: r[2:] for r in dp.sim.trace()}
-    last = max(rows) if n is None else handle.first_sync + n - 1
-    return np.array([rows[k] for k in range(handle.first_sync, last + 1)], dtype=np.int64)
+    return np.array([rows[k] for k in range(handle.first_sync, max(rows) + 1)], dtype=np.int64)
+
+
+def feedback_reaches(dp, positions, timeout=5.0) -> bool:
+    """Wait (re-checked as the simulator makes progress) until the host reports ``positions``."""
+    want = np.asarray(positions)
+    return dp.sim.wait_for(lambda: (dp.actual_positions() == want).all(), timeout)
 
 
 def wait_sent(handle, n, timeout=5.0):
@@ -104,7 +113,7 @@ def test_stream_received_exactly_by_the_simulator(config):
         assert [ev.state for ev in h.events().drain()][-1] == "completed"
         snap = h.snapshot()
         assert snap.state == "completed" and snap.cycle_acked == len(tg) - 1
-        assert (dp.actual_positions() == tg[-1]).all()
+        assert feedback_reaches(dp, tg[-1])
         system = dp.snapshot()
         assert system.cycling and [d.state for d in system.drives] == ["operation_enabled"] * 4
         assert "completed" in [ev.state for ev in dp.events.drain()]  # system-wide queue too
@@ -119,11 +128,13 @@ def test_hold_resume_abort(config):
         h = dp.start_stream(tg)
         wait_sent(h, 100)
         h.hold()
-        wait_state(h, "held")
+        held = wait_state(h, "held")  # the row sent after this SYNC is the standstill row
+        still = applied_rows(dp.sim, held.sync_index + 1, 6)  # applied, and 5 SYNCs more
+        held_at = still[0]
+        assert (still == held_at).all()
+        assert feedback_reaches(dp, held_at)
         s0 = dp.snapshot().sync_index
-        assert dp.sim.wait_for(lambda: dp.snapshot().sync_index >= s0 + 3, 2)  # in flight: applied
-        held_at = dp.actual_positions()
-        assert dp.sim.wait_for(lambda: dp.snapshot().sync_index >= s0 + 8, 2)
+        assert dp.sim.wait_for(lambda: dp.sim.sync_index >= s0 + 5, 2)
         assert (dp.actual_positions() == held_at).all() and h.state == "held"
         h.resume()
         wait_state(h, "running")

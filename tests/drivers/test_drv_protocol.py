@@ -4,17 +4,18 @@ import dataclasses
 
 import numpy as np
 import pytest
-from drv_support import START, axis, make_config, ramp, running, wait_state
+from drv_support import (START, applied_rows, axis, feedback_reaches, make_config, ramp, running,
+                         strict_tpdo_timeout, wait_state)
 
 from drivers.cia402 import State
+from drivers.config import BusConfig
 from drivers.errors import (ConfigError, DriveFault, DriveTimeout, SdoAbort, StreamRefused)
 from drivers.sim import SimulatedDrives
 from drivers.system import DriveSystem
 
 
 def stream_rows(sim, handle, n):
-    rows = {r[0]: r[2:] for r in sim.trace()}
-    return np.array([rows[handle.first_sync + k] for k in range(n)], dtype=np.int64)
+    return applied_rows(sim, handle.first_sync, n)
 
 
 def test_commission_writes_and_reads_back(config):
@@ -123,7 +124,8 @@ def test_stream_received_exactly_as_sent(config):
         assert (got == tg).all()  # no missing, repeated or altered cycle
         syncs = [r[0] for r in sim.trace()]
         assert syncs == list(range(syncs[0], syncs[0] + len(syncs)))
-        assert (ds.actual_positions() == tg[-1]).all()
+        assert all(sim.actual(n) == tg[-1, i] for i, n in enumerate((1, 2, 3, 4)))
+        assert feedback_reaches(ds, tg[-1])  # ... and the host hears it from the TPDOs
         snap = h.snapshot()
         assert snap.state == "completed" and snap.cycle_acked == len(tg) - 1
         # the drives keep holding the end position
@@ -136,11 +138,16 @@ def test_hold_resume_continuity(config):
         h = ds.start_stream(tg)
         assert ds.cycler.wait_for(lambda: h.snapshot().cycle_sent >= 100, 5)
         h.hold()
-        wait_state(h, "held")
-        assert ds.cycler.wait_syncs(3, 2)  # the last targets in flight are applied
-        held_at = ds.actual_positions()
-        assert ds.cycler.wait_syncs(5, 2)
-        assert (ds.actual_positions() == held_at).all()  # holds position, still enabled
+        held = wait_state(h, "held")  # the row sent after this SYNC is the standstill row
+        # the drives applied it and 5 SYNCs more (waiting on the simulator, which may lag)
+        still = applied_rows(sim, held.sync_index + 1, 6)
+        held_at = still[0]
+        assert (still == held_at).all()  # holds position ...
+        assert all(sim.actual(n) == held_at[i] for i, n in enumerate((1, 2, 3, 4)))
+        assert feedback_reaches(ds, held_at)  # ... the host hears it ...
+        rx = [a.tpdo_rx for a in ds.cycler.axes]
+        assert ds.cycler.wait_for(lambda: all(a.tpdo_rx >= r + 5 for a, r in zip(ds.cycler.axes, rx)), 5)
+        assert (ds.actual_positions() == held_at).all()  # ... for 5 more TPDOs, still enabled
         assert sim.state(1) == State.OPERATION_ENABLED
         h.resume()
         res = h.wait(10)
@@ -194,6 +201,7 @@ def test_silent_drive_detected_within_three_cycles(config):
     with running(config) as (sim, ds):
         h = ds.start_stream(ramp(ds.actual_positions(), [50, 50, 50, 50], 2000))
         assert ds.cycler.wait_for(lambda: h.snapshot().cycle_sent >= 50, 5)
+        strict_tpdo_timeout(ds)
         sim.silence(3)
         silenced_sync = sim.trace()[-1][0]
         ev = None
@@ -226,6 +234,11 @@ def test_host_heartbeat_loss_quick_stops_drives(can_channel):
     with running(cfg, sim_kw=sim_kw) as (sim, ds):
         h = ds.start_stream(ramp(ds.actual_positions(), [100, 100, 100, 100], 5000))
         assert ds.cycler.wait_for(lambda: h.snapshot().cycle_sent >= 200, 5)
+        # the drives' consumer gets the production time-out only now (commissioned with the
+        # suite's stall tolerance, so that a loaded machine raised no false alarm before)
+        production = BusConfig.__dataclass_fields__["heartbeat_timeout_ms"].default
+        for n in (1, 2, 3, 4):
+            ds._sdo.download(n, 0x1016, 1, (cfg.host_node_id << 16) | production, "u32")
         ds._crash_for_test()  # the host dies: no SYNC, RPDO, heartbeat, no shutdown frames
         assert sim.wait_for(lambda: all(sim.state(n) == State.SWITCH_ON_DISABLED for n in (1, 2, 3, 4)), 3)
         for n in (1, 2, 3, 4):
@@ -274,15 +287,18 @@ def test_host_stall_skips_never_bursts_and_stops(can_channel):
     cfg = make_config(*can_channel, max_consecutive_misses=2)
     with running(cfg) as (sim, ds):
         cy = ds.cycler
-        h = ds.start_stream(ramp(ds.actual_positions(), [80, 80, 80, 80], 3000))
-        assert cy.wait_for(lambda: h.snapshot().cycle_sent >= 20, 5)
         n0 = len(sim.trace())
         before = cy.deadline_misses
-        # stall the cycle thread for ~5 cycles: it blocks on the lock it notifies under
-        with cy._cond:
-            t_end = time.monotonic() + 5.5 * cfg.cycle_s
-            while time.monotonic() < t_end:
-                pass
+        h = ds.start_stream(ramp(ds.actual_positions(), [80, 80, 80, 80], 3000))
+        # a loaded machine may stall the cycle thread on its own first (the production rule of
+        # 2 misses is in force): then that stall is the one whose handling is checked
+        assert cy.wait_for(lambda: h.snapshot().cycle_sent >= 20 or h.done, 5)
+        if not h.done:
+            # stall the cycle thread for ~5 cycles: it blocks on the lock it notifies under
+            with cy._cond:
+                t_end = time.monotonic() + 5.5 * cfg.cycle_s
+                while time.monotonic() < t_end:
+                    pass
         res = h.wait(5)
         assert res.reason == "stopped" and "consecutive deadline misses" in res.message
         assert cy.deadline_misses >= before + 3

@@ -4,7 +4,7 @@ import struct
 
 import can
 import pytest
-from drv_support import START, EnobufsBus, make_config
+from drv_support import START, EnobufsBus, make_config, strict_tpdo_timeout
 
 from drivers import codec
 from drivers.cia402 import State
@@ -102,6 +102,7 @@ def test_control_frames_never_reach_a_canopen_host(can_channel):
         ds.enable()
         for _ in range(5):
             ctl.report(1)
+        strict_tpdo_timeout(ds)
         at = ctl.silence(3)
         ev = ds.events.get(5)
         while ev is not None and ev.kind != "fault":
