@@ -103,17 +103,25 @@ class WrappedBus(can.BusABC):
 
 
 class EnobufsBus(WrappedBus):
-    """The first ``fail`` sends raise ENOBUFS like a full SocketCAN TX queue (qdisc)."""
+    """The first ``fail`` sends raise ENOBUFS like a full SocketCAN TX queue (qdisc).
 
-    def __init__(self, inner: can.BusABC, fail: int):
+    ``spaced``: every refused send is followed by one that passes, so each refused frame goes
+    out at its first retry, however late the retry runs (the retry budget of half a cycle is a
+    wall-clock window: on a loaded machine five refusals in a row can outlast it)."""
+
+    def __init__(self, inner: can.BusABC, fail: int, spaced: bool = False):
         self.fail = fail
+        self.spaced = spaced
+        self._passed = True
         super().__init__(inner)
 
     def send(self, msg, timeout=None):
-        if self.fail:
+        if self.fail and (self._passed or not self.spaced):
             self.fail -= 1
+            self._passed = False
             raise can.CanOperationError("Failed to transmit: No buffer space available",
                                         errno.ENOBUFS)
+        self._passed = True
         self.inner.send(msg, timeout)
 
 

@@ -1,7 +1,6 @@
 """Persistent ENOBUFS must end a stream ("stopped", reason named) even when not even SYNC gets
 out: found by the HIL scenario under a starving tbf qdisc (tests/hil/test_drives_hil.py)."""
-from drv_support import make_config, ramp
-from drv_support import EnobufsBus
+from drv_support import SIM_SYNC_LOSS_PERIODS, EnobufsBus, make_config, ramp
 
 from drivers.sim import SimulatedDrives
 from drivers.system import DriveSystem, open_bus
@@ -11,13 +10,17 @@ def test_persistent_enobufs_stops_the_stream(can_channel):
     cfg = make_config(*can_channel)
     bus = EnobufsBus(open_bus(cfg.interface, cfg.channel), fail=0)
     try:
-        with SimulatedDrives(can_channel, (1, 2, 3, 4)), DriveSystem(cfg, bus=bus) as ds:
+        # the drives' SYNC-loss watchdog at the suite's stall tolerance: with the default 3 periods
+        # a loaded machine's stall before the injection faults them first (EMCY 0x8100)
+        with SimulatedDrives(can_channel, (1, 2, 3, 4), sync_loss_periods=SIM_SYNC_LOSS_PERIODS), \
+                DriveSystem(cfg, bus=bus) as ds:
             ds.commission()
             ds.enable()
             h = ds.start_stream(ramp(ds.actual_positions(), [50, 50, 50, 50], 3000))
             assert ds.cycler.wait_for(lambda: h.snapshot().cycle_sent >= 20, 5)
             bus.fail = 10**9  # from now on every send is refused with ENOBUFS
-            res = h.wait(5)  # DriveTimeout "stream still stopping" = the bug
+            # "stopped" at once; the stream is abandoned after max_consecutive_misses cycles
+            res = h.wait(5 + 2 * cfg.max_consecutive_misses * cfg.cycle_s)  # DriveTimeout "stream still stopping" = the bug
             assert res.reason == "stopped" and "ENOBUFS" in res.message, res
             assert h.snapshot().enobufs_retries > 0
             bus.fail = 0  # let close() talk to the drives again

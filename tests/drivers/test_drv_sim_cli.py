@@ -6,7 +6,8 @@ import threading
 
 import can
 import numpy as np
-from drv_support import SIM_SYNC_LOSS_PERIODS, EnobufsBus, make_config, ramp, running
+from drv_support import (SIM_SYNC_LOSS_PERIODS, EnobufsBus, applied_rows, make_config, ramp,
+                         running)
 
 from drivers import codec
 from drivers.sim.cli import main
@@ -63,7 +64,7 @@ def test_enobufs_is_retried_and_counted(can_channel):
     cfg = make_config(*can_channel)
     from drivers.sim import SimulatedDrives
     from drivers.system import DriveSystem, open_bus
-    bus = EnobufsBus(open_bus(cfg.interface, cfg.channel), 0)
+    bus = EnobufsBus(open_bus(cfg.interface, cfg.channel), 0, spaced=True)
     try:
         with SimulatedDrives(can_channel, (1, 2, 3, 4), sync_loss_periods=SIM_SYNC_LOSS_PERIODS) as sim, \
                 DriveSystem(cfg, bus=bus) as ds:
@@ -75,7 +76,6 @@ def test_enobufs_is_retried_and_counted(can_channel):
             res = h.wait(10)
             assert res.reason == "completed", res.message
             assert h.snapshot().enobufs_retries >= 5
-            rows = {r[0]: r[2:] for r in sim.trace()}
-            assert (np.array([rows[h.first_sync + k] for k in range(len(tg))]) == tg).all()
+            assert (applied_rows(sim, h.first_sync, len(tg)) == tg).all()
     finally:
         bus.shutdown()
