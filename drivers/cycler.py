@@ -27,7 +27,7 @@ import queue
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import replace
 
 import can
 
@@ -37,10 +37,10 @@ from .codec import PDO1_LAYOUT as _CW_POS
 from .config import BusConfig
 from .diagnosis import FaultDiagnosis
 from .errors import FaultInfo
+from .live import RING, AxisLive
 from .socketcan_io import SocketcanIO
 from .stream import EventQueue, StreamEvent, StreamRun
 
-RING = 8
 MAX_RX_PER_CYCLE = 256
 MAX_QUEUED_PER_CYCLE = 4
 IDLE_NS = 500_000
@@ -63,36 +63,6 @@ def position_losing(code: int) -> bool:
     """EMCY codes after which the drive's position reference can no longer be trusted
     (sensor/encoder 0x73xx, device hardware 0x5xxx, device software 0x6xxx)."""
     return code & 0xFF00 == 0x7300 or code & 0xF000 in (0x5000, 0x6000)
-
-
-@dataclass(slots=True)
-class AxisLive:
-    """Per-drive live data. Written by the cycle thread; ``controlword``, ``hold_target`` and
-    ``track_actual`` are also written by the control thread (single int assignments)."""
-
-    index: int
-    name: str
-    node_id: int
-    ip_mode: bool
-    controlword: int = 0x0000
-    hold_target: int | None = None
-    track_actual: bool = True
-    homing: bool = False
-    statusword: int | None = None
-    actual: int | None = None
-    tpdo_sync: int = -1
-    tpdo_rx: int = 0
-    hb_state: codec.NmtState | None = None
-    hb_ns: int = 0
-    bootups: int = 0
-    emcy: codec.Emcy | None = None
-    emcy_count: int = 0
-    fault: FaultInfo | None = None
-    alarm: bool = False
-    diag_pending: int = 0  # alarms whose 0x603F read (drivers.diagnosis) has not come back
-    referenced: bool = False
-    fe: int = 0
-    ring: list[int] = field(default_factory=lambda: [0] * RING)
 
 
 class Cycler:
@@ -370,7 +340,7 @@ class Cycler:
         self._drain()
         diag = self.diagnosis
         if diag is not None and diag.results:
-            diag.apply_results()
+            self._apply_diagnosis(diag)
         if self.monitoring:
             self._check(time.monotonic_ns())
         # published before the stream step so a reader woken by finish() sees this cycle's data
@@ -458,6 +428,27 @@ class Cycler:
             run.stop("faulted", info.describe(), info)
         if self.diagnosis is not None:  # after the stop is underway; never blocks
             self.diagnosis.request(ax, info)
+
+    def _apply_diagnosis(self, diag: FaultDiagnosis) -> None:
+        """Put the 0x603F codes read since the last cycle into the faults they belong to
+        (``AxisLive.fault``, the stream's fault and message) and report each completed fault as
+        a follow-up ``"fault"`` event (the cycle thread alone writes these)."""
+        done = diag.results
+        while done:
+            ax, info, code = done.popleft()
+            ax.diag_pending -= 1
+            if code is None:
+                continue
+            new = replace(info, error_code_603f=code)
+            if ax.fault is info:
+                ax.fault = new
+            run = self.stream
+            if run is not None and run.fault is info:
+                if run.message == info.describe():
+                    run.message = new.describe()
+                run.fault = new
+            self.events.put(StreamEvent("fault", time.monotonic(), self.sync_index,
+                                        new.describe(), node_id=ax.node_id, fault=new))
 
     def _check(self, now_ns: int) -> None:
         s = self.sync_index

@@ -22,16 +22,10 @@ import logging
 import math
 import queue
 import threading
-import time
-from dataclasses import replace
-from typing import TYPE_CHECKING
 
 from .errors import DriveError, FaultInfo
+from .live import AxisLive
 from .sdo import SdoClient
-from .stream import StreamEvent
-
-if TYPE_CHECKING:  # pragma: no cover
-    from .cycler import AxisLive, Cycler
 
 log = logging.getLogger("drivers.diagnosis")
 ERROR_CODE = (0x603F, 0x00)
@@ -48,12 +42,12 @@ def diagnosis_timeout_s(cycle_s: float) -> float:
 class FaultDiagnosis:
     """One thread per :class:`~drivers.system.DriveSystem`, from ``open()`` to ``close()``."""
 
-    def __init__(self, cycler: Cycler, sdo: SdoClient, timeout_s: float):
-        self._cycler = cycler
+    def __init__(self, axes: list[AxisLive], sdo: SdoClient, timeout_s: float, cycle_s: float):
+        self._axes = axes
         self._sdo = sdo
         self.timeout_s = timeout_s
         #: cycles the stream result may wait for a pending read after the shutdown at standstill
-        self.wait_cycles = math.ceil(timeout_s / cycler.cfg.cycle_s) + 3
+        self.wait_cycles = math.ceil(timeout_s / cycle_s) + 3
         self._requests: queue.SimpleQueue[tuple[AxisLive, FaultInfo] | None] = queue.SimpleQueue()
         #: (axis, alarm, code or None) read by this thread, not yet applied by the cycle thread
         self.results: collections.deque[tuple[AxisLive, FaultInfo, int | None]] = collections.deque()
@@ -82,31 +76,9 @@ class FaultDiagnosis:
         ax.diag_pending += 1
         self._requests.put((ax, info))
 
-    def apply_results(self) -> None:
-        """Called by the cycle thread every cycle: put the codes read since the last cycle into
-        the faults they belong to (``AxisLive.fault``, the stream's fault and message) and
-        report each completed fault as a follow-up ``"fault"`` event."""
-        done = self.results
-        cy = self._cycler
-        while done:
-            ax, info, code = done.popleft()
-            ax.diag_pending -= 1
-            if code is None:
-                continue
-            new = replace(info, error_code_603f=code)
-            if ax.fault is info:
-                ax.fault = new
-            run = cy.stream
-            if run is not None and run.fault is info:
-                if run.message == info.describe():
-                    run.message = new.describe()
-                run.fault = new
-            cy.events.put(StreamEvent("fault", time.monotonic(), cy.sync_index, new.describe(),
-                                      node_id=ax.node_id, fault=new))
-
     def pending(self) -> bool:
         """Whether an alarm still waits for its 0x603F read (cycle thread)."""
-        return any(a.diag_pending for a in self._cycler.axes)
+        return any(a.diag_pending for a in self._axes)
 
     # --- the thread ---------------------------------------------------------------------
     def _run(self) -> None:

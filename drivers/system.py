@@ -17,7 +17,8 @@ from . import codec
 from .cia402 import (ENABLE_NEXT, ENABLE_PATH, SW_OMS12, SW_OMS13, SW_TARGET_REACHED, Controlword,
                      State, decode_statusword, describe_statusword)
 from .config import MODES, BusConfig
-from .cycler import AxisLive, Cycler
+from .cycler import Cycler
+from .live import AxisLive
 from .diagnosis import FaultDiagnosis, diagnosis_timeout_s
 from .errors import (CommissioningError, ConfigError, DriveError, DriveFault, DriveTimeout,
                      FaultInfo, StreamRefused)
@@ -113,8 +114,9 @@ class DriveSystem:
         self._cycler = Cycler(self._bus, self.config, self.events)
         self._sdo = SdoClient(self._cycler.enqueue, self._cycler.sdo_responses,
                               self.config.sdo_timeout_s)
-        self._diagnosis = FaultDiagnosis(self._cycler, self._sdo,
-                                         diagnosis_timeout_s(self.config.cycle_s))
+        self._diagnosis = FaultDiagnosis(self._cycler.axes, self._sdo,
+                                         diagnosis_timeout_s(self.config.cycle_s),
+                                         self.config.cycle_s)
         self._cycler.diagnosis = self._diagnosis.start()
         self._cycler.start()
         return self

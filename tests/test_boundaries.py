@@ -125,3 +125,75 @@ def test_import_starts_no_thread_and_opens_no_bus(package):
         importlib.import_module(name)
     after = set(threading.enumerate())
     assert after - before == set()
+
+
+# --- no import cycle inside a package ------------------------------------------------------------
+def import_graph(package: str) -> dict[str, set[str]]:
+    """Module -> the modules of the same top-level package it imports, counting every import
+    in the file (also under ``if TYPE_CHECKING:`` and inside functions)."""
+    files = {module_name(f): f for f in py_files(package)}
+    graph: dict[str, set[str]] = {}
+    for mod, f in files.items():
+        deps = set()
+        for imp in imports_of(f):
+            # "from pkg import name" may name a module or an attribute: keep what is a module
+            while imp and imp not in files:
+                imp = imp.rpartition(".")[0]
+            if imp and imp != mod:
+                deps.add(imp)
+        graph[mod] = deps
+    return graph
+
+
+def import_cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """Strongly connected groups of more than one module (Tarjan), each sorted."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    out: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in graph.get(v, ()):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            group = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                group.append(w)
+                if w == v:
+                    break
+            if len(group) > 1:
+                out.append(sorted(group))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def _is_package_init(mod: str, graph: dict[str, set[str]]) -> bool:
+    return any(other.startswith(mod + ".") for other in graph)
+
+
+# packages whose import cycles are broken (issue 8); the app packages join as theirs are
+@pytest.mark.parametrize("package", ["drivers"])
+def test_no_import_cycle_inside_a_package(package):
+    graph = import_graph(package)
+    # a package's __init__ re-exporting its modules is not a cycle of the modules themselves
+    inits = {m for m in graph if _is_package_init(m, graph)}
+    graph = {m: {d for d in deps if d not in inits} for m, deps in graph.items()}
+    assert import_cycles(graph) == []
+
+
+def test_cycle_checker_finds_a_planted_cycle():
+    graph = {"p.a": {"p.b"}, "p.b": {"p.c"}, "p.c": {"p.a"}, "p.d": {"p.a"}}
+    assert import_cycles(graph) == [["p.a", "p.b", "p.c"]]

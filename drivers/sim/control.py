@@ -39,15 +39,13 @@ import struct
 import time
 from dataclasses import dataclass
 from enum import IntEnum
-from typing import TYPE_CHECKING
+from collections.abc import Mapping
 
 import can
 
 from .. import codec
 from ..cia402 import State
-
-if TYPE_CHECKING:
-    from .drives import SimulatedDrives
+from .node import SimNode
 
 DEFAULT_CONTROL_BASE = 0x1D5C0000
 BASE_MASK = 0x1FFF0000
@@ -115,14 +113,17 @@ def reply_filters(base: int = DEFAULT_CONTROL_BASE) -> list[dict]:
 
 
 # --- simulator side (runs in the simulator thread, under its lock) ---------------------------
-def handle(drives: SimulatedDrives, can_id: int, data: bytes) -> tuple[int, bytes]:
-    """Apply one control request to ``drives``; return the reply frame ``(29-bit id, data)``."""
+def handle(nodes: Mapping[int, SimNode], sync_index: int, can_id: int, data: bytes,
+           now: float) -> tuple[list[tuple[int, bytes]], tuple[int, bytes]]:
+    """Apply one control request to the simulator's ``nodes`` (its SYNC index is
+    ``sync_index``). Returns the CANopen frames to send first (an injected EMCY leaves before
+    the next SYNC's TPDO) and the reply frame ``(29-bit id, data)``."""
     base = can_id & BASE_MASK
     cmd = (can_id >> 8) & 0xFF
     node_id = can_id & 0xFF
 
     def refuse(reason: Refusal) -> tuple[int, bytes]:
-        return base | REFUSED << 8 | node_id, bytes([cmd, reason])
+        return [], (base | REFUSED << 8 | node_id, bytes([cmd, reason]))
 
     try:
         command = Cmd(cmd)
@@ -130,36 +131,37 @@ def handle(drives: SimulatedDrives, can_id: int, data: bytes) -> tuple[int, byte
         return refuse(Refusal.UNKNOWN_COMMAND)
     reply_id = base | (cmd | REPLY_FLAG) << 8 | node_id
     if command == Cmd.PING:
-        return reply_id, struct.pack("<i", drives.sync_index)
-    node = drives.nodes.get(node_id)
+        return [], (reply_id, struct.pack("<i", sync_index))
+    node = nodes.get(node_id)
     if node is None:
         return refuse(Refusal.UNKNOWN_NODE)
     try:
         if command == Cmd.REPORT:
             st = node.state
-            return reply_id, struct.pack("<BBHi", STATES.index(st), int(node.nmt),
-                                         node.statusword() & 0xFFFF, node.actual)
+            return [], (reply_id, struct.pack("<BBHi", STATES.index(st), int(node.nmt),
+                                              node.statusword() & 0xFFFF, node.actual))
         if command == Cmd.REPORT_FAULT:
             last = node.emcy_log[-1].code if node.emcy_log else 0
-            return reply_id, struct.pack("<HHHB", last, min(len(node.emcy_log), 0xFFFF),
-                                         node._get(0x603F), node._get(0x1001))
-        _apply(drives, node, command, data)
+            return [], (reply_id, struct.pack("<HHHB", last, min(len(node.emcy_log), 0xFFFF),
+                                              node._get(0x603F), node._get(0x1001)))
+        frames = _apply(node, command, data, now)
     except (struct.error, IndexError, ValueError):
         return refuse(Refusal.BAD_DATA)
-    return reply_id, struct.pack("<i", drives.sync_index)
+    return frames, (reply_id, struct.pack("<i", sync_index))
 
 
-def _apply(drives: SimulatedDrives, node, command: Cmd, data: bytes) -> None:
-    n = node.node_id
+def _apply(node: SimNode, command: Cmd, data: bytes, now: float) -> list[tuple[int, bytes]]:
+    """Set one injection of ``node`` (the same switches as SimulatedDrives' methods)."""
+    inject = node.inject
     if command == Cmd.SILENCE:
         (flag,) = struct.unpack("<B", data)
-        drives.silence(n, bool(flag))
+        inject.silent = bool(flag)
     elif command == Cmd.DROP_TPDO:
         (count,) = struct.unpack("<i", data)
-        drives.drop_tpdo(n, count)
+        inject.drop_tpdo = count
     elif command == Cmd.DELAY_TPDO:
         (syncs,) = struct.unpack("<H", data)
-        drives.delay_tpdo(n, syncs)
+        inject.delay_tpdo = syncs
     elif command in (Cmd.EMCY, Cmd.EMCY_NO_FAULT):
         if len(data) == 2:
             (code,) = struct.unpack("<H", data)
@@ -170,15 +172,15 @@ def _apply(drives: SimulatedDrives, node, command: Cmd, data: bytes) -> None:
             if len(data) != 8:
                 raise ValueError("EMCY control data must be 2 or 8 bytes")
         # Applied here, in the simulator thread, so the EMCY leaves before the next SYNC's TPDO.
-        drives._send(node.fault(code, time.monotonic(), register, vendor,
-                                enter_fault=command == Cmd.EMCY))
+        return node.fault(code, now, register, vendor, enter_fault=command == Cmd.EMCY)
     elif command == Cmd.REFUSE:
         (index,) = struct.unpack("<B", data)
-        drives.refuse_transition(n, None if index == 0xFF else STATES[index])
+        inject.refuse_from = None if index == 0xFF else STATES[index]
     elif command == Cmd.STUCK_SW:
-        drives.stuck_statusword(n, None if not data else struct.unpack("<H", data)[0])
+        inject.stuck_statusword = None if not data else struct.unpack("<H", data)[0]
     elif command == Cmd.STEP_LIMIT:
-        drives.set_step_limit(n, None if not data else struct.unpack("<I", data)[0])
+        node.step_limit = None if not data else struct.unpack("<I", data)[0]
+    return []
 
 
 def _name(cmd: int) -> str:

@@ -159,7 +159,10 @@ class SimulatedDrives:
         if (msg.is_extended_id and self.control_base is not None and not msg.is_error_frame
                 and msg.arbitration_id & control.BASE_MASK == self.control_base
                 and not (msg.arbitration_id >> 8) & control.REPLY_FLAG):
-            self._send([control.handle(self, msg.arbitration_id, bytes(msg.data))], extended=True)
+            frames, reply = control.handle(self.nodes, self._sync_index, msg.arbitration_id,
+                                           bytes(msg.data), time.monotonic())
+            self._send(frames)
+            self._send([reply], extended=True)
             return
         if msg.is_error_frame or msg.is_extended_id or msg.is_remote_frame:
             return
