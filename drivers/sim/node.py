@@ -12,54 +12,19 @@ from dataclasses import dataclass
 from .. import codec
 from ..cia402 import (CW_OMS4, SW_OMS12, SW_OMS13, SW_REMOTE, SW_TARGET_REACHED, STATE_CODE,
                       TRANSITIONS, Command, State, decode_controlword)
+from . import pdo
+from .objects import PDOS, RO, RW, RPDO_MAPPABLE, SUPPORTED_MODES, TPDO_MAPPABLE, default_od
 
-SUPPORTED_MODES = 0x000000E1  # PP, HM, IP, CSP
-RPDO_MAPPABLE = {0x60400010, 0x607A0020, 0x60C10120}
-TPDO_MAPPABLE = {0x60410010, 0x60640020, 0x603F0010, 0x60610008, 0x60F40020}
+__all__ = ["SimNode", "Injection", "error_register_for", "SUPPORTED_MODES", "RPDO_MAPPABLE",
+           "TPDO_MAPPABLE", "RO", "RW"]
+
 HOMING_METHODS = set(range(1, 36)) | {37}
-
-RO = "ro"
-RW = "rw"
+SW_INTERNAL_LIMIT = 0x0800  # statusword bit 11: a target was clamped to 0x607D
 
 
 def _default_od(n: int, heartbeat_ms: int) -> dict[tuple[int, int], list]:
-    od: dict[tuple[int, int], list] = {
-        (0x1000, 0): ["u32", 0x00020192, RO],
-        (0x1001, 0): ["u8", 0, RO],
-        (0x1006, 0): ["u32", 0, RW],
-        (0x1016, 0): ["u8", 1, RO],
-        (0x1016, 1): ["u32", 0, RW],
-        (0x1017, 0): ["u16", heartbeat_ms, RW],
-        (0x603F, 0): ["u16", 0, RO],
-        (0x6007, 0): ["i16", 1, RW],
-        (0x605A, 0): ["i16", 2, RW],
-        (0x605E, 0): ["i16", 2, RW],
-        (0x6060, 0): ["i8", 8, RW],
-        (0x6061, 0): ["i8", 8, RO],
-        (0x6064, 0): ["i32", 0, RO],
-        (0x6041, 0): ["u16", 0, RO],
-        (0x6065, 0): ["u32", 0xFFFFFFFF, RW],
-        (0x6066, 0): ["u16", 0, RW],
-        (0x607C, 0): ["i32", 0, RW],
-        (0x6085, 0): ["u32", 1_000_000, RW],
-        (0x6098, 0): ["i8", 35, RW],
-        (0x60C0, 0): ["i16", 0, RW],
-        (0x60C2, 1): ["u8", 1, RW],
-        (0x60C2, 2): ["i8", -3, RW],
-        (0x6502, 0): ["u32", SUPPORTED_MODES, RO],
-    }
-    for k in range(4):
-        od[(0x1400 + k, 1)] = ["u32", (0 if k == 0 else 0x80000000) | (0x200 + 0x100 * k + n), RW]
-        od[(0x1400 + k, 2)] = ["u8", 255, RW]
-        od[(0x1800 + k, 1)] = ["u32", 0x180 + 0x100 * k + n, RW]  # shipped with TPDOs on
-        od[(0x1800 + k, 2)] = ["u8", 255, RW]
-        od[(0x1600 + k, 0)] = ["u8", 2 if k == 0 else 0, RW]
-        od[(0x1A00 + k, 0)] = ["u8", 2 if k == 0 else 0, RW]
-        for sub in range(1, 9):
-            od[(0x1600 + k, sub)] = ["u32", 0, RW]
-            od[(0x1A00 + k, sub)] = ["u32", 0, RW]
-    od[(0x1600, 1)][1], od[(0x1600, 2)][1] = 0x60400010, 0x607A0020
-    od[(0x1A00, 1)][1], od[(0x1A00, 2)][1] = 0x60410010, 0x60640020
+    od = default_od(n)
+    od[(0x1017, 0)][1] = heartbeat_ms
     return od
 
 
@@ -117,7 +82,11 @@ class SimNode:
         self.state = State.NOT_READY_TO_SWITCH_ON
         self.cw = 0
         self.prev_cw = 0
-        self.latched: tuple[int, int] | None = None
+        self.rpdo_latched: dict[int, bytes] = {}  # synchronous RPDO k -> data, acts at SYNC
+        self.pending_target: int | None = None  # 0x607A / 0x60C1:01 written since the last SYNC
+        self.limit_active = False
+        self._layouts: dict[int, tuple] = {}  # PDO mapping object -> pdo.layout(...)
+        self._tpdo_last: dict[int, tuple[float, bytes]] = {}  # event TPDO k -> (sent at, data)
         self.target = 0
         self.prev_target: int | None = None
         self.rpdo_missing = 0
@@ -163,6 +132,8 @@ class SimNode:
         if self.inject.stuck_statusword is not None:
             return self.inject.stuck_statusword
         sw = STATE_CODE.get(self.state, 0) | SW_REMOTE
+        if self.limit_active:
+            sw |= SW_INTERNAL_LIMIT
         if self.state == State.OPERATION_ENABLED:
             if self.follows_target:
                 sw |= SW_OMS12  # CSP: follows the target; IP: interpolation active
@@ -177,17 +148,27 @@ class SimNode:
                     sw |= SW_OMS13
         return sw
 
-    def boot(self, now: float) -> list[tuple[int, bytes]]:
-        """Power-on / NMT reset: objects to defaults, boot-up message, then PRE-OPERATIONAL."""
-        self.od = _default_od(self.node_id, self.heartbeat_ms)
+    def boot(self, now: float, communication_only: bool = False) -> list[tuple[int, bytes]]:
+        """Power-on / NMT reset node: every object to its default; NMT reset communication: the
+        communication objects (0x1000-0x1FFF) only. Then boot-up message, PRE-OPERATIONAL."""
+        fresh = _default_od(self.node_id, self.heartbeat_ms)
+        if communication_only:
+            for key, entry in fresh.items():
+                if key[0] < 0x2000:
+                    self.od[key] = entry
+        else:
+            self.od = fresh
         self.od[(0x6502, 0)][1] = self.supported_modes
+        self._layouts.clear()
+        self._tpdo_last.clear()
+        self.rpdo_latched = {}
+        self.pending_target = None
         self.nmt = codec.NmtState.PRE_OPERATIONAL
         if self.state not in (State.FAULT, State.FAULT_REACTION_ACTIVE):
             self.state = State.SWITCH_ON_DISABLED
         self.last_sync = None
         self.last_host_hb = None
         self.host_hb_lost = False
-        self.latched = None
         self.next_hb = now + self._get(0x1017) / 1000
         self.last_plant = now
         if self.inject.silent:
@@ -199,6 +180,7 @@ class SimNode:
         reg = error_register_for(code) if register is None else register
         self.od[(0x603F, 0)][1] = code
         self.od[(0x1001, 0)][1] = reg
+        pdo.push_error(self.od, code)
         out = []
         em = codec.encode_emcy(code, reg, vendor)
         self.emcy_log.append(codec.decode_emcy(em))
@@ -215,12 +197,8 @@ class SimNode:
             return self._nmt(data, now)
         if can_id == codec.SYNC_ID:
             return self._sync(data, now)
-        if can_id == codec.RPDO1_BASE + self.node_id:
-            if self.nmt == codec.NmtState.OPERATIONAL and not self._get(0x1400, 1) & 0x80000000:
-                if len(data) != 6:
-                    return self.fault(0x8210 if len(data) < 6 else 0x8220, now, enter_fault=False)
-                self.latched = codec.decode_rpdo1(data)
-            return []
+        if 0x200 <= can_id < 0x600 and can_id & 0x7F == self.node_id and not can_id & 0x80:
+            return self._rpdo((can_id - 0x200) >> 8, data, now)
         if can_id == codec.SDO_RX_BASE + self.node_id:
             if self.nmt == codec.NmtState.STOPPED or self.inject.silent or self.inject.mute_sdo:
                 return []
@@ -229,12 +207,18 @@ class SimNode:
                 answer = self._msg(codec.SDO_TX_BASE, codec.encode_sdo_abort(
                     req.index, req.subindex, self.inject.sdo_abort))
             else:
-                answer = self._msg(codec.SDO_TX_BASE, self._sdo(data))
+                effects: list[tuple[int, bytes]] = []
+                answer = self._msg(codec.SDO_TX_BASE, self._sdo(data, now, effects))
+                if effects:  # e.g. the EMCY "error reset" of a fault reset written by SDO
+                    if self.inject.sdo_delay_s > 0:
+                        self.sdo_backlog.append((now + self.inject.sdo_delay_s, answer))
+                        return effects
+                    return [answer] + effects
             if self.inject.sdo_delay_s > 0:
                 self.sdo_backlog.append((now + self.inject.sdo_delay_s, answer))
                 return []
             return [answer]
-        if can_id == codec.HEARTBEAT_BASE + self.host_node_id:
+        if can_id == codec.HEARTBEAT_BASE + self.consumed_node:
             self.last_host_hb = now
             self.host_hb_lost = False
         return []
@@ -247,7 +231,7 @@ class SimNode:
         if node not in (0, self.node_id):
             return []
         if cmd in (codec.NmtCommand.RESET_COMMUNICATION, codec.NmtCommand.RESET_NODE):
-            return self.boot(now)
+            return self.boot(now, communication_only=cmd == codec.NmtCommand.RESET_COMMUNICATION)
         if cmd == codec.NmtCommand.START:
             self.nmt = codec.NmtState.OPERATIONAL
         elif cmd == codec.NmtCommand.STOP:
@@ -256,7 +240,77 @@ class SimNode:
             self.nmt = codec.NmtState.PRE_OPERATIONAL
         return []
 
-    def _sdo(self, data: bytes) -> bytes:
+    @property
+    def consumed_node(self) -> int:
+        """The node whose heartbeat 0x1016:01 consumes (the host's id while it is 0)."""
+        return (self._get(0x1016, 1) >> 16) & 0x7F or self.host_node_id
+
+    def read_object(self, key: tuple[int, int]) -> int:
+        """An object's present value: the dictionary's, or the model's for the values the drive
+        computes (statusword, position actual / demand, velocity actual, following error)."""
+        if key == (0x6041, 0):
+            return self.statusword()
+        if key == (0x6064, 0):
+            return self.actual
+        if key == (0x606C, 0):
+            return int(round(self.vel))
+        if key == (0x6062, 0):
+            return int(round(self.target)) if self.follows_target else self.actual
+        if key == (0x60F4, 0):
+            return int(round(self.target - self.pos)) if self.follows_target else 0
+        return self.od[key][1]
+
+    def write_object(self, key: tuple[int, int], value: int, now: float, out: list) -> None:
+        """Store a value that arrived by SDO or by PDO and act on it, the same way for both:
+        the controlword runs the state machine, a target waits for the next SYNC."""
+        self.od[key][1] = value
+        index = key[0]
+        if key == (0x6040, 0):
+            self._controlword(value, now, out)
+        elif key in ((0x607A, 0), (0x60C1, 1)):
+            self.pending_target = value
+        elif key == (0x6060, 0):
+            self.od[(0x6061, 0)][1] = value
+            self.homing_done = self.homing_error = False
+            self.homing_left = None
+        elif key == (0x1003, 0):
+            pdo.clear_errors(self.od)
+        elif pdo.is_map(index):
+            self._layouts.pop(index, None)
+        elif pdo.is_tpdo_comm(index):
+            self._tpdo_last.pop(index & 0xF, None)
+
+    def _layout(self, map_index: int) -> tuple:
+        lay = self._layouts.get(map_index)
+        if lay is None:
+            lay = self._layouts[map_index] = pdo.layout(self.od, map_index)
+        return lay
+
+    def _rpdo(self, k: int, data: bytes, now: float) -> list[tuple[int, bytes]]:
+        """RPDO k+1 received: synchronous types (0-240) act at the next SYNC, 254/255 at once."""
+        if (k >= PDOS or self.nmt != codec.NmtState.OPERATIONAL
+                or self._get(0x1400 + k, 1) & pdo.PDO_INVALID):
+            return []
+        st, _ = self._layout(0x1600 + k)
+        if len(data) != st.size:
+            return self.fault(0x8210 if len(data) < st.size else 0x8220, now, enter_fault=False)
+        if self._get(0x1400 + k, 2) <= 240:
+            self.rpdo_latched[k] = data
+            return []
+        out: list[tuple[int, bytes]] = []
+        self._apply_rpdo(k, data, now, out)
+        return out
+
+    def _apply_rpdo(self, k: int, data: bytes, now: float, out: list) -> None:
+        st, keys = self._layout(0x1600 + k)
+        for key, value in zip(keys, st.unpack(data)):
+            self.write_object(key, value, now, out)
+
+    def _tpdo_data(self, k: int) -> bytes:
+        st, keys = self._layout(0x1A00 + k)
+        return st.pack(*[self.read_object(key) for key in keys])
+
+    def _sdo(self, data: bytes, now: float, out: list) -> bytes:
         req = codec.decode_sdo_request(data)
         key = (req.index, req.subindex)
         if req.kind not in ("download", "upload"):
@@ -264,47 +318,21 @@ class SimNode:
         if key not in self.od:
             code = 0x06090011 if any(i == req.index for i, _ in self.od) else 0x06020000
             return codec.encode_sdo_abort(req.index, req.subindex, code)
-        type_, value, access = self.od[key]
+        type_, _, access = self.od[key]
         if req.kind == "upload":
-            if key == (0x6064, 0):
-                value = self.actual
-            elif key == (0x6041, 0):
-                value = self.statusword()
             return codec.encode_sdo_upload_response(req.index, req.subindex,
-                                                    codec.pack_value(value, type_))
-        if access == RO:
+                                                    codec.pack_value(self.read_object(key), type_))
+        if access != RW:
             return codec.encode_sdo_abort(req.index, req.subindex, 0x06010002)
         size = len(codec.pack_value(0, type_))
         if len(req.data) != size:
             return codec.encode_sdo_abort(req.index, req.subindex, 0x06070010)
         new = codec.unpack_value(req.data, type_)
-        abort = self._check_write(req.index, req.subindex, new)
+        abort = pdo.check_write(self.od, self.node_id, req.index, req.subindex, new)
         if abort:
             return codec.encode_sdo_abort(req.index, req.subindex, abort)
-        self.od[key][1] = new
-        if key == (0x6060, 0):
-            self.od[(0x6061, 0)][1] = new
-            self.homing_done = self.homing_error = False
-            self.homing_left = None
+        self.write_object(key, new, now, out)
         return codec.encode_sdo_download_response(req.index, req.subindex)
-
-    def _check_write(self, index: int, sub: int, value: int) -> int:
-        if index == 0x6060 and value not in (1, 6, 7, 8):
-            return 0x06090030
-        if 0x1600 <= index <= 0x1603 or 0x1A00 <= index <= 0x1A03:
-            comm = (0x1400 if index < 0x1A00 else 0x1800) + (index & 3)
-            if not self._get(comm, 1) & 0x80000000:
-                return 0x08000022  # PDO must be disabled while its map changes
-            if sub == 0:
-                if value > 8:
-                    return 0x06090030
-                return 0
-            if self._get(index, 0) != 0:
-                return 0x08000022
-            allowed = RPDO_MAPPABLE if index < 0x1A00 else TPDO_MAPPABLE
-            if value not in allowed:
-                return 0x06040041
-        return 0
 
     # --- cyclic behaviour ---------------------------------------------------------------
     def _sync(self, data: bytes, now: float) -> list[tuple[int, bytes]]:
@@ -316,21 +344,25 @@ class SimNode:
         self.sync_count += 1
         period = self._get(0x1006) / 1e6 or 0.004
         self.last_sync = now
-        if self.latched is not None:
-            cw, tgt = self.latched
-            self.latched = None
+        if self.rpdo_latched:  # the last synchronous RPDOs received act now, in PDO order
+            latched, self.rpdo_latched = self.rpdo_latched, {}
             self.rpdo_missing = 0
-            self._controlword(cw, now, out)
-            new_target = tgt
-        else:
+            for k in sorted(latched):
+                self._apply_rpdo(k, latched[k], now, out)
+        elif any(not self._get(0x1400 + k, 1) & pdo.PDO_INVALID and self._get(0x1400 + k, 2) <= 240
+                 for k in range(PDOS)):
             self.rpdo_missing += 1
-            new_target = None
             if (self.state == State.OPERATION_ENABLED and self.rpdo_loss_syncs is not None
                     and self.rpdo_missing >= self.rpdo_loss_syncs):
                 out += self.fault(0x8250, now)
+        new_target, self.pending_target = self.pending_target, None  # by PDO or SDO
         following = self.follows_target
         if following:
             if new_target is not None:
+                lo, hi = self._get(0x607D, 1), self._get(0x607D, 2)
+                self.limit_active = not lo <= new_target <= hi and lo <= hi
+                if self.limit_active:
+                    new_target = min(max(new_target, lo), hi)
                 if (self.step_limit is not None and self.prev_target is not None
                         and abs(new_target - self.prev_target) > self.step_limit):
                     out += self.fault(0xFF01, now, vendor=abs(new_target - self.prev_target)
@@ -350,10 +382,20 @@ class SimNode:
                 self._homing_step()
         self.last_plant = now
         self.trace_value = self.target if following else self.actual
-        tt = self._get(0x1800, 2)
-        if not self._get(0x1800, 1) & 0x80000000 and 1 <= tt <= 240 and self.sync_count % tt == 0:
-            frame = self._msg(codec.TPDO1_BASE, codec.encode_tpdo1(self.statusword(), self.actual))
-            self.tpdo_backlog.append((self.sync_count + self.inject.delay_tpdo, frame[1]))
+        for k in range(PDOS):  # synchronous TPDOs: every n-th SYNC (1-240) or on change (0)
+            cob = self._get(0x1800 + k, 1)
+            tt = self._get(0x1800 + k, 2)
+            if cob & pdo.PDO_INVALID or tt > 240 or (tt and self.sync_count % tt):
+                continue
+            tpdo = self._tpdo_data(k)
+            if tt == 0:
+                if self._tpdo_last.get(k, (0.0, None))[1] == tpdo:
+                    continue
+                self._tpdo_last[k] = (now, tpdo)
+            if k == 0:  # TPDO1 goes through the injection switches (delay, drop)
+                self.tpdo_backlog.append((self.sync_count + self.inject.delay_tpdo, tpdo))
+            elif not self.inject.silent:
+                out.append((cob & 0x7FF, tpdo))
         ready = [f for due, f in self.tpdo_backlog if due <= self.sync_count]
         self.tpdo_backlog = [(d, f) for d, f in self.tpdo_backlog if d > self.sync_count]
         for data_ in ready:
@@ -363,7 +405,7 @@ class SimNode:
                 if self.inject.drop_tpdo > 0:
                     self.inject.drop_tpdo -= 1
                 continue
-            out.append(self._msg(codec.TPDO1_BASE, data_))
+            out.append((self._get(0x1800, 1) & 0x7FF, data_))
         return out
 
     def _controlword(self, cw: int, now: float, out: list) -> None:
@@ -462,7 +504,7 @@ class SimNode:
                 out.append(self._msg(codec.HEARTBEAT_BASE, codec.encode_heartbeat(self.nmt)))
         consumer = self._get(0x1016, 1)
         timeout = (consumer & 0xFFFF) / 1000
-        if (consumer and (consumer >> 16) & 0x7F == self.host_node_id and self.last_host_hb is not None
+        if (consumer & 0xFFFF and self.last_host_hb is not None
                 and not self.host_hb_lost and now - self.last_host_hb > timeout):
             self.host_hb_lost = True
             out += self._abort_connection(0x8130, now)
@@ -478,6 +520,29 @@ class SimNode:
                 if dt > 0:
                     self._autonomous(dt, now, out)
                     self.last_plant = now
+        if self.nmt == codec.NmtState.OPERATIONAL and not self.inject.silent:
+            out += self._event_tpdos(now)
+        return out
+
+    def _event_tpdos(self, now: float) -> list[tuple[int, bytes]]:
+        """Event-driven TPDOs (transmission type 254/255): sent when the mapped data change, no
+        sooner than the inhibit time (sub 3, 100 µs) after the last one, and at least every
+        event timer (sub 5, ms; 0 = on change only)."""
+        out = []
+        for k in range(PDOS):
+            cob = self._get(0x1800 + k, 1)
+            if cob & pdo.PDO_INVALID or self._get(0x1800 + k, 2) < 254:
+                continue
+            data = self._tpdo_data(k)
+            if not data:
+                continue  # nothing mapped
+            sent_at, last = self._tpdo_last.get(k, (-1e9, None))
+            timer = self._get(0x1800 + k, 5) / 1000
+            if now - sent_at < self._get(0x1800 + k, 3) / 10_000:
+                continue
+            if data != last or (timer and now - sent_at >= timer):
+                self._tpdo_last[k] = (now, data)
+                out.append((cob & 0x7FF, data))
         return out
 
     def next_due(self, now: float) -> float:
@@ -491,8 +556,12 @@ class SimNode:
         if self._get(0x1017):
             due.append(self.next_hb)
         consumer = self._get(0x1016, 1)
-        if consumer and self.last_host_hb is not None and not self.host_hb_lost:
+        if consumer & 0xFFFF and self.last_host_hb is not None and not self.host_hb_lost:
             due.append(self.last_host_hb + (consumer & 0xFFFF) / 1000 + 1e-4)
+        for k, (sent_at, _) in self._tpdo_last.items():  # event timers of event-driven TPDOs
+            timer = self._get(0x1800 + k, 5)
+            if timer and self._get(0x1800 + k, 2) >= 254:
+                due.append(sent_at + timer / 1000)
         period = self._get(0x1006) / 1e6
         if (self.sync_loss_periods is not None and period and self.last_sync is not None
                 and self.state == State.OPERATION_ENABLED):
