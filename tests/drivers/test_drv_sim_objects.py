@@ -173,3 +173,22 @@ def test_nmt_reset_communication_keeps_application_objects():
     assert node._get(0x6060) == 7 and node._get(0x1017) == 50
     node.handle(codec.NMT_ID, codec.encode_nmt(codec.NmtCommand.RESET_NODE, N), 2.0)
     assert node._get(0x6060) == 8
+
+
+# --- drivers.identity: what a commissioning scan reads ------------------------------------------
+def test_identity_read_from_the_simulated_drives(config):
+    from drv_support import running
+
+    from drivers.identity import decode_modes, decode_register, read_identity
+
+    assert decode_modes(0xE1) == ("pp", "hm", "ip", "csp")
+    assert decode_register(0x11) == ("generic", "communication")
+    with running(config, enable=False) as (sim, ds):
+        sim.raise_emcy(2, 0x2310, fault=False)
+        assert ds.cycler.wait_for(lambda: ds._sdo.upload(2, 0x1003, 0, "u8") == 1, 2)
+        ident = read_identity(ds._sdo, 2)
+    assert ident.is_drive and ident.device_type == 0x00020192
+    assert (ident.vendor_id, ident.product_code, ident.revision, ident.serial) == \
+        (0, 0x4D430402, 0x00010000, 2)
+    assert ident.supported_modes == ("pp", "hm", "ip", "csp")
+    assert ident.error_register == ("generic", "current") and ident.error_history == (0x2310,)
