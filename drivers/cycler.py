@@ -270,7 +270,10 @@ class Cycler:
 
     def _send(self, msg, budget_end_ns: int) -> bool:
         """Send ``msg`` (a transmit frame: see ``_frame_of``) now; on ENOBUFS retry until
-        ``budget_end_ns`` (counted). False = not sent."""
+        ``budget_end_ns`` (counted), at least once: a frame refused in a cycle that began late
+        (the thread was preempted) gets the 50 µs back-off before it is given up. False = not
+        sent."""
+        retried = False
         while True:
             try:
                 self._bus_send(msg)
@@ -281,9 +284,10 @@ class Cycler:
                     self._bus_problem(f"send failed: {exc}")
                     return False
                 self.enobufs_retries += 1
-                if time.monotonic_ns() >= budget_end_ns:
+                if retried and time.monotonic_ns() >= budget_end_ns:
                     self.send_failures += 1
                     return False
+                retried = True
                 rt.sleep_until_ns(time.monotonic_ns() + 50_000)
 
     def _bus_problem(self, message: str) -> None:

@@ -4,7 +4,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from drv_support import (START, applied_rows, axis, feedback_reaches, make_config, ramp, running,
+from drv_support import (SIM_SYNC_LOSS_PERIODS, START, applied_rows, axis, feedback_reaches, make_config, ramp, running,
                          strict_tpdo_timeout, wait_state)
 
 from drivers.cia402 import State
@@ -309,7 +309,8 @@ def test_host_stall_skips_never_bursts_and_stops(can_channel):
 
 
 def test_close_disables_and_preoperational(config):
-    sim = SimulatedDrives((config.interface, config.channel), (1, 2, 3, 4), positions=START)
+    sim = SimulatedDrives((config.interface, config.channel), (1, 2, 3, 4), positions=START,
+                          sync_loss_periods=SIM_SYNC_LOSS_PERIODS)
     with sim:
         with DriveSystem(config) as ds:
             ds.commission()
