@@ -27,7 +27,7 @@ import queue
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import replace
 
 import can
 
@@ -37,10 +37,10 @@ from .codec import PDO1_LAYOUT as _CW_POS
 from .config import BusConfig
 from .diagnosis import FaultDiagnosis
 from .errors import FaultInfo
+from .live import RING, AxisLive
 from .socketcan_io import SocketcanIO
 from .stream import EventQueue, StreamEvent, StreamRun
 
-RING = 8
 MAX_RX_PER_CYCLE = 256
 MAX_QUEUED_PER_CYCLE = 4
 IDLE_NS = 500_000
@@ -63,36 +63,6 @@ def position_losing(code: int) -> bool:
     """EMCY codes after which the drive's position reference can no longer be trusted
     (sensor/encoder 0x73xx, device hardware 0x5xxx, device software 0x6xxx)."""
     return code & 0xFF00 == 0x7300 or code & 0xF000 in (0x5000, 0x6000)
-
-
-@dataclass(slots=True)
-class AxisLive:
-    """Per-drive live data. Written by the cycle thread; ``controlword``, ``hold_target`` and
-    ``track_actual`` are also written by the control thread (single int assignments)."""
-
-    index: int
-    name: str
-    node_id: int
-    ip_mode: bool
-    controlword: int = 0x0000
-    hold_target: int | None = None
-    track_actual: bool = True
-    homing: bool = False
-    statusword: int | None = None
-    actual: int | None = None
-    tpdo_sync: int = -1
-    tpdo_rx: int = 0
-    hb_state: codec.NmtState | None = None
-    hb_ns: int = 0
-    bootups: int = 0
-    emcy: codec.Emcy | None = None
-    emcy_count: int = 0
-    fault: FaultInfo | None = None
-    alarm: bool = False
-    diag_pending: int = 0  # alarms whose 0x603F read (drivers.diagnosis) has not come back
-    referenced: bool = False
-    fe: int = 0
-    ring: list[int] = field(default_factory=lambda: [0] * RING)
 
 
 class Cycler:
@@ -147,7 +117,8 @@ class Cycler:
             self._rx_map[codec.SDO_TX_BASE + n] = (_SDO, a)
         self._fe_windows = [a.following_error_window for a in config.axes]
         self._hb_limit_ns = config.heartbeat_timeout_ms * 1_000_000
-        self._tpdo_timeout = config.tpdo_timeout_cycles
+        #: TPDO freshness rule [cycles]; a plain attribute read every cycle (tests tighten it live)
+        self.tpdo_timeout_cycles = config.tpdo_timeout_cycles
         self._half_cycle_ns = self.cycle_ns // 2
         # transmit "frames": can.Message for bus.send, or raw 16-byte frames on SocketCAN
         self.raw_io: SocketcanIO | None = None
@@ -299,7 +270,10 @@ class Cycler:
 
     def _send(self, msg, budget_end_ns: int) -> bool:
         """Send ``msg`` (a transmit frame: see ``_frame_of``) now; on ENOBUFS retry until
-        ``budget_end_ns`` (counted). False = not sent."""
+        ``budget_end_ns`` (counted), at least once: a frame refused in a cycle that began late
+        (the thread was preempted) gets the 50 µs back-off before it is given up. False = not
+        sent."""
+        retried = False
         while True:
             try:
                 self._bus_send(msg)
@@ -310,9 +284,10 @@ class Cycler:
                     self._bus_problem(f"send failed: {exc}")
                     return False
                 self.enobufs_retries += 1
-                if time.monotonic_ns() >= budget_end_ns:
+                if retried and time.monotonic_ns() >= budget_end_ns:
                     self.send_failures += 1
                     return False
+                retried = True
                 rt.sleep_until_ns(time.monotonic_ns() + 50_000)
 
     def _bus_problem(self, message: str) -> None:
@@ -369,7 +344,7 @@ class Cycler:
         self._drain()
         diag = self.diagnosis
         if diag is not None and diag.results:
-            diag.apply_results()
+            self._apply_diagnosis(diag)
         if self.monitoring:
             self._check(time.monotonic_ns())
         # published before the stream step so a reader woken by finish() sees this cycle's data
@@ -458,10 +433,31 @@ class Cycler:
         if self.diagnosis is not None:  # after the stop is underway; never blocks
             self.diagnosis.request(ax, info)
 
+    def _apply_diagnosis(self, diag: FaultDiagnosis) -> None:
+        """Put the 0x603F codes read since the last cycle into the faults they belong to
+        (``AxisLive.fault``, the stream's fault and message) and report each completed fault as
+        a follow-up ``"fault"`` event (the cycle thread alone writes these)."""
+        done = diag.results
+        while done:
+            ax, info, code = done.popleft()
+            ax.diag_pending -= 1
+            if code is None:
+                continue
+            new = replace(info, error_code_603f=code)
+            if ax.fault is info:
+                ax.fault = new
+            run = self.stream
+            if run is not None and run.fault is info:
+                if run.message == info.describe():
+                    run.message = new.describe()
+                run.fault = new
+            self.events.put(StreamEvent("fault", time.monotonic(), self.sync_index,
+                                        new.describe(), node_id=ax.node_id, fault=new))
+
     def _check(self, now_ns: int) -> None:
         s = self.sync_index
         hb_limit = self._hb_limit_ns
-        tpdo_timeout = self._tpdo_timeout
+        tpdo_timeout = self.tpdo_timeout_cycles
         sync_enabled = self.sync_enabled
         run = self.stream
         streaming = run is not None and run.result is None and run.stop_kind is None
@@ -494,7 +490,10 @@ class Cycler:
         s = self.sync_index
         acked_sync = min([a.tpdo_sync for a in self.axes])
         if run.sync0 is not None:
-            run.acked = max(run.acked, min(acked_sync - run.sync0, run.sent - 1))
+            # never past the stream's last cycle: the rows sent after it (while the final ack is
+            # awaited) repeat the end, and two TPDOs drained in one cycle may ack one of them
+            last = run.sent - 1 if run.final_sync is None else run.final_sync - run.sync0
+            run.acked = max(run.acked, min(acked_sync - run.sync0, last))
         if run.stop_kind is None:
             if run.final_sync is not None and acked_sync >= run.final_sync:
                 self._release(run, keep_enabled=True)
@@ -515,8 +514,8 @@ class Cycler:
                 and diag.pending():
             return
         if healthy_left or s - run.disable_sync > max(10, round(self.cfg.step_timeout_s / self.cfg.cycle_s)):
+            self.stream = None  # first: a thread woken by finish() finds no stream running
             run.finish(run.stop_kind, run.message)
-            self.stream = None
 
     def _abandon(self, run: StreamRun) -> None:
         """No SYNC gets out (persistent ENOBUFS, bus-off): no set-point can reach the drives, so
@@ -526,9 +525,9 @@ class Cycler:
         for ax in self.axes:
             ax.controlword = 0x0006
         self._release(run, keep_enabled=False)
+        self.stream = None
         run.finish(run.stop_kind or "stopped",
                    f"{run.message}; abandoned: no SYNC sent for {self.sync_fail_streak} cycles")
-        self.stream = None
 
     def _release(self, run: StreamRun, keep_enabled: bool) -> None:
         row = run.last_row
