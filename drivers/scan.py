@@ -146,11 +146,10 @@ def _reason(exc: DriveError) -> str:
     return str(exc)
 
 
-def read_node(probe: BusProbe, node_id: int,
+def read_node(sdo: SdoClient, node_id: int,
               beats: list[tuple[float, codec.NmtState]] = ()) -> NodeReport:
-    """Read the identification and error objects of one node (a node that does not answer
-    0x1000 is not asked anything else)."""
-    sdo = probe.sdo
+    """Read the identification and error objects of one node through ``sdo`` (a probe's, or a
+    running DriveSystem's); a node that does not answer 0x1000 is not asked anything else."""
     problems: list[str] = []
     state = beats[-1][1] if beats else None
     common = dict(node_id=node_id, heartbeats=len(beats), nmt_state=state,
@@ -191,4 +190,4 @@ def scan(probe: BusProbe, expected: Iterable[int] = (), listen_s: float = 1.0) -
     time.sleep(max(0.0, listen_s))
     beats = probe.heard()
     nodes = sorted(set(beats) | set(expected))
-    return tuple(read_node(probe, n, beats.get(n, [])) for n in nodes)
+    return tuple(read_node(probe.sdo, n, beats.get(n, [])) for n in nodes)

@@ -55,7 +55,7 @@ def test_an_aborted_object_is_reported_not_fatal(can_channel, bus):
     with SimulatedDrives(can_channel, (5,)) as sim, BusProbe(bus) as probe:
         sim.node(5).od.pop((0x6502, 0))
         wait_heard(probe, (5,))
-        r = read_node(probe, 5, probe.heard()[5])
+        r = read_node(probe.sdo, 5, probe.heard()[5])
         assert r.answered and r.device_type == 0x00020192 and r.supported_modes is None
         assert any(p.startswith("0x6502:00 aborted 0x06020000") for p in r.problems)
 
@@ -67,7 +67,7 @@ def test_error_register_and_history(can_channel, bus):
         deadline = time.monotonic() + 5
         while sim.node(2).od[(0x1001, 0)][1] == 0 and time.monotonic() < deadline:
             time.sleep(0.01)
-        r = read_node(probe, 2, probe.heard()[2])
+        r = read_node(probe.sdo, 2, probe.heard()[2])
         assert r.error_register is not None and r.error_register & 0x01
         if (0x1003, 0) in sim.node(2).od:  # the pre-defined error field, where the drive has it
             assert r.error_history and r.error_history[0] & 0xFFFF == 0x8611
@@ -84,7 +84,7 @@ def test_a_stopped_node_is_heard_but_silent(can_channel, bus):
             if beats[-1][1] == codec.NmtState.STOPPED:
                 break
             time.sleep(0.01)
-        r = read_node(probe, 3, probe.heard()[3])
+        r = read_node(probe.sdo, 3, probe.heard()[3])
         assert r.nmt_state == codec.NmtState.STOPPED and not r.answered
         assert "NMT stopped" in r.problems[0]
 

@@ -175,20 +175,20 @@ def test_nmt_reset_communication_keeps_application_objects():
     assert node._get(0x6060) == 8
 
 
-# --- drivers.identity: what a commissioning scan reads ------------------------------------------
+# --- what a commissioning scan reads (drivers.scan) -------------------------------------------
 def test_identity_read_from_the_simulated_drives(config):
     from drv_support import running
 
-    from drivers.identity import decode_modes, decode_register, read_identity
+    from drivers.scan import mode_names, read_node
 
-    assert decode_modes(0xE1) == ("pp", "hm", "ip", "csp")
-    assert decode_register(0x11) == ("generic", "communication")
+    assert mode_names(0xE1) == ("pp", "hm", "ip", "csp")
     with running(config, enable=False) as (sim, ds):
         sim.raise_emcy(2, 0x2310, fault=False)
         assert ds.cycler.wait_for(lambda: ds._sdo.upload(2, 0x1003, 0, "u8") == 1, 2)
-        ident = read_identity(ds._sdo, 2)
-    assert ident.is_drive and ident.device_type == 0x00020192
-    assert (ident.vendor_id, ident.product_code, ident.revision, ident.serial) == \
-        (0, 0x4D430402, 0x00010000, 2)
-    assert ident.supported_modes == ("pp", "hm", "ip", "csp")
-    assert ident.error_register == ("generic", "current") and ident.error_history == (0x2310,)
+        report = read_node(ds._sdo, 2)
+    assert report.answered and report.problems == ()
+    assert report.device_type == 0x00020192 and report.device_type & 0xFFFF == 402
+    assert dict(report.identity) == {"vendor_id": 0, "product_code": 0x4D430402,
+                                     "revision": 0x00010000, "serial": 2}
+    assert mode_names(report.supported_modes) == ("pp", "hm", "ip", "csp")
+    assert report.error_register == 0x03 and report.error_history == (0x2310,)
