@@ -12,6 +12,18 @@ class JobError(Exception):
         self.message = message
         self.field = field
 
+    def __reduce__(self):
+        """Pickle by state (any subclass, whatever its constructor takes): the errors must
+        cross a process boundary intact (planner worker, motion process)."""
+        return _restore, (type(self), self.args, dict(self.__dict__))
+
+
+def _restore(cls, args, state):
+    err = cls.__new__(cls)
+    Exception.__init__(err, *args)
+    err.__dict__.update(state)
+    return err
+
 
 class NotFound(JobError, LookupError):
     code = "not_found"

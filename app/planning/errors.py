@@ -17,6 +17,20 @@ class PlanningError(Exception):
     def __str__(self) -> str:  # one line, field first
         return f"{self.field}: {self.message}" if self.field else self.message
 
+    def __reduce__(self):
+        """Pickle by state, not by constructor arguments: the planner runs in a worker process
+        and its errors travel back pickled; a subclass with keyword-only arguments
+        (VerificationFailed) would not unpickle and would break the worker pool (→ 503)."""
+        return _restore, (type(self), self.args, dict(self.__dict__))
+
+
+def _restore(cls, args, state):
+    """Rebuild an error of ``cls`` from its ``args`` and attributes (see ``__reduce__``)."""
+    err = cls.__new__(cls)
+    Exception.__init__(err, *args)
+    err.__dict__.update(state)
+    return err
+
 
 class InvalidRequest(PlanningError, ValueError):
     """Malformed input: raised before any work is done."""
