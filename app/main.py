@@ -36,8 +36,11 @@ def resolve_data_dir(data_dir: str | os.PathLike | None, settings=None) -> Path:
     return Path(chosen).expanduser().resolve()
 
 
-def create_app(settings=None, data_dir: str | os.PathLike | None = None) -> FastAPI:
-    """The service. ``settings`` is a validated MachineSettings (None → embedded default)."""
+def create_app(settings=None, data_dir: str | os.PathLike | None = None,
+               fresh_start: bool = False) -> FastAPI:
+    """The service. ``settings`` is a validated MachineSettings (None → embedded default).
+    ``fresh_start``: a missing/empty/corrupt database beside existing plans is moved aside
+    (``<data>/aside-<time>/``) instead of refusing to start (``app.storage.check_data_dir``)."""
     from .api import drives, health, jobs, machine, plans
     from .api.errors import install_error_handlers
     from .api.limits import BodySizeLimit
@@ -50,7 +53,7 @@ def create_app(settings=None, data_dir: str | os.PathLike | None = None) -> Fast
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         with contextlib.ExitStack() as stack:
-            app.state.ctx = _open_context(settings, root, stack)
+            app.state.ctx = _open_context(settings, root, stack, fresh_start)
             try:
                 yield
             finally:
@@ -69,7 +72,8 @@ def create_app(settings=None, data_dir: str | os.PathLike | None = None) -> Fast
     return app
 
 
-def _open_context(settings, data_dir: Path, stack: contextlib.ExitStack):
+def _open_context(settings, data_dir: Path, stack: contextlib.ExitStack,
+                  fresh_start: bool = False):
     from .api.deps import Context
     from .auth import load_tokens
     from .hardware import Hardware
@@ -78,8 +82,7 @@ def _open_context(settings, data_dir: Path, stack: contextlib.ExitStack):
     from .jobs.runner import JobRunner
     from .storage import Storage
 
-    data_dir.mkdir(parents=True, exist_ok=True)
-    storage = Storage.in_dir(data_dir)
+    storage = Storage.in_dir(data_dir, fresh_start)
     stack.callback(storage.close)
     tokens = load_tokens(data_dir, config_operator=settings.service.operator_token,
                          config_viewer=settings.service.viewer_token)
@@ -91,35 +94,49 @@ def _open_context(settings, data_dir: Path, stack: contextlib.ExitStack):
     hardware = Hardware(settings)
     stack.callback(hardware.close)
     hardware.open()
-    planner = _planner_process(stack, settings.service.planner_timeout_s)
+    svc = settings.service
+    planner = _planner_process(stack, svc.planner_timeout_s, svc.planner_memory_mb * 2**20)
     library = PlanLibrary(storage, data_dir / "plans", machine, settings.config_hash(),
-                          planner=planner)
+                          planner=planner, limits=settings.work_limits(),
+                          cache_bytes=svc.plan_cache_mb * 2**20,
+                          retention_s=svc.plan_retention_days * 86_400)
     runner = JobRunner(storage, broker, hardware, machine, library)
     stack.callback(runner.close)
     for job_id in runner.recover():
         log.warning("job %s was active when the service stopped: marked interrupted", job_id)
+    for plan_id in library.prune():
+        log.info("plan %s is older than service.plan_retention_days: deleted", plan_id)
     return Context(settings=settings, machine=machine, data_dir=data_dir, storage=storage,
                    tokens=tokens, broker=broker, hardware=hardware, library=library,
                    runner=runner, started_at=time.time(), planner=planner)
 
 
-def _planner_process(stack: contextlib.ExitStack, timeout_s: float) -> PlannerPool:
-    planner = PlannerPool(timeout_s)
+def _planner_process(stack: contextlib.ExitStack, timeout_s: float,
+                     memory_bytes: int | None = None) -> PlannerPool:
+    planner = PlannerPool(timeout_s, memory_bytes)
     stack.callback(planner.close)
     return planner
 
 
 def serve(machine: str | None = None, data_dir: str | None = None,
-          host: str | None = "127.0.0.1", port: int | None = 8000) -> int:
+          host: str | None = "127.0.0.1", port: int | None = 8000,
+          fresh_start: bool = False) -> int:
     """Run the service with uvicorn, exactly one worker. Returns the exit code: 0 after a
-    graceful shutdown (also on SIGTERM / SIGINT), 1 if the service did not start."""
+    graceful shutdown (also on SIGTERM / SIGINT), 1 if the service did not start, 2 for an
+    invalid machine config or an unusable data directory (one line naming the path)."""
     from .settings import SettingsError, load_settings
+    from .storage import Storage, StorageError
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     try:
         settings = load_settings(machine)
     except SettingsError as exc:
         print(f"moldclean: error: invalid machine config: {exc}", file=sys.stderr)
+        return 2
+    try:  # before uvicorn: a refusal is one line, not a lifespan traceback
+        Storage.in_dir(resolve_data_dir(data_dir, settings), fresh_start).close()
+    except StorageError as exc:
+        print(f"moldclean: error: {exc}", file=sys.stderr)
         return 2
     app = create_app(settings, data_dir)
     started = run_server(app, host or settings.service.host, port or settings.service.port)

@@ -11,13 +11,44 @@ import os
 import signal
 import threading
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import CancelledError, ProcessPoolExecutor
 
 PARENT_POLL_S = 0.5  # how often a worker checks that the service is still its parent [s]
+WAIT_POLL_S = 0.1    # how often a waiting request checks its cancel event [s]
+#: address space the worker may map beyond ``memory_bytes`` (interpreter, libraries, BLAS
+#: thread buffers are mapped but mostly not resident)
+ADDRESS_SLACK_BYTES = 2 * 2**30
+
+
+def _plan_in_worker(job, machine):
+    """``make_plan`` in the worker; running out of the address-space backstop is a refusal
+    naming the limit, not a dead worker."""
+    from .planning.errors import InfeasiblePlan
+    from .planning.plan import make_plan
+
+    try:
+        return make_plan(job, machine)
+    except MemoryError:
+        raise InfeasiblePlan("planning needs more memory than service.planner_memory_mb "
+                             "allows; use fewer layers or a higher feed_mm_s",
+                             field="cleaning") from None
+
+
+def _init_worker(service_pid: int, memory_bytes: int | None) -> None:
+    """Pool initializer: the memory backstop (RLIMIT_AS) and the parent watch."""
+    if memory_bytes:
+        import resource
+
+        limit = memory_bytes + ADDRESS_SLACK_BYTES
+        try:
+            resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+        except (ValueError, OSError):  # a lower hard limit is already set: keep it
+            pass
+    _watch_parent(service_pid)
 
 
 def _watch_parent(service_pid: int) -> None:
-    """Pool initializer (runs in the worker): exit as soon as ``service_pid`` is no longer the
+    """Runs in the worker: exit as soon as ``service_pid`` is no longer the
     parent. Polling ``getppid`` works for any way the parent ends; PR_SET_PDEATHSIG would fire
     when the *thread* that spawned the worker ends, which is not the service ending."""
 
@@ -41,25 +72,40 @@ class PlannerPool:
     broken one, so the next call plans again. The request is not retried here: the request
     itself may be what killed the worker. A plan that takes longer than ``timeout_s`` kills the
     worker the same way (a hung worker would otherwise hold every later request).
+
+    Requests queue *here*, one at a time, so the timeout counts from the start of the work,
+    not from the queue. ``cancel`` (a ``threading.Event``, set when the HTTP client has gone)
+    ends the wait in the queue, or kills the worker mid-plan; the call then raises
+    ``concurrent.futures.CancelledError`` and nothing is stored.
     """
 
-    def __init__(self, timeout_s: float = 120.0) -> None:
+    def __init__(self, timeout_s: float = 120.0, memory_bytes: int | None = None) -> None:
         #: longest a plan may take [s] (``[service] planner_timeout_s``); a slower (hung) worker
         #: is killed and replaced, and the request gets 503 ``planner_unavailable``
         self.timeout_s = timeout_s
+        #: ``[service] planner_memory_mb`` in bytes: the worker's RLIMIT_AS is this plus slack
+        self.memory_bytes = memory_bytes
         self._lock = threading.Lock()
+        self._turn = threading.Lock()  # one plan in the worker at a time; the rest queue here
         self._pool = self._new_pool()
         self._closed = False
 
-    @staticmethod
-    def _new_pool():
+    def _new_pool(self):
         return ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"),
-                                   initializer=_watch_parent, initargs=(os.getpid(),))
+                                   initializer=_init_worker,
+                                   initargs=(os.getpid(), self.memory_bytes))
 
-    def __call__(self, job, machine):
+    def __call__(self, job, machine, cancel: threading.Event | None = None):
+        while not self._turn.acquire(timeout=WAIT_POLL_S):
+            if cancel is not None and cancel.is_set():
+                raise CancelledError("the client went away while the request was queued")
+        try:
+            return self._plan(job, machine, cancel)
+        finally:
+            self._turn.release()
+
+    def _plan(self, job, machine, cancel):
         from concurrent.futures.process import BrokenProcessPool
-
-        from .planning.plan import make_plan
 
         with self._lock:
             if self._closed:
@@ -67,13 +113,21 @@ class PlannerPool:
             pool = self._pool
             workers = _workers(pool)
         try:
-            future = pool.submit(make_plan, job, machine)
+            future = pool.submit(_plan_in_worker, job, machine)
             workers.update(_workers(pool))
-            return future.result(timeout=self.timeout_s)
+            deadline = time.monotonic() + self.timeout_s
+            while True:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise TimeoutError
+                try:
+                    return future.result(timeout=min(left, WAIT_POLL_S))
+                except TimeoutError:
+                    if cancel is not None and cancel.is_set():
+                        self._stop(pool, workers)
+                        raise CancelledError("the client went away; planning was stopped")
         except TimeoutError:  # hung or far too slow: the worker holds no state of ours
-            for p in workers.values():
-                p.kill()
-            self._replace(pool)
+            self._stop(pool, workers)
             raise BrokenProcessPool(
                 f"planning took longer than {self.timeout_s:g} s (service.planner_timeout_s); "
                 "the planner worker was stopped and a new one is started") from None
@@ -82,6 +136,12 @@ class PlannerPool:
             died = ", ".join(_ended(p) for p in workers.values()) or "not started"
             raise BrokenProcessPool(f"the planner worker process died ({died}); a new one is "
                                     "started, retry the request") from exc
+
+    def _stop(self, pool, workers: dict) -> None:
+        """Kill the pool's worker (it holds no state of ours) and start a fresh pool."""
+        for p in workers.values():
+            p.kill()
+        self._replace(pool)
 
     def _replace(self, broken) -> None:
         """Swap in a fresh pool and shut the broken one down, unless another caller already did

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import Annotated, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, Strict, model_validator
 
 from .validation import DISCRIMINATOR_TAGS
 
@@ -18,23 +18,35 @@ DIRECTIONS = ("alternate", "ccw", "cw")
 DEFAULT_WAYPOINTS = 120
 
 
+#: numbers at the door: a JSON number only (a string "6" or true is refused, not coerced);
+#: NaN and ±Infinity are refused by ``allow_inf_nan=False`` on every model
+Num = Annotated[float, Strict()]
+Int = Annotated[int, Strict()]
+#: machine-frame coordinates and sizes are bounded by any real gantry: ±10 m
+COORD_MM = 10_000.0
+
+
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 class _MoldCommon(_Strict):
-    height_mm: float = Field(gt=0, le=10_000, description="rim to bottom [mm]")
-    taper_mm: float = Field(0.0, description="shrink of the half-size from rim to bottom [mm]")
-    center_mm: tuple[float, float] = Field(description="mold axis in the machine frame [mm]")
-    rim_z_mm: float = Field(description="machine Z of the rim (Z points down) [mm]")
+    height_mm: Num = Field(gt=0, le=10_000, description="rim to bottom [mm]")
+    taper_mm: Num = Field(0.0, ge=-1000, le=1000,
+                          description="shrink of the half-size from rim to bottom [mm]")
+    center_mm: tuple[Annotated[Num, Field(ge=-COORD_MM, le=COORD_MM)],
+                     Annotated[Num, Field(ge=-COORD_MM, le=COORD_MM)]] = Field(
+        description="mold axis in the machine frame [mm]")
+    rim_z_mm: Num = Field(ge=-COORD_MM, le=COORD_MM,
+                          description="machine Z of the rim (Z points down) [mm]")
 
 
 class PlumBlossomMold(_MoldCommon):
     shape: Literal["plum_blossom"]
-    petals: int = Field(ge=2, le=64)
-    r0_mm: float = Field(gt=0)
-    amplitude_mm: float = Field(ge=0)
-    phase_deg: float = 0.0
+    petals: Int = Field(ge=2, le=64)
+    r0_mm: Num = Field(gt=0, le=5000)
+    amplitude_mm: Num = Field(ge=0, le=5000)
+    phase_deg: Num = Field(0.0, ge=-360, le=360)
 
     @model_validator(mode="after")
     def _check(self) -> "PlumBlossomMold":
@@ -48,7 +60,7 @@ class PlumBlossomMold(_MoldCommon):
 
 class RoundMold(_MoldCommon):
     shape: Literal["round"]
-    r0_mm: float = Field(gt=0)
+    r0_mm: Num = Field(gt=0, le=5000)
 
     @model_validator(mode="after")
     def _check(self) -> "RoundMold":
@@ -59,9 +71,9 @@ class RoundMold(_MoldCommon):
 
 class RoundedRectangleMold(_MoldCommon):
     shape: Literal["rounded_rectangle"]
-    width_mm: float = Field(gt=0, description="size along machine X [mm]")
-    depth_mm: float = Field(gt=0, description="size along machine Y [mm]")
-    corner_radius_mm: float = Field(ge=0)
+    width_mm: Num = Field(gt=0, le=10_000, description="size along machine X [mm]")
+    depth_mm: Num = Field(gt=0, le=10_000, description="size along machine Y [mm]")
+    corner_radius_mm: Num = Field(ge=0, le=5000)
 
     @model_validator(mode="after")
     def _check(self) -> "RoundedRectangleMold":
@@ -83,15 +95,18 @@ Mold = Annotated[Union[PlumBlossomMold, RoundMold, RoundedRectangleMold],
 
 
 class Cleaning(_Strict):
-    brush_diameter_mm: float = Field(gt=0, le=2000)
-    press_mm: float = Field(0.0, ge=0, description="how far the brush is pressed into the wall")
-    layer_pitch_mm: float | None = Field(None, gt=0)
-    depths_mm: list[float] | None = Field(None, min_length=1, max_length=10_000)
+    brush_diameter_mm: Num = Field(gt=0, le=2000)
+    press_mm: Num = Field(0.0, ge=0, le=1000,
+                          description="how far the brush is pressed into the wall")
+    layer_pitch_mm: Num | None = Field(None, ge=0.1, le=10_000)
+    depths_mm: list[Annotated[Num, Field(ge=0, le=10_000)]] | None = Field(
+        None, min_length=1, max_length=10_000)
     interpolation: Literal["improved_bspline", "bspline", "linear", "c2_spline"] = \
         "improved_bspline"
-    waypoints_per_layer: int | None = Field(None, ge=6, le=5000)
-    tolerance_mm: float | None = Field(None, gt=0)
-    feed_mm_s: float | None = Field(None, gt=0, description="tangential feed cap; null = none")
+    waypoints_per_layer: Int | None = Field(None, ge=6, le=5000)
+    tolerance_mm: Num | None = Field(None, ge=0.001, le=100)
+    feed_mm_s: Num | None = Field(None, gt=0, le=100_000,
+                                  description="tangential feed cap; null = none")
     direction: Literal["alternate", "ccw", "cw"] = "alternate"
 
     @model_validator(mode="after")

@@ -125,7 +125,27 @@ class ServiceSection(_Strict):
     port: int = Field(8000, ge=1, le=65535)
     data_dir: str | None = None
     max_body_bytes: int = Field(65_536, ge=1024, le=16 * 1024 * 1024)
-    planner_timeout_s: float = Field(120.0, gt=0, le=3600)
+    planner_timeout_s: float = Field(120.0, gt=0, le=3600,
+                                     description="longest one plan may compute [s], counted "
+                                                 "from the start of its work (not the queue)")
+    # work bounded before it starts (app/planning/budget.py): a request whose lower-bound
+    # estimate exceeds one of these is refused with 422 naming the request field and the key.
+    # Defaults fit a 2-core / 24 GB machine: the 1800 mm plum at 2 ms is ≈ 0.3 M cycles, 20 MB
+    max_plan_cycles: int = Field(10_000_000, ge=1000, le=200_000_000,
+                                 description="most servo cycles in one plan")
+    max_job_duration_s: float = Field(28_800.0, gt=0, le=7 * 86_400,
+                                      description="longest job a plan may describe [s]")
+    max_plan_mb: int = Field(1024, ge=1, le=1_000_000, description="most bytes of one plan on "
+                                                                    "disk [MiB]")
+    planner_memory_mb: int = Field(4096, ge=256, le=1_000_000,
+                                   description="most memory the planner may use [MiB]; also "
+                                               "the worker's address-space backstop")
+    plan_cache_mb: int = Field(256, ge=0, le=1_000_000,
+                               description="loaded plans kept in the service's memory [MiB]")
+    plan_retention_days: float = Field(90.0, ge=0, le=36_500,
+                                       description="plans older than this are deleted (files "
+                                                   "and record) unless a job may still use them; "
+                                                   "0 = keep forever")
     operator_token: str | None = None
     viewer_token: str | None = None
 
@@ -223,6 +243,15 @@ class MachineSettings(_Strict):
                          heartbeat_timeout_ms=b.heartbeat_timeout_ms, sched_fifo=b.sched_fifo,
                          max_consecutive_misses=b.max_consecutive_misses,
                          tpdo_timeout_cycles=b.tpdo_timeout_cycles)
+
+    def work_limits(self):
+        """The planner's :class:`~app.planning.budget.WorkLimits` from ``[service]``."""
+        from .planning.budget import WorkLimits
+
+        s = self.service
+        return WorkLimits(max_cycles=s.max_plan_cycles, max_duration_s=s.max_job_duration_s,
+                          max_plan_bytes=s.max_plan_mb * 2**20,
+                          max_memory_bytes=s.planner_memory_mb * 2**20)
 
     def config_hash(self) -> str:
         """Stable hash of the effective configuration (stored with every plan)."""

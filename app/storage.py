@@ -13,6 +13,8 @@ layer), so a single writer is simpler and safe across the API threads and the jo
 from __future__ import annotations
 
 import json
+import os
+import shutil
 import sqlite3
 import threading
 import time
@@ -21,6 +23,14 @@ from pathlib import Path
 from typing import Any, Iterable
 
 DB_NAME = "moldclean.sqlite3"
+PLANS_DIR = "plans"
+#: where ``fresh_start`` moves the old database and plans: ``<data>/aside-<UTC time>/``
+ASIDE_PREFIX = "aside-"
+DIR_MODE, FILE_MODE = 0o700, 0o600
+
+
+class StorageError(RuntimeError):
+    """The data directory cannot be used as it is; one line naming the path and what to do."""
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS plans (
@@ -29,7 +39,8 @@ CREATE TABLE IF NOT EXISTS plans (
     request_json TEXT NOT NULL,
     machine_hash TEXT NOT NULL,
     summary_json TEXT NOT NULL,
-    files_dir TEXT NOT NULL
+    files_dir TEXT NOT NULL,
+    deleted_at REAL
 );
 CREATE TABLE IF NOT EXISTS jobs (
     id TEXT PRIMARY KEY,
@@ -104,18 +115,47 @@ class Storage:
     def __init__(self, path: str | Path | None) -> None:
         self.path = None if path is None else Path(path)
         target = ":memory:" if self.path is None else str(self.path)
+        if self.path is not None and not self.path.exists():
+            # created 0600 here, so sqlite's -wal and -shm (same mode as the db) are 0600 too
+            os.close(os.open(self.path, os.O_CREAT | os.O_WRONLY, FILE_MODE))
         self._lock = threading.Lock()
         self._db = sqlite3.connect(target, check_same_thread=False, isolation_level=None)
-        self._db.row_factory = sqlite3.Row
-        if self.path is not None:
-            self._db.execute("PRAGMA journal_mode=WAL")
-            self._db.execute("PRAGMA synchronous=FULL")  # a checkpoint survives a power cut
-        self._db.execute("PRAGMA foreign_keys=ON")
-        self._db.executescript(_SCHEMA)
+        try:
+            self._db.row_factory = sqlite3.Row
+            if self.path is not None:
+                os.chmod(self.path, FILE_MODE)
+                self._db.execute("PRAGMA journal_mode=WAL")
+                self._db.execute("PRAGMA synchronous=FULL")  # a checkpoint survives a power cut
+                bad = [r[0] for r in self._db.execute("PRAGMA integrity_check").fetchall()]
+                if bad != ["ok"]:
+                    raise sqlite3.DatabaseError(f"integrity check: {bad[0]}")
+            self._db.execute("PRAGMA foreign_keys=ON")
+            self._db.executescript(_SCHEMA)
+            cols = {r[1] for r in self._db.execute("PRAGMA table_info(plans)")}
+            if "deleted_at" not in cols:  # databases made before DELETE /plans existed
+                self._db.execute("ALTER TABLE plans ADD COLUMN deleted_at REAL")
+            if self.path is not None:
+                for extra in ("-wal", "-shm"):
+                    f = self.path.with_name(self.path.name + extra)
+                    if f.exists():
+                        os.chmod(f, FILE_MODE)
+        except BaseException:
+            self._db.close()
+            raise
 
     @classmethod
-    def in_dir(cls, data_dir: str | Path) -> "Storage":
-        return cls(Path(data_dir) / DB_NAME)
+    def in_dir(cls, data_dir: str | Path, fresh_start: bool = False) -> "Storage":
+        """Open the database of ``data_dir`` after :func:`check_data_dir` (which refuses to
+        start over a missing, empty or corrupt database while plans or jobs exist)."""
+        data_dir = check_data_dir(data_dir, fresh_start)
+        db = data_dir / DB_NAME
+        try:
+            return cls(db)
+        except sqlite3.DatabaseError as exc:
+            if not fresh_start:
+                raise StorageError(_corrupt(db, exc)) from None
+            _move_aside(data_dir)
+            return cls(db)
 
     def close(self) -> None:
         with self._lock:
@@ -144,18 +184,40 @@ class Storage:
     # -- plans --------------------------------------------------------------------------------
     def add_plan(self, plan_id: str, request: dict, machine_hash: str, summary: dict,
                  files_dir: str) -> None:
-        self._tx([("INSERT INTO plans VALUES (?,?,?,?,?,?)",
+        self._tx([("INSERT INTO plans (id, created_at, request_json, machine_hash, summary_json,"
+                   " files_dir) VALUES (?,?,?,?,?,?)",
                    (plan_id, time.time(), json.dumps(request), machine_hash,
                     json.dumps(summary), str(files_dir)))])
 
     def get_plan(self, plan_id: str) -> dict[str, Any] | None:
-        row = self._one("SELECT * FROM plans WHERE id=?", (plan_id,))
+        row = self._one("SELECT * FROM plans WHERE id=? AND deleted_at IS NULL", (plan_id,))
         return None if row is None else _plan_row(row)
 
     def list_plans(self, limit: int = 100, offset: int = 0) -> list[dict[str, Any]]:
-        rows = self._all("SELECT * FROM plans ORDER BY created_at DESC, id LIMIT ? OFFSET ?",
-                         (limit, offset))
+        rows = self._all("SELECT * FROM plans WHERE deleted_at IS NULL"
+                         " ORDER BY created_at DESC, id LIMIT ? OFFSET ?", (limit, offset))
         return [_plan_row(r) for r in rows]
+
+    def delete_plan(self, plan_id: str) -> None:
+        """Remove a plan's record; one that jobs refer to stays, marked deleted (their history
+        keeps its plan id), and is no longer listed or found."""
+        self._tx([("UPDATE plans SET deleted_at=? WHERE id=? AND id IN"
+                   " (SELECT plan_id FROM jobs)", (time.time(), plan_id)),
+                  ("DELETE FROM plans WHERE id=? AND id NOT IN (SELECT plan_id FROM jobs)",
+                   (plan_id,))])
+
+    def plans_before(self, created_before: float) -> list[str]:
+        """Ids of the (not deleted) plans created before ``created_before`` [unix s]."""
+        return [r["id"] for r in self._all(
+            "SELECT id FROM plans WHERE deleted_at IS NULL AND created_at < ? ORDER BY"
+            " created_at", (created_before,))]
+
+    def plan_in_use(self, plan_id: str, states: Iterable[str]) -> str | None:
+        """Id of a job of ``plan_id`` in one of ``states`` (one that may still run it)."""
+        st = list(states)
+        row = self._one(f"SELECT id FROM jobs WHERE plan_id=? AND state IN"
+                        f" ({','.join('?' * len(st))}) LIMIT 1", (plan_id, *st))
+        return None if row is None else row["id"]
 
     # -- jobs ---------------------------------------------------------------------------------
     def add_job(self, job_id: str, plan_id: str, created_by: str, state: str,
@@ -273,7 +335,81 @@ class Storage:
         return rows
 
 
+def _corrupt(db: Path, exc: BaseException) -> str:
+    return (f"{db}: the database is unreadable ({exc}); restore it (with its -wal file) from a "
+            "backup, or start with --fresh-start to keep the old files aside and begin empty")
+
+
+def _state(db: Path) -> str:
+    """``ok``, ``missing``, ``empty`` (0 bytes, or no plans and no jobs) or ``corrupt: …``."""
+    if not db.exists():
+        return "missing"
+    if db.stat().st_size == 0 and not db.with_name(db.name + "-wal").exists():
+        return "empty"
+    try:
+        con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
+        try:
+            tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master")}
+            if not {"plans", "jobs"} <= tables:
+                return "empty"
+            n = con.execute("SELECT (SELECT COUNT(*) FROM plans) + (SELECT COUNT(*) FROM jobs)"
+                            ).fetchone()[0]
+            return "ok" if n else "empty"
+        finally:
+            con.close()
+    except sqlite3.DatabaseError as exc:
+        return f"corrupt: {exc}"
+
+
+def check_data_dir(data_dir: str | Path, fresh_start: bool = False) -> Path:
+    """Make ``data_dir`` (0700) and make sure no data is silently lost: a database that is
+    missing, empty or unreadable while plan directories exist is refused (``StorageError``
+    naming the path and what to do), unless ``fresh_start``: then the old database and plans
+    are moved to ``<data>/aside-<time>/`` and the service starts empty."""
+    data_dir = Path(data_dir)
+    if data_dir.exists() and not data_dir.is_dir():
+        raise StorageError(f"{data_dir}: the data directory is not a directory; give another "
+                           "--data-dir or move the file away")
+    try:
+        data_dir.mkdir(parents=True, exist_ok=True, mode=DIR_MODE)
+        os.chmod(data_dir, DIR_MODE)
+    except OSError as exc:
+        raise StorageError(f"{data_dir}: cannot use the data directory ({exc.strerror})"
+                           ) from None
+    db = data_dir / DB_NAME
+    plans = data_dir / PLANS_DIR
+    has_plans = plans.is_dir() and any(p.is_dir() for p in plans.iterdir())
+    state = _state(db)
+    if state.startswith("corrupt"):
+        if not fresh_start:
+            raise StorageError(_corrupt(db, state.split(": ", 1)[1]))
+        _move_aside(data_dir)
+    elif state != "ok" and has_plans:
+        if not fresh_start:
+            raise StorageError(
+                f"{db}: the database is {state} but {plans} holds plans; restore the database "
+                "(with its -wal file) from a backup, or start with --fresh-start to keep the "
+                "old files aside and begin empty")
+        _move_aside(data_dir)
+    return data_dir
+
+
+def _move_aside(data_dir: Path) -> Path:
+    """Move the database files and plans/ into a new ``aside-<time>`` folder (kept, 0700)."""
+    aside = data_dir / (ASIDE_PREFIX + time.strftime("%Y%m%dT%H%M%SZ", time.gmtime()))
+    n = 0
+    while aside.exists():
+        n += 1
+        aside = aside.with_name(f"{aside.name.split('.')[0]}.{n}")
+    aside.mkdir(mode=DIR_MODE)
+    for name in (DB_NAME, DB_NAME + "-wal", DB_NAME + "-shm", PLANS_DIR):
+        if (data_dir / name).exists():
+            shutil.move(str(data_dir / name), str(aside / name))
+    return aside
+
+
 def _plan_row(row: dict) -> dict:
+    row.pop("deleted_at", None)
     row["request"] = json.loads(row.pop("request_json"))
     row["summary"] = json.loads(row.pop("summary_json"))
     return row

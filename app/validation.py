@@ -52,7 +52,10 @@ def _rule(err: dict[str, Any]) -> str:
                                                    "dict_type"):
         value = err["input"]
         if isinstance(value, (int, float, str, bool)) or value is None:
-            msg += f" (got {value!r})"
+            shown = repr(value)
+            if len(shown) > 60:  # a 10 KB string or a 300-digit number is not echoed
+                shown = f"{shown[:40]}… ({len(shown)} characters)"
+            msg += f" (got {shown})"
     return msg
 
 

@@ -1,6 +1,9 @@
 """``/plans``: plan a request (off the event loop), list, inspect, trajectory, waypoints, preview."""
 from __future__ import annotations
 
+import asyncio
+import threading
+from concurrent.futures import CancelledError
 from typing import Iterator
 
 import numpy as np
@@ -15,7 +18,7 @@ from ..planning.errors import InvalidRequest
 from ..planning.mold import make_mold
 from ..schemas import PlanRequest
 from . import preview
-from .deps import Context, get_ctx, operator, viewer
+from .deps import Context, audited, get_ctx, operator, viewer
 from .errors import ERROR_SCHEMA
 
 router = APIRouter(tags=["plans"])
@@ -41,15 +44,47 @@ def _brief(row: dict) -> dict:
             "machine_hash": row["machine_hash"], "summary": {k: s[k] for k in keys if k in s}}
 
 
+DISCONNECT_POLL_S = 0.25  # how often a planning request checks that its client is still there
+
+
 @router.post("/plans", status_code=201, responses={**ERRORS, 201: {
     "description": "planned and verified", "content": {"application/json": {
         "example": PLAN_CREATED_EXAMPLE}}}}, summary="plan a cleaning job")
-async def create_plan(body: PlanRequest, ctx: Context = Depends(get_ctx),
-                      who: Principal = Depends(operator)) -> dict:
-    """The body is the planner's request JSON (same contract as ``moldclean plan``). Planning
-    runs in a worker thread; a refused request stores nothing."""
+async def create_plan(http: Request, body: PlanRequest, ctx: Context = Depends(get_ctx),
+                      who: Principal = Depends(operator)) -> Response:
+    """The body is the planner's request JSON (same contract as ``moldclean plan``). A request
+    over the service's work limits is refused (422, naming the field and the ``[service]``
+    key) before planning. Planning runs in the planner worker; a refused request stores
+    nothing, and neither does one whose client goes away (the planning is stopped)."""
     request = body.model_dump(mode="json")
-    return await run_in_threadpool(lambda: ctx.library.create(request, body.to_job()))
+    job = body.to_job()
+    cancel = threading.Event()
+    task = asyncio.ensure_future(run_in_threadpool(ctx.library.create, request, job, cancel))
+    try:
+        while True:
+            done, _ = await asyncio.wait({task}, timeout=DISCONNECT_POLL_S)
+            if done:
+                break
+            if await http.is_disconnected():
+                cancel.set()
+    except asyncio.CancelledError:  # the server cancels the request (shutdown)
+        cancel.set()
+        raise
+    try:
+        return Response(_json(task.result()), status_code=201, media_type="application/json")
+    except CancelledError:
+        return Response(status_code=499)  # nobody reads it: the client has gone
+
+
+@router.delete("/plans/{plan_id}", status_code=204, responses={**ERRORS, 409: {
+    "description": "a job may still run this plan (active, interrupted or faulted)",
+    "content": {"application/json": {"schema": ERROR_SCHEMA}}}}, summary="delete a plan")
+def delete_plan(plan_id: str, ctx: Context = Depends(get_ctx),
+                who: Principal = Depends(operator)) -> Response:
+    """Delete the plan's files and record. Jobs that ran it keep their history (the plan id
+    stays in them); 409 ``busy`` while a job may still run it."""
+    audited(ctx, who, "plan.delete", plan_id[:64], None, lambda: ctx.library.delete(plan_id))
+    return Response(status_code=204)
 
 
 @router.get("/plans", responses=ERRORS, summary="list plans (newest first)")

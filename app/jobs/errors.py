@@ -25,6 +25,15 @@ def _restore(cls, args, state):
     return err
 
 
+def quoted_id(value: str, limit: int = 40) -> str:
+    """``value`` quoted for an error message, cut to ``limit`` characters (a 10 KB id in a path
+    must not come back in the body)."""
+    text = str(value)
+    if len(text) <= limit:
+        return repr(text)
+    return f"{text[:limit]!r}… ({len(text)} characters)"
+
+
 class NotFound(JobError, LookupError):
     code = "not_found"
 

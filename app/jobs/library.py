@@ -1,11 +1,15 @@
 """The plan library: plans made by the service, on disk (``<data>/plans/<id>/``) and in SQLite.
 
-Planning is pure CPU work (call :meth:`PlanLibrary.create` off the event loop). Loaded plans
-are cached (a few, they can be large) so a job, its preview and its trajectory share one copy.
+Planning is pure CPU work (call :meth:`PlanLibrary.create` off the event loop); a request is
+first checked against the service's work limits (``app.planning.budget``), so an oversized one
+is refused before any work. Loaded plans are cached up to ``cache_bytes`` of arrays (least
+recently used out first), so a job, its preview and its trajectory share one copy and the
+service's memory returns to about its idle size after large plans.
 """
 from __future__ import annotations
 
 import csv
+import shutil
 import threading
 from collections import OrderedDict
 from pathlib import Path
@@ -15,33 +19,50 @@ import numpy as np
 
 from ..planfiles import read_plan_dir, save_plan
 from ..storage import Storage, new_id
-from .errors import NotFound, PlanMismatch
+from .errors import NotFound, PlanMismatch, quoted_id
 
 
 class PlanLibrary:
     def __init__(self, storage: Storage, root: Path, machine, machine_hash: str,
-                 cache_size: int = 4, planner=None) -> None:
-        """``planner(job, machine) -> Plan``; the service runs it in a worker *process* so
-        long numeric calls that hold the GIL never delay the cycle thread (SYNC loss)."""
+                 cache_bytes: int = 256 * 2**20, planner=None, limits=None,
+                 retention_s: float = 0.0) -> None:
+        """``planner(job, machine[, cancel]) -> Plan``; the service runs it in a worker
+        *process* so long numeric calls that hold the GIL never delay the cycle thread (SYNC
+        loss). ``limits``: :class:`~app.planning.budget.WorkLimits` checked before planning.
+        ``retention_s``: plans older than this are deleted by :meth:`prune` (0 = never)."""
         self.storage = storage
         self.root = Path(root)
         self.machine = machine
         self.machine_hash = machine_hash
         self._cache: OrderedDict[str, Any] = OrderedDict()
-        self._cache_size = cache_size
+        self._cache_bytes = cache_bytes
         self._lock = threading.Lock()
         self._planner = planner
+        self.limits = limits
+        self.retention_s = retention_s
 
-    def create(self, request: dict, job) -> dict:
+    def create(self, request: dict, job, cancel: threading.Event | None = None) -> dict:
         """Plan ``job`` (the request's value objects), store it, return ``{id, summary}``.
 
-        Raises the planning errors (InvalidRequest, InfeasiblePlan …) with nothing stored."""
-        plan = self._plan(job)
+        Raises the planning errors (InvalidRequest, InfeasiblePlan …) with nothing stored;
+        a request over the work limits is refused before planning. ``cancel`` set (the client
+        went away) stops the planning and stores nothing (``CancelledError``)."""
+        from concurrent.futures import CancelledError
+
+        if self.limits is not None:
+            from ..planning.budget import check_budget, estimate_work
+
+            check_budget(job, estimate_work(job, self.machine), self.limits)
+        plan = self._plan(job, cancel)
+        if cancel is not None and cancel.is_set():
+            raise CancelledError("the client went away; the plan is not stored")
         plan_id = new_id("p")
         folder = self.root / plan_id
         save_plan(plan, folder, fmt="npz", request=request, config_hash=self.machine_hash)
+        _private(folder)
         self.storage.add_plan(plan_id, request, self.machine_hash, plan.summary, str(folder))
         self._remember(plan_id, plan)
+        self.prune()
         return {"id": plan_id, "summary": plan.summary}
 
     def add_dir(self, folder: str | Path, request: dict | None = None) -> str:
@@ -57,7 +78,7 @@ class PlanLibrary:
     def record(self, plan_id: str) -> dict:
         row = self.storage.get_plan(plan_id)
         if row is None:
-            raise NotFound(f"no plan {plan_id!r}", field="plan_id")
+            raise NotFound(f"no plan {quoted_id(plan_id)}", field="plan_id")
         return row
 
     def load(self, plan_id: str):
@@ -101,16 +122,85 @@ class PlanLibrary:
         return [np.array(rows.get(i, []), dtype=float).reshape(-1, 3)
                 for i in range(max(rows, default=-1) + 1)]
 
-    def _plan(self, job):
+    def _plan(self, job, cancel: threading.Event | None = None):
         if self._planner is not None:
+            if cancel is not None:
+                return self._planner(job, self.machine, cancel)
             return self._planner(job, self.machine)
         from ..planning.plan import make_plan
 
         return make_plan(job, self.machine)
 
     def _remember(self, plan_id: str, plan: Any) -> None:
+        """Cache ``plan``, then drop the least recently used until the arrays fit in
+        ``cache_bytes`` (a plan larger than the whole cache is not kept)."""
         with self._lock:
             self._cache[plan_id] = plan
             self._cache.move_to_end(plan_id)
-            while len(self._cache) > self._cache_size:
-                self._cache.popitem(last=False)
+            total = sum(_nbytes(p) for p in self._cache.values())
+            while self._cache and total > self._cache_bytes:
+                _, dropped = self._cache.popitem(last=False)
+                total -= _nbytes(dropped)
+
+    def cached_bytes(self) -> int:
+        """Bytes of plan arrays held in memory now (diagnostics and tests)."""
+        with self._lock:
+            return sum(_nbytes(p) for p in self._cache.values())
+
+    def forget(self, plan_id: str) -> None:
+        with self._lock:
+            self._cache.pop(plan_id, None)
+
+    def delete(self, plan_id: str) -> None:
+        """Delete a plan: its files, and its record (kept, marked deleted, when finished jobs
+        refer to it). A job that may still run it (active, interrupted or faulted) → ``Busy``,
+        nothing deleted. Only directories under the library's root are removed (a plan
+        registered by ``moldclean run`` keeps the user's folder)."""
+        from .errors import Busy
+        from .states import ACTIVE, RESUMABLE
+
+        row = self.record(plan_id)
+        job = self.storage.plan_in_use(plan_id, [s.value for s in ACTIVE | RESUMABLE])
+        if job is not None:
+            raise Busy(f"plan {plan_id} is used by job {job}; abort or finish it first",
+                       field="plan_id")
+        self.forget(plan_id)
+        self.storage.delete_plan(plan_id)
+        folder = Path(row["files_dir"])
+        if folder.parent == self.root:
+            shutil.rmtree(folder, ignore_errors=True)
+
+
+    def prune(self) -> list[str]:
+        """The retention rule (``[service] plan_retention_days``): delete the plans older than
+        ``retention_s`` that no job may still run; returns their ids."""
+        import time
+
+        from .errors import Busy
+
+        if not self.retention_s:
+            return []
+        gone = []
+        for plan_id in self.storage.plans_before(time.time() - self.retention_s):
+            try:
+                self.delete(plan_id)
+            except (Busy, NotFound):
+                continue
+            gone.append(plan_id)
+        return gone
+
+
+def _private(folder: Path) -> None:
+    """Plan files 0600, folders 0700, whatever the umask (the data directory is private)."""
+    import os
+
+    os.chmod(folder.parent, 0o700)
+    os.chmod(folder, 0o700)
+    for p in folder.rglob("*"):
+        os.chmod(p, 0o700 if p.is_dir() else 0o600)
+
+
+def _nbytes(plan: Any) -> int:
+    """Bytes of a plan's per-cycle arrays (what dominates its memory)."""
+    return sum(getattr(getattr(plan, name, None), "nbytes", 0)
+               for name in ("q", "pulses", "phase", "layer"))

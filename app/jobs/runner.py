@@ -24,7 +24,7 @@ from drivers.errors import DriveError, DriveTimeout
 from ..hardware import fault_json
 from ..planning.errors import InvalidRequest, PlanningError
 from ..storage import Storage, new_id
-from .errors import Busy, InvalidTransition, NotFound, NotReady, PlanMismatch
+from .errors import Busy, InvalidTransition, NotFound, NotReady, PlanMismatch, quoted_id
 from .events import EventBroker
 from .library import PlanLibrary
 from .motion import Segment, acked_row, build_segment, first_cycle_of, layer_at, layer_cycles, \
@@ -373,7 +373,7 @@ class JobRunner:
     def _row(self, job_id: str) -> dict:
         row = self.storage.get_job(job_id)
         if row is None:
-            raise NotFound(f"no job {job_id!r}", field="job_id")
+            raise NotFound(f"no job {quoted_id(job_id)}", field="job_id")
         return row
 
     def _require_active(self, job_id: str, what: str) -> _Active:
