@@ -50,7 +50,8 @@ class WorkEstimate:
 
     n_layers; loop_s: seconds of one contour loop (longest section); duration_s: ≥ stream
     duration; cycles: ≥ stream cycles; plan_bytes / memory_bytes: expected on disk / planner peak.
-    feed_bound: the feed cap (not an axis limit) sets loop_s.
+    feed_bound: the feed cap (not an axis limit) sets loop_s; axes_loop_s: the loop without the
+    feed cap (what the axis limits alone allow).
     """
 
     n_layers: int
@@ -60,9 +61,10 @@ class WorkEstimate:
     plan_bytes: int
     memory_bytes: int
     feed_bound: bool
+    axes_loop_s: float = 0.0
 
 
-def _loop_s(job, machine: Machine, depth: float, offset: float) -> tuple[float, bool]:
+def _loop_s(job, machine: Machine, depth: float, offset: float) -> tuple[float, bool, float]:
     contour = make_offset_contour(job.mold, depth, offset)
     u = np.linspace(0.0, contour.period, _SAMPLES)
     xy = contour.point(u)
@@ -73,8 +75,8 @@ def _loop_s(job, machine: Machine, depth: float, offset: float) -> tuple[float, 
     v_xy = float(np.hypot(v[0], v[1]))
     t_axes = max(length / v_xy, turn_deg / float(v[3]))
     if job.feed_mm_s is not None and length / job.feed_mm_s > t_axes:
-        return length / job.feed_mm_s, True
-    return t_axes, False
+        return length / job.feed_mm_s, True, t_axes
+    return t_axes, False, t_axes
 
 
 def estimate_work(job, machine: Machine) -> WorkEstimate:
@@ -86,31 +88,40 @@ def estimate_work(job, machine: Machine) -> WorkEstimate:
     depths = np.asarray(layers.depths_mm, float)
     offset = brush_offset_mm(job.brush_diameter_mm, job.press_mm)
     loops = [_loop_s(job, machine, float(d), offset) for d in {depths[0], depths[-1]}]
-    loop_s, feed_bound = max(loops)
+    loop_s, feed_bound, axes_loop_s = max(loops)
     duration = loop_s * len(depths)
     cycles = int(duration / machine.cycle_s)
     expected = cycles * STREAM_FACTOR[feed_bound]
     return WorkEstimate(n_layers=len(depths), loop_s=loop_s, duration_s=duration, cycles=cycles,
                         plan_bytes=int(expected * PLAN_BYTES_PER_CYCLE),
                         memory_bytes=int(PLANNER_BASE_BYTES + expected * PLANNER_BYTES_PER_CYCLE),
-                        feed_bound=feed_bound)
-
-
-def _culprit(job, est: WorkEstimate) -> str:
-    if est.feed_bound:
-        return "cleaning.feed_mm_s"
-    return "cleaning.depths_mm" if job.depths_mm is not None else "cleaning.layer_pitch_mm"
+                        feed_bound=feed_bound, axes_loop_s=axes_loop_s)
 
 
 def check_budget(job, est: WorkEstimate, limits: WorkLimits) -> None:
     """Raise InvalidRequest (naming the request field and the service limit) when the lower
-    bound ``est`` is already above one of ``limits``."""
-    field = _culprit(job, est)
-    why = (f"{est.n_layers} layers × ≥ {est.loop_s:.1f} s per loop"
-           + (f" at feed_mm_s {job.feed_mm_s:g}" if est.feed_bound else ""))
-    hint = ("raise feed_mm_s" if est.feed_bound else "use fewer layers (a larger "
-            "layer_pitch_mm or fewer depths_mm)")
-    checks = (
+    bound ``est`` is already above one of ``limits``. The field is ``cleaning.feed_mm_s`` when
+    the request would fit without its feed cap, else the layers (``layer_pitch_mm`` or
+    ``depths_mm``)."""
+    uncapped = est.axes_loop_s / est.loop_s if est.loop_s > 0 else 1.0
+    for lim, value, what, name in _checks(est, limits):
+        if lim is not None and value > lim:
+            blame_feed = est.feed_bound and value * uncapped <= lim
+            field = ("cleaning.feed_mm_s" if blame_feed else "cleaning.depths_mm"
+                     if job.depths_mm is not None else "cleaning.layer_pitch_mm")
+            why = (f"{est.n_layers} layers × ≥ {est.loop_s:.1f} s per loop"
+                   + (f" at feed_mm_s {job.feed_mm_s:g}" if est.feed_bound else ""))
+            hint = ("raise feed_mm_s" if blame_feed else "use fewer layers (a larger "
+                    "layer_pitch_mm or fewer depths_mm)")
+            ctx = dict(v=value, lim=lim, mb=value / 2**20, limmb=lim / 2**20)
+            raise InvalidRequest(f"{what.format(**ctx)} ({why}), above {name.format(**ctx)}; "
+                                 f"{hint}", field=field)
+
+
+def _checks(est: WorkEstimate, limits: WorkLimits):
+    """(limit, value, what, key) per limit; memory and bytes scale like cycles (the uncapped
+    ratio applies to each)."""
+    return (
         (limits.max_duration_s, est.duration_s, "the job would take at least {v:.0f} s",
          "service.max_job_duration_s {lim:g} s"),
         (limits.max_cycles, est.cycles, "the plan would have at least {v} cycles",
@@ -120,8 +131,3 @@ def check_budget(job, est: WorkEstimate, limits: WorkLimits) -> None:
         (limits.max_plan_bytes, est.plan_bytes, "the plan would take about {mb:.0f} MB on disk",
          "service.max_plan_mb {limmb:.0f}"),
     )
-    for lim, value, what, name in checks:
-        if lim is not None and value > lim:
-            ctx = dict(v=value, lim=lim, mb=value / 2**20, limmb=lim / 2**20)
-            raise InvalidRequest(f"{what.format(**ctx)} ({why}), above {name.format(**ctx)}; "
-                                 f"{hint}", field=field)

@@ -15,10 +15,12 @@ def start_service(tmp_path):
     """Factory: ``start_service(**service_keys)`` → a running :class:`Service` (stopped after)."""
     started: list[Service] = []
 
-    def start(data_name: str = "data", **service) -> Service:
+    def start(data_name: str = "data", settings=None, **service) -> Service:
         settings_file = tmp_path / f"settings-{len(started)}.json"
-        settings_file.write_text(json.dumps(service_settings(**service).model_dump(mode="json")))
+        settings = settings or service_settings(**service)
+        settings_file.write_text(json.dumps(settings.model_dump(mode="json")))
         svc = Service(settings_file, tmp_path / data_name)
+        svc.data = tmp_path / data_name
         started.append(svc)
         return svc
 
@@ -26,6 +28,18 @@ def start_service(tmp_path):
     for svc in reversed(started):
         if svc.proc.poll() is None:
             assert svc.stop(signal.SIGTERM) == 0, svc.log.read_text()[-3000:]
+
+
+def embedded_default():
+    """configs/simulator.toml as shipped (4 ms, its limits), on a fresh channel, test tokens."""
+    from app.settings import load_settings, parse_settings
+    from tests.api.support import OPERATOR, VIEWER
+    import uuid
+
+    data = load_settings(None).model_dump(mode="python")
+    data["bus"]["channel"] = f"moldclean-test-{uuid.uuid4().hex[:10]}"
+    data["service"].update(operator_token=OPERATOR, viewer_token=VIEWER)
+    return parse_settings(data)
 
 
 def failing_rectangle() -> dict:

@@ -1,0 +1,169 @@
+"""Work bounded before it starts, and strict numbers at the door (issue 9), through HTTP against
+a running service."""
+from __future__ import annotations
+
+import json
+import time
+
+import httpx
+import pytest
+
+from tests.api.support import OP, VW, children, small_request
+
+from .conftest import embedded_default
+
+
+def _plans(svc) -> list[str]:
+    return [p["id"] for p in svc.http.get("/api/v1/plans", headers=VW).json()["items"]]
+
+
+
+def plum_1800() -> dict:
+    """The 1800 mm, 30-layer plum of bench/bench_plan.py."""
+    return {"mold": {"shape": "plum_blossom", "petals": 6, "r0_mm": 500, "amplitude_mm": 50,
+                     "height_mm": 1800, "taper_mm": 0, "center_mm": [1000, 900],
+                     "rim_z_mm": 500},
+            "cleaning": {"brush_diameter_mm": 80, "press_mm": 0, "layer_pitch_mm": 60,
+                         "depths_mm": None, "interpolation": "improved_bspline",
+                         "waypoints_per_layer": 120, "tolerance_mm": None, "feed_mm_s": 200,
+                         "direction": "alternate"}}
+
+
+@pytest.fixture
+def svc(start_service):
+    return start_service()
+
+
+def test_feed_too_low_for_the_job_limit_names_feed(svc):
+    req = small_request()
+    req["cleaning"]["feed_mm_s"] = 0.001
+    t0 = time.monotonic()
+    r = svc.http.post("/api/v1/plans", headers=OP, json=req)
+    assert r.status_code == 422, r.text
+    body = r.json()
+    assert body["error"] == "invalid_request" and body["field"] == "cleaning.feed_mm_s", body
+    assert "service.max_job_duration_s" in body["detail"], body
+    assert time.monotonic() - t0 < 5  # refused before planning
+    assert _plans(svc) == []
+
+
+def test_thousands_of_layers_are_refused_before_planning_naming_the_limit(start_service):
+    svc = start_service(settings=embedded_default())  # the shipped machine limits
+    req = plum_1800()  # the benchmark mold, 5000 layers instead of 30 (a 40 KB body)
+    req["cleaning"]["layer_pitch_mm"] = None
+    req["cleaning"]["depths_mm"] = [40.0 + 0.35 * i for i in range(5000)]
+    t0 = time.monotonic()
+    r = svc.http.post("/api/v1/plans", headers=OP, json=req)
+    assert r.status_code == 422, r.text
+    body = r.json()
+    assert body["field"] == "cleaning.depths_mm", body
+    assert "service." in body["detail"], body
+    assert time.monotonic() - t0 < 5
+    assert _plans(svc) == []
+
+
+def test_the_benchmark_plum_passes_the_default_limits(start_service):
+    """The 1800 mm, 30-layer plum on the embedded default (simulator.toml, 4 ms) plans."""
+    svc = start_service(settings=embedded_default())
+    r = svc.http.post("/api/v1/plans", headers=OP, json=plum_1800(), timeout=120)
+    assert r.status_code == 201, r.text
+    assert r.json()["summary"]["n_layers"] == 30
+
+
+def test_small_limits_name_their_keys(start_service):
+    svc = start_service(max_plan_cycles=1000)
+    r = svc.http.post("/api/v1/plans", headers=OP, json=small_request(layers=8))
+    assert r.status_code == 422 and "service.max_plan_cycles 1000" in r.json()["detail"], r.text
+
+
+@pytest.mark.parametrize("path, value", [
+    (("mold", "taper_mm"), "NaN"), (("mold", "r0_mm"), "Infinity"),
+    (("mold", "rim_z_mm"), "-Infinity"), (("mold", "center_mm", 0), "NaN"),
+    (("cleaning", "depths_mm", 1), "NaN"), (("mold", "r0_mm"), "1e400"),
+])
+def test_nan_and_infinity_are_refused_naming_the_field(svc, path, value):
+    req = json.loads(json.dumps(small_request()))  # a copy: small_request shares CENTER
+    marker = 123456.789
+    target = req
+    for key in path[:-1]:
+        target = target[key]
+    target[path[-1]] = marker
+    raw = json.dumps(req).replace(repr(marker), value)
+    r = svc.http.post("/api/v1/plans", headers=dict(OP, **{"content-type": "application/json"}),
+                      content=raw)
+    assert r.status_code == 422, r.text
+    body = r.json()
+    want = ".".join(str(p) for p in path if not isinstance(p, int))
+    assert body["field"].startswith(want), body
+    assert body["error"] == "validation_error", body
+
+
+@pytest.mark.parametrize("field, value", [("petals", "6"), ("r0_mm", "90"), ("r0_mm", True)])
+def test_strings_and_booleans_are_not_numbers(svc, field, value):
+    req = small_request()
+    if field == "petals":
+        req["mold"] = {"shape": "plum_blossom", "petals": value, "r0_mm": 90, "amplitude_mm": 5,
+                       "height_mm": 140, "center_mm": req["mold"]["center_mm"],
+                       "rim_z_mm": 420}
+    else:
+        req["mold"][field] = value
+    r = svc.http.post("/api/v1/plans", headers=OP, json=req)
+    assert r.status_code == 422, r.text
+    assert r.json()["field"] == f"mold.{field}", r.json()
+
+
+def test_huge_numbers_are_refused_by_range_without_echoing_300_digits(svc):
+    req = small_request()
+    req["mold"]["r0_mm"] = 1e308
+    r = svc.http.post("/api/v1/plans", headers=OP, json=req)
+    assert r.status_code == 422 and r.json()["field"] == "mold.r0_mm", r.text
+    assert len(r.json()["detail"]) < 200, r.json()
+
+
+def test_long_ids_are_cut_in_404_bodies(svc):
+    long_id = "p-" + "x" * 10_000
+    for path in (f"/api/v1/plans/{long_id}", f"/api/v1/jobs/{long_id}"):
+        r = svc.http.get(path, headers=VW)
+        assert r.status_code == 404, r.text
+        assert len(r.content) < 400, r.text
+
+
+def test_delete_plan_and_409_while_a_job_may_run_it(svc):
+    a = svc.http.post("/api/v1/plans", headers=OP, json=small_request()).json()["id"]
+    b = svc.http.post("/api/v1/plans", headers=OP, json=small_request()).json()["id"]
+    assert svc.http.delete(f"/api/v1/plans/{a}", headers=VW).status_code == 403
+    r = svc.http.delete(f"/api/v1/plans/{a}", headers=OP)
+    assert r.status_code == 204, r.text
+    assert svc.http.get(f"/api/v1/plans/{a}", headers=VW).status_code == 404
+    assert svc.http.delete(f"/api/v1/plans/{a}", headers=OP).status_code == 404
+    assert _plans(svc) == [b]
+    assert svc.http.post("/api/v1/drives/home", headers=OP, json={}).status_code == 200
+    job = svc.http.post("/api/v1/jobs", headers=OP, json={"plan_id": b})
+    assert job.status_code == 202, job.text
+    r = svc.http.delete(f"/api/v1/plans/{b}", headers=OP)
+    assert r.status_code == 409 and r.json()["error"] == "busy", r.text
+    assert job.json()["id"] in r.json()["detail"]
+    svc.events(job.json()["id"], lambda e: e.get("event") == "state"
+               and e["data"]["state"] in ("completed", "faulted"))
+    r = svc.http.delete(f"/api/v1/plans/{b}", headers=OP)
+    assert r.status_code == 204, r.text
+    rec = svc.http.get(f"/api/v1/jobs/{job.json()['id']}", headers=VW)
+    assert rec.status_code == 200 and rec.json()["plan_id"] == b  # the history keeps it
+    assert _plans(svc) == []
+
+
+def test_a_client_that_goes_away_cancels_its_plan_and_nothing_is_stored(svc):
+    heavy = small_request(layers=2, waypoints=2000)  # ≈ 9 s of planning on an idle machine
+    first = svc.http.post("/api/v1/plans", headers=OP, json=small_request())
+    assert first.status_code == 201  # the planner worker is up: it is among the children
+    kids = set(children(svc.proc.pid))
+    with pytest.raises(httpx.ReadTimeout):
+        svc.http.post("/api/v1/plans", headers=OP, json=heavy, timeout=1.5)
+    deadline = time.monotonic() + 20
+    while set(children(svc.proc.pid)) >= kids and time.monotonic() < deadline:
+        time.sleep(0.1)  # the worker is killed when the service sees the disconnect
+    assert not set(children(svc.proc.pid)) >= kids, "the planner worker was not stopped"
+    ok = svc.http.post("/api/v1/plans", headers=OP, json=small_request())
+    assert ok.status_code == 201, ok.text
+    assert sorted(_plans(svc)) == sorted([first.json()["id"], ok.json()["id"]])
+    assert sorted(p.name for p in (svc.data / "plans").iterdir()) == sorted(_plans(svc))
