@@ -75,6 +75,10 @@ class TokenStore:
             self._tokens.append((viewer.encode(), Principal(Role.VIEWER, "viewer")))
         self.generated_file: Path | None = None
 
+    def roles(self) -> set[str]:
+        """Labels of the roles that have a token (``{"operator", "viewer"}``) — never the tokens."""
+        return {p.role.label for _, p in self._tokens}
+
     def __repr__(self) -> str:
         return f"TokenStore({len(self._tokens)} tokens)"
 

@@ -169,6 +169,7 @@ def run_server(app: FastAPI, host: str, port: int, log_level: str = "info") -> b
                 ctx.broker.close()
             await super().shutdown(sockets)
 
+    app.state.listen = {"host": host, "port": port}  # GET /machine shows what is used
     config = uvicorn.Config(app, host=host, port=port, workers=1, log_level=log_level,
                             access_log=False, lifespan="on")
     server = Server(config)

@@ -108,10 +108,13 @@ async def job_events(request: Request, job_id: str,
         last_sent = time.monotonic()
         while not broker.closed:
             events = broker.since(job_id, after)
-            for ev in events:
-                yield _sse(ev.seq or None, ev.type, ev.as_dict())
-                after = max(after, ev.seq)
             if events:
+                # one write per batch, and only to a client that is still there: a client that
+                # left must not cost a write per event (each failed send is a log line)
+                if await request.is_disconnected():
+                    return
+                yield "".join(_sse(ev.seq or None, ev.type, ev.as_dict()) for ev in events)
+                after = max(after, *(ev.seq for ev in events))
                 last_sent = time.monotonic()
             state = ctx.runner.state_of(job_id)
             if state in SETTLED and not broker.since(job_id, after):
