@@ -52,7 +52,8 @@ class _Strict(BaseModel):
 
 class MachineSection(_Strict):
     name: str = "gantry"
-    cycle_ms: float = Field(gt=0, le=100, description="servo/SYNC cycle [ms]")
+    cycle_ms: float = Field(ge=0.5, le=100, description="servo/SYNC cycle [ms] (the drive "
+                            "layer's range, a multiple of 0.1 ms)")
     park: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     clearance_mm: float = Field(50.0, ge=0, description="travel height above the rim [mm]")
 
@@ -274,13 +275,26 @@ def _check_drive_config(settings: MachineSettings, source: str | None) -> None:
         from drivers.config import ConfigError
     except ImportError:  # pragma: no cover - drive layer always ships with the app
         return
+    import dataclasses
+
+    cfg = settings.to_bus_config()
     try:
-        settings.to_bus_config().validate()
+        cfg.validate()
     except ConfigError as exc:
         key = getattr(exc, "key", None) or getattr(exc, "field", None) or "bus"
-        if not key.startswith(("bus", "axes", "machine")):
+        rule = str(exc)
+        if key == "cycle_s":  # the drive layer's name; the user wrote machine.cycle_ms
+            key = "machine.cycle_ms"
+            rule = rule.split(": ", 1)[-1]
+            if "bus load" in rule:  # blame the bit rate when the fastest one would carry it
+                try:
+                    dataclasses.replace(cfg, bitrate=max(CAN_BITRATES)).validate()
+                    key = "bus.bitrate"
+                except ConfigError:
+                    pass
+        elif not key.startswith(("bus", "axes", "machine")):
             key = f"bus.{key}"
-        raise SettingsError(key, str(exc), source) from None
+        raise SettingsError(key, rule, source) from None
 
 
 def load_settings(path: str | Path | None = None) -> MachineSettings:

@@ -57,8 +57,8 @@ def _set(data, dotted, value):
 
 
 @pytest.mark.parametrize("key,value,expect_field,expect_text", [
-    ("machine.cycle_ms", 0, "machine.cycle_ms", "greater than 0"),
-    ("machine.cycle_ms", -2, "machine.cycle_ms", "greater than 0"),
+    ("machine.cycle_ms", 0, "machine.cycle_ms", "greater than or equal to 0.5"),
+    ("machine.cycle_ms", -2, "machine.cycle_ms", "greater than or equal to 0.5"),
     ("axes.x.v_max", 0, "axes.x.v_max", "greater than 0"),
     ("axes.y.a_max", -1, "axes.y.a_max", "greater than 0"),
     ("axes.z.j_max", 0, "axes.z.j_max", "greater than 0"),

@@ -15,6 +15,15 @@ import threading
 from .control import DEFAULT_CONTROL_BASE, validate_base
 from .drives import SimulatedDrives
 
+EXIT_USAGE = 2  # bad arguments (as argparse): one line naming the option
+EXIT_BUS = 1    # the bus cannot be opened (no SocketCAN, unknown interface or channel)
+
+
+class UsageError(SystemExit):
+    """A bad option value; the message names the option. ``main`` prints it as one line and
+    exits 2 (a SystemExit, so a caller of the parse helpers that does not catch it still
+    stops with the message)."""
+
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="moldclean drives-sim",
@@ -48,9 +57,9 @@ def parse_positions(text: str | None, nodes: tuple[int, ...]) -> dict[int, int]:
         try:
             n, c = int(node), int(counts)
         except ValueError:
-            raise SystemExit(f"--positions: {item!r} is not NODE:COUNTS") from None
+            raise UsageError(f"--positions: {item!r} is not NODE:COUNTS") from None
         if not sep or n not in nodes:
-            raise SystemExit(f"--positions: {item!r} must name one of the nodes {list(nodes)}")
+            raise UsageError(f"--positions: {item!r} must name one of the nodes {list(nodes)}")
         out[n] = c
     return out
 
@@ -59,25 +68,50 @@ def parse_nodes(text: str) -> tuple[int, ...]:
     try:
         nodes = tuple(int(x) for x in text.split(",") if x.strip())
     except ValueError:
-        raise SystemExit(f"--nodes: {text!r} is not a comma-separated list of integers") from None
+        raise UsageError(f"--nodes: {text!r} is not a comma-separated list of integers") from None
     if not nodes or any(not 1 <= n <= 127 for n in nodes) or len(set(nodes)) != len(nodes):
-        raise SystemExit(f"--nodes: {text!r} must be distinct node ids within 1..127")
+        raise UsageError(f"--nodes: {text!r} must be distinct node ids within 1..127")
     return nodes
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    nodes = parse_nodes(args.nodes)
-    positions = parse_positions(args.positions, nodes)
+    try:
+        nodes = parse_nodes(args.nodes)
+        positions = parse_positions(args.positions, nodes)
+    except UsageError as exc:
+        print(f"moldclean drives-sim: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    return _run(args, nodes, positions)
+
+
+def _is_bus_error(exc: BaseException) -> bool:
+    """python-can's errors opening a bus: CanError, OSError (no such device, no SocketCAN),
+    ValueError/NotImplementedError/ImportError (unknown interface or missing backend)."""
+    import can
+
+    return isinstance(exc, (can.CanError, OSError, ValueError, NotImplementedError, ImportError))
+
+
+def _run(args, nodes, positions) -> int:
     stop = threading.Event()
     previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGTERM, signal.SIGINT)}
     try:
-        sim = SimulatedDrives((args.interface, args.channel), nodes, positions=positions,
-                              heartbeat_ms=args.heartbeat_ms, step_limit=args.step_limit,
-                              sync_loss_periods=args.sync_loss_periods or None,
-                              rpdo_loss_syncs=args.rpdo_loss_syncs or None,
-                              control_base=args.control)
-        with sim:
+        try:  # opening the bus: one line naming it, not a traceback
+            sim = SimulatedDrives((args.interface, args.channel), nodes, positions=positions,
+                                  heartbeat_ms=args.heartbeat_ms, step_limit=args.step_limit,
+                                  sync_loss_periods=args.sync_loss_periods or None,
+                                  rpdo_loss_syncs=args.rpdo_loss_syncs or None,
+                                  control_base=args.control)
+            sim.__enter__()
+        except Exception as exc:  # noqa: BLE001 - python-can raises many kinds
+            if not _is_bus_error(exc):
+                raise
+            why = " ".join(str(exc).split()) or type(exc).__name__
+            print(f"moldclean drives-sim: error: cannot open the bus {args.interface}:"
+                  f"{args.channel}: {why}", file=sys.stderr)
+            return EXIT_BUS
+        with sim:  # entered above; leaving closes it
             control = "" if args.control is None else f", control 0x{args.control:08X}"
             print(f"drives-sim: nodes {list(nodes)} on {args.interface}:{args.channel}{control}",
                   file=sys.stderr, flush=True)
