@@ -276,6 +276,20 @@ class Storage:
         self._tx([("UPDATE job_runs SET ended_at=?, result=?, cycles_acked=? WHERE job_id=? AND run=?",
                    (time.time(), result, cycles_acked, job_id, run))])
 
+    def close_open_runs(self, result: str) -> int:
+        """Close the runs a dead process left open (``ended_at`` NULL): ended at the job's last
+        recorded update, with its last acknowledged cycle. Call at start, before any job runs;
+        returns how many were closed."""
+        with self._lock:
+            n = self._db.execute("SELECT COUNT(*) FROM job_runs WHERE ended_at IS NULL"
+                                 ).fetchone()[0]
+        if n:
+            self._tx([("UPDATE job_runs SET ended_at=(SELECT MAX(updated_at, job_runs.started_at)"
+                       " FROM jobs WHERE jobs.id=job_runs.job_id), result=?, cycles_acked="
+                       "(SELECT last_cycle_acked FROM jobs WHERE jobs.id=job_runs.job_id)"
+                       " WHERE ended_at IS NULL", (result,))])
+        return int(n)
+
     def job_runs(self, job_id: str) -> list[dict[str, Any]]:
         return self._all("SELECT run, start_layer, plan_first_cycle, prefix_cycles, started_at,"
                          " ended_at, result, cycles_acked FROM job_runs WHERE job_id=? ORDER BY run",

@@ -77,6 +77,7 @@ class JobRunner:
         for row in found:
             self._transition_row(row, S.INTERRUPTED,
                                  f"the service (re)started while the job was {row['state']}")
+        self.storage.close_open_runs(S.INTERRUPTED.value)  # runs[] of a killed process
         return [r["id"] for r in found]
 
     def close(self) -> None:
