@@ -178,20 +178,26 @@ def _render_preview(ctx: Context, row: dict, plan, waypoints, only: int | None) 
     lc = np.asarray(plan.layer_cycles, dtype=np.int64).reshape(-1, 2)
     if only is not None and not 0 <= only < len(lc):
         raise InvalidRequest(f"must be within 0..{len(lc) - 1}, got {only}", field="layer")
-    layers = range(len(lc)) if only is None else [only]
+    layers = _shown_layers(len(lc)) if only is None else [only]
+    n = max(len(layers), 1)
+    per_path = max(PREVIEW_MIN_PATH, PREVIEW_PATH_POINTS // n)
+    per_wps = max(PREVIEW_MIN_WAYPOINTS, PREVIEW_WAYPOINTS // n)
+    wall_pts = 361 if n <= 16 else 121
     kin = ctx.machine.kinematics
-    wall_of = _wall_sections(row.get("request") or {})
+    wall_of = _wall_sections(row.get("request") or {}, wall_pts)
     paths, walls, wps, labels = [], [], [], []
     for li in layers:
         a, b = int(lc[li, 0]), int(lc[li, 1])
-        p, _ = kin.fk(plan.q[a:b])
+        p, _ = kin.fk(plan.q[_spread(a, b, per_path)])
         paths.append(p[:, :2])
         w = waypoints[li] if li < len(waypoints) else np.zeros((0, 3))
-        wps.append(w[:, :2])
+        wps.append(w[_spread(0, len(w), per_wps), :2])
         depth = None if wall_of is None or not len(w) else float(np.mean(w[:, 2]))
         walls.append(wall_of(depth) if depth is not None else np.zeros((0, 2)))
-        labels.append(f"layer {li}: z {float(np.mean(p[:, 2])):.0f} mm, "
-                      f"{(b - a) * plan.cycle_s:.1f} s")
+        z = f"{float(np.mean(p[:, 2])):.0f}" if len(p) else "?"
+        labels.append(f"layer {li}: z {z} mm, {(b - a) * plan.cycle_s:.1f} s")
+    if len(layers) < len(lc) and only is None:
+        labels.insert(0, f"{len(layers)} of {len(lc)} layers shown (evenly spread)")
     q = plan.q if only is None else plan.q[int(lc[only, 0]):int(lc[only, 1])]
     lim = ctx.machine.limits
     title = f"plan {row['id']}: {len(lc)} layers, {len(plan.q) * plan.cycle_s:.1f} s"
@@ -199,7 +205,28 @@ def _render_preview(ctx: Context, row: dict, plan, waypoints, only: int | None) 
                           preview.kinematic_plots(q, plan.cycle_s, lim.v_max, lim.a_max))
 
 
-def _wall_sections(request: dict):
+#: the preview's size bounds, whatever the plan (a 4 M-cycle plan was a 46 MB, 8.5 s SVG):
+#: path points over all shown layers, waypoint dots over all shown layers, layers shown
+PREVIEW_PATH_POINTS, PREVIEW_MIN_PATH = 24_000, 200
+PREVIEW_WAYPOINTS, PREVIEW_MIN_WAYPOINTS = 4_000, 12
+PREVIEW_MAX_LAYERS = 64
+
+
+def _shown_layers(n_layers: int) -> list[int]:
+    """All layers, or ``PREVIEW_MAX_LAYERS`` of them evenly spread (first and last included)."""
+    if n_layers <= PREVIEW_MAX_LAYERS:
+        return list(range(n_layers))
+    return sorted(set(np.linspace(0, n_layers - 1, PREVIEW_MAX_LAYERS).round().astype(int)))
+
+
+def _spread(a: int, b: int, most: int) -> np.ndarray:
+    """Indices a..b-1, at most ``most`` of them evenly spread (first and last kept)."""
+    if b - a <= most:
+        return np.arange(a, b)
+    return np.unique(np.linspace(a, b - 1, most).round().astype(np.int64))
+
+
+def _wall_sections(request: dict, points: int = 361):
     """A function machine z [mm] → wall contour (n, 2), or None when the mold is unknown."""
     mold_req = dict(request.get("mold") or {})
     if not mold_req:
@@ -213,7 +240,7 @@ def _wall_sections(request: dict):
     def wall(z: float) -> np.ndarray:
         depth = min(max(z - mold.rim_z_mm, 0.0), mold.height_mm)
         sec = mold.section(depth)
-        return sec.point(np.linspace(0.0, sec.period, 361))
+        return sec.point(np.linspace(0.0, sec.period, points))
 
     return wall
 

@@ -43,8 +43,9 @@ def _envelope(t: np.ndarray, y: np.ndarray, bins: int) -> tuple[np.ndarray, np.n
     if len(y) <= bins:
         return t, np.abs(y)
     edges = np.linspace(0, len(y), bins + 1).astype(int)
-    mx = np.maximum.reduceat(np.abs(y), edges[:-1])
-    return t[edges[:-1]], mx
+    hi = np.maximum.reduceat(y, edges[:-1])  # max |y| = max(max y, −min y): no |y| copy
+    lo = np.minimum.reduceat(y, edges[:-1])
+    return t[edges[:-1]], np.maximum(hi, -lo)
 
 
 def top_view(xy_paths: Sequence[np.ndarray], walls: Sequence[np.ndarray],
@@ -97,22 +98,40 @@ def _plot(x: float, y: float, w: float, h: float, t: np.ndarray, v: np.ndarray, 
     return "\n".join(out)
 
 
+#: above this many cycles the plots read every k-th cycle (k = ⌈K / this⌉), so any plan renders
+#: in well under a second; the title then says so
+FULL_RESOLUTION_CYCLES = 1_000_000
+
+
 def kinematic_plots(q: np.ndarray, cycle_s: float, v_max: np.ndarray, a_max: np.ndarray,
                     bins: int = 400) -> str:
-    """Per-axis |v| and |a| from the sampled joint positions q, shape (K, 4)."""
+    """Per-axis |v| and |a| from the sampled joint positions q, shape (K, 4). Up to
+    ``FULL_RESOLUTION_CYCLES`` every cycle counts (each point is its bin's maximum); beyond,
+    v and a are differences over k cycles (smoothed: a peak shorter than k cycles shows lower;
+    the verification of the full stream is unaffected)."""
     x0, y0, w, h, gap = PLOTS
     if len(q) < 3:
         return _text(x0, y0 + 20, "trajectory too short to plot")
-    v = np.diff(q, axis=0) / cycle_s
-    a = np.diff(v, axis=0) / cycle_s
+    n_cycles = len(q)
+    k = -(-n_cycles // FULL_RESOLUTION_CYCLES)
+    if k > 1:
+        q = q[::k]
+        cycle_s = cycle_s * k
     t = np.arange(len(q)) * cycle_s
     out = []
     for i, (ax, unit) in enumerate(zip(AXES, UNITS)):
         yy = y0 + i * (h + gap + 12)
-        tv, ev = _envelope(t[1:], v[:, i], bins)
-        ta, ea = _envelope(t[2:], a[:, i], bins)
+        col = np.ascontiguousarray(q[:, i])  # one axis at a time: a few 8-byte arrays per cycle
+        dv = np.diff(col)
+        tv, ev = _envelope(t[1:], dv, bins)
+        ta, ea = _envelope(t[2:], np.diff(dv), bins)
+        ev, ea = ev / cycle_s, ea / cycle_s ** 2
+        del col, dv
         out.append(_plot(x0, yy, w, h, tv, ev, float(v_max[i]), f"|v| {ax} [{unit}/s]"))
         out.append(_plot(x0 + w + 30, yy, w, h, ta, ea, float(a_max[i]), f"|a| {ax} [{unit}/s²]"))
+    if k > 1:
+        out.append(_text(x0, H - 8, f"v and a over every {k}th cycle (plan of "
+                                    f"{n_cycles} cycles); the stream is verified per cycle", 10))
     return "\n".join(out)
 
 

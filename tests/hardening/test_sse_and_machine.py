@@ -42,3 +42,27 @@ def test_machine_shows_the_port_and_which_tokens_are_configured(start_service):
     service = body.get("service") or body.get("effective", {}).get("service")
     assert service["port"] == svc.port, service
     assert service["operator_token"] == "configured" and service["viewer_token"] == "configured"
+
+
+def test_the_preview_of_any_plan_is_under_a_second_and_a_megabyte(start_service):
+    """A 1.9 M-cycle plan (feed 0.15 mm/s) and a 70-layer plan: the SVG stays small and fast
+    (a 4 M-cycle plan was a 46 MB SVG that took 8.5 s)."""
+    import time
+
+    svc = start_service()
+    long = small_request(layers=3)
+    long["cleaning"]["feed_mm_s"] = 0.15
+    many = small_request(layers=2)
+    many["mold"]["height_mm"] = 2000
+    many["cleaning"]["depths_mm"] = [40.0 + 28.0 * i for i in range(70)]
+    for req in (long, many):
+        r = svc.http.post("/api/v1/plans", headers=OP, json=req, timeout=300)
+        assert r.status_code == 201, r.text
+        url = f"/api/v1/plans/{r.json()['id']}/preview.svg"
+        svc.http.get(url, headers=VW)  # the first view loads the plan (cache)
+        t0 = time.monotonic()
+        svg = svc.http.get(url, headers=VW)
+        took = time.monotonic() - t0
+        assert svg.status_code == 200 and svg.text.startswith("<svg")
+        assert len(svg.content) < 1_000_000, len(svg.content)
+        assert took < 1.0, took
