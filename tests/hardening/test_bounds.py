@@ -167,3 +167,25 @@ def test_a_client_that_goes_away_cancels_its_plan_and_nothing_is_stored(svc):
     assert ok.status_code == 201, ok.text
     assert sorted(_plans(svc)) == sorted([first.json()["id"], ok.json()["id"]])
     assert sorted(p.name for p in (svc.data / "plans").iterdir()) == sorted(_plans(svc))
+
+
+def _rss_mb(pid: int) -> float:
+    for line in open(f"/proc/{pid}/status"):
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    raise AssertionError("no VmRSS")
+
+
+def test_service_memory_returns_near_idle_after_large_plans(start_service):
+    """The plan cache is bounded by bytes (was: 4 plans whatever their size; 3.1 GB idle)."""
+    svc = start_service(plan_cache_mb=16)
+    assert svc.http.post("/api/v1/plans", headers=OP, json=small_request()).status_code == 201
+    idle = _rss_mb(svc.proc.pid)
+    big = small_request(layers=2)
+    big["cleaning"]["feed_mm_s"] = 0.25  # ≈ 0.75 M cycles, 50 MB of arrays each
+    for _ in range(3):
+        r = svc.http.post("/api/v1/plans", headers=OP, json=big, timeout=300)
+        assert r.status_code == 201, r.text
+        assert r.json()["summary"]["n_cycles"] > 500_000
+    after = _rss_mb(svc.proc.pid)
+    assert after < idle + 80, (idle, after)
