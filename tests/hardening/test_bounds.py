@@ -189,3 +189,18 @@ def test_service_memory_returns_near_idle_after_large_plans(start_service):
         assert r.json()["summary"]["n_cycles"] > 500_000
     after = _rss_mb(svc.proc.pid)
     assert after < idle + 80, (idle, after)
+
+
+def test_plans_older_than_the_retention_are_deleted(start_service):
+    """``service.plan_retention_days`` (here 3 s): a new plan prunes the old ones, files too."""
+    retention_s = 3.0
+    svc = start_service(plan_retention_days=retention_s / 86_400)
+    old = svc.http.post("/api/v1/plans", headers=OP, json=small_request()).json()
+    created = svc.http.get(f"/api/v1/plans/{old['id']}", headers=VW).json()["created_at"]
+    assert (svc.data / "plans" / old["id"]).is_dir()
+    while time.time() < created + retention_s:  # the rule is about age: wait for it to pass
+        time.sleep(0.1)
+    new = svc.http.post("/api/v1/plans", headers=OP, json=small_request()).json()
+    assert _plans(svc) == [new["id"]]
+    assert svc.http.get(f"/api/v1/plans/{old['id']}", headers=VW).status_code == 404
+    assert not (svc.data / "plans" / old["id"]).exists()
