@@ -255,8 +255,11 @@ class MachineSettings(_Strict):
                           max_memory_bytes=s.planner_memory_mb * 2**20)
 
     def config_hash(self) -> str:
-        """Stable hash of the effective configuration (stored with every plan)."""
-        return hashlib.sha256(self.model_dump_json().encode()).hexdigest()[:16]
+        """Stable hash of what a plan depends on (stored with every plan): machine, axes,
+        kinematics and bus — not ``[service]`` (a new token, port or limit does not make the
+        stored plans foreign)."""
+        return hashlib.sha256(self.model_dump_json(exclude={"service"}).encode()
+                              ).hexdigest()[:16]
 
 
 def parse_settings(data: dict, source: str | None = None) -> MachineSettings:

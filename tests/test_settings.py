@@ -99,3 +99,5 @@ def test_config_hash_is_stable_and_sensitive(raw):
     b = parse_settings(copy.deepcopy(raw))
     c = parse_settings(_set(raw, "axes.x.v_max", 200))
     assert a.config_hash() == b.config_hash() != c.config_hash()
+    d = parse_settings(_set(raw, "service.max_plan_cycles", 5000))
+    assert d.config_hash() == a.config_hash()  # the service's limits do not change plans
