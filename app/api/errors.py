@@ -1,7 +1,8 @@
 """The ONE place that maps the error trees to HTTP.
 
 Every error body is ``{"error": <stable code>, "detail": <one line>, "field": <dotted path>?}``
-(plus ``problems`` for validation and ``fault`` for drive faults).
+(plus ``problems`` for validation, ``verification`` — layer, t_s, axis, quantity, value, limit —
+for a failed verification, and ``fault`` for drive faults).
 
 ==========================================  ======  ==========================
 error                                        status  code
@@ -64,8 +65,10 @@ def http_for(exc: BaseException) -> tuple[int, dict]:
     if isinstance(exc, AuthError):
         return exc.status, error_body(exc.code, exc.message)
     if isinstance(exc, PlanningError):
-        if isinstance(exc, VerificationFailed):
-            code = "verification_failed"
+        if isinstance(exc, VerificationFailed):  # with where and what broke the limit
+            return 422, error_body("verification_failed", exc.message, exc.field, verification={
+                "layer": exc.layer, "t_s": exc.t_s, "axis": exc.axis, "quantity": exc.quantity,
+                "value": exc.value, "limit": exc.limit})
         elif isinstance(exc, InfeasiblePlan):
             code = "infeasible_plan"
         elif isinstance(exc, InvalidRequest):

@@ -19,6 +19,8 @@ def test_verification_failure_is_422_and_the_worker_survives(start_service):
         assert body["error"] == "verification_failed", body
         assert body["field"] == "cleaning.waypoints_per_layer", body
         assert "deviates" in body["detail"] and "limit" in body["detail"], body
+        v = body["verification"]
+        assert v["layer"] == 0 and v["quantity"] == "deviation" and v["value"] > v["limit"], v
         assert set(children(svc.proc.pid)) == kids  # same worker: not killed, not replaced
     again = svc.http.post("/api/v1/plans", headers=OP, json=small_request())
     assert again.status_code == 201, again.text
