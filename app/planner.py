@@ -15,9 +15,9 @@ from concurrent.futures import CancelledError, ProcessPoolExecutor
 
 PARENT_POLL_S = 0.5  # how often a worker checks that the service is still its parent [s]
 WAIT_POLL_S = 0.1    # how often a waiting request checks its cancel event [s]
-#: address space the worker may map beyond ``memory_bytes`` (interpreter, libraries, BLAS
-#: thread buffers are mapped but mostly not resident)
-ADDRESS_SLACK_BYTES = 2 * 2**30
+#: address space the worker may map beyond its size after start-up plus ``memory_bytes``
+#: (allocator arenas, thread stacks are mapped but mostly not resident)
+ADDRESS_SLACK_BYTES = 512 * 2**20
 
 
 def _plan_in_worker(job, machine):
@@ -35,16 +35,29 @@ def _plan_in_worker(job, machine):
 
 
 def _init_worker(service_pid: int, memory_bytes: int | None) -> None:
-    """Pool initializer: the memory backstop (RLIMIT_AS) and the parent watch."""
+    """Pool initializer: the memory backstop (RLIMIT_AS) and the parent watch. The planner's
+    libraries are imported first, so what they map (BLAS buffers per core, …) counts as the
+    start-up size and the cap is that plus ``memory_bytes``, on any number of cores."""
     if memory_bytes:
         import resource
 
-        limit = memory_bytes + ADDRESS_SLACK_BYTES
+        from .planning import plan  # noqa: F401 - numpy, scipy and the core, mapped now
+
+        limit = _vm_size() + memory_bytes + ADDRESS_SLACK_BYTES
         try:
             resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
         except (ValueError, OSError):  # a lower hard limit is already set: keep it
             pass
     _watch_parent(service_pid)
+
+
+def _vm_size() -> int:
+    """This process's mapped address space [bytes] (VmSize)."""
+    with open("/proc/self/status") as fh:
+        for line in fh:
+            if line.startswith("VmSize:"):
+                return int(line.split()[1]) * 1024
+    return 0
 
 
 def _watch_parent(service_pid: int) -> None:

@@ -32,6 +32,9 @@ STREAM_FACTOR = {False: 2.1, True: 1.2}
 #: the planner process before any plan (interpreter, numpy, scipy) [bytes]
 PLANNER_BASE_BYTES = 120 * 2**20
 _SAMPLES = 2049
+#: ``make_profile``'s ``max_duration_s``: one contour loop longer than this is infeasible there
+#: (as ``limits``); refused here first, naming the feed
+PROFILE_MAX_LOOP_S = 3600.0
 
 
 @dataclass(frozen=True)
@@ -116,6 +119,11 @@ def check_budget(job, est: WorkEstimate, limits: WorkLimits) -> None:
             ctx = dict(v=value, lim=lim, mb=value / 2**20, limmb=lim / 2**20)
             raise InvalidRequest(f"{what.format(**ctx)} ({why}), above {name.format(**ctx)}; "
                                  f"{hint}", field=field)
+    if est.feed_bound and est.loop_s > PROFILE_MAX_LOOP_S >= est.axes_loop_s:
+        raise InvalidRequest(f"one layer's loop would take at least {est.loop_s:.0f} s at "
+                             f"feed_mm_s {job.feed_mm_s:g}, above the planner's "
+                             f"{PROFILE_MAX_LOOP_S:g} s per loop; raise feed_mm_s",
+                             field="cleaning.feed_mm_s")
 
 
 def _checks(est: WorkEstimate, limits: WorkLimits):

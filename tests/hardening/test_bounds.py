@@ -47,6 +47,16 @@ def test_feed_too_low_for_the_job_limit_names_feed(svc):
     assert _plans(svc) == []
 
 
+def test_one_loop_too_slow_for_the_planner_names_the_feed(svc):
+    """One layer whose loop alone would exceed the planner's per-loop limit (was: 422 naming
+    ``limits``, "needs 9481 s > max_duration_s 3600")."""
+    req = small_request(layers=1)
+    req["cleaning"]["feed_mm_s"] = 0.04
+    r = svc.http.post("/api/v1/plans", headers=OP, json=req)
+    assert r.status_code == 422, r.text
+    assert r.json()["field"] == "cleaning.feed_mm_s", r.json()
+
+
 def test_thousands_of_layers_are_refused_before_planning_naming_the_limit(start_service):
     svc = start_service(settings=embedded_default())  # the shipped machine limits
     req = plum_1800()  # the benchmark mold, 5000 layers instead of 30 (a 40 KB body)
