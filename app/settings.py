@@ -139,8 +139,9 @@ class ServiceSection(_Strict):
     max_plan_mb: int = Field(1024, ge=1, le=1_000_000, description="most bytes of one plan on "
                                                                     "disk [MiB]")
     planner_memory_mb: int = Field(4096, ge=256, le=1_000_000,
-                                   description="most memory the planner may use [MiB]; also "
-                                               "the worker's address-space backstop")
+                                   description="most memory the planner may use [MiB]; the "
+                                               "worker's address space is capped at its "
+                                               "start-up size + this + 512 MiB")
     plan_cache_mb: int = Field(256, ge=0, le=1_000_000,
                                description="loaded plans kept in the service's memory [MiB]")
     plan_retention_days: float = Field(90.0, ge=0, le=36_500,
