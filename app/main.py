@@ -2,8 +2,8 @@
 
 ``create_app(settings, data_dir)`` builds the app; nothing is opened at import time or in the
 factory. The lifespan owns everything with a life cycle — storage, the tokens, the bus with the
-drives (and the embedded simulated drives), the job runner thread — and closes all of it on
-shutdown. Exactly one uvicorn worker: only one process may own the CAN bus.
+drives (and the embedded simulated drives), the job runner thread — opened by the one
+composition root :func:`app.service.open_service` and closed on shutdown. Exactly one uvicorn worker: only one process may own the CAN bus.
 """
 from __future__ import annotations
 
@@ -11,14 +11,12 @@ import contextlib
 import logging
 import os
 import sys
-import time
 from pathlib import Path
 from typing import AsyncIterator
 
 from fastapi import FastAPI
 
 from . import __version__
-from .planner import PlannerPool
 
 log = logging.getLogger("moldclean")
 
@@ -40,10 +38,11 @@ def create_app(settings=None, data_dir: str | os.PathLike | None = None,
                fresh_start: bool = False) -> FastAPI:
     """The service. ``settings`` is a validated MachineSettings (None → embedded default).
     ``fresh_start``: a missing/empty/corrupt database beside existing plans is moved aside
-    (``<data>/aside-<time>/``) instead of refusing to start (``app.storage.check_data_dir``)."""
+    (``<data>/aside-<time>/``) instead of refusing to start (``app.datadir.check_data_dir``)."""
     from .api import drives, health, jobs, machine, plans
     from .api.errors import install_error_handlers
     from .api.limits import BodySizeLimit
+    from .service import open_service
     from .settings import load_settings
 
     if settings is None:
@@ -53,7 +52,8 @@ def create_app(settings=None, data_dir: str | os.PathLike | None = None,
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         with contextlib.ExitStack() as stack:
-            app.state.ctx = _open_context(settings, root, stack, fresh_start)
+            app.state.ctx = open_service(settings, stack, data_dir=root,
+                                         fresh_start=fresh_start)
             try:
                 yield
             finally:
@@ -70,52 +70,6 @@ def create_app(settings=None, data_dir: str | os.PathLike | None = None,
     for r in (plans.router, jobs.router, drives.router, machine.router):
         app.include_router(r, prefix=API_PREFIX)
     return app
-
-
-def _open_context(settings, data_dir: Path, stack: contextlib.ExitStack,
-                  fresh_start: bool = False):
-    from .api.deps import Context
-    from .auth import load_tokens
-    from .hardware import Hardware
-    from .jobs.events import EventBroker
-    from .jobs.library import PlanLibrary
-    from .jobs.runner import JobRunner
-    from .storage import Storage
-
-    storage = Storage.in_dir(data_dir, fresh_start)
-    stack.callback(storage.close)
-    tokens = load_tokens(data_dir, config_operator=settings.service.operator_token,
-                         config_viewer=settings.service.viewer_token)
-    if tokens.generated_file is not None:
-        print(f"moldclean: operator token is in {tokens.generated_file} (mode 0600)",
-              file=sys.stderr)
-    broker = EventBroker()
-    machine = settings.to_machine()
-    hardware = Hardware(settings)
-    stack.callback(hardware.close)
-    hardware.open()
-    svc = settings.service
-    planner = _planner_process(stack, svc.planner_timeout_s, svc.planner_memory_mb * 2**20)
-    library = PlanLibrary(storage, data_dir / "plans", machine, settings.config_hash(),
-                          planner=planner, limits=settings.work_limits(),
-                          cache_bytes=svc.plan_cache_mb * 2**20,
-                          retention_s=svc.plan_retention_days * 86_400)
-    runner = JobRunner(storage, broker, hardware, machine, library)
-    stack.callback(runner.close)
-    for job_id in runner.recover():
-        log.warning("job %s was active when the service stopped: marked interrupted", job_id)
-    for plan_id in library.prune():
-        log.info("plan %s is older than service.plan_retention_days: deleted", plan_id)
-    return Context(settings=settings, machine=machine, data_dir=data_dir, storage=storage,
-                   tokens=tokens, broker=broker, hardware=hardware, library=library,
-                   runner=runner, started_at=time.time(), planner=planner)
-
-
-def _planner_process(stack: contextlib.ExitStack, timeout_s: float,
-                     memory_bytes: int | None = None) -> PlannerPool:
-    planner = PlannerPool(timeout_s, memory_bytes)
-    stack.callback(planner.close)
-    return planner
 
 
 def serve(machine: str | None = None, data_dir: str | None = None,

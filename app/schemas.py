@@ -10,10 +10,11 @@ from typing import Annotated, Literal, Union
 
 from pydantic import BaseModel, ConfigDict, Field, Strict, model_validator
 
+from .planning.layers import DIRECTIONS
+from .planning.mold import SHAPES
+from .planning.spline import METHODS as INTERPOLATIONS
 from .validation import DISCRIMINATOR_TAGS
 
-INTERPOLATIONS = ("improved_bspline", "bspline", "linear", "c2_spline")
-DIRECTIONS = ("alternate", "ccw", "cw")
 #: waypoints per layer when neither waypoints_per_layer nor tolerance_mm is given
 DEFAULT_WAYPOINTS = 120
 
@@ -87,7 +88,6 @@ class RoundedRectangleMold(_MoldCommon):
         return self
 
 
-SHAPES = ("plum_blossom", "round", "rounded_rectangle")
 DISCRIMINATOR_TAGS.update(SHAPES)
 
 Mold = Annotated[Union[PlumBlossomMold, RoundMold, RoundedRectangleMold],
@@ -101,13 +101,12 @@ class Cleaning(_Strict):
     layer_pitch_mm: Num | None = Field(None, ge=0.1, le=10_000)
     depths_mm: list[Annotated[Num, Field(ge=0, le=10_000)]] | None = Field(
         None, min_length=1, max_length=10_000)
-    interpolation: Literal["improved_bspline", "bspline", "linear", "c2_spline"] = \
-        "improved_bspline"
+    interpolation: Literal[INTERPOLATIONS] = "improved_bspline"
     waypoints_per_layer: Int | None = Field(None, ge=6, le=5000)
     tolerance_mm: Num | None = Field(None, ge=0.001, le=100)
     feed_mm_s: Num | None = Field(None, gt=0, le=100_000,
                                   description="tangential feed cap; null = none")
-    direction: Literal["alternate", "ccw", "cw"] = "alternate"
+    direction: Literal[DIRECTIONS] = "alternate"
 
     @model_validator(mode="after")
     def _check(self) -> "Cleaning":

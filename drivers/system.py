@@ -17,7 +17,8 @@ from . import codec
 from .cia402 import (ENABLE_NEXT, ENABLE_PATH, SW_OMS12, SW_OMS13, SW_TARGET_REACHED, Controlword,
                      State, decode_statusword, describe_statusword)
 from .config import MODES, BusConfig
-from .cycler import AxisLive, Cycler
+from .cycler import Cycler
+from .live import AxisLive
 from .diagnosis import FaultDiagnosis, diagnosis_timeout_s
 from .errors import (CommissioningError, ConfigError, DriveError, DriveFault, DriveTimeout,
                      FaultInfo, StreamRefused)
@@ -103,6 +104,8 @@ class DriveSystem:
         self._diagnosis: FaultDiagnosis | None = None
         self.commissioned = False
         self._closed = False
+        #: (node, index, sub, value) of every SDO write read back by the last commission()
+        self.writes: list[tuple[int, int, int, int]] = []
 
     # --- lifecycle ----------------------------------------------------------------------
     def open(self) -> DriveSystem:
@@ -113,8 +116,9 @@ class DriveSystem:
         self._cycler = Cycler(self._bus, self.config, self.events)
         self._sdo = SdoClient(self._cycler.enqueue, self._cycler.sdo_responses,
                               self.config.sdo_timeout_s)
-        self._diagnosis = FaultDiagnosis(self._cycler, self._sdo,
-                                         diagnosis_timeout_s(self.config.cycle_s))
+        self._diagnosis = FaultDiagnosis(self._cycler.axes, self._sdo,
+                                         diagnosis_timeout_s(self.config.cycle_s),
+                                         self.config.cycle_s)
         self._cycler.diagnosis = self._diagnosis.start()
         self._cycler.start()
         return self
@@ -197,6 +201,7 @@ class DriveSystem:
         if back != value:
             raise CommissioningError(f"node {node}: 0x{index:04X}:{sub:02X} wrote {value:#x}, "
                                      f"read back {back:#x}")
+        self.writes.append((node, index, sub, value))
 
     # --- commissioning ------------------------------------------------------------------
     def commission(self, timeout_s: float = 5.0) -> None:
@@ -205,6 +210,7 @@ class DriveSystem:
         cy = self.cycler
         cfg = self.config
         self.commissioned = False
+        self.writes = []
         cy.monitoring = False
         cy.sync_enabled = False
         before = {a.node_id: a.bootups for a in cy.axes}

@@ -16,7 +16,8 @@ from .control import DEFAULT_CONTROL_BASE, validate_base
 from .drives import SimulatedDrives
 
 EXIT_USAGE = 2  # bad arguments (as argparse): one line naming the option
-EXIT_BUS = 1    # the bus cannot be opened (no SocketCAN, unknown interface or channel)
+EXIT_BUS = 4    # the bus cannot be opened (no SocketCAN, unknown interface or channel): the
+                # CLI's "drive or bus fault" code (app/cli/exits.py; drivers/ never imports app)
 
 
 class UsageError(SystemExit):

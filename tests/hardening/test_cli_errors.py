@@ -42,7 +42,7 @@ def test_config_errors_name_the_key_the_user_wrote(tmp_path, pattern, repl, key)
 ])
 def test_drives_sim_without_a_usable_bus_is_one_line(args):
     proc = _run("drives-sim", *args)
-    assert proc.returncode == 1, proc.stderr
+    assert proc.returncode == 4, proc.stderr
     [line] = proc.stderr.strip().splitlines()
     assert "cannot open the bus" in line and args[1] in line, line
 

@@ -71,6 +71,37 @@ def test_a_corrupt_database_is_refused(data_with_a_plan):
     _refused(_serve(data), str(db), "unreadable")
 
 
+def test_moldclean_serve_fresh_start_starts_empty_and_keeps_the_old_files(data_with_a_plan):
+    import signal
+    import time
+
+    import httpx
+
+    data, plan_id = data_with_a_plan
+    (data / DB_NAME).write_bytes(b"")
+    port = free_port()
+    env = dict(os.environ, MOLDCLEAN_OPERATOR_TOKEN=OP["Authorization"].split()[1])
+    proc = subprocess.Popen([str(SCRIPT), "serve", "--data-dir", str(data), "--port", str(port),
+                             "--fresh-start"], env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                r = httpx.get(f"http://127.0.0.1:{port}/api/v1/plans", headers=OP, timeout=5)
+                break
+            except httpx.TransportError:
+                assert proc.poll() is None, proc.stderr.read()
+                assert time.monotonic() < deadline, "service did not come up"
+                time.sleep(0.1)
+        assert r.status_code == 200 and r.json()["items"] == []
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(30) == 0
+    [aside] = [p for p in data.iterdir() if p.name.startswith("aside-")]
+    assert (aside / "plans" / plan_id / "summary.json").is_file()
+
+
 def test_a_data_directory_that_is_a_file_is_one_line(tmp_path):
     f = tmp_path / "not-a-dir"
     f.write_text("x")
