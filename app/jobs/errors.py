@@ -12,6 +12,27 @@ class JobError(Exception):
         self.message = message
         self.field = field
 
+    def __reduce__(self):
+        """Pickle by state (any subclass, whatever its constructor takes): the errors must
+        cross a process boundary intact (planner worker, motion process)."""
+        return _restore, (type(self), self.args, dict(self.__dict__))
+
+
+def _restore(cls, args, state):
+    err = cls.__new__(cls)
+    Exception.__init__(err, *args)
+    err.__dict__.update(state)
+    return err
+
+
+def quoted_id(value: str, limit: int = 40) -> str:
+    """``value`` quoted for an error message, cut to ``limit`` characters (a 10 KB id in a path
+    must not come back in the body)."""
+    text = str(value)
+    if len(text) <= limit:
+        return repr(text)
+    return f"{text[:limit]!r}… ({len(text)} characters)"
+
 
 class NotFound(JobError, LookupError):
     code = "not_found"

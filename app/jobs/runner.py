@@ -25,7 +25,7 @@ from ..hardware import fault_json
 from ..planning.errors import InvalidRequest, PlanningError
 from ..planning.plan import Plan
 from ..storage import Storage, new_id
-from .errors import Busy, InvalidTransition, NotFound, NotReady, PlanMismatch
+from .errors import Busy, InvalidTransition, NotFound, NotReady, PlanMismatch, quoted_id
 from .events import EventBroker
 from .library import PlanLibrary
 from .motion import Segment, acked_row, build_segment, layer_at, layers_done
@@ -80,6 +80,7 @@ class JobRunner:
         for row in found:
             self._transition_row(row, S.INTERRUPTED,
                                  f"the service (re)started while the job was {row['state']}")
+        self.storage.close_open_runs(S.INTERRUPTED.value)  # runs[] of a killed process
         return [r["id"] for r in found]
 
     def close(self) -> None:
@@ -394,7 +395,7 @@ class JobRunner:
     def _row(self, job_id: str) -> dict:
         row = self.storage.get_job(job_id)
         if row is None:
-            raise NotFound(f"no job {job_id!r}", field="job_id")
+            raise NotFound(f"no job {quoted_id(job_id)}", field="job_id")
         return row
 
     def _require_active(self, job_id: str, what: str) -> _Active:
