@@ -33,6 +33,7 @@ def run(args: argparse.Namespace) -> int:
     from pydantic import ValidationError
 
     from ..planfiles import PlanFileError, check_out, save_plan
+    from ..planning.budget import check_budget, estimate_work
     from ..planning.errors import InfeasiblePlan, InvalidRequest
     from ..planning.plan import make_plan
     from ..schemas import PlanRequest
@@ -56,8 +57,11 @@ def run(args: argparse.Namespace) -> int:
         return fail(Exit.INVALID, str(first_problem(exc)))
     except PlanFileError as exc:
         return fail(Exit.INVALID, str(exc))
+    machine, job = settings.to_machine(), request.to_job()
     try:
-        plan = make_plan(request.to_job(), settings.to_machine())
+        # the service's work limits ([service] keys) bound the CLI's work too, before it starts
+        check_budget(job, estimate_work(job, machine), settings.work_limits())
+        plan = make_plan(job, machine)
     except InvalidRequest as exc:
         return fail(Exit.INVALID, str(exc))
     except InfeasiblePlan as exc:

@@ -20,6 +20,7 @@ from .errors import InvalidRequest
 from .layers import make_layers
 from .machine import Machine
 from .offset import brush_offset_mm, make_offset_contour
+from .topp import MAX_DURATION_S
 
 #: bytes of one cycle in a plan: q (4 float64) + pulses (4 int64) + phase (int8) + layer (int16)
 PLAN_BYTES_PER_CYCLE = 67
@@ -32,9 +33,9 @@ STREAM_FACTOR = {False: 2.1, True: 1.2}
 #: the planner process before any plan (interpreter, numpy, scipy) [bytes]
 PLANNER_BASE_BYTES = 120 * 2**20
 _SAMPLES = 2049
-#: ``make_profile``'s ``max_duration_s``: one contour loop longer than this is infeasible there
-#: (as ``limits``); refused here first, naming the feed
-PROFILE_MAX_LOOP_S = 3600.0
+#: one contour loop longer than the profile makers' ``max_duration_s`` is infeasible there (as
+#: ``limits``); refused here first, naming the feed
+PROFILE_MAX_LOOP_S = MAX_DURATION_S
 
 
 @dataclass(frozen=True)

@@ -35,7 +35,7 @@ import numpy as np
 
 from .errors import InfeasiblePlan
 from .machine import AXES, AxisLimits
-from .topp import Profile, auto_per_segment, binding_shares, make_grid, solve_schedule
+from .topp import MAX_DURATION_S, Profile, auto_per_segment, binding_shares, make_grid, solve_schedule
 from .sampling import filtered_schedule, sample_schedule
 
 DEFAULT_ACC_SCALE = 0.9
@@ -153,7 +153,7 @@ def jerk_cap(path, s: np.ndarray, limits: AxisLimits, W: float, *, feed_mm_s=Non
 
 
 def make_jerk_profile(path, limits: AxisLimits, cycle_s: float, *, feed_mm_s=None,
-                      feed_axes=(0, 1, 2), max_duration_s: float = 3600.0,
+                      feed_axes=(0, 1, 2), max_duration_s: float = MAX_DURATION_S,
                       intervals_per_segment: int | None = None,
                       acc_scale: float = DEFAULT_ACC_SCALE,
                       window_factors=DEFAULT_WINDOW_FACTORS, spread: float = DEFAULT_SPREAD,

@@ -18,8 +18,8 @@ from .errors import InfeasiblePlan, InvalidRequest
 from .jerk import make_jerk_profile
 from .machine import AXES, AxisLimits
 from .sampling import sample_schedule
-from .topp import (GridInfo, Profile, Schedule, auto_per_segment, binding_axis_at_zero,
-                   binding_shares, solve_schedule)
+from .topp import (MAX_DURATION_S, GridInfo, Profile, Schedule, auto_per_segment,
+                   binding_axis_at_zero, binding_shares, solve_schedule)
 
 __all__ = ["make_profile", "Profile", "Schedule", "GridInfo"]
 
@@ -44,7 +44,7 @@ def _validate(path, limits: AxisLimits, cycle_s, feed_mm_s, per_segment) -> None
 
 def make_profile(path, limits: AxisLimits, cycle_s: float, *, feed_mm_s=None,
                  feed_axes=(0, 1, 2), intervals_per_segment: int | None = None,
-                 max_duration_s: float = 3600.0, jerk_options: dict | None = None) -> Profile:
+                 max_duration_s: float = MAX_DURATION_S, jerk_options: dict | None = None) -> Profile:
     """Time-optimal profile of ``path`` (any Path protocol object) under ``limits``.
 
     cycle_s : servo cycle [s];  feed_mm_s : tangential speed cap on ``feed_axes`` [mm/s] or None

@@ -30,6 +30,8 @@ from .machine import AXES, AxisLimits
 MARGIN = 1e-7
 #: a constraint counts as binding in the time shares when within 0.5 % of its limit
 BINDING_RTOL = 5e-3
+#: the longest one profile may take (``max_duration_s`` of the profile makers) [s]
+MAX_DURATION_S = 3600.0
 
 
 @dataclass(frozen=True)

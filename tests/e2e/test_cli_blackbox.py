@@ -155,3 +155,14 @@ def test_run_refuses_what_is_not_a_plan_for_this_machine(moldclean, tmp_path):
     assert moldclean("plan", "req.json", "--machine", gantry, "--out", "g").returncode == 0
     proc = moldclean("run", "g")                       # embedded default: 4 ms, not 2 ms
     assert proc.returncode == 2 and "plan it again" in one_error_line(proc)
+
+
+def test_unbounded_work_is_refused_before_it_starts(moldclean, tmp_path):
+    """The service's work limits bound ``moldclean plan`` too: 6 GB in 29 s before."""
+    write_request(tmp_path / "req.json", cleaning__feed_mm_s=1, cleaning__layer_pitch_mm=0.5,
+                  mold__height_mm=1800)
+    proc = moldclean("plan", "req.json", "--out", "out", timeout=60)
+    assert proc.returncode == 2
+    line = one_error_line(proc)
+    assert "service.max_job_duration_s" in line and "cleaning." in line
+    assert not (tmp_path / "out").exists() and leftovers(tmp_path) == []
