@@ -15,7 +15,8 @@ verification is used:
 * every contour sample of a layer lies at the layer's z and within the stated deviation bound
   (``tolerance_mm``, or 1.0 mm without it: README) of the brush-centre contour, measured as
   the distance to the wall polyline moved inward by ``b/2 − press`` along its normals;
-* interpolating methods pass through every written waypoint (polyline distance of the samples);
+* interpolating methods pass through every written waypoint (distance to the polyline of the
+  samples, beyond the sagitta L²κ/8 of the longest chord on the contour's sharpest bend);
   every waypoint lies on the brush-centre contour;
 * the brush faces the outward wall normal at the waypoints (C, through FK, against the direction
   from the brush centre to its nearest wall point);
@@ -40,6 +41,7 @@ from scipy.spatial import cKDTree
 
 ROOT = Path(__file__).resolve().parents[2]
 GANTRY = ROOT / "configs" / "gantry.toml"
+SIMULATOR = ROOT / "configs" / "simulator.toml"      # the embedded default
 AXES = ("x", "y", "z", "c")
 
 SHAPES = ("round", "plum_blossom", "rounded_rectangle")
@@ -58,7 +60,7 @@ GEOMETRIC_FIELDS = {
     "cleaning.waypoints_per_layer": "deviation over the 1 mm bound",
 }
 DEFAULT_DEVIATION_MM = 1.0          # README: without tolerance_mm, 1.0 mm from the true contour
-HIT_MM = 1e-3                       # waypoint to sampled polyline
+HIT_MM = 1e-4                       # waypoint to sampled polyline, beyond the chords' sagitta
 ON_CONTOUR_MM = 1e-4                # waypoint to the brush-centre contour
 FACING_DEG = 1e-3                   # C at a waypoint against the wall normal
 RTOL = 1e-6                         # v/a/j ratio allowance for float rounding
@@ -211,6 +213,10 @@ class BrushContour:
         self.a = wall - o * self.normal
         self.b = np.roll(self.a, -1, axis=0)
         self.tree = cKDTree(self.a)
+        seg = self.b - self.a                                     # largest curvature: turn
+        ang = np.arctan2(seg[:, 1], seg[:, 0])                    # per length between segments
+        turn = np.abs((np.diff(np.r_[ang, ang[:1]]) + np.pi) % (2 * np.pi) - np.pi)
+        self.kappa_max = float(np.max(turn / np.linalg.norm(seg, axis=1)))
 
     def nearest(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(distance (n,) [mm], outward normal (n, 2)) from the four segments around the
@@ -271,8 +277,9 @@ class Outcome:
     problems: list = dc_field(default_factory=list)     # failed independent checks
 
 
-def plan_case(name: str, req: dict, machine, out: Path) -> Outcome:
-    """Plan ``req`` on ``machine`` (app Machine), write it to ``out`` (npz) and check it."""
+def plan_case(name: str, req: dict, machine, out: Path, config: Path = GANTRY) -> Outcome:
+    """Plan ``req`` on ``machine`` (the app's Machine from ``config``), write it to ``out``
+    (npz) and check it against ``config`` read directly."""
     from app.planfiles import save_plan
     from app.planning.errors import InfeasiblePlan
     from app.planning.plan import make_plan
@@ -284,7 +291,7 @@ def plan_case(name: str, req: dict, machine, out: Path) -> Outcome:
     except InfeasiblePlan as exc:
         return Outcome(name, False, exc.field, exc.message, time.perf_counter() - t0)
     save_plan(plan, out, fmt="npz")
-    res = check_written(name, req, out, Machine(GANTRY))
+    res = check_written(name, req, out, Machine(config))
     res.seconds = time.perf_counter() - t0
     return res
 
@@ -368,10 +375,14 @@ def check_written(name: str, req: dict, out: Path, m: Machine) -> Outcome:
         if dw.max() > ON_CONTOUR_MM:
             bad.append(f"layer {i}: a waypoint is {dw.max():.3g} mm off the contour")
         if clean["interpolation"] in INTERPOLATING:
+            # between two samples the path bows away from their chord by ≤ L²κ/8
+            chord = float(np.linalg.norm(np.diff(p, axis=0), axis=1).max())
+            sag = chord ** 2 * brush.kappa_max / 8.0
             miss = polyline_distance(w, p)
             res.waypoint_miss_mm = max(res.waypoint_miss_mm, float(miss.max()))
-            if miss.max() > HIT_MM:
-                bad.append(f"layer {i}: the stream misses a waypoint by {miss.max():.3g} mm")
+            if miss.max() > sag + HIT_MM:
+                bad.append(f"layer {i}: the stream misses a waypoint by {miss.max():.3g} mm "
+                           f"(chord sagitta {sag:.3g} mm)")
             # facing at the waypoints: the sample closest to each one, against the wall's
             # outward normal there
             _, j = cKDTree(p).query(w)
@@ -393,14 +404,15 @@ def check_written(name: str, req: dict, out: Path, m: Machine) -> Outcome:
     return res
 
 
-def run_matrix(cases: list[tuple[str, dict]], tmp: Path, machine=None) -> list[Outcome]:
-    """Plan, write and check every case; the plan directories go under ``tmp``."""
+def run_matrix(cases: list[tuple[str, dict]], tmp: Path, config: Path = GANTRY) -> list[Outcome]:
+    """Plan, write and check every case on the machine ``config``; the plan directories go
+    under ``tmp``."""
     from app.settings import load_settings
 
-    machine = machine or load_settings(GANTRY).to_machine()
+    machine = load_settings(config).to_machine()
     out = []
     for i, (name, req) in enumerate(cases):
-        res = plan_case(name, req, machine, tmp / f"case{i:03d}")
+        res = plan_case(name, req, machine, tmp / f"case{i:03d}", config)
         out.append(res)
     return out
 
@@ -421,7 +433,11 @@ def report(outcomes: list[Outcome], seconds: float) -> str:
             groups.setdefault(key, []).append(o)
         for (fld, why), os_ in sorted(groups.items(), key=lambda kv: -len(kv[1])):
             ex = os_[0]
-            lines.append(f"| `{fld}` | {why} | {len(os_)} | {ex.name}: {ex.reason[:160]} |")
+            short = ex.reason if len(ex.reason) <= 150 else ex.reason[:150].rsplit(" ", 1)[0] + " …"
+            lines.append(f"| `{fld}` | {why} | {len(os_)} | {ex.name}: {short} |")
+        lines.append("")
+        for (fld, _), os_ in sorted(groups.items(), key=lambda kv: -len(kv[1])):
+            lines.append(f"`{fld}`: " + ", ".join(o.name for o in os_))
         lines.append("")
     if planned:
         worst = max(planned, key=lambda o: o.deviation_mm / o.bound_mm)

@@ -21,8 +21,9 @@ import re
 import pytest
 from hypothesis import HealthCheck, assume, given, note, settings, strategies as st
 
-from .request_matrix import (GANTRY, GEOMETRIC_FIELDS, METHODS, SHAPES, Machine, base_matrix,
-                             body, check_written, ci_subset, plan_case, variant_matrix)
+from .request_matrix import (GANTRY, GEOMETRIC_FIELDS, METHODS, SHAPES, SIMULATOR, Machine,
+                             base_matrix, body, check_written, ci_subset, plan_case,
+                             variant_matrix)
 
 CASES = base_matrix() + variant_matrix()
 FAST = {name for name, _ in ci_subset(base_matrix()) + ci_subset(variant_matrix())}
@@ -48,6 +49,16 @@ def _assert_outcome(res) -> None:
     for name, req in CASES])
 def test_request_plans_and_checks_out_or_is_refused_for_geometry(name, req, gantry, tmp_path):
     _assert_outcome(plan_case(name, req, gantry, tmp_path / "plan"))
+
+
+@pytest.mark.parametrize("name, req", [pytest.param(n, r, id=n)
+                                       for n, r in ci_subset(base_matrix(), every=11)])
+def test_the_embedded_default_plans_the_same_requests(name, req, tmp_path):
+    """configs/simulator.toml (the embedded default: same axes, 4 ms cycle), every 11th case."""
+    from app.settings import load_settings
+
+    machine = load_settings(SIMULATOR).to_machine()
+    _assert_outcome(plan_case(name, req, machine, tmp_path / "plan", SIMULATOR))
 
 
 def test_the_issue_examples_plan(gantry, tmp_path):
