@@ -1,7 +1,7 @@
-"""``moldclean`` command line: plan, run, drives-sim, serve.
+"""``moldclean`` command line: plan, run, drives-sim, drives scan|check, serve.
 
-One module per command (``plan``, ``run``, ``serve``; ``drives-sim`` is the drive layer's own
-simulator CLI, :mod:`drivers.sim.cli`), one exit-code table (:mod:`app.cli.exits`): 0 done,
+One module per command (``plan``, ``run``, ``drives``, ``serve``; ``drives-sim`` is the drive
+layer's own simulator CLI, :mod:`drivers.sim.cli`), one exit-code table (:mod:`app.cli.exits`): 0 done,
 2 invalid input, 3 infeasible, 4 drive or bus fault, 1 anything else. Errors are one line on
 stderr; ``MOLDCLEAN_DEBUG=1`` adds the traceback of an internal error.
 """
@@ -11,7 +11,7 @@ import argparse
 import os
 import sys
 
-from . import plan, run, serve
+from . import drives, plan, run, serve
 from .exits import Exit, fail
 
 __all__ = ["Exit", "build_parser", "main"]
@@ -29,6 +29,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_parser(sub)
     sub.add_parser("drives-sim", help="run simulated CiA 402 drives on a CAN bus "
                                       "(moldclean drives-sim --help)", add_help=False)
+    drives.add_parser(sub)
     serve.add_parser(sub)
     return p
 
