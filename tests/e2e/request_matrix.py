@@ -274,6 +274,7 @@ class Outcome:
     ratios: dict = dc_field(default_factory=dict)       # "v" → (dof,) peak / limit
     waypoint_miss_mm: float = 0.0
     facing_err_deg: float = 0.0
+    facing_all_deg: float = 0.0                      # reported only: over every contour sample
     problems: list = dc_field(default_factory=list)     # failed independent checks
 
 
@@ -362,8 +363,10 @@ def check_written(name: str, req: dict, out: Path, m: Machine) -> Outcome:
         if np.abs(p[:, 2] - (mold["rim_z_mm"] + depth)).max() > 1e-6:
             bad.append(f"layer {i} leaves its z {mold['rim_z_mm'] + depth:g}")
         brush = _brush_contour(mold, depth, o)
-        dist, _ = brush.nearest(p[:, :2])
+        dist, nrm_all = brush.nearest(p[:, :2])
         dev = float(dist.max())
+        off = (facing[rows] - np.degrees(np.arctan2(nrm_all[:, 1], nrm_all[:, 0])) + 180.0)
+        res.facing_all_deg = max(res.facing_all_deg, float(np.abs(off % 360.0 - 180.0).max()))
         res.deviation_mm = max(res.deviation_mm, dev)
         if dev > bound + 1e-4:
             bad.append(f"layer {i} deviates {dev:.4f} mm > {bound:g} mm")
@@ -451,7 +454,10 @@ def report(outcomes: list[Outcome], seconds: float) -> str:
             lines.append(f"| {qty} | {o.ratios[qty][k]:.7f} | {AXES[k]} | {o.name} |")
         lines += ["", f"worst waypoint miss (interpolating methods): "
                   f"{max(o.waypoint_miss_mm for o in planned):.2e} mm; worst C facing error at "
-                  f"a waypoint sample: {max(o.facing_err_deg for o in planned):.3f}°"]
+                  f"a waypoint sample: {max(o.facing_err_deg for o in planned):.3f}°; "
+                  f"between waypoints (every contour sample, reported only): "
+                  f"{max(o.facing_all_deg for o in planned):.3f}° "
+                  f"({max(planned, key=lambda o: o.facing_all_deg).name})"]
         slow = max(outcomes, key=lambda o: o.seconds)
         lines.append(f"slowest case: {slow.name} {slow.seconds:.2f} s")
     for o in planned:
