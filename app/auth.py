@@ -10,6 +10,7 @@ Comparison is constant-time (``hmac.compare_digest``) against every configured t
 """
 from __future__ import annotations
 
+import hashlib
 import hmac
 import logging
 import os
@@ -93,6 +94,15 @@ class TokenStore:
                 found = principal
         if found is None:
             raise Unauthorized("invalid token")
+        return found
+
+    def has_fingerprint(self, fingerprint: str, role: Role) -> bool:
+        """Whether a token whose sha256 hex digest is ``fingerprint`` is still configured for
+        ``role`` (browser sessions live only as long as the token they signed in with)."""
+        found = False
+        for secret, principal in self._tokens:
+            same = hmac.compare_digest(hashlib.sha256(secret).hexdigest(), fingerprint)
+            found = found or (same and principal.role == role)
         return found
 
     @staticmethod

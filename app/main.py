@@ -38,7 +38,7 @@ def resolve_data_dir(data_dir: str | os.PathLike | None, settings=None) -> Path:
 
 def create_app(settings=None, data_dir: str | os.PathLike | None = None) -> FastAPI:
     """The service. ``settings`` is a validated MachineSettings (None → embedded default)."""
-    from .api import drives, health, jobs, machine, plans
+    from .api import console, drives, health, jobs, machine, plans, session, views
     from .api.errors import install_error_handlers
     from .api.limits import BodySizeLimit
     from .settings import load_settings
@@ -64,8 +64,10 @@ def create_app(settings=None, data_dir: str | os.PathLike | None = None) -> Fast
     install_error_handlers(app)
     app.add_middleware(BodySizeLimit, max_bytes=settings.service.max_body_bytes)
     app.include_router(health.router)
-    for r in (plans.router, jobs.router, drives.router, machine.router):
+    for r in (plans.router, jobs.router, drives.router, machine.router, session.router,
+              views.router):
         app.include_router(r, prefix=API_PREFIX)
+    app.include_router(console.router)  # the operator console at / (app/console/static)
     return app
 
 

@@ -1,6 +1,7 @@
 """Request dependencies: the service context, authentication by role, and the audit log."""
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, TypeVar
@@ -9,6 +10,8 @@ from fastapi import Depends, Request
 from fastapi.security import HTTPBearer
 
 from ..auth import Principal, Role, TokenStore
+from ..sessions import COOKIE, CSRF_HEADER, SessionStore
+from ..sessions import FILE as SESSIONS_FILE
 from .errors import http_for
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -40,15 +43,42 @@ class Context:
     runner: "JobRunner"
     started_at: float
     planner: Any = None  #: the planner worker pool (``app.planner.PlannerPool``)
+    sessions: Any = None  #: the console's browser sessions (``app.sessions.SessionStore``)
 
 
 def get_ctx(request: Request) -> Context:
     return request.app.state.ctx
 
 
+_sessions_lock = threading.Lock()
+
+
+def sessions_of(ctx: Context) -> SessionStore:
+    """The context's session store, opened on first use (``<data_dir>/sessions.json``)."""
+    with _sessions_lock:
+        if ctx.sessions is None:
+            ctx.sessions = SessionStore(ctx.tokens, Path(ctx.data_dir) / SESSIONS_FILE)
+        return ctx.sessions
+
+
+SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
+
+
 def _principal(request: Request, role: Role) -> Principal:
-    tokens: TokenStore = request.app.state.ctx.tokens
-    who = tokens.authenticate(request.headers.get("authorization"))
+    """A bearer token when the request has ``Authorization``; else the console's session
+    cookie, and for a state-changing method also its CSRF header (``app.sessions``)."""
+    ctx = request.app.state.ctx
+    tokens: TokenStore = ctx.tokens
+    auth = request.headers.get("authorization")
+    sid = request.cookies.get(COOKIE)
+    if auth or not sid:
+        who = tokens.authenticate(auth)
+    else:
+        sessions = sessions_of(ctx)
+        s = sessions.lookup(sid)
+        if request.method not in SAFE_METHODS:
+            sessions.check_csrf(s, request.headers.get(CSRF_HEADER))
+        who = s.principal
     tokens.require(who, role)
     return who
 

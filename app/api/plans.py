@@ -37,7 +37,8 @@ def _wants_json(request: Request) -> bool:
 def _brief(row: dict) -> dict:
     s = row["summary"]
     keys = ("n_layers", "n_cycles", "duration_s", "cycle_s", "interpolation")
-    return {"id": row["id"], "created_at": row["created_at"],
+    shape = ((row.get("request") or {}).get("mold") or {}).get("shape")
+    return {"id": row["id"], "created_at": row["created_at"], "shape": shape,
             "machine_hash": row["machine_hash"], "summary": {k: s[k] for k in keys if k in s}}
 
 

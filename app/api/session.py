@@ -1,0 +1,57 @@
+"""``/session``: the console's sign-in (token in the body → HttpOnly cookie + CSRF token).
+
+The design and its reasons are in ``app.sessions`` and docs/service.md (Security).
+"""
+from __future__ import annotations
+
+from fastapi import APIRouter, Depends, Request, Response
+from pydantic import BaseModel, ConfigDict, Field
+
+from ..auth import Principal
+from ..sessions import COOKIE, SESSION_TTL_S, Session
+from .deps import Context, get_ctx, sessions_of, viewer
+from .errors import ERROR_SCHEMA
+
+router = APIRouter(tags=["session"])
+_E = {"content": {"application/json": {"schema": ERROR_SCHEMA}}}
+ERRORS = {401: {"description": "wrong token or no session", **_E},
+          403: {"description": "missing or wrong X-CSRF-Token", **_E}}
+
+
+class SignIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    token: str = Field(min_length=1, max_length=512, description="the viewer or operator token")
+
+
+def _body(s: Session) -> dict:
+    p = s.principal
+    return {"role": p.role.label, "name": p.name, "csrf_token": s.csrf,
+            "expires_at": s.expires_at}
+
+
+@router.post("/session", responses=ERRORS, summary="sign in: sets the session cookie")
+def sign_in(body: SignIn, request: Request, response: Response,
+            ctx: Context = Depends(get_ctx)) -> dict:
+    """Answers the role and the CSRF token to send as ``X-CSRF-Token`` with every POST and
+    DELETE that uses the cookie. The token itself is never stored, logged or echoed."""
+    sid, s = sessions_of(ctx).sign_in(body.token)
+    response.set_cookie(COOKIE, sid, max_age=int(SESSION_TTL_S), path="/", httponly=True,
+                        samesite="strict", secure=request.url.scheme == "https")
+    return _body(s)
+
+
+@router.get("/session", responses=ERRORS, summary="the current session (role, CSRF token)")
+def current(request: Request, ctx: Context = Depends(get_ctx),
+            _: Principal = Depends(viewer)) -> dict:
+    """Lets a reloaded page pick up its session: 401 when there is none."""
+    return _body(sessions_of(ctx).lookup(request.cookies.get(COOKIE)))
+
+
+@router.delete("/session", status_code=204, responses=ERRORS, summary="sign out")
+def sign_out(request: Request, ctx: Context = Depends(get_ctx),
+             _: Principal = Depends(viewer)) -> Response:
+    sessions_of(ctx).sign_out(request.cookies.get(COOKIE))
+    response = Response(status_code=204)
+    response.delete_cookie(COOKIE, path="/", httponly=True, samesite="strict")
+    return response

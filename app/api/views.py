@@ -1,0 +1,53 @@
+"""Read-only views the console draws from: a plan's brush path in the machine frame, the
+fault log and the audit log (viewer role)."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+from fastapi import APIRouter, Depends, Query, Response
+
+from ..auth import Principal
+from .deps import Context, get_ctx, viewer
+from .jobs import ERRORS
+
+router = APIRouter(tags=["views"])
+PATH_POINTS = 6000  #: a path longer than this is decimated (every N-th cycle)
+
+
+@router.get("/plans/{plan_id}/path", responses=ERRORS,
+            summary="brush-tip path in the machine frame, decimated, with layer and cycle")
+def get_path(plan_id: str, every: int | None = Query(None, ge=1, le=1_000_000,
+                                                     description="every N-th cycle (default: "
+                                                     f"≤ {PATH_POINTS} points)"),
+             ctx: Context = Depends(get_ctx), _: Principal = Depends(viewer)) -> Response:
+    """``rows`` = ``[cycle, layer, x_mm, y_mm, z_mm]`` (forward kinematics of the sampled joint
+    stream); the console maps a job's acknowledged cycle to the brush position with it."""
+    plan = ctx.library.load(plan_id)
+    n = len(plan.q)
+    step = every or max(1, -(-n // PATH_POINTS))
+    idx = np.arange(0, n, step)
+    if n and idx[-1] != n - 1:
+        idx = np.append(idx, n - 1)
+    p, _ = ctx.machine.kinematics.fk(plan.q[idx])
+    layer = np.asarray(plan.layer)[idx]
+    rows = [[int(i), int(lv), round(float(x), 2), round(float(y), 2), round(float(z), 2)]
+            for i, lv, (x, y, z) in zip(idx, layer, p[:, :3])]
+    body = {"cycle_s": plan.cycle_s, "n_cycles": n, "every": step,
+            "layer_cycles": np.asarray(plan.layer_cycles, dtype=int).reshape(-1, 2).tolist(),
+            "columns": ["cycle", "layer", "x_mm", "y_mm", "z_mm"], "rows": rows}
+    return Response(json.dumps(body, separators=(",", ":")).encode(),
+                    media_type="application/json")
+
+
+@router.get("/faults", responses=ERRORS, summary="fault log (newest first)")
+def faults(limit: int = Query(100, ge=1, le=1000), ctx: Context = Depends(get_ctx),
+           _: Principal = Depends(viewer)) -> dict:
+    return {"items": ctx.storage.list_faults(limit)}
+
+
+@router.get("/audit", responses=ERRORS,
+            summary="audit log of motion commands: who, what, result (newest first)")
+def audit(limit: int = Query(100, ge=1, le=1000), ctx: Context = Depends(get_ctx),
+          _: Principal = Depends(viewer)) -> dict:
+    return {"items": ctx.storage.list_audit(limit)}

@@ -1,0 +1,110 @@
+// Shared plumbing: labels (t), DOM helpers, the API client with the session's CSRF token,
+// and the connection state shown in the header.
+import { LABELS } from "./labels.js";
+
+export const state = { lang: localStorage.getItem("moldclean.lang") || "en", role: null,
+  csrf: null, online: true, lastContact: 0 };
+
+export function t(key, vars = {}) {
+  const table = LABELS[state.lang] || LABELS.en;
+  let s = table[key] ?? LABELS.en[key] ?? key;
+  for (const [k, v] of Object.entries(vars)) s = s.replaceAll(`{${k}}`, v);
+  return s;
+}
+
+export function applyLabels(root = document) {
+  for (const el of root.querySelectorAll("[data-t]")) el.textContent = t(el.dataset.t);
+  document.documentElement.lang = state.lang === "zh" ? "zh-CN" : "en";
+}
+
+export const $ = (sel, root = document) => root.querySelector(sel);
+export const $$ = (sel, root = document) => [...root.querySelectorAll(sel)];
+
+// h("div.cls#id", {attr: v, onclick: fn}, child, …): children are nodes or text
+export function h(tag, attrs = {}, ...kids) {
+  const [name, ...rest] = tag.split(/(?=[.#])/);
+  const el = document.createElement(name);
+  for (const r of rest) r[0] === "." ? el.classList.add(r.slice(1)) : (el.id = r.slice(1));
+  for (const [k, v] of Object.entries(attrs || {})) {
+    if (v === null || v === undefined || v === false) continue;
+    if (k.startsWith("on")) el.addEventListener(k.slice(2), v);
+    else if (k === "dataset") Object.assign(el.dataset, v);
+    else el.setAttribute(k, v === true ? "" : v);
+  }
+  for (const c of kids.flat()) if (c !== null && c !== undefined) el.append(c);
+  return el;
+}
+
+export const SVGNS = "http://www.w3.org/2000/svg";
+export function s(tag, attrs = {}) {
+  const el = document.createElementNS(SVGNS, tag);
+  for (const [k, v] of Object.entries(attrs)) el.setAttribute(k, v);
+  return el;
+}
+
+// numbers always with their unit
+export function num(v, digits = 1, unit = "") {
+  if (v === null || v === undefined || Number.isNaN(v)) return "—";
+  const text = Number(v).toLocaleString(state.lang === "zh" ? "zh-CN" : "en-GB",
+    { minimumFractionDigits: digits, maximumFractionDigits: digits });
+  return unit ? `${text} ${unit}` : text;
+}
+export function dur(sec) {
+  if (sec === null || sec === undefined) return "—";
+  sec = Math.max(0, Math.round(sec));
+  const m = Math.floor(sec / 60), r = sec % 60;
+  return m ? `${m} min ${String(r).padStart(2, "0")} s` : `${r} s`;
+}
+export function when(epoch) {
+  if (!epoch) return "—";
+  const d = new Date(epoch * 1000);
+  const p = (n) => String(n).padStart(2, "0");
+  return `${d.getFullYear()}-${p(d.getMonth() + 1)}-${p(d.getDate())} ` +
+    `${p(d.getHours())}:${p(d.getMinutes())}:${p(d.getSeconds())}`;
+}
+
+export class ApiError extends Error {
+  constructor(status, body) {
+    super(body?.detail || `HTTP ${status}`);
+    this.status = status; this.body = body || {};
+  }
+}
+
+const listeners = new Set();
+export function onConnection(fn) { listeners.add(fn); }
+export function setOnline(on) {
+  if (on) state.lastContact = Date.now();
+  if (on === state.online) return;
+  state.online = on;
+  for (const fn of listeners) fn(on);
+}
+
+export async function api(method, path, body) {
+  const headers = { Accept: "application/json" };
+  if (body !== undefined) headers["Content-Type"] = "application/json";
+  if (method !== "GET" && state.csrf) headers["X-CSRF-Token"] = state.csrf;
+  let r;
+  try {
+    r = await fetch(`/api/v1${path}`, { method, headers, credentials: "same-origin",
+      body: body === undefined ? undefined : JSON.stringify(body) });
+  } catch (e) {
+    setOnline(false);
+    throw new ApiError(0, { error: "network", detail: t("err.network") });
+  }
+  setOnline(true);
+  const text = await r.text();
+  let data = null;
+  try { data = text ? JSON.parse(text) : null; } catch { data = { detail: text }; }
+  if (r.status === 401 && path !== "/session") document.dispatchEvent(new Event("signed-out"));
+  if (!r.ok) throw new ApiError(r.status, data);
+  return data;
+}
+
+export function flash(msg, kind = "info") {
+  const box = $("#flash");
+  box.textContent = msg;
+  box.className = `flash ${kind}`;
+  box.hidden = !msg;
+}
+
+export function isOperator() { return state.role === "operator"; }

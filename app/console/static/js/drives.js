@@ -1,0 +1,57 @@
+// Drives screen: one tile per axis; the statusword decoded bit by bit on demand; home, reset.
+import { $, api, flash, h, isOperator, num, t } from "./core.js";
+
+const BITS = ["ready to switch on", "switched on", "operation enabled", "fault", "voltage enabled",
+  "quick stop (active low)", "switch on disabled", "warning", "manufacturer", "remote",
+  "target reached", "internal limit", "set-point ack / homing attained", "following error / homing error",
+  "manufacturer", "manufacturer"];
+const UNIT = { x: "mm", y: "mm", z: "mm", c: "°" };
+let ppu = null;
+
+export function initDrives() {
+  $("#drives-home").addEventListener("click", () => cmd("/drives/home", {}));
+  $("#drives-reset").addEventListener("click", () => cmd("/drives/reset"));
+  document.addEventListener("drives-changed", refreshDrives);
+}
+
+async function cmd(path, body) {
+  try { await api("POST", path, body); flash(""); } catch (e) { flash(e.message, "alarm"); }
+  refreshDrives();
+}
+
+export async function refreshDrives() {
+  if (!ppu) {
+    try { const m = await api("GET", "/machine"); ppu = Object.fromEntries(Object.entries(m.axes).map(([a, v]) => [a, v.pulses_per_unit])); }
+    catch { return; }
+  }
+  let d;
+  try { d = await api("GET", "/drives"); } catch { return; }
+  const ready = $("#drives-ready");
+  ready.textContent = d.ready ? t("drives.ready") : t("drives.notready", { reason: d.reason });
+  ready.className = d.ready ? "status" : "status abnormal";
+  $("#drives-tiles").replaceChildren(...d.drives.map(tile));
+  for (const el of document.querySelectorAll("#drives .op-only")) el.hidden = !isOperator();
+  return d;
+}
+
+function tile(dr) {
+  const sw = dr.statusword ?? 0;
+  const fault = dr.state === "fault" || dr.alarm || !!(sw & 8);
+  const bits = BITS.map((name, i) => h("li", { class: sw & (1 << i) ? "on" : "" }, `${i}: ${name} = ${(sw >> i) & 1}`));
+  const lf = dr.last_fault;
+  return h("section.tile", { class: fault ? "tile abnormal" : "tile", dataset: { axis: dr.axis } },
+    h("h3", {}, `${dr.axis.toUpperCase()} · node ${dr.node_id}`),
+    kv("drives.state", dr.state),
+    kv("drives.position", dr.position === null ? "—" :
+      `${num(dr.position / (ppu?.[dr.axis] || 1), 3, UNIT[dr.axis])} (${dr.position} ${t("drives.counts")})`),
+    kv("drives.ferr", `${dr.following_error ?? "—"} ${t("drives.counts")}`),
+    kv("drives.hb", dr.heartbeat_age_ms === null ? "—" : num(dr.heartbeat_age_ms, 0, "ms")),
+    kv("drives.ref", dr.referenced ? t("yes") : t("no"), !dr.referenced),
+    kv("drives.fault", lf ? `${lf.emcy_hex ?? ""} ${lf.description ?? lf.text ?? ""}` : "—", !!lf),
+    h("details", {}, h("summary", {}, `${t("drives.statusword")} ${dr.statusword_hex ?? "—"} · ${t("drives.decode")}`),
+      h("ul.bits", {}, bits)));
+}
+
+function kv(key, value, abnormal = false) {
+  return h("div.kv", { class: abnormal ? "kv abnormal" : "kv" }, h("span", {}, t(key)), h("b", {}, String(value)));
+}

@@ -1,0 +1,47 @@
+// Plans list (search by date and shape, open) and the alarms & history screen: faults with
+// priority, reason and time; job state changes; the audit log.
+import { $, api, h, num, t, when } from "./core.js";
+
+export function initPlans(open) {
+  $("#plans-date").addEventListener("change", () => refreshPlansList(open));
+  $("#plans-shape").addEventListener("change", () => refreshPlansList(open));
+  $("#plans-refresh").addEventListener("click", () => refreshPlansList(open));
+}
+
+export async function refreshPlansList(open) {
+  const { items } = await api("GET", "/plans?limit=500");
+  const day = $("#plans-date").value, shape = $("#plans-shape").value;
+  const shown = items.filter((p) => (!shape || p.shape === shape) &&
+    (!day || when(p.created_at).startsWith(day)));
+  const body = $("#plans-table tbody");
+  body.replaceChildren(...shown.map((p) => h("tr", {},
+    h("td", {}, when(p.created_at)), h("td", {}, p.id), h("td", {}, p.shape || "—"),
+    h("td", {}, String(p.summary.n_layers)), h("td", {}, num(p.summary.duration_s, 1, "s")),
+    h("td", {}, p.summary.interpolation || "—"),
+    h("td", {}, h("button", { type: "button", onclick: () => open(p.id) }, t("plans.open"))))));
+  $("#plans-empty").hidden = shown.length > 0;
+}
+
+function table(sel, rows) {
+  const body = $(`${sel} tbody`);
+  body.replaceChildren(...(rows.length ? rows : [h("tr", {}, h("td", { colspan: 6 }, t("alarms.empty")))]));
+}
+
+export async function refreshAlarms() {
+  const [faults, jobs, audit] = await Promise.all([api("GET", "/faults?limit=100"),
+    api("GET", "/jobs?limit=20"), api("GET", "/audit?limit=100")]);
+  table("#alarms-faults", faults.items.map((f) => h("tr.abnormal", {},
+    h("td", {}, when(f.at)), h("td", {}, t("prio.high")), h("td", {}, f.code),
+    h("td", {}, f.message), h("td", {}, f.job_id || "—"))));
+  const changes = [];
+  for (const j of jobs.items.slice(0, 10)) {
+    const full = await api("GET", `/jobs/${j.id}`);
+    for (const c of full.history || []) changes.push([c.at, j.id, c.state, c.reason]);
+  }
+  changes.sort((a, b) => b[0] - a[0]);
+  table("#alarms-jobs", changes.map(([at, id, st, reason]) => h("tr", { class: ["faulted", "interrupted"].includes(st) ? "abnormal" : "" },
+    h("td", {}, when(at)), h("td", {}, id), h("td", {}, st), h("td", {}, reason || ""))));
+  table("#alarms-audit", audit.items.map((a) => h("tr", { class: a.result.startsWith("refused") ? "abnormal" : "" },
+    h("td", {}, when(a.at)), h("td", {}, `${a.who} (${a.role})`), h("td", {}, a.action),
+    h("td", {}, a.target || ""), h("td", {}, a.result), h("td", {}, a.detail || ""))));
+}

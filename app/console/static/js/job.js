@@ -1,0 +1,210 @@
+// Job screen: start from a plan (and a layer), live progress over the event stream, the brush
+// as a dot on the layer's contour with the completed part drawn, the side view with the Z depth
+// and the finished layers; hold, resume, abort (confirmed), and the steps an interrupted job
+// needs. The live channel is an EventSource (the session cookie authenticates it); the browser
+// resumes it with Last-Event-ID after a drop, and a snapshot re-syncs after a service restart.
+import { $, api, dur, flash, h, isOperator, num, state, t } from "./core.js";
+import { sideView, topView } from "./views.js";
+
+const SETTLED = new Set(["completed", "aborted", "faulted", "interrupted"]);
+const ACTIVE = new Set(["queued", "starting", "running", "holding", "held", "completing", "aborting"]);
+export const stats = { events: 0, progress: 0, frames: 0, lastEventAt: 0, reconnects: 0 };
+window.__console = { stats, get job() { return job; } };
+
+let job = null;          // last known status of the job on screen
+let plan = null;         // its plan record
+let pathData = null;     // {rows: [[cycle, layer, x, y, z]…]}
+let top = null;          // topView handle of the layer on screen
+let topLayer = null;
+let es = null;
+let dirty = false;
+
+export function initJob() {
+  $("#job-start").addEventListener("click", start);
+  $("#job-home").addEventListener("click", () => command("POST", "/drives/home", {}));
+  $("#job-reset").addEventListener("click", () => command("POST", "/drives/reset"));
+  $("#job-hold").addEventListener("click", () => command("POST", `/jobs/${job.id}/hold`));
+  $("#job-resume").addEventListener("click", () => command("POST", `/jobs/${job.id}/resume`));
+  $("#job-abort").addEventListener("click", () => $("#abort-dialog").showModal());
+  $("#abort-yes").addEventListener("click", () => {
+    $("#abort-dialog").close();
+    command("POST", `/jobs/${job.id}/abort`);
+  });
+  $("#abort-no").addEventListener("click", () => $("#abort-dialog").close());
+  setInterval(tickClock, 500);
+}
+
+export async function refreshPlans(selected) {
+  const sel = $("#job-plan");
+  const { items } = await api("GET", "/plans?limit=100");
+  const keep = selected || sel.value;
+  sel.replaceChildren(...items.map((p) => h("option", { value: p.id },
+    `${p.id} · ${p.shape || "?"} · ${p.summary.n_layers} · ${num(p.summary.duration_s, 0, "s")}`)));
+  if (keep) sel.value = keep;
+}
+
+export async function attachLatest() {
+  const health = await fetch("/healthz").then((r) => r.json()).catch(() => null);
+  let id = health?.active_job?.id;
+  if (!id) {
+    const { items } = await api("GET", "/jobs?limit=1");
+    id = items[0]?.id;
+  }
+  if (id) await attach(id);
+  else render();
+}
+
+async function command(method, path, body) {
+  try {
+    const out = await api(method, path, body);
+    if (out && out.id && out.plan_id) await attach(out.id, out);
+    flash("");
+    return out;
+  } catch (e) {
+    flash(e.status === 403 ? `${t("err.forbidden")} (${e.message})` : e.message, "alarm");
+  } finally {
+    refreshDrives();
+  }
+}
+
+async function start() {
+  const plan_id = $("#job-plan").value;
+  if (!plan_id) { flash(t("job.noplan"), "warn"); return; }
+  const layer = $("#job-layer-start").value.trim();
+  const body = { plan_id };
+  if (layer !== "") body.start_layer = Number(layer);
+  await command("POST", "/jobs", body);
+}
+
+export async function attach(id, status) {
+  job = status || await api("GET", `/jobs/${id}`);
+  if (!plan || plan.id !== job.plan_id) {
+    plan = await api("GET", `/plans/${job.plan_id}`);
+    pathData = await api("GET", `/plans/${job.plan_id}/path`);
+    topLayer = null;
+  }
+  listen();
+  render();
+}
+
+function listen() {
+  if (es && es.jobId === job.id && es.readyState !== EventSource.CLOSED) return;
+  if (es) es.close();
+  if (SETTLED.has(job.state)) { es = null; return; }
+  es = new EventSource(`/api/v1/jobs/${encodeURIComponent(job.id)}/events`);
+  es.jobId = job.id;
+  const on = (type, fn) => es.addEventListener(type, (m) => {
+    stats.events++; stats.lastEventAt = Date.now(); state.lastContact = Date.now();
+    fn(JSON.parse(m.data));
+    dirty = true;
+    requestAnimationFrame(paint);
+  });
+  on("snapshot", (d) => { job = d; });
+  on("progress", (d) => {
+    stats.progress++;
+    Object.assign(job, { state: d.state, cycle: d.cycle, percent: d.percent, eta_s: d.eta_s,
+      layer: d.layer, timing: d.timing });
+  });
+  on("state", (d) => {
+    job.state = d.state; job.reason = d.reason;
+    (job.history ||= []).push({ at: d.at, state: d.state, reason: d.reason });
+    if (SETTLED.has(d.state)) { es.close(); refreshStatus(); }
+  });
+  on("layer_done", (d) => { job.last_completed_layer = Math.max(job.last_completed_layer ?? -1, d.layer); });
+  on("fault", (d) => { job.fault = d; flash(`${d.message}`, "alarm"); });
+  on("gap", () => refreshStatus());
+  es.addEventListener("open", () => { stats.reconnects++; });
+  es.addEventListener("error", () => {
+    // CONNECTING: the browser retries by itself with Last-Event-ID. CLOSED: it gave up (an
+    // HTTP error, e.g. during a restart): re-sync from a fresh status and open a new stream.
+    if (es.readyState === EventSource.CLOSED) setTimeout(() => refreshStatus(), 1000);
+  });
+}
+
+async function refreshStatus() {
+  if (!job) return;
+  try { job = await api("GET", `/jobs/${job.id}`); } catch { setTimeout(refreshStatus, 1000); return; }
+  listen();
+  render();
+}
+
+function paint() {
+  if (!dirty) return;
+  dirty = false;
+  stats.frames++;
+  render();
+}
+
+function rowAt(cycle) {
+  const rows = pathData?.rows;
+  if (!rows?.length) return null;
+  let lo = 0, hi = rows.length - 1;
+  while (lo < hi) { const mid = (lo + hi + 1) >> 1; if (rows[mid][0] <= cycle) lo = mid; else hi = mid - 1; }
+  return rows[lo];
+}
+
+function layerPoints(layer, upTo = Infinity) {
+  return pathData.rows.filter((r) => r[1] === layer && r[0] <= upTo).map((r) => [r[2], r[3]]);
+}
+
+function render() {
+  const op = isOperator();
+  for (const el of document.querySelectorAll(".op-only")) el.hidden = !op;
+  const has = !!job;
+  $("#job-none").hidden = has;
+  $("#job-live").hidden = !has;
+  const st = job?.state;
+  $("#job-hold").disabled = !(st === "running");
+  $("#job-resume").disabled = !(st === "held" || st === "interrupted" || st === "faulted");
+  $("#job-abort").disabled = !(st && (ACTIVE.has(st) || st === "interrupted" || st === "faulted")) || st === "aborting";
+  $("#job-start").disabled = !!(st && ACTIVE.has(st));
+  if (!has) return;
+  const stateEl = $("#job-state");
+  stateEl.textContent = st;
+  stateEl.dataset.state = st;
+  $("#job-id").textContent = job.id;
+  const nL = job.n_layers || plan?.summary?.n_layers || 0;
+  const row = pathData ? rowAt(Math.max(job.cycle ?? 0, 0)) : null;
+  const layer = job.layer ?? (row ? row[1] : -1);
+  $("#job-layer").textContent = t("job.layer", { n: layer >= 0 ? layer + 1 : "—", total: nL });
+  $("#job-percent").textContent = num(job.percent, 1, "%");
+  $("#job-bar").value = job.percent || 0;
+  $("#job-eta").textContent = ACTIVE.has(st) ? dur(job.eta_s) : "—";
+  $("#job-reason").textContent = job.reason || "";
+  const steps = $("#job-steps");
+  steps.hidden = !(st === "interrupted" || st === "faulted");
+  if (!steps.hidden) {
+    const need = [];
+    if (st === "faulted" || job.fault) need.push(t("job.step_reset"));
+    need.push(t("job.step_home"), t("job.step_resume"));
+    steps.textContent = t("job.resume_steps", { steps: need.join(" → ") });
+  }
+  if (!plan || !pathData) return;
+  const showLayer = layer >= 0 ? layer : Math.min(Math.max(job.last_completed_layer + 1, 0), nL - 1);
+  const lrec = plan.summary.layers[showLayer];
+  if (topLayer !== showLayer && lrec) {
+    top = topView(plan.request.mold, lrec.depth_mm, layerPoints(showLayer));
+    $("#job-top").replaceChildren(top.svg);
+    topLayer = showLayer;
+  }
+  if (top && row) top.update(layer >= 0 ? layerPoints(showLayer, job.cycle) : [], [row[2], row[3]]);
+  $("#job-depth").textContent = row ? num(row[4] - plan.request.mold.rim_z_mm, 1, "mm") : "—";
+  $("#job-side").replaceChildren(sideView(plan.request.mold, plan.summary.layers,
+    job.last_completed_layer ?? -1, row ? row[4] : null));
+}
+
+function tickClock() {
+  if (!job) return;
+  const runs = job.runs || [];
+  const started = runs.length ? runs[0].started_at : job.created_at;
+  const end = SETTLED.has(job.state) ? (job.updated_at || Date.now() / 1000) : Date.now() / 1000;
+  $("#job-elapsed").textContent = started ? dur(end - started) : "—";
+  const stale = $("#job-stale");
+  const age = (Date.now() - stats.lastEventAt) / 1000;
+  stale.hidden = !(job.state === "running" && stats.lastEventAt && age > 2);
+  stale.textContent = t("conn.stale", { age: Math.round(age) });
+}
+
+async function refreshDrives() {
+  document.dispatchEvent(new Event("drives-changed"));
+}

@@ -1,0 +1,230 @@
+// Plan screen: the request form (every field, its unit and the README's rule), presets for the
+// three shapes, the server's 422 next to the field it names, the result and a comparison.
+import { $, api, flash, h, isOperator, num, state, t } from "./core.js";
+import { sideView } from "./views.js";
+
+// [path, kind, unit, rule, shapes (null = all)]
+export const FIELDS = [
+  ["mold.shape", ["plum_blossom", "round", "rounded_rectangle"], "", "shape of the section", null],
+  ["mold.petals", "int", "", "2 ≤ n ≤ 64", ["plum_blossom"]],
+  ["mold.r0_mm", "num", "mm", "> 0", ["plum_blossom", "round"]],
+  ["mold.amplitude_mm", "num", "mm", "0 ≤ A < r0", ["plum_blossom"]],
+  ["mold.phase_deg", "num", "°", "default 0", ["plum_blossom"]],
+  ["mold.width_mm", "num", "mm", "> 0, along X", ["rounded_rectangle"]],
+  ["mold.depth_mm", "num", "mm", "> 0, along Y", ["rounded_rectangle"]],
+  ["mold.corner_radius_mm", "num", "mm", "0 ≤ r ≤ half the smaller side", ["rounded_rectangle"]],
+  ["mold.height_mm", "num", "mm", "rim to bottom, > 0", null],
+  ["mold.taper_mm", "num", "mm", "half-size shrink rim→bottom; < 0 wider at the bottom", null],
+  ["mold.center_mm", "pair", "mm", "mold axis [x, y], machine frame", null],
+  ["mold.rim_z_mm", "num", "mm", "machine Z of the rim (Z points down)", null],
+  ["cleaning.brush_diameter_mm", "num", "mm", "> 0, ≤ 2000", null],
+  ["cleaning.press_mm", "num", "mm", "0 ≤ press < diameter/2", null],
+  ["cleaning.layer_pitch_mm", "opt", "mm", "exactly one of pitch and depths; ≤ brush diameter", null],
+  ["cleaning.depths_mm", "list", "mm", "comma-separated depths below the rim", null],
+  ["cleaning.interpolation", ["improved_bspline", "bspline", "linear", "c2_spline"], "", "method", null],
+  ["cleaning.waypoints_per_layer", "optint", "", "6…5000; at most one with tolerance; neither → 120", null],
+  ["cleaning.tolerance_mm", "opt", "mm", "> 0; picks the smallest N within it", null],
+  ["cleaning.feed_mm_s", "opt", "mm/s", "tangential cap; empty = axis limits only", null],
+  ["cleaning.direction", ["alternate", "ccw", "cw"], "", "alternate: C never unwinds", null],
+];
+
+const CLEANING = { brush_diameter_mm: 80, press_mm: 0, layer_pitch_mm: 60, depths_mm: null,
+  interpolation: "improved_bspline", waypoints_per_layer: 120, tolerance_mm: null,
+  feed_mm_s: 200, direction: "alternate" };
+export const PRESETS = {
+  plum_blossom: { mold: { shape: "plum_blossom", petals: 6, r0_mm: 500, amplitude_mm: 50,
+    phase_deg: 0, height_mm: 300, taper_mm: 0, center_mm: [1000, 900], rim_z_mm: 500 },
+  cleaning: CLEANING },
+  round: { mold: { shape: "round", r0_mm: 450, height_mm: 300, taper_mm: 10,
+    center_mm: [1000, 900], rim_z_mm: 500 }, cleaning: CLEANING },
+  rounded_rectangle: { mold: { shape: "rounded_rectangle", width_mm: 900, depth_mm: 700,
+    corner_radius_mm: 120, height_mm: 300, taper_mm: 0, center_mm: [1000, 900], rim_z_mm: 500 },
+  cleaning: CLEANING },
+};
+
+const id = (path) => "f-" + path.replace(".", "-");
+let onPlanned = () => {};
+
+export function initPlan(planned) {
+  onPlanned = planned;
+  const form = $("#plan-form");
+  const preset = $("#preset");
+  for (const k of Object.keys(PRESETS))
+    preset.append(h("option", { value: k, "data-t": `preset.${k}` }, t(`preset.${k}`)));
+  preset.addEventListener("change", () => fill(PRESETS[preset.value]));
+  const groups = { mold: $("#plan-mold"), cleaning: $("#plan-cleaning") };
+  for (const [path, kind, unit, rule, shapes] of FIELDS) {
+    const key = path.split(".")[1];
+    let input;
+    if (Array.isArray(kind)) {
+      input = h("select", { id: id(path), name: path }, kind.map((v) => h("option", { value: v }, v)));
+    } else if (kind === "pair") {
+      input = h("span.pair", {}, h("input", { id: id(path) + "-0", inputmode: "decimal", "aria-label": `${key} x` }),
+        h("input", { id: id(path) + "-1", inputmode: "decimal", "aria-label": `${key} y` }));
+    } else {
+      input = h("input", { id: id(path), name: path, inputmode: kind === "list" ? "text" : "decimal" });
+    }
+    const field = h("div.field", { dataset: { field: path, shapes: shapes ? shapes.join(" ") : "" } },
+      h("label", { for: id(path) }, key), input, h("span.unit", {}, unit),
+      h("small.rule", {}, rule), h("p.err", { role: "alert" }));
+    groups[path.split(".")[0]].append(field);
+  }
+  $("#" + id("mold.shape")).addEventListener("change", showShapeFields);
+  form.addEventListener("submit", (e) => { e.preventDefault(); submit(); });
+  $("#compare-go").addEventListener("click", compare);
+  fill(PRESETS.plum_blossom);
+}
+
+function showShapeFields() {
+  const shape = $("#" + id("mold.shape")).value;
+  for (const el of document.querySelectorAll("#plan-form .field")) {
+    const shapes = el.dataset.shapes;
+    el.hidden = !!shapes && !shapes.split(" ").includes(shape);
+  }
+}
+
+export function fill(req) {
+  for (const [path, kind] of FIELDS) {
+    const [grp, key] = path.split(".");
+    const v = req[grp]?.[key];
+    if (kind === "pair") {
+      $("#" + id(path) + "-0").value = v?.[0] ?? ""; $("#" + id(path) + "-1").value = v?.[1] ?? "";
+    } else if (kind === "list") $("#" + id(path)).value = v ? v.join(", ") : "";
+    else $("#" + id(path)).value = v ?? "";
+  }
+  showShapeFields();
+  clearErrors();
+}
+
+function numberOrText(text) {
+  const x = Number(text);
+  return text.trim() !== "" && Number.isFinite(x) ? x : text; // the server names a bad value
+}
+
+export function readForm() {
+  const req = { mold: {}, cleaning: {} };
+  const shape = $("#" + id("mold.shape")).value;
+  for (const [path, kind, , , shapes] of FIELDS) {
+    const [grp, key] = path.split(".");
+    if (shapes && !shapes.includes(shape)) continue;
+    let v;
+    if (kind === "pair") v = [0, 1].map((i) => numberOrText($("#" + id(path) + "-" + i).value));
+    else {
+      const raw = $("#" + id(path)).value;
+      if (Array.isArray(kind)) v = raw;
+      else if (kind === "list") v = raw.trim() ? raw.split(/[,\s]+/).filter(Boolean).map(numberOrText) : null;
+      else if (raw.trim() === "") v = kind.startsWith("opt") ? null : (key === "phase_deg" ? undefined : "");
+      else v = numberOrText(raw);
+    }
+    if (v !== undefined) req[grp][key] = v;
+  }
+  return req;
+}
+
+export function clearErrors() {
+  for (const el of document.querySelectorAll("#plan-form .field")) {
+    el.classList.remove("invalid"); el.querySelector(".err").textContent = "";
+  }
+  $("#plan-error").textContent = "";
+}
+
+export function showErrors(body) {
+  clearErrors();
+  const problems = body.problems?.length ? body.problems
+    : [{ field: body.field, rule: body.detail }];
+  let placed = false;
+  for (const p of problems) {
+    const path = (p.field || "").replace(/\[\d+\]$/, "");
+    const el = document.querySelector(`#plan-form .field[data-field="${CSS.escape(path)}"]`);
+    if (el && !el.hidden) {
+      el.classList.add("invalid");
+      el.querySelector(".err").textContent = p.rule;
+      if (!placed) el.querySelector("input,select")?.focus();
+      placed = true;
+    }
+  }
+  $("#plan-error").textContent = placed ? `${t("plan.fix")} ${body.detail || ""}` : (body.detail || "");
+}
+
+async function submit() {
+  if (!isOperator()) { flash(t("plan.viewer"), "warn"); return; }
+  clearErrors();
+  const btn = $("#plan-submit");
+  btn.disabled = true; btn.textContent = t("plan.planning");
+  try {
+    const made = await api("POST", "/plans", readForm());
+    const plan = await api("GET", `/plans/${made.id}`);
+    showResult(plan);
+    onPlanned(plan);
+  } catch (e) {
+    if (e.status === 422) showErrors(e.body); else $("#plan-error").textContent = e.message;
+  } finally {
+    btn.disabled = false; btn.textContent = t("plan.submit");
+  }
+}
+
+function peakJerk(sm) {
+  const j = sm.max_j || {};
+  return ["x", "y", "z"].map((a) => j[a] ?? 0).reduce((m, v) => Math.max(m, v), 0);
+}
+function binding(sm) {
+  const b = [...new Set((sm.layers || []).map((l) => l.binding).filter(Boolean))];
+  return b.length ? b.join(", ") : t("sum.none");
+}
+
+export function summaryRows(sm) {
+  return [
+    ["sum.layers", String(sm.n_layers)], ["sum.duration", num(sm.duration_s, 1, "s")],
+    ["sum.path", num(sm.path_length_mm / 1000, 2, "m")],
+    ["sum.deviation", num(sm.max_deviation_mm, 3, "mm")], ["sum.binding", binding(sm)],
+    ["sum.peak_jerk", num(peakJerk(sm), 0, "mm/s³")], ["sum.method", sm.interpolation],
+  ];
+}
+
+export function showResult(plan) {
+  const sm = plan.summary;
+  const box = $("#plan-result");
+  box.hidden = false;
+  $("#result-id").textContent = plan.id;
+  $("#result-summary").replaceChildren(...summaryRows(sm).map(([k, v]) =>
+    h("div.kv", {}, h("span", { "data-t": k }, t(k)), h("b", {}, v))));
+  const warn = sm.warnings || [];
+  $("#result-warnings").replaceChildren(...(warn.length ? warn : [t("sum.none")]).map((w) => h("li", {}, w)));
+  const cols = ["layer.index", "layer.depth", "layer.z", "layer.dir", "layer.wps", "layer.duration",
+    "layer.length", "layer.dev", "layer.binding"];
+  $("#result-layers").replaceChildren(
+    h("thead", {}, h("tr", {}, cols.map((c) => h("th", { "data-t": c }, t(c))))),
+    h("tbody", {}, (sm.layers || []).map((l) => h("tr", {},
+      h("td", {}, String(l.index)), h("td", {}, num(l.depth_mm, 1, "mm")), h("td", {}, num(l.z_mm, 1, "mm")),
+      h("td", {}, l.direction), h("td", {}, String(l.waypoints)), h("td", {}, num(l.duration_s, 2, "s")),
+      h("td", {}, num(l.path_length_mm, 0, "mm")), h("td", {}, num(l.max_deviation_mm, 3, "mm")),
+      h("td", {}, l.binding || "—")))));
+  const img = $("#result-preview");
+  img.src = `/api/v1/plans/${encodeURIComponent(plan.id)}/preview.svg`;
+  $("#result-side").replaceChildren(sideView(plan.request.mold, sm.layers || [], -1, null));
+  $("#compare-table").replaceChildren();
+  $("#plan-startjob").hidden = !isOperator();
+  state.currentPlan = plan;
+}
+
+async function compare() {
+  const base = state.currentPlan;
+  if (!base) return;
+  const method = $("#compare-method").value;
+  const req = structuredClone(base.request);
+  req.cleaning.interpolation = method;
+  const btn = $("#compare-go");
+  btn.disabled = true;
+  const table = $("#compare-table");
+  try {
+    let other;
+    try { other = (await api("POST", "/plans", req)); other = await api("GET", `/plans/${other.id}`); }
+    catch (e) { other = { error: e.message }; }
+    const col = (p) => p.error ? [p.error, "", "", ""] : [p.summary.interpolation,
+      num(p.summary.duration_s, 1, "s"), num(p.summary.max_deviation_mm, 3, "mm"), num(peakJerk(p.summary), 0, "mm/s³")];
+    const a = col(base), b = col(other);
+    const rows = ["sum.method", "sum.duration", "sum.deviation", "sum.peak_jerk"];
+    table.replaceChildren(h("tbody", {}, rows.map((k, i) =>
+      h("tr", {}, h("th", { "data-t": k }, t(k)), h("td", {}, a[i]), h("td", {}, b[i])))));
+  } finally { btn.disabled = false; }
+}

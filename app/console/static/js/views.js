@@ -1,0 +1,91 @@
+// Drawings in SVG: the wall contour of a mold section (the README's formulas), the top view of
+// a layer with the completed part and the live dot, and the side view with the layer depths.
+import { s } from "./core.js";
+
+// wall contour at `depth` mm below the rim: [[x, y], …] in the machine frame
+export function wall(mold, depth, n = 240) {
+  const [cx, cy] = mold.center_mm;
+  const k = Math.min(Math.max(depth / mold.height_mm, 0), 1) * (mold.taper_mm || 0);
+  const pts = [];
+  for (let i = 0; i <= n; i++) {
+    const th = (2 * Math.PI * i) / n;
+    let r;
+    if (mold.shape === "plum_blossom") {
+      r = mold.r0_mm - k + mold.amplitude_mm * Math.cos(mold.petals * (th - ((mold.phase_deg || 0) * Math.PI) / 180));
+      pts.push([cx + r * Math.cos(th), cy + r * Math.sin(th)]);
+    } else if (mold.shape === "round") {
+      r = mold.r0_mm - k;
+      pts.push([cx + r * Math.cos(th), cy + r * Math.sin(th)]);
+    } else {
+      const a = mold.width_mm / 2 - k, b = mold.depth_mm / 2 - k, rc = mold.corner_radius_mm;
+      // a point of the rounded rectangle along the ray at angle th (clamped superellipse-free)
+      const c = Math.cos(th), sn = Math.sin(th);
+      let tt = Math.min(Math.abs(c) > 1e-9 ? a / Math.abs(c) : Infinity, Math.abs(sn) > 1e-9 ? b / Math.abs(sn) : Infinity);
+      let x = tt * c, y = tt * sn;
+      const ix = a - rc, iy = b - rc;
+      if (Math.abs(x) > ix && Math.abs(y) > iy) { // in a corner: intersect the corner circle
+        const ox = Math.sign(x) * ix, oy = Math.sign(y) * iy;
+        const B = ox * c + oy * sn, C = ox * ox + oy * oy - rc * rc;
+        tt = B + Math.sqrt(Math.max(B * B - C, 0)); x = tt * c; y = tt * sn;
+      }
+      pts.push([cx + x, cy + y]);
+    }
+  }
+  return pts;
+}
+
+export function bounds(pointSets) {
+  let x0 = Infinity, y0 = Infinity, x1 = -Infinity, y1 = -Infinity;
+  for (const pts of pointSets) for (const [x, y] of pts) {
+    x0 = Math.min(x0, x); y0 = Math.min(y0, y); x1 = Math.max(x1, x); y1 = Math.max(y1, y);
+  }
+  return { x0, y0, x1, y1 };
+}
+
+const path = (pts, tr) => pts.length ? "M" + pts.map((p) => tr(p).map((v) => v.toFixed(1)).join(",")).join("L") : "";
+
+// the top view: returns {svg, update(done points, dot)} for the live job screen
+export function topView(mold, depth, planned, size = 540) {
+  const W = wall(mold, depth);
+  const b = bounds([W, planned]);
+  const span = Math.max(b.x1 - b.x0, b.y1 - b.y0) * 1.1 || 1;
+  const mx = (b.x0 + b.x1) / 2, my = (b.y0 + b.y1) / 2, sc = size / span;
+  const tr = ([x, y]) => [size / 2 + (x - mx) * sc, size / 2 - (y - my) * sc];
+  const svg = s("svg", { viewBox: `0 0 ${size} ${size}`, class: "topview", role: "img" });
+  svg.append(s("path", { d: path(W, tr), class: "wall" }), s("path", { d: path(planned, tr), class: "planned" }));
+  const done = s("path", { d: "", class: "done" });
+  const dot = s("circle", { r: 7, cx: -20, cy: -20, class: "dot" });
+  svg.append(done, dot);
+  return {
+    svg,
+    update(donePts, at) {
+      done.setAttribute("d", path(donePts, tr));
+      if (at) { const [x, y] = tr(at); dot.setAttribute("cx", x.toFixed(1)); dot.setAttribute("cy", y.toFixed(1)); }
+    },
+  };
+}
+
+// side view: the mold's half-profile, every layer depth, finished layers filled, the brush's Z
+export function sideView(mold, layers, finished = -1, zNow = null, w = 300, hgt = 220) {
+  const svg = s("svg", { viewBox: `0 0 ${w} ${hgt}`, class: "sideview", role: "img" });
+  const top = 20, H = hgt - 40, scale = H / mold.height_mm;
+  const half = mold.shape === "rounded_rectangle" ? mold.width_mm / 2 : mold.r0_mm + (mold.amplitude_mm || 0);
+  const ws = (w - 80) / 2 / half;
+  const cx = w / 2, tp = (mold.taper_mm || 0) * ws;
+  const rw = half * ws;
+  svg.append(s("path", { class: "wall", d: `M${cx - rw},${top}L${cx - rw + tp},${top + H}L${cx + rw - tp},${top + H}L${cx + rw},${top}` }));
+  for (const l of layers) {
+    const y = top + l.depth_mm * scale;
+    svg.append(s("line", { x1: cx - rw + 4, x2: cx + rw - 4, y1: y, y2: y,
+      class: l.index <= finished ? "layer finished" : "layer" }));
+    const label = s("text", { x: w - 4, y: y + 4, "text-anchor": "end", class: "lbl" });
+    label.textContent = `${l.index}: ${Math.round(l.depth_mm)} mm`;
+    svg.append(label);
+  }
+  if (zNow !== null) {
+    const depth = zNow - mold.rim_z_mm;
+    const y = top + Math.min(Math.max(depth, -15 / scale), mold.height_mm) * scale;
+    svg.append(s("circle", { cx, cy: y, r: 6, class: "dot" }));
+  }
+  return svg;
+}
