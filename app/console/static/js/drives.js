@@ -30,6 +30,12 @@ export async function refreshDrives() {
   ready.textContent = d.ready ? t("drives.ready") : t("drives.notready", { reason: d.reason });
   ready.className = d.ready ? "status" : "status abnormal";
   $("#drives-tiles").replaceChildren(...d.drives.map(tile));
+  const unref = d.drives.filter((x) => !x.referenced).map((x) => x.axis.toUpperCase());
+  const jd = $("#job-drives");
+  jd.textContent = !d.ready ? t("drives.notready", { reason: d.reason })
+    : unref.length ? t("drives.unreferenced", { axes: unref.join(" ") }) : t("drives.ready");
+  jd.className = !d.ready || unref.length ? "status abnormal" : "status";
+  jd.dataset.referenced = unref.length ? "no" : "all";
   for (const el of document.querySelectorAll("#drives .op-only")) el.hidden = !isOperator();
   return d;
 }

@@ -45,7 +45,7 @@ export function bounds(pointSets) {
 const path = (pts, tr) => pts.length ? "M" + pts.map((p) => tr(p).map((v) => v.toFixed(1)).join(",")).join("L") : "";
 
 // the top view: returns {svg, update(done points, dot)} for the live job screen
-export function topView(mold, depth, planned, size = 540) {
+export function topView(mold, depth, planned, size = 500) {
   const W = wall(mold, depth);
   const b = bounds([W, planned]);
   const span = Math.max(b.x1 - b.x0, b.y1 - b.y0) * 1.1 || 1;

@@ -1,0 +1,151 @@
+"""The operator's path through the console in a real browser: sign in, plan the README request,
+see the preview, get a refused field's message next to the field, home, start a job, watch the
+progress and the live dot move, hold → held, resume, abort (confirmed) → aborted."""
+from __future__ import annotations
+
+from urllib.parse import urlparse
+
+import pytest
+
+from tests.api.support import OPERATOR
+
+pytestmark = pytest.mark.browser
+
+README_MOLD = {"shape": "plum_blossom", "petals": 6, "r0_mm": 500, "amplitude_mm": 50,
+               "height_mm": 300, "taper_mm": 0, "center_mm": [1000, 900], "rim_z_mm": 500}
+
+
+def _field_value(page, path: str) -> str:
+    return page.js("return document.getElementById(arguments[0]).value",
+                   "f-" + path.replace(".", "-"))
+
+
+def _set_field(page, path: str, value: str) -> None:
+    el = page.el("#f-" + path.replace(".", "-"))
+    el.clear()
+    el.send_keys(value)
+
+
+def _plan(page) -> str:
+    page.click("#plan-submit")
+    page.wait_for(lambda: page.visible("#plan-result") and page.text("#result-id"),
+                  "the plan result")
+    return page.text("#result-id")
+
+
+def test_sign_in_plan_the_readme_request_and_see_the_preview(serve, browser_factory):
+    page = browser_factory().open(serve.url + "/")
+    assert page.visible("#signin") and not page.visible("#quickstop")
+    page.shot("signin")
+    page.sign_in(OPERATOR)
+    assert page.text("#who") == "Operator"
+    assert page.visible("#quickstop") and "not the emergency stop" in page.text("#quickstop").lower()
+    # the preset is the README's request, field by field
+    for key, value in README_MOLD.items():
+        if key == "center_mm":
+            assert [page.js(f"return document.getElementById('f-mold-center_mm-{i}').value")
+                    for i in (0, 1)] == ["1000", "900"]
+        else:
+            assert _field_value(page, f"mold.{key}") == str(value), key
+    plan_id = _plan(page)
+    assert plan_id.startswith("p-")
+    summary = page.text("#result-summary")
+    assert "5" in summary and "103" in summary and " s" in summary and "mm" in summary
+    assert "x.j" in summary  # the binding limit
+    assert len(page.els("#result-layers tbody tr")) == 5
+    # the server's preview (top view over the wall contour, v/a against limits) has loaded
+    page.wait_for(lambda: page.js("const i = document.getElementById('result-preview');"
+                                  "return i.complete && i.naturalWidth > 0"), "the preview image")
+    assert len(page.els("#result-side svg line.layer")) == 5
+    page.shot("planned", full=True)
+    # offline-capable: every resource came from the service itself, and the page is small
+    entries = page.js("return performance.getEntriesByType('resource').map(e => "
+                      "[e.name, e.initiatorType, e.transferSize, e.decodedBodySize])")
+    hosts = {urlparse(name).netloc for name, *_ in entries}
+    assert hosts == {urlparse(serve.url).netloc}, hosts
+    assets = sum(size for name, kind, _, size in entries
+                 if urlparse(name).path.startswith("/console/"))
+    doc = page.js("return performance.getEntriesByType('navigation')[0].decodedBodySize")
+    assert 0 < assets + doc < 300_000, assets + doc
+    assert page.errors() == []
+
+
+def test_an_invalid_field_shows_the_servers_message_next_to_it(serve, browser_factory):
+    page = browser_factory().open(serve.url + "/")
+    page.sign_in(OPERATOR)
+    _set_field(page, "mold.r0_mm", "-5")
+    page.click("#plan-submit")
+    field = '#plan-form .field[data-field="mold.r0_mm"]'
+    page.wait_for(lambda: page.text(f"{field} .err"), "the message next to r0_mm")
+    assert "greater than 0" in page.text(f"{field} .err")
+    assert "invalid" in page.el(field).get_attribute("class")
+    assert page.js("return document.activeElement.id") == "f-mold-r0_mm"
+    page.shot("r0-refused")
+    # a rule between fields (the model's own check) lands on the field it names, the old
+    # message is gone
+    _set_field(page, "mold.r0_mm", "500")
+    _set_field(page, "mold.amplitude_mm", "600")
+    page.click("#plan-submit")
+    amp = '#plan-form .field[data-field="mold.amplitude_mm"]'
+    page.wait_for(lambda: page.text(f"{amp} .err"), "the message next to amplitude_mm")
+    assert "must be < r0_mm" in page.text(f"{amp} .err")
+    assert page.text(f"{field} .err") == ""
+    assert not page.visible("#plan-result")
+    page.shot("amplitude-refused")
+
+
+def test_home_start_watch_hold_resume_abort(serve, browser_factory):
+    page = browser_factory().open(serve.url + "/")
+    page.sign_in(OPERATOR)
+    plan_id = _plan(page)
+    page.click("#plan-startjob")
+    page.wait_for(lambda: page.visible("#job-start"), "the job screen")
+    page.wait_for(lambda: page.js("return document.getElementById('job-plan').value") == plan_id,
+                  "the new plan selected")
+    page.click("#job-home")
+    page.wait_for(lambda: page.el("#job-drives").get_attribute("data-referenced") == "all",
+                  "every axis referenced")
+    page.click("#job-start")
+    page.wait_for(lambda: page.text("#job-state") == "running", "state running")
+
+    def percent() -> float:
+        text = page.text("#job-percent").replace("%", "").replace(",", "").strip()
+        return float(text) if text not in ("", "—") else 0.0
+
+    def dot() -> tuple[str, str]:
+        c = page.el("#job-top circle.dot")
+        return c.get_attribute("cx"), c.get_attribute("cy")
+
+    first_pct = percent()
+    page.wait_for(lambda: percent() > first_pct, "the progress to move")
+    first_dot = dot()
+    page.wait_for(lambda: dot() != first_dot, "the live dot to move")
+    page.wait_for(lambda: page.text("#job-layer").startswith("Layer 1 of 5"), "layer 1 of 5")
+    page.wait_for(lambda: page.js("return window.__console.stats.progress") >= 10,
+                  "ten progress events")
+    page.wait_for(lambda: page.js("return document.querySelector('#job-top path.done')"
+                                  ".getAttribute('d').length") > 20, "the completed part drawn")
+    assert "s" in page.text("#job-eta") and "s" in page.text("#job-elapsed")
+    page.shot("running")
+
+    page.click("#job-hold")
+    page.wait_for(lambda: page.text("#job-state") == "held", "state held")
+    held_pct = percent()
+    assert page.el("#job-resume").is_enabled() and not page.el("#job-hold").is_enabled()
+    page.shot("held")
+
+    page.click("#job-resume")
+    page.wait_for(lambda: page.text("#job-state") == "running", "running again")
+    page.wait_for(lambda: percent() > held_pct, "the progress to move after resume")
+
+    page.click("#job-abort")  # asks first; cancel keeps the job running
+    page.wait_for(lambda: page.visible("#abort-dialog"), "the abort confirmation")
+    page.shot("abort-confirm")
+    page.click("#abort-no")
+    page.wait_for(lambda: not page.visible("#abort-dialog"), "the dialog to close")
+    assert page.text("#job-state") == "running"
+    page.click("#job-abort")
+    page.click("#abort-yes")
+    page.wait_for(lambda: page.text("#job-state") == "aborted", "state aborted")
+    page.shot("aborted")
+    assert page.errors() == []
