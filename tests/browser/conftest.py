@@ -115,6 +115,9 @@ def browser_factory(request):
     from selenium.webdriver.chrome.service import Service
 
     opened = []
+    stem = request.node.name.replace("[", "-").replace("]", "")
+    for old in SHOTS.glob(f"{stem}-*.png"):  # this test's screenshots of an earlier run
+        old.unlink()
 
     def make():
         opts = webdriver.ChromeOptions()

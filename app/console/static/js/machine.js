@@ -24,6 +24,12 @@ export async function refreshMachine() {
   for (const [le, c] of counts) {
     const label = le === "+Inf" ? "> last" : `≤ ${num(Number(le) * 1e6, 0, "µs")}`;
     hist.append(h("div.bar", {}, h("span", {}, label),
-      h("meter", { min: 0, max, value: c }), h("b", {}, String(c))));
+      h("span.track", {}, fill(c / max)), h("b", {}, String(c))));
   }
+}
+
+function fill(share) {
+  const el = h("span.fill");
+  el.style.width = `${(100 * share).toFixed(1)}%`; // CSSOM: allowed by the page's CSP
+  return el;
 }

@@ -1,0 +1,67 @@
+"""The console recovers after the service restarts: the page shows the lost connection while the
+service is down, reconnects by itself, keeps its session (no new sign-in), shows the job the
+restart interrupted with the steps a resume needs, and the resume works from the page."""
+from __future__ import annotations
+
+import httpx
+import pytest
+
+from tests.api.support import OP, OPERATOR
+
+from .conftest import Serve
+
+pytestmark = pytest.mark.browser
+
+README_REQUEST = {
+    "mold": {"shape": "plum_blossom", "petals": 6, "r0_mm": 500, "amplitude_mm": 50,
+             "height_mm": 300, "taper_mm": 0, "center_mm": [1000, 900], "rim_z_mm": 500},
+    "cleaning": {"brush_diameter_mm": 80, "press_mm": 0, "layer_pitch_mm": 60,
+                 "depths_mm": None, "interpolation": "improved_bspline",
+                 "waypoints_per_layer": 120, "tolerance_mm": None, "feed_mm_s": 200,
+                 "direction": "alternate"}}
+
+
+@pytest.fixture
+def own_serve(tmp_path):
+    svc = Serve(tmp_path / "data")
+    yield svc
+    svc.stop()
+
+
+def test_the_page_recovers_after_the_service_restarts(own_serve, browser_factory):
+    api = f"{own_serve.url}/api/v1"
+    plan = httpx.post(f"{api}/plans", headers=OP, json=README_REQUEST, timeout=120.0)
+    assert plan.status_code == 201, plan.text
+    assert httpx.post(f"{api}/drives/home", headers=OP, json={}, timeout=60.0).status_code == 200
+    job = httpx.post(f"{api}/jobs", headers=OP, json={"plan_id": plan.json()["id"]}, timeout=30)
+    assert job.status_code == 202, job.text
+
+    page = browser_factory().open(own_serve.url + "/")
+    page.sign_in(OPERATOR)
+    page.click('nav button[data-screen="job"]')
+    page.wait_for(lambda: page.text("#job-state") == "running", "the running job on screen")
+    page.wait_for(lambda: page.js("return window.__console.stats.progress") >= 5, "live progress")
+    page.shot("before-restart")
+
+    assert own_serve.stop() == 0, own_serve.log()  # SIGTERM: the job stops as interrupted
+    page.wait_for(lambda: "abnormal" in page.el("#conn").get_attribute("class"),
+                  "the lost connection shown")
+    assert page.text("#conn") == "No connection to the service"
+    page.shot("service-down")
+
+    own_serve.start()  # same port, same data directory
+    page.wait_for(lambda: page.text("#conn") == "Connected", "the connection back")
+    page.wait_for(lambda: page.text("#job-state") == "interrupted", "the interrupted job")
+    assert not page.visible("#signin")  # the session survived the restart
+    page.wait_for(lambda: page.visible("#job-steps"), "the resume steps")
+    assert "home" in page.text("#job-steps") and "resume" in page.text("#job-steps")
+    page.shot("after-restart")
+
+    page.click("#job-home")  # the restarted embedded simulator is not referenced
+    page.wait_for(lambda: page.el("#job-drives").get_attribute("data-referenced") == "all",
+                  "every axis referenced again")
+    page.click("#job-resume")
+    page.wait_for(lambda: page.text("#job-state") == "running", "the resumed job running")
+    page.shot("resumed")
+    assert page.errors() == [] or all("Failed to load resource" in e or "ERR_CONNECTION" in e
+                                      for e in page.errors())
