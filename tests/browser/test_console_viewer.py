@@ -70,4 +70,8 @@ def test_viewer_sees_no_operator_control_and_forged_calls_are_refused(serve, bro
             "document.getElementById('lang').dispatchEvent(new Event('change'))")
     page.wait_for(lambda: page.text('nav button[data-screen="job"]') == "作业", "Chinese labels")
     assert page.text("#who") == "查看者（只读）"
+    # the labels are drawn with the shipped subset font (a panel PC may have no CJK font)
+    page.wait_for(lambda: page.js("return [...document.fonts].some(f => f.family.includes("
+                                  "'MoldcleanSC') && f.status === 'loaded')"),
+                  "the shipped Chinese font loaded")
     page.shot("viewer-zh")
