@@ -10,7 +10,8 @@ from app.auth import TOKEN_FILE, load_tokens
 
 from .support import OP, VW, service_settings
 
-PUBLIC = {"/healthz", "/openapi.json", "/docs", "/docs/oauth2-redirect", "/redoc"}
+PUBLIC = {"/healthz", "/openapi.json", "/docs", "/docs/oauth2-redirect", "/redoc",
+          "/api/v1/session"}  # the console's sign-in takes the token in its body: test_session
 
 
 def routes(app):
