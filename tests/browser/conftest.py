@@ -8,88 +8,11 @@ by the fixtures, also when a test fails.
 """
 from __future__ import annotations
 
-import os
-import signal
-import subprocess
-import sys
-import tempfile
-import time
-from pathlib import Path
-
-import httpx
 import pytest
 
-from tests.api.support import OPERATOR, VIEWER, free_port
+from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[2]
-SHOTS = ROOT / "test-output" / "browser"
-CHROMIUM = Path(os.environ.get("MOLDCLEAN_CHROMIUM", "/usr/bin/chromium"))
-CHROMEDRIVER = Path(os.environ.get("MOLDCLEAN_CHROMEDRIVER", "/usr/bin/chromedriver"))
-PANEL = (1280, 800)  #: the cell's panel PC
-FLAGS = ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
-         "--no-first-run", "--disable-background-networking", "--disable-component-update",
-         "--disable-sync", "--disable-quic", "--disable-extensions",
-         f"--window-size={PANEL[0]},{PANEL[1]}")
-WAIT_S = 45.0  #: a loaded 2-vCPU machine: planning the README request took up to ~10 s
-
-
-def moldclean_script() -> Path:
-    return Path(sys.executable).parent / "moldclean"
-
-
-class Serve:
-    """``moldclean serve`` on the embedded default; ``restart()`` keeps port and data dir."""
-
-    def __init__(self, data: Path, port: int | None = None) -> None:
-        self.data = data
-        self.port = port or free_port()
-        self.url = f"http://127.0.0.1:{self.port}"
-        self.log_path = data.parent / f"serve-{self.port}.log"
-        self.proc: subprocess.Popen | None = None
-        self.start()
-
-    def start(self) -> None:
-        env = {k: v for k, v in os.environ.items() if not k.startswith("MOLDCLEAN_")}
-        env.update(MOLDCLEAN_OPERATOR_TOKEN=OPERATOR, MOLDCLEAN_VIEWER_TOKEN=VIEWER)
-        log = open(self.log_path, "ab")
-        try:
-            self.proc = subprocess.Popen(
-                [str(moldclean_script()), "serve", "--data-dir", str(self.data),
-                 "--port", str(self.port)], cwd=self.data.parent, env=env, stdout=log,
-                stderr=subprocess.STDOUT)
-        finally:
-            log.close()
-        deadline = time.monotonic() + 60.0
-        while True:
-            try:
-                if httpx.get(f"{self.url}/healthz", timeout=5.0).status_code == 200:
-                    return
-            except httpx.TransportError:
-                pass
-            if self.proc.poll() is not None or time.monotonic() > deadline:
-                self.stop(signal.SIGKILL)
-                raise AssertionError(f"moldclean serve did not come up:\n{self.log()}")
-            time.sleep(0.05)
-
-    def stop(self, sig: int = signal.SIGTERM) -> int | None:
-        if self.proc is None:
-            return None
-        if self.proc.poll() is None:
-            self.proc.send_signal(sig)
-        try:
-            code = self.proc.wait(30)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            code = self.proc.wait(10)
-        self.proc = None
-        return code
-
-    def restart(self) -> None:
-        assert self.stop() == 0, self.log()
-        self.start()
-
-    def log(self) -> str:
-        return self.log_path.read_text(errors="replace") if self.log_path.exists() else ""
+from .harness import CHROMEDRIVER, CHROMIUM, SHOTS, Serve, launch, moldclean_script
 
 
 def _need(path: Path, package: str) -> None:
@@ -111,111 +34,16 @@ def browser_factory(request):
     """Factory of Chrome sessions (fresh profile each); all quit after the test."""
     _need(CHROMIUM, "chromium")
     _need(CHROMEDRIVER, "chromium-driver")
-    from selenium import webdriver
-    from selenium.webdriver.chrome.service import Service
-
     opened = []
     stem = request.node.name.replace("[", "-").replace("]", "")
     for old in SHOTS.glob(f"{stem}-*.png"):  # this test's screenshots of an earlier run
         old.unlink()
 
     def make():
-        opts = webdriver.ChromeOptions()
-        opts.binary_location = str(CHROMIUM)
-        for flag in FLAGS:
-            opts.add_argument(flag)
-        profile = tempfile.mkdtemp(prefix="moldclean-chrome-")
-        opts.add_argument(f"--user-data-dir={profile}")
-        opts.set_capability("goog:loggingPrefs", {"browser": "ALL"})
-        drv = webdriver.Chrome(service=Service(str(CHROMEDRIVER)), options=opts)
-        drv.set_page_load_timeout(60)
-        drv.execute_cdp_cmd("Emulation.setDeviceMetricsOverride", {
-            "width": PANEL[0], "height": PANEL[1], "deviceScaleFactor": 1, "mobile": False})
-        page = Page(drv, request.node.name, profile)
+        page = launch(request.node.name)
         opened.append(page)
         return page
 
     yield make
     for page in opened:
         page.close()
-
-
-class Page:
-    """A browser on the console, with waiting and screenshot helpers."""
-
-    def __init__(self, driver, test_name: str, profile: str) -> None:
-        self.d = driver
-        self.name = test_name.replace("[", "-").replace("]", "")
-        self.profile = profile
-        self.n = 0
-
-    def close(self) -> None:
-        import shutil
-
-        try:
-            self.d.quit()
-        finally:
-            shutil.rmtree(self.profile, ignore_errors=True)
-
-    def wait_for(self, cond, what: str, timeout: float = WAIT_S):
-        from selenium.common.exceptions import TimeoutException
-        from selenium.webdriver.support.ui import WebDriverWait
-
-        try:
-            return WebDriverWait(self.d, timeout, poll_frequency=0.1).until(
-                lambda _d: cond())
-        except TimeoutException:
-            self.shot("timeout")
-            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-
-    def el(self, css: str):
-        return self.d.find_element("css selector", css)
-
-    def els(self, css: str):
-        return self.d.find_elements("css selector", css)
-
-    def visible(self, css: str) -> bool:
-        found = self.els(css)
-        return bool(found) and found[0].is_displayed()
-
-    def text(self, css: str) -> str:
-        return self.el(css).text
-
-    def js(self, script: str, *args):
-        return self.d.execute_script(script, *args)
-
-    def click(self, css: str) -> None:
-        self.wait_for(lambda: self.visible(css) and self.el(css).is_enabled(),
-                      f"{css} to be clickable")
-        self.el(css).click()
-
-    def shot(self, step: str, full: bool = False) -> Path:
-        SHOTS.mkdir(parents=True, exist_ok=True)
-        self.n += 1
-        path = SHOTS / f"{self.name}-{self.n:02d}-{step}.png"
-        if full:
-            height = self.js("return document.documentElement.scrollHeight")
-            self.d.execute_cdp_cmd("Emulation.setDeviceMetricsOverride", {
-                "width": PANEL[0], "height": max(PANEL[1], height), "deviceScaleFactor": 1,
-                "mobile": False})
-        self.d.save_screenshot(str(path))
-        if full:
-            self.d.execute_cdp_cmd("Emulation.setDeviceMetricsOverride", {
-                "width": PANEL[0], "height": PANEL[1], "deviceScaleFactor": 1, "mobile": False})
-        return path
-
-    def errors(self) -> list[str]:
-        """Severe console messages, except the expected 401 of a page before sign-in."""
-        return [e["message"] for e in self.d.get_log("browser") if e["level"] == "SEVERE"
-                and "/api/v1/session" not in e["message"]]
-
-    def open(self, url: str) -> "Page":
-        self.d.get(url)
-        self.wait_for(lambda: self.js("return document.readyState") == "complete", "page load")
-        return self
-
-    def sign_in(self, token: str) -> None:
-        self.wait_for(lambda: self.visible("#token"), "the sign-in form")
-        self.el("#token").send_keys(token)
-        self.el("#signin-submit").click()
-        self.wait_for(lambda: not self.visible("#signin"), "the sign-in form to close")

@@ -8,7 +8,7 @@ import pytest
 
 from tests.api.support import OP, OPERATOR
 
-from .conftest import Serve
+from .harness import Serve
 
 pytestmark = pytest.mark.browser
 

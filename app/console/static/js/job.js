@@ -34,6 +34,8 @@ export function initJob() {
   setInterval(tickClock, 500);
 }
 
+export function currentJobId() { return job?.id ?? null; }
+
 export async function refreshPlans(selected) {
   const sel = $("#job-plan");
   const { items } = await api("GET", "/plans?limit=100");

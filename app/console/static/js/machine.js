@@ -22,7 +22,7 @@ export async function refreshMachine() {
   const counts = buckets.map(([le, n]) => { const c = n - prev; prev = n; return [le, c]; });
   const max = Math.max(1, ...counts.map((c) => c[1]));
   for (const [le, c] of counts) {
-    const label = le === "+Inf" ? "> last" : `≤ ${num(Number(le) * 1e6, 0, "µs")}`;
+    const label = le === "+Inf" ? t("hist.over") : `≤ ${num(Number(le) * 1e6, 0, "µs")}`;
     hist.append(h("div.bar", {}, h("span", {}, label),
       h("span.track", {}, fill(c / max)), h("b", {}, String(c))));
   }

@@ -66,7 +66,7 @@ export function initPlan(planned) {
     }
     const field = h("div.field", { dataset: { field: path, shapes: shapes ? shapes.join(" ") : "" } },
       h("label", { for: id(path) }, key), input, h("span.unit", {}, unit),
-      h("small.rule", {}, rule), h("p.err", { role: "alert" }));
+      h("small.rule", { "data-t": `rule.${path}` }, t(`rule.${path}`)), h("p.err", { role: "alert" }));
     groups[path.split(".")[0]].append(field);
   }
   $("#" + id("mold.shape")).addEventListener("change", showShapeFields);

@@ -70,8 +70,8 @@ export function sideView(mold, layers, finished = -1, zNow = null, w = 300, hgt 
   const svg = s("svg", { viewBox: `0 0 ${w} ${hgt}`, class: "sideview", role: "img" });
   const top = 20, H = hgt - 40, scale = H / mold.height_mm;
   const half = mold.shape === "rounded_rectangle" ? mold.width_mm / 2 : mold.r0_mm + (mold.amplitude_mm || 0);
-  const ws = (w - 80) / 2 / half;
-  const cx = w / 2, tp = (mold.taper_mm || 0) * ws;
+  const ws = (w - 110) / 2 / half;  // the mold on the left, the layer labels on the right
+  const cx = 10 + (w - 110) / 2, tp = (mold.taper_mm || 0) * ws;
   const rw = half * ws;
   svg.append(s("path", { class: "wall", d: `M${cx - rw},${top}L${cx - rw + tp},${top + H}L${cx + rw - tp},${top + H}L${cx + rw},${top}` }));
   for (const l of layers) {
