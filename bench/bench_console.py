@@ -20,6 +20,7 @@ The job is the README's plum-blossom mold made deeper so that it lasts about ``-
 from __future__ import annotations
 
 import argparse
+import functools
 import statistics
 import sys
 import tempfile
@@ -97,7 +98,12 @@ def job_run(svc: Serve, minutes: float, sample_s: float, shot: Path | None) -> d
     plan = httpx.post(f"{api}/plans", headers=OP, json=request(minutes), timeout=600.0)
     plan.raise_for_status()
     plan = plan.json()
-    assert httpx.post(f"{api}/drives/home", headers=OP, json={}, timeout=120).status_code == 200
+    home = httpx.post(f"{api}/drives/home", headers=OP, json={}, timeout=120)
+    if home.status_code != 200:  # e.g. a drive fault of the loaded host's simulator: reset once
+        print(f"home refused ({home.text}); reset and home again")
+        httpx.post(f"{api}/drives/reset", headers=OP, timeout=120)
+        home = httpx.post(f"{api}/drives/home", headers=OP, json={}, timeout=120)
+    assert home.status_code == 200, home.text
     page = launch("bench-job")
     try:
         page.open(svc.url + "/")
@@ -113,12 +119,26 @@ def job_run(svc: Serve, minutes: float, sample_s: float, shot: Path | None) -> d
         samples = [(0.0, heap(page))]
         shot_taken = shot is None
         end_states = {"completed", "aborted", "faulted", "interrupted"}
-        while page.text("#job-state") not in end_states:
+        faults = []
+        while True:
             page.wait_for(lambda: page.text("#job-state") in end_states or
                           time.monotonic() - t0 >= len(samples) * sample_s,
                           "the next heap sample", timeout=sample_s + 60)
-            if page.text("#job-state") not in end_states:
-                samples.append((time.monotonic() - t0, heap(page)))
+            st = page.text("#job-state")
+            if st in ("faulted", "interrupted") and len(faults) < 20:
+                # a loaded host's simulator can miss its deadlines: continue the job from the
+                # page's point of view exactly as an operator would (reset, home, resume)
+                faults.append(f"{time.monotonic() - t0:.0f}s: {page.text('#job-reason')}")
+                httpx.post(f"{api}/drives/reset", headers=OP, timeout=120)
+                httpx.post(f"{api}/drives/home", headers=OP, json={}, timeout=120)
+                r = httpx.post(f"{api}/jobs/{job.json()['id']}/resume", headers=OP, timeout=60)
+                if r.status_code == 202:
+                    page.wait_for(lambda: page.text("#job-state") not in end_states,
+                                  "the resumed job on screen", timeout=60)
+                    continue
+            if st in end_states:
+                break
+            samples.append((time.monotonic() - t0, heap(page)))
             if not shot_taken and page.js("return window.__console.job.percent") > 4 + 40 / minutes:
                 shot.parent.mkdir(parents=True, exist_ok=True)
                 page.d.save_screenshot(str(shot))
@@ -127,6 +147,7 @@ def job_run(svc: Serve, minutes: float, sample_s: float, shot: Path | None) -> d
         end = page.js("return Object.assign({}, window.__console.stats)")
         samples.append((elapsed, heap(page)))
         return {"state": page.text("#job-state"), "reason": page.text("#job-reason"),
+                "faults": faults,
                 "duration_s": elapsed,
                 "planned_s": plan["summary"]["duration_s"],
                 "progress_hz": (end["progress"] - start["progress"]) / elapsed,
@@ -136,16 +157,27 @@ def job_run(svc: Serve, minutes: float, sample_s: float, shot: Path | None) -> d
         page.close()
 
 
+print = functools.partial(print, flush=True)  # noqa: A001 - progress of a 10-minute run
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--minutes", type=float, default=10.0, help="job length (default 10)")
     ap.add_argument("--sample-s", type=float, default=30.0, help="heap sample interval")
     ap.add_argument("--loads", type=int, default=3, help="cold first loads to time")
+    ap.add_argument("--sched-fifo", action="store_true",
+                    help="the embedded default with bus.sched_fifo = true (needs CAP_SYS_NICE; "
+                         "what lets a job complete on a loaded host, docs/service.md)")
     ap.add_argument("--shot", type=Path, default=None,
                     help="save a screenshot of the job screen here (e.g. docs/img/console-job.png)")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory(prefix="bench-console-") as tmp:
-        svc = Serve(Path(tmp) / "data")
+        machine = None
+        if args.sched_fifo:  # the embedded default with the cycle thread in SCHED_FIFO
+            machine = Path(tmp) / "simulator-fifo.toml"
+            text = (ROOT / "configs" / "simulator.toml").read_text()
+            machine.write_text(text.replace("sched_fifo = false", "sched_fifo = true", 1))
+        svc = Serve(Path(tmp) / "data", machine=machine)
         try:
             loads = [first_load(svc.url) for _ in range(args.loads)]
             print("first load (fresh profile, loopback), median of", len(loads))
@@ -161,6 +193,8 @@ def main() -> int:
             r = job_run(svc, args.minutes, args.sample_s, args.shot)
             print(f"job: {r['state']} after {r['duration_s']:.0f} s (planned {r['planned_s']:.0f} s)"
                   f" - {r['reason']}")
+            for f in r["faults"]:
+                print(f"  stopped and resumed: {f}")
             print(f"live updates: {r['progress_hz']:.1f} progress events/s, "
                   f"{r['frames_hz']:.1f} repaints/s")
             heaps = [b for _, b in r["heap"]]

@@ -11,6 +11,7 @@ planning InvalidRequest                      422     ``invalid_request``
 planning InfeasiblePlan / VerificationFailed 422     ``infeasible_plan`` / ``verification_failed``
 missing / wrong token                        401     ``unauthorized``
 wrong role                                   403     ``forbidden``
+session cookie without its CSRF header       403     ``csrf_refused``
 unknown id / route                           404     ``not_found``
 another job active                           409     ``busy``
 drives not ready / not referenced / fault    409     ``not_ready``

@@ -36,8 +36,9 @@ def moldclean_script() -> Path:
 class Serve:
     """``moldclean serve`` on the embedded default; ``restart()`` keeps port and data dir."""
 
-    def __init__(self, data: Path, port: int | None = None) -> None:
+    def __init__(self, data: Path, port: int | None = None, machine: Path | None = None) -> None:
         self.data = data
+        self.machine = machine  #: None: the embedded default, as ./scripts/serve
         self.port = port or free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         self.log_path = data.parent / f"serve-{self.port}.log"
@@ -51,7 +52,9 @@ class Serve:
         try:
             self.proc = subprocess.Popen(
                 [str(moldclean_script()), "serve", "--data-dir", str(self.data),
-                 "--port", str(self.port)], cwd=self.data.parent, env=env, stdout=log,
+                 "--port", str(self.port),
+                 *(["--machine", str(self.machine)] if self.machine else [])],
+                cwd=self.data.parent, env=env, stdout=log,
                 stderr=subprocess.STDOUT)
         finally:
             log.close()
