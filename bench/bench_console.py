@@ -8,9 +8,11 @@ against a real ``moldclean serve`` on the embedded default, on loopback:
   files and the document; the API's answers are data, not page weight), in English and with
   the Chinese labels (which add the subset font);
 - live update rate during a job: the job screen's event-stream messages and repaints per
-  second (``window.__console.stats``), over the whole job;
+  second (``window.__console.stats``), from the start to the last sample while it ran;
 - JS heap: ``Runtime.getHeapUsage`` after a forced garbage collection at the start of the job,
-  every ``--sample-s`` seconds, and at its end (a flat line = no leak).
+  every ``--sample-s`` seconds, and at its end (a flat line = no leak). Between samples the
+  bench sleeps, so no WebDriver command runs in the page (the job's end is seen ≤ one
+  interval late).
 
 The job is the README's plum-blossom mold made deeper so that it lasts about ``--minutes``
 (default 10: 17.2 s per layer, 55 mm pitch). Usage::
@@ -120,15 +122,16 @@ def job_run(svc: Serve, minutes: float, sample_s: float, shot: Path | None) -> d
         shot_taken = shot is None
         end_states = {"completed", "aborted", "faulted", "interrupted"}
         faults = []
+        last_running = (0.0, start)
         while True:
-            page.wait_for(lambda: page.text("#job-state") in end_states or
-                          time.monotonic() - t0 >= len(samples) * sample_s,
-                          "the next heap sample", timeout=sample_s + 60)
+            # sleep between samples: no WebDriver traffic in the page while it runs alone
+            time.sleep(sample_s)
             st = page.text("#job-state")
             if st in ("faulted", "interrupted") and len(faults) < 20:
                 # a loaded host's simulator can miss its deadlines: continue the job from the
                 # page's point of view exactly as an operator would (reset, home, resume)
                 faults.append(f"{time.monotonic() - t0:.0f}s: {page.text('#job-reason')}")
+                print(f"  stopped: {faults[-1]}; reset, home, resume")
                 httpx.post(f"{api}/drives/reset", headers=OP, timeout=120)
                 httpx.post(f"{api}/drives/home", headers=OP, json={}, timeout=120)
                 r = httpx.post(f"{api}/jobs/{job.json()['id']}/resume", headers=OP, timeout=60)
@@ -138,20 +141,24 @@ def job_run(svc: Serve, minutes: float, sample_s: float, shot: Path | None) -> d
                     continue
             if st in end_states:
                 break
-            samples.append((time.monotonic() - t0, heap(page)))
+            last_running = (time.monotonic() - t0,
+                            page.js("return Object.assign({}, window.__console.stats)"))
+            samples.append((last_running[0], heap(page)))
+            print(f"  heap at {samples[-1][0]:.0f} s: {samples[-1][1] / 1e6:.2f} MB, "
+                  f"{page.js('return window.__console.job.percent')} %")
             if not shot_taken and page.js("return window.__console.job.percent") > 4 + 40 / minutes:
                 shot.parent.mkdir(parents=True, exist_ok=True)
                 page.d.save_screenshot(str(shot))
                 shot_taken = True
         elapsed = time.monotonic() - t0
-        end = page.js("return Object.assign({}, window.__console.stats)")
         samples.append((elapsed, heap(page)))
+        span, end = last_running
         return {"state": page.text("#job-state"), "reason": page.text("#job-reason"),
                 "faults": faults,
                 "duration_s": elapsed,
                 "planned_s": plan["summary"]["duration_s"],
-                "progress_hz": (end["progress"] - start["progress"]) / elapsed,
-                "frames_hz": (end["frames"] - start["frames"]) / elapsed,
+                "progress_hz": (end["progress"] - start["progress"]) / max(span, 1e-9),
+                "frames_hz": (end["frames"] - start["frames"]) / max(span, 1e-9),
                 "heap": samples}
     finally:
         page.close()

@@ -43,7 +43,6 @@ class Context:
     runner: "JobRunner"
     started_at: float
     planner: Any = None  #: the planner worker pool (``app.planner.PlannerPool``)
-    sessions: Any = None  #: the console's browser sessions (``app.sessions.SessionStore``)
 
 
 def get_ctx(request: Request) -> Context:
@@ -53,12 +52,16 @@ def get_ctx(request: Request) -> Context:
 _sessions_lock = threading.Lock()
 
 
-def sessions_of(ctx: Context) -> SessionStore:
-    """The context's session store, opened on first use (``<data_dir>/sessions.json``)."""
+def sessions_of(request: Request) -> SessionStore:
+    """The console's session store of this service, opened on first use
+    (``<data_dir>/sessions.json``); a new one when the lifespan opened a new context."""
+    ctx = request.app.state.ctx
     with _sessions_lock:
-        if ctx.sessions is None:
-            ctx.sessions = SessionStore(ctx.tokens, Path(ctx.data_dir) / SESSIONS_FILE)
-        return ctx.sessions
+        held = getattr(request.app.state, "console_sessions", None)
+        if held is None or held[0] is not ctx:
+            held = (ctx, SessionStore(ctx.tokens, Path(ctx.data_dir) / SESSIONS_FILE))
+            request.app.state.console_sessions = held
+        return held[1]
 
 
 SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
@@ -74,7 +77,7 @@ def _principal(request: Request, role: Role) -> Principal:
     if auth or not sid:
         who = tokens.authenticate(auth)
     else:
-        sessions = sessions_of(ctx)
+        sessions = sessions_of(request)
         s = sessions.lookup(sid)
         if request.method not in SAFE_METHODS:
             sessions.check_csrf(s, request.headers.get(CSRF_HEADER))

@@ -9,7 +9,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from ..auth import Principal
 from ..sessions import COOKIE, SESSION_TTL_S, Session
-from .deps import Context, get_ctx, sessions_of, viewer
+from .deps import sessions_of, viewer
 from .errors import ERROR_SCHEMA
 
 router = APIRouter(tags=["session"])
@@ -31,27 +31,24 @@ def _body(s: Session) -> dict:
 
 
 @router.post("/session", responses=ERRORS, summary="sign in: sets the session cookie")
-def sign_in(body: SignIn, request: Request, response: Response,
-            ctx: Context = Depends(get_ctx)) -> dict:
+def sign_in(body: SignIn, request: Request, response: Response) -> dict:
     """Answers the role and the CSRF token to send as ``X-CSRF-Token`` with every POST and
     DELETE that uses the cookie. The token itself is never stored, logged or echoed."""
-    sid, s = sessions_of(ctx).sign_in(body.token)
+    sid, s = sessions_of(request).sign_in(body.token)
     response.set_cookie(COOKIE, sid, max_age=int(SESSION_TTL_S), path="/", httponly=True,
                         samesite="strict", secure=request.url.scheme == "https")
     return _body(s)
 
 
 @router.get("/session", responses=ERRORS, summary="the current session (role, CSRF token)")
-def current(request: Request, ctx: Context = Depends(get_ctx),
-            _: Principal = Depends(viewer)) -> dict:
+def current(request: Request, _: Principal = Depends(viewer)) -> dict:
     """Lets a reloaded page pick up its session: 401 when there is none."""
-    return _body(sessions_of(ctx).lookup(request.cookies.get(COOKIE)))
+    return _body(sessions_of(request).lookup(request.cookies.get(COOKIE)))
 
 
 @router.delete("/session", status_code=204, responses=ERRORS, summary="sign out")
-def sign_out(request: Request, ctx: Context = Depends(get_ctx),
-             _: Principal = Depends(viewer)) -> Response:
-    sessions_of(ctx).sign_out(request.cookies.get(COOKIE))
+def sign_out(request: Request, _: Principal = Depends(viewer)) -> Response:
+    sessions_of(request).sign_out(request.cookies.get(COOKIE))
     response = Response(status_code=204)
     response.delete_cookie(COOKIE, path="/", httponly=True, samesite="strict")
     return response

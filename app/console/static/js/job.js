@@ -35,6 +35,7 @@ export function initJob() {
 }
 
 export function currentJobId() { return job?.id ?? null; }
+export function currentJobSettled() { return !!job && SETTLED.has(job.state); }
 
 export async function refreshPlans(selected) {
   const sel = $("#job-plan");

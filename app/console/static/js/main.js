@@ -2,7 +2,7 @@
 // indicator, the quick-stop button and the periodic refresh of the visible screen.
 import { $, $$, api, applyLabels, flash, isOperator, onConnection, setOnline, state, t } from "./core.js";
 import { initPlan, showResult, fill } from "./plan.js";
-import { attach, attachLatest, currentJobId, initJob, refreshPlans } from "./job.js";
+import { attach, attachLatest, currentJobId, currentJobSettled, initJob, refreshPlans } from "./job.js";
 import { initDrives, refreshDrives } from "./drives.js";
 import { initPlans, refreshAlarms, refreshPlansList } from "./history.js";
 import { refreshMachine } from "./machine.js";
@@ -74,7 +74,8 @@ async function poll() {
   } catch { setOnline(false); return; }
   // a job started elsewhere (another panel, the API) comes on screen by itself
   const active = health?.active_job?.id;
-  if (state.role && active && active !== currentJobId()) attach(active).catch(() => {});
+  if (state.role && active && (active !== currentJobId() || currentJobSettled()))
+    attach(active).catch(() => {}); // also a settled job resumed elsewhere
 }
 
 function showConnection(on) {
