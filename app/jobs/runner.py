@@ -283,9 +283,14 @@ class JobRunner:
                     self._active = None
 
     def _monitor(self, a: _Active):
+        next_at = time.monotonic()
         while True:
+            # absolute deadlines: the snapshot's own time does not stretch the period (a
+            # relative wait published 9.6 instead of 10 per second); no burst after a stall
+            now = time.monotonic()
+            next_at = max(next_at + self.period_s, now)
             try:
-                result = a.handle.wait(self.period_s)
+                result = a.handle.wait(next_at - now)
             except DriveTimeout:
                 result = None
             self._observe(a, a.handle.snapshot())

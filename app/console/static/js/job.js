@@ -18,6 +18,8 @@ let top = null;          // topView handle of the layer on screen
 let topLayer = null;
 let es = null;
 let dirty = false;
+let lastProgress = null;  // {cycle, rate, at}: the dot moves between events at display rate
+const EXTRAPOLATE_S = 0.2; // at most two event periods ahead of the last acknowledged cycle
 
 export function initJob() {
   $("#job-start").addEventListener("click", start);
@@ -105,6 +107,7 @@ function listen() {
   on("snapshot", (d) => { job = d; });
   on("progress", (d) => {
     stats.progress++;
+    lastProgress = { cycle: d.cycle, rate: d.rate ?? 0, at: performance.now() };
     Object.assign(job, { state: d.state, cycle: d.cycle, percent: d.percent, eta_s: d.eta_s,
       layer: d.layer, timing: d.timing });
   });
@@ -134,9 +137,22 @@ async function refreshStatus() {
 function paint() {
   if (!dirty) return;
   dirty = false;
-  stats.frames++;
   render();
 }
+
+// Between two progress events (10 Hz) the dot advances with the stream's rate (1 running,
+// → 0 while holding) for at most EXTRAPOLATE_S, every animation frame.
+function animate() {
+  requestAnimationFrame(animate);
+  if (!job || job.state !== "running" || !lastProgress || !pathData || !top || topLayer === null) return;
+  const ahead = Math.min((performance.now() - lastProgress.at) / 1000, EXTRAPOLATE_S);
+  const cycle = lastProgress.cycle + Math.floor((ahead * lastProgress.rate) / pathData.cycle_s);
+  const row = rowAt(Math.max(cycle, 0));
+  if (!row || row[1] !== topLayer) return;
+  top.update(layerPoints(topLayer, cycle), [row[2], row[3]]);
+  stats.frames++;
+}
+requestAnimationFrame(animate);
 
 function rowAt(cycle) {
   const rows = pathData?.rows;
