@@ -34,8 +34,11 @@ def resolve_data_dir(data_dir: str | os.PathLike | None, settings=None) -> Path:
     return Path(chosen).expanduser().resolve()
 
 
-def create_app(settings=None, data_dir: str | os.PathLike | None = None) -> FastAPI:
-    """The service. ``settings`` is a validated MachineSettings (None → embedded default)."""
+def create_app(settings=None, data_dir: str | os.PathLike | None = None,
+               fresh_start: bool = False) -> FastAPI:
+    """The service. ``settings`` is a validated MachineSettings (None → embedded default).
+    ``fresh_start``: a missing/empty/corrupt database beside existing plans is moved aside
+    (``<data>/aside-<time>/``) instead of refusing to start (``app.datadir.check_data_dir``)."""
     from .api import console, drives, health, jobs, machine, plans, session, views
     from .api.errors import install_error_handlers
     from .api.limits import BodySizeLimit
@@ -49,7 +52,8 @@ def create_app(settings=None, data_dir: str | os.PathLike | None = None) -> Fast
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         with contextlib.ExitStack() as stack:
-            app.state.ctx = open_service(settings, stack, data_dir=root)
+            app.state.ctx = open_service(settings, stack, data_dir=root,
+                                         fresh_start=fresh_start)
             try:
                 yield
             finally:
@@ -71,16 +75,24 @@ def create_app(settings=None, data_dir: str | os.PathLike | None = None) -> Fast
 
 
 def serve(machine: str | None = None, data_dir: str | None = None,
-          host: str | None = "127.0.0.1", port: int | None = 8000) -> int:
+          host: str | None = "127.0.0.1", port: int | None = 8000,
+          fresh_start: bool = False) -> int:
     """Run the service with uvicorn, exactly one worker. Returns the exit code: 0 after a
-    graceful shutdown (also on SIGTERM / SIGINT), 1 if the service did not start."""
+    graceful shutdown (also on SIGTERM / SIGINT), 1 if the service did not start, 2 for an
+    invalid machine config or an unusable data directory (one line naming the path)."""
     from .settings import SettingsError, load_settings
+    from .storage import Storage, StorageError
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     try:
         settings = load_settings(machine)
     except SettingsError as exc:
         print(f"moldclean: error: invalid machine config: {exc}", file=sys.stderr)
+        return 2
+    try:  # before uvicorn: a refusal is one line, not a lifespan traceback
+        Storage.in_dir(resolve_data_dir(data_dir, settings), fresh_start).close()
+    except StorageError as exc:
+        print(f"moldclean: error: {exc}", file=sys.stderr)
         return 2
     app = create_app(settings, data_dir)
     started = run_server(app, host or settings.service.host, port or settings.service.port)
@@ -113,6 +125,7 @@ def run_server(app: FastAPI, host: str, port: int, log_level: str = "info") -> b
                 ctx.broker.close()
             await super().shutdown(sockets)
 
+    app.state.listen = {"host": host, "port": port}  # GET /machine shows what is used
     config = uvicorn.Config(app, host=host, port=port, workers=1, log_level=log_level,
                             access_log=False, lifespan="on")
     server = Server(config)

@@ -53,7 +53,8 @@ class Service:
 
 def open_service(settings: "MachineSettings", stack: contextlib.ExitStack, *,
                  data_dir: Path | None, plans_dir: Path | None = None,
-                 planner: bool = True, auto_home: bool = False) -> Service:
+                 planner: bool = True, auto_home: bool = False,
+                 fresh_start: bool = False) -> Service:
     """Open the service's parts on ``stack`` and return them.
 
     ``data_dir`` given (the service): SQLite storage, the tokens and the plan directories
@@ -62,7 +63,9 @@ def open_service(settings: "MachineSettings", stack: contextlib.ExitStack, *,
     ``planner``: plan in a worker process (the service) rather than not at all (``run``).
     ``auto_home``: the runner homes unreferenced axes before a job (``run``; the service
     homes only on request). Commissioning failures do not raise here: the hardware reports
-    them as not ready (``Hardware.readiness``) until a reset.
+    them as not ready (``Hardware.readiness``) until a reset. ``fresh_start``: a lost database
+    beside existing plans is moved aside instead of refused (``app.datadir``); the work limits,
+    plan cache and retention come from ``[service]``.
     """
     from .hardware import Hardware
     from .jobs.events import EventBroker
@@ -74,8 +77,7 @@ def open_service(settings: "MachineSettings", stack: contextlib.ExitStack, *,
     if data_dir is not None:
         from .auth import load_tokens
 
-        data_dir.mkdir(parents=True, exist_ok=True)
-        storage = Storage.in_dir(data_dir)
+        storage = Storage.in_dir(data_dir, fresh_start)  # makes the directory, 0700
         stack.callback(storage.close)
         tokens = load_tokens(data_dir, config_operator=settings.service.operator_token,
                              config_viewer=settings.service.viewer_token)
@@ -96,16 +98,22 @@ def open_service(settings: "MachineSettings", stack: contextlib.ExitStack, *,
     if planner:
         from .planner import PlannerPool
 
-        pool = PlannerPool(settings.service.planner_timeout_s)
+        pool = PlannerPool(settings.service.planner_timeout_s,
+                           settings.service.planner_memory_mb * 2**20)
         stack.callback(pool.close)
+    svc = settings.service
     library = PlanLibrary(storage, plans_dir or Path.cwd(), machine, settings.config_hash(),
-                          planner=pool)
+                          planner=pool, limits=settings.work_limits(),
+                          cache_bytes=svc.plan_cache_mb * 2**20,
+                          retention_s=svc.plan_retention_days * 86_400 if data_dir else 0.0)
     runner = JobRunner(storage, broker, hardware, machine, library, auto_home=auto_home)
     stack.callback(runner.close)
     if data_dir is not None:
         for job_id in runner.recover():
             log.warning("job %s was active when the service stopped: marked interrupted",
                         job_id)
+        for plan_id in library.prune():
+            log.info("plan %s is older than service.plan_retention_days: deleted", plan_id)
     return Service(settings=settings, machine=machine, data_dir=data_dir, storage=storage,
                    tokens=tokens, broker=broker, hardware=hardware, library=library,
                    runner=runner, started_at=time.time(), planner=pool)

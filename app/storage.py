@@ -13,6 +13,7 @@ layer), so a single writer is simpler and safe across the API threads and the jo
 from __future__ import annotations
 
 import json
+import os
 import sqlite3
 import threading
 import time
@@ -20,7 +21,9 @@ import uuid
 from pathlib import Path
 from typing import Any, Iterable
 
-DB_NAME = "moldclean.sqlite3"
+from .datadir import DB_NAME, FILE_MODE, StorageError, check_data_dir, corrupt_message, move_aside
+
+__all__ = ["DB_NAME", "Storage", "StorageError", "new_id"]
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS plans (
@@ -29,7 +32,8 @@ CREATE TABLE IF NOT EXISTS plans (
     request_json TEXT NOT NULL,
     machine_hash TEXT NOT NULL,
     summary_json TEXT NOT NULL,
-    files_dir TEXT NOT NULL
+    files_dir TEXT NOT NULL,
+    deleted_at REAL
 );
 CREATE TABLE IF NOT EXISTS jobs (
     id TEXT PRIMARY KEY,
@@ -104,18 +108,47 @@ class Storage:
     def __init__(self, path: str | Path | None) -> None:
         self.path = None if path is None else Path(path)
         target = ":memory:" if self.path is None else str(self.path)
+        if self.path is not None and not self.path.exists():
+            # created 0600 here, so sqlite's -wal and -shm (same mode as the db) are 0600 too
+            os.close(os.open(self.path, os.O_CREAT | os.O_WRONLY, FILE_MODE))
         self._lock = threading.Lock()
         self._db = sqlite3.connect(target, check_same_thread=False, isolation_level=None)
-        self._db.row_factory = sqlite3.Row
-        if self.path is not None:
-            self._db.execute("PRAGMA journal_mode=WAL")
-            self._db.execute("PRAGMA synchronous=FULL")  # a checkpoint survives a power cut
-        self._db.execute("PRAGMA foreign_keys=ON")
-        self._db.executescript(_SCHEMA)
+        try:
+            self._db.row_factory = sqlite3.Row
+            if self.path is not None:
+                os.chmod(self.path, FILE_MODE)
+                self._db.execute("PRAGMA journal_mode=WAL")
+                self._db.execute("PRAGMA synchronous=FULL")  # a checkpoint survives a power cut
+                bad = [r[0] for r in self._db.execute("PRAGMA integrity_check").fetchall()]
+                if bad != ["ok"]:
+                    raise sqlite3.DatabaseError(f"integrity check: {bad[0]}")
+            self._db.execute("PRAGMA foreign_keys=ON")
+            self._db.executescript(_SCHEMA)
+            cols = {r[1] for r in self._db.execute("PRAGMA table_info(plans)")}
+            if "deleted_at" not in cols:  # databases made before DELETE /plans existed
+                self._db.execute("ALTER TABLE plans ADD COLUMN deleted_at REAL")
+            if self.path is not None:
+                for extra in ("-wal", "-shm"):
+                    f = self.path.with_name(self.path.name + extra)
+                    if f.exists():
+                        os.chmod(f, FILE_MODE)
+        except BaseException:
+            self._db.close()
+            raise
 
     @classmethod
-    def in_dir(cls, data_dir: str | Path) -> "Storage":
-        return cls(Path(data_dir) / DB_NAME)
+    def in_dir(cls, data_dir: str | Path, fresh_start: bool = False) -> "Storage":
+        """Open the database of ``data_dir`` after :func:`check_data_dir` (which refuses to
+        start over a missing, empty or corrupt database while plans or jobs exist)."""
+        data_dir = check_data_dir(data_dir, fresh_start)
+        db = data_dir / DB_NAME
+        try:
+            return cls(db)
+        except sqlite3.DatabaseError as exc:
+            if not fresh_start:
+                raise StorageError(corrupt_message(db, exc)) from None
+            move_aside(data_dir)
+            return cls(db)
 
     def close(self) -> None:
         with self._lock:
@@ -144,18 +177,40 @@ class Storage:
     # -- plans --------------------------------------------------------------------------------
     def add_plan(self, plan_id: str, request: dict, machine_hash: str, summary: dict,
                  files_dir: str) -> None:
-        self._tx([("INSERT INTO plans VALUES (?,?,?,?,?,?)",
+        self._tx([("INSERT INTO plans (id, created_at, request_json, machine_hash, summary_json,"
+                   " files_dir) VALUES (?,?,?,?,?,?)",
                    (plan_id, time.time(), json.dumps(request), machine_hash,
                     json.dumps(summary), str(files_dir)))])
 
     def get_plan(self, plan_id: str) -> dict[str, Any] | None:
-        row = self._one("SELECT * FROM plans WHERE id=?", (plan_id,))
+        row = self._one("SELECT * FROM plans WHERE id=? AND deleted_at IS NULL", (plan_id,))
         return None if row is None else _plan_row(row)
 
     def list_plans(self, limit: int = 100, offset: int = 0) -> list[dict[str, Any]]:
-        rows = self._all("SELECT * FROM plans ORDER BY created_at DESC, id LIMIT ? OFFSET ?",
-                         (limit, offset))
+        rows = self._all("SELECT * FROM plans WHERE deleted_at IS NULL"
+                         " ORDER BY created_at DESC, id LIMIT ? OFFSET ?", (limit, offset))
         return [_plan_row(r) for r in rows]
+
+    def delete_plan(self, plan_id: str) -> None:
+        """Remove a plan's record; one that jobs refer to stays, marked deleted (their history
+        keeps its plan id), and is no longer listed or found."""
+        self._tx([("UPDATE plans SET deleted_at=? WHERE id=? AND id IN"
+                   " (SELECT plan_id FROM jobs)", (time.time(), plan_id)),
+                  ("DELETE FROM plans WHERE id=? AND id NOT IN (SELECT plan_id FROM jobs)",
+                   (plan_id,))])
+
+    def plans_before(self, created_before: float) -> list[str]:
+        """Ids of the (not deleted) plans created before ``created_before`` [unix s]."""
+        return [r["id"] for r in self._all(
+            "SELECT id FROM plans WHERE deleted_at IS NULL AND created_at < ? ORDER BY"
+            " created_at", (created_before,))]
+
+    def plan_in_use(self, plan_id: str, states: Iterable[str]) -> str | None:
+        """Id of a job of ``plan_id`` in one of ``states`` (one that may still run it)."""
+        st = list(states)
+        row = self._one(f"SELECT id FROM jobs WHERE plan_id=? AND state IN"
+                        f" ({','.join('?' * len(st))}) LIMIT 1", (plan_id, *st))
+        return None if row is None else row["id"]
 
     # -- jobs ---------------------------------------------------------------------------------
     def add_job(self, job_id: str, plan_id: str, created_by: str, state: str,
@@ -213,6 +268,20 @@ class Storage:
     def end_run(self, job_id: str, run: int, result: str, cycles_acked: int) -> None:
         self._tx([("UPDATE job_runs SET ended_at=?, result=?, cycles_acked=? WHERE job_id=? AND run=?",
                    (time.time(), result, cycles_acked, job_id, run))])
+
+    def close_open_runs(self, result: str) -> int:
+        """Close the runs a dead process left open (``ended_at`` NULL): ended at the job's last
+        recorded update, with its last acknowledged cycle. Call at start, before any job runs;
+        returns how many were closed."""
+        with self._lock:
+            n = self._db.execute("SELECT COUNT(*) FROM job_runs WHERE ended_at IS NULL"
+                                 ).fetchone()[0]
+        if n:
+            self._tx([("UPDATE job_runs SET ended_at=(SELECT MAX(updated_at, job_runs.started_at)"
+                       " FROM jobs WHERE jobs.id=job_runs.job_id), result=?, cycles_acked="
+                       "(SELECT last_cycle_acked FROM jobs WHERE jobs.id=job_runs.job_id)"
+                       " WHERE ended_at IS NULL", (result,))])
+        return int(n)
 
     def job_runs(self, job_id: str) -> list[dict[str, Any]]:
         return self._all("SELECT run, start_layer, plan_first_cycle, prefix_cycles, started_at,"
@@ -274,6 +343,7 @@ class Storage:
 
 
 def _plan_row(row: dict) -> dict:
+    row.pop("deleted_at", None)
     row["request"] = json.loads(row.pop("request_json"))
     row["summary"] = json.loads(row.pop("summary_json"))
     return row

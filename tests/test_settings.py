@@ -57,8 +57,8 @@ def _set(data, dotted, value):
 
 
 @pytest.mark.parametrize("key,value,expect_field,expect_text", [
-    ("machine.cycle_ms", 0, "machine.cycle_ms", "greater than 0"),
-    ("machine.cycle_ms", -2, "machine.cycle_ms", "greater than 0"),
+    ("machine.cycle_ms", 0, "machine.cycle_ms", "greater than or equal to 0.5"),
+    ("machine.cycle_ms", -2, "machine.cycle_ms", "greater than or equal to 0.5"),
     ("axes.x.v_max", 0, "axes.x.v_max", "greater than 0"),
     ("axes.y.a_max", -1, "axes.y.a_max", "greater than 0"),
     ("axes.z.j_max", 0, "axes.z.j_max", "greater than 0"),
@@ -99,3 +99,5 @@ def test_config_hash_is_stable_and_sensitive(raw):
     b = parse_settings(copy.deepcopy(raw))
     c = parse_settings(_set(raw, "axes.x.v_max", 200))
     assert a.config_hash() == b.config_hash() != c.config_hash()
+    d = parse_settings(_set(raw, "service.max_plan_cycles", 5000))
+    assert d.config_hash() == a.config_hash()  # the service's limits do not change plans

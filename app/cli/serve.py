@@ -1,4 +1,4 @@
-"""``moldclean serve [--machine FILE] [--data-dir DIR] [--host H] [--port P]``."""
+"""``moldclean serve [--machine FILE] [--data-dir DIR] [--host H] [--port P] [--fresh-start]``."""
 from __future__ import annotations
 
 import argparse
@@ -15,10 +15,15 @@ def add_parser(sub) -> None:
                         "~/.local/share/moldclean)")
     p.add_argument("--host", default=None, help="bind address (default [service] host)")
     p.add_argument("--port", type=int, default=None, help="port (default [service] port)")
+    p.add_argument("--fresh-start", action="store_true",
+                   help="a database that is missing, empty or unreadable while plans exist: "
+                        "move it and the plans to <data>/aside-<time>/ and start empty "
+                        "(without this flag the service refuses to start)")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from ..main import serve
 
-    return serve(machine=args.machine, data_dir=args.data_dir, host=args.host, port=args.port)
+    return serve(machine=args.machine, data_dir=args.data_dir, host=args.host, port=args.port,
+                 fresh_start=args.fresh_start)
