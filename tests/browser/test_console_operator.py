@@ -68,6 +68,27 @@ def test_sign_in_plan_the_readme_request_and_see_the_preview(serve, browser_fact
     doc = page.js("return performance.getEntriesByType('navigation')[0].decodedBodySize")
     assert 0 < assets + doc < 300_000, assets + doc
     assert page.errors() == []
+    # the plan list finds it by shape and deletes it (after a confirmation)
+    page.click('nav button[data-screen="plans"]')
+    page.js("const s = document.getElementById('plans-shape'); s.value = 'plum_blossom';"
+            "s.dispatchEvent(new Event('change'))")
+    row = f'//table[@id="plans-table"]//tr[td[2]="{plan_id}"]'
+    page.wait_for(lambda: page.d.find_elements("xpath", row), "the plan in the list")
+    page.shot("plans")
+    page.d.find_element("xpath", row + '//button[contains(@class, "delete")]').click()
+    page.wait_for(lambda: _alert(page), "the delete confirmation")
+    page.d.switch_to.alert.accept()
+    page.wait_for(lambda: not page.d.find_elements("xpath", row), "the plan gone from the list")
+
+
+def _alert(page) -> bool:
+    from selenium.common.exceptions import NoAlertPresentException
+
+    try:
+        page.d.switch_to.alert
+        return True
+    except NoAlertPresentException:
+        return False
 
 
 def test_an_invalid_field_shows_the_servers_message_next_to_it(serve, browser_factory):

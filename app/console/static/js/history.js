@@ -1,6 +1,6 @@
 // Plans list (search by date and shape, open) and the alarms & history screen: faults with
 // priority, reason and time; job state changes; the audit log.
-import { $, api, h, num, t, when } from "./core.js";
+import { $, api, flash, h, isOperator, num, t, when } from "./core.js";
 
 export function initPlans(open) {
   $("#plans-date").addEventListener("change", () => refreshPlansList(open));
@@ -18,8 +18,17 @@ export async function refreshPlansList(open) {
     h("td", {}, when(p.created_at)), h("td", {}, p.id), h("td", {}, p.shape || "—"),
     h("td", {}, String(p.summary.n_layers)), h("td", {}, num(p.summary.duration_s, 1, "s")),
     h("td", {}, p.summary.interpolation || "—"),
-    h("td", {}, h("button", { type: "button", onclick: () => open(p.id) }, t("plans.open"))))));
+    h("td", {}, h("button", { type: "button", onclick: () => open(p.id) }, t("plans.open")),
+      isOperator() ? h("button.delete", { type: "button", onclick: () => remove(p.id, open) },
+        t("plans.delete")) : null))));
   $("#plans-empty").hidden = shown.length > 0;
+}
+
+async function remove(id, open) {
+  if (!window.confirm(t("plans.delete_confirm", { id }))) return;
+  try { await api("DELETE", `/plans/${encodeURIComponent(id)}`); flash(""); }
+  catch (e) { flash(e.message, "alarm"); }
+  refreshPlansList(open);
 }
 
 function table(sel, rows) {
