@@ -39,7 +39,7 @@ def create_app(settings=None, data_dir: str | os.PathLike | None = None,
     """The service. ``settings`` is a validated MachineSettings (None → embedded default).
     ``fresh_start``: a missing/empty/corrupt database beside existing plans is moved aside
     (``<data>/aside-<time>/``) instead of refusing to start (``app.datadir.check_data_dir``)."""
-    from .api import drives, health, jobs, machine, plans
+    from .api import console, drives, health, jobs, machine, plans, session, views
     from .api.errors import install_error_handlers
     from .api.limits import BodySizeLimit
     from .service import open_service
@@ -67,8 +67,10 @@ def create_app(settings=None, data_dir: str | os.PathLike | None = None,
     install_error_handlers(app)
     app.add_middleware(BodySizeLimit, max_bytes=settings.service.max_body_bytes)
     app.include_router(health.router)
-    for r in (plans.router, jobs.router, drives.router, machine.router):
+    for r in (plans.router, jobs.router, drives.router, machine.router, session.router,
+              views.router):
         app.include_router(r, prefix=API_PREFIX)
+    app.include_router(console.router)  # the operator console at / (app/console/static)
     return app
 
 

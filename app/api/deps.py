@@ -1,6 +1,8 @@
 """Request dependencies: the service context, authentication by role, and the audit log."""
 from __future__ import annotations
 
+import threading
+from pathlib import Path
 from typing import Any, Callable, TypeVar
 
 from fastapi import Depends, Request
@@ -8,6 +10,8 @@ from fastapi.security import HTTPBearer
 
 from ..auth import Principal, Role, TokenStore
 from ..service import Service
+from ..sessions import COOKIE, CSRF_HEADER, SessionStore
+from ..sessions import FILE as SESSIONS_FILE
 from .errors import http_for
 
 T = TypeVar("T")
@@ -24,9 +28,39 @@ def get_ctx(request: Request) -> Context:
     return request.app.state.ctx
 
 
+_sessions_lock = threading.Lock()
+
+
+def sessions_of(request: Request) -> SessionStore:
+    """The console's session store of this service, opened on first use
+    (``<data_dir>/sessions.json``); a new one when the lifespan opened a new context."""
+    ctx = request.app.state.ctx
+    with _sessions_lock:
+        held = getattr(request.app.state, "console_sessions", None)
+        if held is None or held[0] is not ctx:
+            held = (ctx, SessionStore(ctx.tokens, Path(ctx.data_dir) / SESSIONS_FILE))
+            request.app.state.console_sessions = held
+        return held[1]
+
+
+SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
+
+
 def _principal(request: Request, role: Role) -> Principal:
-    tokens: TokenStore = request.app.state.ctx.tokens
-    who = tokens.authenticate(request.headers.get("authorization"))
+    """A bearer token when the request has ``Authorization``; else the console's session
+    cookie, and for a state-changing method also its CSRF header (``app.sessions``)."""
+    ctx = request.app.state.ctx
+    tokens: TokenStore = ctx.tokens
+    auth = request.headers.get("authorization")
+    sid = request.cookies.get(COOKIE)
+    if auth or not sid:
+        who = tokens.authenticate(auth)
+    else:
+        sessions = sessions_of(request)
+        s = sessions.lookup(sid)
+        if request.method not in SAFE_METHODS:
+            sessions.check_csrf(s, request.headers.get(CSRF_HEADER))
+        who = s.principal
     tokens.require(who, role)
     return who
 
