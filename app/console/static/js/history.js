@@ -31,6 +31,10 @@ async function remove(id, open) {
   refreshPlansList(open);
 }
 
+// ISA-101 priority by what stopped: a drive or bus fault is high; a job stopped by the service
+// itself (a move that does not fit, a plan mismatch, an internal error) is medium
+const PRIORITY = { drive_fault: "prio.high", job_fault: "prio.medium" };
+
 function table(sel, rows) {
   const body = $(`${sel} tbody`);
   body.replaceChildren(...(rows.length ? rows : [h("tr", {}, h("td", { colspan: 6 }, t("alarms.empty")))]));
@@ -40,7 +44,7 @@ export async function refreshAlarms() {
   const [faults, jobs, audit] = await Promise.all([api("GET", "/faults?limit=100"),
     api("GET", "/jobs?limit=20"), api("GET", "/audit?limit=100")]);
   table("#alarms-faults", faults.items.map((f) => h("tr.abnormal", {},
-    h("td", {}, when(f.at)), h("td", {}, t("prio.high")), h("td", {}, f.code),
+    h("td", {}, when(f.at)), h("td", {}, t(PRIORITY[f.code] || "prio.high")), h("td", {}, f.code),
     h("td", {}, f.message), h("td", {}, f.job_id || "—"))));
   const changes = [];
   for (const j of jobs.items.slice(0, 10)) {
