@@ -66,7 +66,8 @@ def make_profile(path, limits: AxisLimits, cycle_s: float, *, feed_mm_s=None,
     if not math.isfinite(T) or T > max_duration_s:
         raise InfeasiblePlan(
             f"needs {T:.6g} s > max_duration_s {max_duration_s:g}: the path cannot move at a "
-            f"useful speed; binding: {binding_axis_at_zero(L, limits, sched.s)}", field="limits")
+            f"useful speed; binding: {binding_axis_at_zero(L, limits, sched.s, sched)}",
+            field="limits")
     s, q, K, lam, peaks = sample_schedule(path, sched.at, T, cycle_s, limits, feed_mm_s,
                                           feed_axes)
     shares = binding_shares(sched, L, limits, feed_mm_s, feed_axes)

@@ -13,9 +13,10 @@ the gridpoints):
     ṡ = 0 at s = 0, s_end and every ``path.rest_points``
 
 A backward pass builds the largest controllable x per gridpoint, a greedy forward pass takes the
-largest reachable one (the discrete time-optimal solution for this constraint set). Per interval
-the constraints reduce to a few lines u ≤ p + r·x; dominated lines are pruned vectorized so the
-two scalar loops touch only the 1–3 lines that can bind.
+largest reachable one (the discrete time-optimal solution for this constraint set); two
+gridpoints before a stop the backward cap keeps the speed next to the stop > 0 (finite time).
+Per interval the constraints reduce to a few lines u ≤ p + r·x; dominated lines are pruned
+vectorized so the two scalar loops touch only the 1–3 lines that can bind.
 """
 from __future__ import annotations
 
@@ -222,14 +223,22 @@ def _prune(a, b, lo, hi, cap):
     return ka, kb, m
 
 
-def _passes(X, fa, fb, bc, bd, rest_idx):
-    """Backward controllable-set pass then greedy forward pass; returns x (n+1,)."""
+def _passes(X, fa, fb, bc, bd, rest_idx, ds):
+    """Backward controllable-set pass then greedy forward pass; returns x (n+1,); ds (n,).
+
+    The gridpoint next to a stop (s_end, a rest point) needs x > 0, else its interval takes
+    infinite time. Lines with fb < 0 (mid-interval cap x_i + x_{i+1} ≤ 2·cap_mid) lower the
+    reachable x_{i+1} as x_i grows, so the largest controllable x two gridpoints before a stop
+    can leave only x = 0 next to it (the finite-time set is open there): :func:`_pre_stop_cap`
+    caps that gridpoint instead (a no-op wherever no fb < 0 line binds)."""
     n = len(X) - 1
     X = X.copy()
     X[0] = 0.0
     X[rest_idx] = 0.0
     Xl = X.tolist()
     BC, BD = bc.tolist(), bd.tolist()
+    FA, FB = fa.tolist(), fb.tolist()
+    dsl = ds.tolist()
     beta = [0.0] * (n + 1)
     y = 0.0
     for i in range(n - 1, -1, -1):
@@ -238,9 +247,12 @@ def _passes(X, fa, fb, bc, bd, rest_idx):
             v = c * y + d
             if v < lim:
                 lim = v
+        if i + 2 <= n and beta[i + 2] == 0.0 and y > 0.0 and lim > 0.0 and i > 0:
+            neg = [(a, -b) for a, b in zip(FA[i], FB[i]) if b < 0.0]
+            if neg and min((a - y) / nb for a, nb in neg) < lim:
+                lim = min(lim, _pre_stop_cap(Xl[i], y, neg, bc[i], bd[i], dsl[i], dsl[i + 1]))
         y = lim if lim > 0.0 else 0.0
         beta[i] = y
-    FA, FB = fa.tolist(), fb.tolist()
     xs = [0.0] * (n + 1)
     x = 0.0
     for i in range(n):
@@ -254,10 +266,39 @@ def _passes(X, fa, fb, bc, bd, rest_idx):
     return np.array(xs)
 
 
+STOP_SEARCH, STOP_ROUNDS = 128, 3      # candidates per round, rounds of _pre_stop_cap's search
+
+
+def _pre_stop_cap(x_cap, y_max, neg, bc0, bd0, d0, d1) -> float:
+    """Cap on x_i two gridpoints before a stop (x_{i+2} = 0), given x_{i+1} ≤ y_max.
+
+    x_i = g(y) = min(x_cap, bc0·y + bd0 (braking), (a − y)/nb for the fb < 0 lines ``neg``
+    (a, nb = −fb)) is the largest x_i from which x_{i+1} = y stays reachable; the cap is g(y*)
+    for the y* ∈ (0, y_max] minimising the time 2·d0/(√g + √y) + 2·d1/√y of the two intervals
+    (y → 0 costs infinite time, so y* > 0 and the forward pass reaches x_{i+1} ≥ y* > 0)."""
+    na, nb = np.array([a for a, _ in neg]), np.array([b for _, b in neg])
+    best_g, best_t, best_y = 0.0, math.inf, y_max
+    lo, hi = 0.0, y_max
+    for _ in range(STOP_ROUNDS):
+        yy = np.linspace(lo, hi, STOP_SEARCH + 1)
+        yy = yy[yy > 0.0]
+        with np.errstate(invalid="ignore", over="ignore"):
+            g = np.minimum((bc0[None, :] * yy[:, None] + bd0[None, :]).min(axis=1), x_cap)
+            g = np.minimum(g, ((na[None, :] - yy[:, None]) / nb[None, :]).min(axis=1))
+        g = np.maximum(np.where(np.isnan(g), 0.0, g), 0.0)
+        t = 2.0 * d0 / (np.sqrt(g) + np.sqrt(yy)) + 2.0 * d1 / np.sqrt(yy)
+        k = int(np.argmin(t))
+        if t[k] < best_t:
+            best_g, best_t = float(g[k]), float(t[k])
+            best_y = float(yy[k])
+        step = (hi - lo) / STOP_SEARCH
+        lo, hi = max(best_y - step, 0.0), min(best_y + step, y_max)
+    return best_g
+
+
 def solve_schedule(path, limits: AxisLimits, *, per_segment: int = 16, feed_mm_s=None,
                    feed_axes=(0, 1, 2), x_cap_extra=None, acc_scale: float = 1.0,
-                   u_lines=None,
-                   refine: int = 1):
+                   u_lines=None, refine: int = 1):
     """TOPP core: the discrete time-optimal :class:`Schedule` plus (GridInfo, raw line data).
 
     x_cap_extra : optional (3, n) extra caps on ṡ² at the start/mid/end of each interval (the
@@ -313,8 +354,8 @@ def _solve(path, s, limits, per_segment, feed_mm_s, feed_axes, x_cap_extra, acc_
     rest = np.asarray(path.rest_points, float)
     rest_idx = np.searchsorted(s, rest) if rest.size else np.zeros(0, int)
     rest_idx = rest_idx[(rest_idx > 0) & (rest_idx < len(s) - 1)]
-    x = _passes(X, fa, fb, bc, bd, rest_idx)
     ds = np.diff(s)
+    x = _passes(X, fa, fb, bc, bd, rest_idx, ds)
     u = (x[1:] - x[:-1]) / (2.0 * ds)
     sd = np.sqrt(x)
     with np.errstate(divide="ignore"):
@@ -350,9 +391,16 @@ def binding_shares(sched: Schedule, L: dict, limits: AxisLimits, feed_mm_s, feed
     return out
 
 
-def binding_axis_at_zero(L, limits, s) -> str:
-    """Name of the velocity limit behind the smallest speed cap (for infeasibility messages)."""
-    i = int(np.argmin(L["X"][:-1]))
+def binding_axis_at_zero(L, limits, s, sched: Schedule | None = None) -> str:
+    """Velocity limit behind the slowest interval of ``sched`` (else the smallest speed cap), for
+    infeasibility messages: the axis with the smallest v cap at its three check points."""
+    if sched is not None and len(sched.s) > 1:
+        sd = np.sqrt(sched.x)
+        with np.errstate(divide="ignore"):
+            i = int(np.argmax(np.diff(sched.s) / (sd[:-1] + sd[1:])))
+    else:
+        i = int(np.argmin(L["X"][:-1]))
     with np.errstate(divide="ignore"):
-        k = int(np.argmin((np.asarray(limits.v_max) / np.abs(L["d1"][0][i])) ** 2))
+        caps = (np.asarray(limits.v_max) / np.abs(L["d1"][:, i])) ** 2      # (3, dof)
+    k = int(np.argmin(caps.min(axis=0)))
     return f"axis {AXES[k]} v_max {limits.v_max[k]:g} (near path parameter s = {s[i]:.6g})"

@@ -1,11 +1,12 @@
 """Time-optimal profile: limits hold on the sampled stream, ends at rest, optimality checks."""
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st, HealthCheck
+from hypothesis import example, given, settings, strategies as st, HealthCheck
 
 from app.planning.errors import InfeasiblePlan, InvalidRequest
 from app.planning.machine import AxisLimits
 from app.planning.profile import make_profile
+from app.planning.topp import _passes, solve_schedule
 from app.planning.verify import verify_stream
 
 from .conftest import (make_circle, make_improved_like, make_polyline, make_random_smooth,
@@ -34,11 +35,48 @@ def check_profile(path, limits, pr, cycle):
 @given(seed=st.integers(0, 2 ** 31), v=st.lists(st.floats(20, 500), min_size=4, max_size=4),
        a=st.lists(st.floats(50, 5000), min_size=4, max_size=4),
        cycle=st.sampled_from([1e-3, 2e-3, 4e-3]), per=st.sampled_from([None, 3, 8]))
+@example(seed=264369531, v=[62.0, 23.0, 20.0, 20.0], a=[50.0] * 4, cycle=1e-3, per=3)
+@example(seed=4557, v=[46.0, 20.0, 184.0, 38.0], a=[52.0, 50.0, 129.0, 50.0], cycle=1e-3, per=8)
 def test_random_paths_never_violate_limits(seed, v, a, cycle, per):
     path = make_random_smooth(np.random.default_rng(seed), n_ctrl=7)
     limits = lims(v, a)
     pr = make_profile(path, limits, cycle, intervals_per_segment=per)
     check_profile(path, limits, pr, cycle)
+
+
+@pytest.mark.parametrize("seed,v,a,per", [
+    (264369531, [62.0, 23.0, 20.0, 20.0], [50.0] * 4, 3),
+    (4557, [46.0, 20.0, 184.0, 38.0], [52.0, 50.0, 129.0, 50.0], 8)])
+def test_low_mid_interval_cap_before_the_end_keeps_time_finite(seed, v, a, per):
+    """Regression (found by the property test; was InfeasiblePlan "needs inf s"): on the
+    refined grid the passes took, two gridpoints before s_end, the largest controllable speed,
+    at which the mid-interval velocity cap of the next interval (x_i + x_{i+1} ≤ 2·cap_mid)
+    left only x = 0 one gridpoint before the stop at s_end: two adjacent zero speeds. (Seed
+    4557: braking from the gridpoint before also pinned the speed there to that value.)"""
+    path = make_random_smooth(np.random.default_rng(seed), n_ctrl=7)
+    limits = lims(v, a)
+    sched, _, _ = solve_schedule(path, limits, per_segment=per)
+    assert np.isfinite(sched.duration_s)
+    assert not np.any((sched.x[:-1] == 0) & (sched.x[1:] == 0))     # never two zeros in a row
+    pr = make_profile(path, limits, 1e-3, intervals_per_segment=per)
+    check_profile(path, limits, pr, 1e-3)
+    fine = make_profile(path, limits, 1e-3, intervals_per_segment=64)
+    assert fine.optimal_s <= pr.optimal_s < 1.25 * fine.optimal_s   # coarse grid, still sane
+
+
+def test_forced_zero_one_gridpoint_before_a_rest_point_is_avoided():
+    """Solver level: a line with fb < 0 (x_2 ≤ 2 − x_1, a mid-interval cap) makes the largest
+    x_1 = 2 force x_2 = 0 next to the rest point at gridpoint 3; the backward pass must cap x_1
+    at the value of least time instead (here 1: x = 1, 1 then the stop), and the motion goes
+    on after the stop."""
+    n = 6
+    fa = np.array([[5, INF], [1, 2], [1, INF], [1, INF], [1, INF], [1, INF]], float)
+    fb = np.array([[1, 0], [1, -1], [1, 0], [1, 0], [1, 0], [1, 0]], float)
+    bc, bd = np.ones((n, 1)), np.ones((n, 1))     # x_i ≤ x_{i+1} + 1 (braking)
+    X = np.full(n + 1, 10.0)
+    X[1], X[-1] = 2.0, 0.0
+    x = _passes(X, fa, fb, bc, bd, np.array([3]), np.ones(n))
+    np.testing.assert_allclose(x, [0, 1, 1, 0, 1, 1, 0], atol=1e-9)
 
 
 @settings(max_examples=15, deadline=None)
