@@ -35,6 +35,7 @@ from __future__ import annotations
 import argparse
 import array
 import collections
+import contextlib
 import os
 import signal
 import struct
@@ -244,8 +245,10 @@ def bench_virtual(a) -> dict:
     return r
 
 
-def bench_null(a) -> dict:
-    cfg = make_config("virtual", "null", a.cycle, a.sched_fifo)
+@contextlib.contextmanager
+def null_system(cycle: float, sched_fifo: bool):
+    """A DriveSystem on a :class:`NullDrivesBus`, cycling and enabled: yields (system, bus)."""
+    cfg = make_config("virtual", "null", cycle, sched_fifo)
     bus = NullDrivesBus(positions={1: 1000, 2: -2000, 3: 0, 4: 12345})
     try:
         with DriveSystem(cfg, bus=bus) as ds:
@@ -258,9 +261,14 @@ def bench_null(a) -> dict:
             cy.monitoring = True
             ds.commissioned = True
             ds.enable()
-            r = stream(ds, a.duration, a.cycle, a.work_cpu)
+            yield ds, bus
     finally:
         bus.shutdown()
+
+
+def bench_null(a) -> dict:
+    with null_system(a.cycle, a.sched_fifo) as (ds, bus):
+        r = stream(ds, a.duration, a.cycle, a.work_cpu)
     wall = bus.sync_wall
     r["dev"], r["iv_misses"], n = segment_intervals(
         r["segments"], lambda i: wall[i] if 0 <= i < len(wall) else None, a.cycle)

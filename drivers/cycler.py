@@ -230,6 +230,7 @@ class Cycler:
     # --- the thread ---------------------------------------------------------------------
     def _run(self) -> None:
         self.timer_slack = rt.set_timer_slack_ns(1)
+        rt.set_thread_name("drivers-cycle")  # findable from outside (ps -L, chrt -p, /proc)
         if self.cfg.sched_fifo:
             self.sched = rt.try_sched_fifo(self.cfg.sched_priority)
         cyc = self.cycle_ns

@@ -450,6 +450,10 @@ class DriveProcess:
             return LatenessHistogram(LATENESS_BOUNDS_US, (0,) * len(LATENESS_BOUNDS_US), 0, 0)
         return self._query.call("lateness_histogram")
 
+    def cycle_timing(self, measure_work: bool | None = None):
+        """The child cycle thread's ``drivers.rt.CycleTiming`` (see DriveSystem.cycle_timing)."""
+        return self._query.call("cycle_timing", (measure_work,))
+
     def snapshot(self):
         """``SystemSnapshot`` from the child; once the child is gone: every axis ``fault``
         with ``last_fault.source == "motion-process"`` and the reason."""

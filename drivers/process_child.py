@@ -229,6 +229,8 @@ class _Server:
             return self.system.actual_positions()
         if name == "lateness_histogram":
             return self.system.lateness_histogram()
+        if name == "cycle_timing":
+            return self.system.cycle_timing(*args, **kwargs)
         if name == "stream":
             sid, what = args
             with self.lock:

@@ -14,10 +14,12 @@ import os
 import sys
 import threading
 import time
+from dataclasses import dataclass
 
 CLOCK_MONOTONIC = 1
 TIMER_ABSTIME = 1
 PR_SET_TIMERSLACK = 29
+PR_SET_NAME = 15
 EINTR = 4
 
 
@@ -99,6 +101,16 @@ def set_timer_slack_ns(slack_ns: int = 1) -> bool:
     if not lib or not hasattr(lib, "prctl"):
         return False
     return lib.prctl(PR_SET_TIMERSLACK, ctypes.c_ulong(slack_ns), 0, 0, 0) == 0
+
+
+def set_thread_name(name: str) -> bool:
+    """The calling thread's kernel name (prctl PR_SET_NAME, ≤ 15 bytes): what ``ps -L``,
+    ``top -H``, ``/proc/PID/task/TID/comm``, ``perf`` and ``py-spy`` show, so the cycle thread can
+    be found (and given ``chrt -f -p``) from outside the process. False where unavailable."""
+    lib = _lib()
+    if not lib or not hasattr(lib, "prctl"):
+        return False
+    return lib.prctl(PR_SET_NAME, ctypes.c_char_p(name.encode()[:15]), 0, 0, 0) == 0
 
 
 def try_sched_fifo(priority: int) -> str:
@@ -242,3 +254,34 @@ class Histogram:
         p50, p99, p999 = self.percentiles((50, 99, 99.9), bins)
         return {"p50_us": p50, "p99_us": p99, "p999_us": p999, "max_us": self.max_us,
                 "count": sum(bins)}
+
+
+@dataclass(frozen=True, slots=True)
+class CycleTiming:
+    """The cycle thread's cumulative counters at one instant (for benchmarks: subtract two with
+    :meth:`since` to get a window). bins : :class:`Histogram` bins of wake lateness, every cycle
+    with deadlines; cycles : cycles run with deadlines; misses : deadlines skipped; cpu_ns : the
+    thread's CPU clock (user + system, sleep/wake included); work_ns / work_cycles : CPU of the
+    per-cycle work only (wake-up to end of the cycle), counted while ``measure_work`` is on;
+    sched : policy in effect ("other", "fifo:80"); cycle_ns : the cycle; tid : kernel thread id."""
+
+    bins: tuple[int, ...]
+    cycles: int
+    misses: int
+    cpu_ns: int
+    work_ns: int
+    work_cycles: int
+    sched: str
+    cycle_ns: int
+    tid: int | None
+
+    def since(self, earlier: CycleTiming) -> CycleTiming:
+        return CycleTiming(tuple(a - b for a, b in zip(self.bins, earlier.bins)),
+                           self.cycles - earlier.cycles, self.misses - earlier.misses,
+                           self.cpu_ns - earlier.cpu_ns, self.work_ns - earlier.work_ns,
+                           self.work_cycles - earlier.work_cycles, self.sched, self.cycle_ns,
+                           self.tid)
+
+    def lateness_us(self, ps: tuple[float, ...] = (50, 99, 99.9, 100)) -> list[int]:
+        """Lateness [µs] at the percentiles ``ps`` (bin resolution: 1 µs below 1 ms)."""
+        return Histogram().percentiles(ps, list(self.bins))

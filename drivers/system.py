@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import can
 import numpy as np
 
-from . import codec
+from . import codec, rt
 from .cia402 import (ENABLE_NEXT, ENABLE_PATH, SW_OMS12, SW_OMS13, SW_TARGET_REACHED, Controlword,
                      State, decode_statusword, describe_statusword)
 from .config import MODES, BusConfig
@@ -464,6 +464,18 @@ class DriveSystem:
             return LatenessHistogram(LATENESS_BOUNDS_US, (0,) * len(LATENESS_BOUNDS_US), 0, 0)
         le, count, total_us = cy.hist.cumulative(LATENESS_BOUNDS_US)
         return LatenessHistogram(LATENESS_BOUNDS_US, le, count, total_us)
+
+    def cycle_timing(self, measure_work: bool | None = None) -> rt.CycleTiming:
+        """The cycle thread's cumulative timing counters (:class:`drivers.rt.CycleTiming`);
+        ``measure_work`` True/False first switches the per-cycle work clock on/off (two CPU
+        clock reads a cycle; benchmarks only). O(bins): not for every poll."""
+        cy = self.cycler
+        if measure_work is not None:
+            cy.measure_work = bool(measure_work)
+        t = cy._thread
+        return rt.CycleTiming(tuple(cy.hist.bins), cy.cycles, cy.deadline_misses,
+                              cy.thread_cpu_ns() or 0, cy.work_ns_total, cy.work_cycles,
+                              cy.sched, cy.cycle_ns, t.native_id if t is not None else None)
 
     # --- streaming ----------------------------------------------------------------------
     def start_stream(self, targets: np.ndarray, *, first_cycle: int = 0) -> StreamHandle:
