@@ -17,7 +17,8 @@ resolved once. The status tuple is replaced (one reference store) every cycle; r
 take a lock the cycle thread needs.
 
 On a python-can SocketCAN bus the cycle thread talks to the bus's raw socket itself
-(:class:`drivers.socketcan_io.SocketcanIO`).
+(:class:`drivers.socketcan_io.SocketcanIO`); on python-can's virtual bus it delivers frames to the
+other buses' queues without ``deepcopy`` (:class:`drivers.virtual_io.VirtualIO`).
 """
 from __future__ import annotations
 
@@ -38,6 +39,7 @@ from .config import BusConfig
 from .diagnosis import FaultDiagnosis
 from .errors import FaultInfo
 from .socketcan_io import SocketcanIO
+from .virtual_io import VirtualIO
 from .stream import EventQueue, StreamEvent, StreamRun
 
 RING = 8
@@ -162,6 +164,10 @@ class Cycler:
             self._bus_send = io.send
             self._recv = io.recv_internal
             self._frame_of = io.build
+        elif VirtualIO.usable(bus):  # the embedded default: no deepcopy per frame
+            vio = VirtualIO(bus)
+            self._bus_send = vio.send
+            self._recv = vio.recv_internal
         self._sync_tx = self._frame_of(self._sync_msg)
         self._hb_tx = self._frame_of(self._hb_msg)
         if self.raw_io is not None:  # patch the data bytes (offset 8) of each prebuilt frame

@@ -14,6 +14,7 @@ from collections.abc import Callable, Iterable
 import can
 
 from .. import codec
+from ..virtual_io import VirtualIO
 from ..cia402 import State
 from . import control
 from .node import SimNode
@@ -44,6 +45,7 @@ class SimulatedDrives:
         else:
             self._spec = None
             self.bus = bus
+        self._bus_send = None  # set by start()
         self.node_ids = tuple(nodes)
         positions = positions or {}
         node_options = node_options or {}
@@ -72,6 +74,9 @@ class SimulatedDrives:
         if self.bus is None:
             interface, channel = self._spec  # type: ignore[misc]
             self.bus = can.Bus(interface=interface, channel=channel)
+        # python-can's virtual bus deep-copies every frame; VirtualIO delivers the same frames
+        # without it (the sim thread holds the GIL the cycle thread needs for less time)
+        self._bus_send = VirtualIO(self.bus).send if VirtualIO.usable(self.bus) else self.bus.send
         self._stop.clear()
         self._thread = threading.Thread(target=self._run, name="drivers-sim", daemon=True)
         self._thread.start()
@@ -100,7 +105,7 @@ class SimulatedDrives:
             deadline = time.monotonic() + self.tx_retry_s
             while True:
                 try:
-                    self.bus.send(msg)
+                    (self._bus_send or self.bus.send)(msg)
                     self.frames_out += 1
                     break
                 except can.CanOperationError as exc:
