@@ -7,9 +7,13 @@ CPU per cycle for SYNC + 4 RPDO1, cold), because ``deepcopy`` walks the message 
 generic copy protocol. :class:`VirtualIO` delivers the same frame — a fresh ``can.Message`` per
 receiver, built directly (≈ 1 µs), with the same fields (timestamp = ``time.time()`` unless the
 bus preserves timestamps, the channel id, ``is_rx``), to the same queues, in the same order — and
-receives with ``get_nowait`` instead of a ``get`` with a zero timeout (two clock reads and a
-condition wait less per call). A full receiver queue (``rx_queue_size``) is a send failure
-("Could not send message to one or more recipients", as python-can says) instead of blocking.
+takes the next frame off its own queue without waiting. On the unbounded queues python-can makes
+by default (``rx_queue_size=0``) it uses the queue's own lock and deque directly, the way
+``queue.Queue.put``/``get`` do inside (append + notify a waiting receiver under the queue's
+mutex; the owner pops without the lock, as the only consumer of its queue): half the CPU of
+``put_nowait``/``get_nowait`` on a cold cache (35 → 16 µs for 5 frames sent and received).
+A full bounded receiver queue is a send failure ("Could not send message to one or more
+recipients", as python-can says) instead of blocking.
 """
 from __future__ import annotations
 
@@ -24,8 +28,8 @@ class VirtualIO:
 
     def __init__(self, bus: can.BusABC):
         self.bus = bus
-        self._own = bus.queue
-        self._get = bus.queue.get_nowait
+        self._own = own = bus.queue
+        self._own_dq = own.queue if own.maxsize <= 0 else None
 
     @staticmethod
     def usable(bus: can.BusABC) -> bool:
@@ -34,7 +38,8 @@ class VirtualIO:
         except ImportError:  # pragma: no cover
             return False
         return (type(bus) is VirtualBus and isinstance(getattr(bus, "channel", None), list)
-                and isinstance(getattr(bus, "queue", None), queue.Queue)
+                and type(getattr(bus, "queue", None)) is queue.Queue
+                and hasattr(bus.queue.not_empty, "_waiters")
                 and hasattr(bus, "channel_id") and hasattr(bus, "_open"))
 
     def send(self, msg: can.Message) -> None:
@@ -50,19 +55,30 @@ class VirtualIO:
         for q in bus.channel:
             if q is own and not echo:
                 continue
-            try:
-                q.put_nowait(can.Message(
-                    timestamp=ts, arbitration_id=cid, is_extended_id=ext, is_remote_frame=rtr,
-                    is_error_frame=err, channel=ch, dlc=dlc, data=bytearray(data), is_fd=fd,
-                    is_rx=q is not own, bitrate_switch=brs, error_state_indicator=esi))
-            except queue.Full:
-                full = True
+            m = can.Message(
+                timestamp=ts, arbitration_id=cid, is_extended_id=ext, is_remote_frame=rtr,
+                is_error_frame=err, channel=ch, dlc=dlc, data=bytearray(data), is_fd=fd,
+                is_rx=q is not own, bitrate_switch=brs, error_state_indicator=esi)
+            if q.maxsize <= 0:  # unbounded: Queue.put's own steps, without the not_full wait
+                with q.mutex:
+                    q.queue.append(m)
+                    q.unfinished_tasks += 1
+                    if q.not_empty._waiters:  # read under the mutex waiters register under
+                        q.not_empty.notify()
+            else:
+                try:
+                    q.put_nowait(m)
+                except queue.Full:
+                    full = True
         if full:
             raise can.CanOperationError("Could not send message to one or more recipients")
 
     def recv_internal(self, timeout: float) -> tuple[can.Message | None, bool]:
         """The next pending frame or None (never waits; ``timeout`` is ignored)."""
+        dq = self._own_dq
+        if dq is not None:  # the only consumer of its own queue: no lock needed to pop
+            return (dq.popleft() if dq else None), False
         try:
-            return self._get(), False
+            return self._own.get_nowait(), False
         except queue.Empty:
             return None, False
