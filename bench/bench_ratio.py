@@ -292,8 +292,8 @@ def service_section(a, exe, fifo: bool) -> list[tuple]:
                                  float("nan"), t.get("lateness_max_us") or 0, misses, seconds,
                                  wakes, cpu)
                     rate = r["polls"] / r["duration_s"] if r["duration_s"] > 0 else 0
-                    rows.append((clients, var, floor, f"job {r['state']}, {rate:.0f} GET/s, "
-                                                     f"{r['errors']} errors"))
+                    rows.append((clients, var, floor, f"job {r['state']} in {seconds:.0f} s, "
+                                                     f"{rate:.0f} GET/s, {r['errors']} errors"))
         finally:
             svc.stop()
     return rows
@@ -364,13 +364,18 @@ def main(argv=None) -> int:
                   f"| {v.cpu_us:.0f} ({fl.cpu_us:.0f}) | {lat(v)} | {lat(fl)} | {v.misses} ({fl.misses}) "
                   f"| {load} | {note} |")
         print()
+        calib = [v.misses_per_min - fl.misses_per_min for name, _c, v, fl, _n, _l in results
+                 if name.startswith("floor:")]
+        noise = f" (two C loops: {calib[0]:+.1f}/min)" if calib else ""
         for name, cycle, v, fl, _note, _load in results:
             if name.startswith("floor:"):
+                print(f"- calibration, two identical C loops: p99 ratio {ratio(v.p99, fl.p99)}, "
+                      f"misses {v.misses_per_min - fl.misses_per_min:+.1f}/min")
                 continue
             checks = [f"p99 {v.p99 / fl.p99:.2f} × floor {'≤' if v.p99 <= TARGET_P99 * fl.p99 else '>'} "
                       f"{TARGET_P99} ({'met' if v.p99 <= TARGET_P99 * fl.p99 else 'MISSED'})",
                       f"misses {v.misses_per_min:.1f}/min vs floor {fl.misses_per_min:.1f}/min "
-                      f"({'met' if v.misses_per_min <= fl.misses_per_min else 'MISSED'})"]
+                      f"({'met' if v.misses_per_min <= fl.misses_per_min else 'MISSED'}{noise})"]
             if abs(cycle - 0.002) < 1e-9 and v.work_us == v.work_us:
                 checks.append(f"own work {v.work_us:.1f} µs ({'met' if v.work_us <= TARGET_WORK_US else 'MISSED'})")
             print(f"- {name}: " + "; ".join(checks))
