@@ -275,7 +275,10 @@ def service_section(a, exe, fifo: bool) -> list[tuple]:
                                  json=small_request(layers=a.layers)).json()
             svc.http.post("/api/v1/drives/home", headers=OP, json={})
             ready(svc)
-            prev_misses = 0
+            # a discarded first job: warms the service up, and its record holds the motion
+            # process's cumulative miss counter, so every measured job's misses are since the
+            # previous job's end — the span its floor covers
+            prev_misses = (run_job(svc, plan["id"], 0)["timing"] or {}).get("deadline_misses") or 0
             for _ in range(a.repeat):
                 for clients in (0, a.clients):
                     fl = Floor(exe, cycle, fifo, a.cpus)
