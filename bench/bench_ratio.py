@@ -61,6 +61,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 import uuid
 from dataclasses import dataclass, replace
@@ -167,9 +168,19 @@ def keep_streaming(system, seconds: float, cycle: float) -> str:
     return "; ".join(f"{n}× {k}" for k, n in outcomes.most_common())
 
 
+def poll_snapshots(system, hz: float, stop: threading.Event) -> None:
+    """What the service's job monitor does to the motion process ``hz`` times a second."""
+    while not stop.wait(1 / hz):
+        system.snapshot()
+
+
 def measure(system, a, cycle: float, exe: Path) -> tuple[Window, Window, str]:
+    stop = threading.Event()
+    poller = threading.Thread(target=poll_snapshots, args=(system, a.poll_hz, stop), daemon=True)
     fl = Floor(exe, cycle, a.sched_fifo, a.cpus)
     try:
+        if a.poll_hz > 0:
+            poller.start()
         t0 = system.cycle_timing(measure_work=True)
         w0 = time.monotonic()
         note = keep_streaming(system, a.duration, cycle)
@@ -177,6 +188,9 @@ def measure(system, a, cycle: float, exe: Path) -> tuple[Window, Window, str]:
         seconds = time.monotonic() - w0
     finally:
         floor = fl.stop()
+        stop.set()
+        if poller.is_alive():
+            poller.join()
     return window_of(t0, t1, seconds), floor, note
 
 
@@ -325,6 +339,9 @@ def main(argv=None) -> int:
                    help="pin the floor and each cycle thread to these CPUs (e.g. 1); default: unpinned")
     p.add_argument("--only", default="floor,null,process,embedded",
                    help=f"comma-separated subset of {','.join(VARIANTS)} (or none)")
+    p.add_argument("--poll-hz", type=float, default=0.0,
+                   help="also query the system's snapshot this often while measuring (the "
+                        "service's job monitor does it at its progress rate); default off")
     p.add_argument("--service", choices=("off", "on", "both", "none"), default="none",
                    help="HTTP-load section with [bus] sched_fifo on, off or both (default none)")
     p.add_argument("--clients", type=int, default=50)
