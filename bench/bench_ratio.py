@@ -31,6 +31,9 @@ Variants (``--only``, comma-separated):
   on ``configs/simulator.toml``: 4 ms, the service's motion process and simulator options),
   streaming through its DriveProcess.
 
+``--poll-hz N`` also queries the system's snapshot N times a second while measuring, as the
+service's job monitor does (10 Hz at the default progress rate).
+
 Streams are restarted (reset, enable) when a stop rule ends one early; the cycle thread's
 counters (``DriveSystem.cycle_timing`` / ``DriveProcess.cycle_timing``: 1 µs lateness bins,
 misses, the thread's CPU clock, and the CPU of the per-cycle work alone) are read at the window's
