@@ -135,7 +135,6 @@ class _Server:
         self.reason = ""
         self.forwarder: threading.Thread | None = None
         self.sim_sched = "other"
-        self.helper_sched = "other"  # the command, query and forwarder threads (sched_fifo)
 
     def run(self) -> None:
         try:
@@ -150,17 +149,6 @@ class _Server:
         # Run before the drives cycle with deadlines (pre-operational, no SYNC yet).
         gc.collect()
         gc.freeze()
-        if self.config.sched_fifo:
-            # Every thread of this process takes the GIL the cycle thread needs at each deadline.
-            # A normal-policy thread that holds it (the query thread pickling a snapshot for the
-            # service's job monitor, the forwarder) can be preempted by any load on the machine,
-            # and the SCHED_FIFO cycle thread then waits for it: priority inversion (measured:
-            # p99 1.0 → 1.7 × the floor with snapshots at 20 Hz). So with sched_fifo the helper
-            # threads run SCHED_FIFO too, below the simulator and the cycle thread; this thread
-            # (commands) switches now, the forwarder and the query thread inherit it.
-            from .rt import try_sched_fifo
-
-            self.helper_sched = try_sched_fifo(max(1, self.config.sched_priority - 2))
         self._reply(self.cmd, 0, True, os.getpid())
         self.forwarder = threading.Thread(target=self._forward, name="motion-forwarder",
                                           daemon=True)
