@@ -17,7 +17,8 @@ resolved once. The status tuple is replaced (one reference store) every cycle; r
 take a lock the cycle thread needs.
 
 On a python-can SocketCAN bus the cycle thread talks to the bus's raw socket itself
-(:class:`drivers.socketcan_io.SocketcanIO`).
+(:class:`drivers.socketcan_io.SocketcanIO`); on python-can's virtual bus it delivers frames to the
+other buses' queues without ``deepcopy`` (:class:`drivers.virtual_io.VirtualIO`).
 """
 from __future__ import annotations
 
@@ -39,6 +40,7 @@ from .diagnosis import FaultDiagnosis
 from .errors import FaultInfo
 from .live import RING, AxisLive
 from .socketcan_io import SocketcanIO
+from .virtual_io import VirtualIO
 from .stream import EventQueue, StreamEvent, StreamRun
 
 MAX_RX_PER_CYCLE = 256
@@ -133,6 +135,10 @@ class Cycler:
             self._bus_send = io.send
             self._recv = io.recv_internal
             self._frame_of = io.build
+        elif VirtualIO.usable(bus):  # the embedded default: no deepcopy per frame
+            vio = VirtualIO(bus)
+            self._bus_send = vio.send
+            self._recv = vio.recv_internal
         self._sync_tx = self._frame_of(self._sync_msg)
         self._hb_tx = self._frame_of(self._hb_msg)
         if self.raw_io is not None:  # patch the data bytes (offset 8) of each prebuilt frame
@@ -201,6 +207,7 @@ class Cycler:
     # --- the thread ---------------------------------------------------------------------
     def _run(self) -> None:
         self.timer_slack = rt.set_timer_slack_ns(1)
+        rt.set_thread_name("drivers-cycle")  # findable from outside (ps -L, chrt -p, /proc)
         if self.cfg.sched_fifo:
             self.sched = rt.try_sched_fifo(self.cfg.sched_priority)
         cyc = self.cycle_ns
