@@ -91,8 +91,8 @@ class StreamSnapshot:
     lateness_p50_us: int
     lateness_p99_us: int
     lateness_max_us: int
-    deadline_misses: int
-    enobufs_retries: int
+    deadline_misses: int  # missed cycles since this stream began
+    enobufs_retries: int  # ENOBUFS retries since this stream began
     drives: tuple[DriveStatus, ...]
     message: str
 
@@ -131,6 +131,10 @@ class StreamRun:
         self.result: StreamResult | None = None
         self.gc = GcGuard()
         self.sync_index = 0
+        # the cycle thread's counters when this stream began: a snapshot reports this stream's
+        # own misses and retries, not the motion process's running totals
+        self.misses0 = 0
+        self.enobufs0 = 0
 
     # --- called from other threads ------------------------------------------------------
     def request(self, what: str) -> None:

@@ -540,6 +540,7 @@ class DriveSystem:
         a_max = np.array([ac.a_max for ac in cfg.axes], dtype=np.float64)
         run = StreamRun(t, first_cycle, a_max, cfg.cycle_s, EventQueue(cfg.events_maxsize),
                         self.events)
+        run.misses0, run.enobufs0 = cy.deadline_misses, cy.enobufs_retries
         run.gc.__enter__()
         cy.stream = run
         return StreamHandle(run, self._stream_snapshot)
@@ -554,5 +555,6 @@ class DriveSystem:
             state=run.state, cycle_sent=run.sent, cycle_acked=run.acked,
             path_index=run.scaler.u, rate=run.scaler.r, lateness_p50_us=lat["p50_us"],
             lateness_p99_us=lat["p99_us"], lateness_max_us=lat["max_us"],
-            deadline_misses=cy.deadline_misses if cy else 0,
-            enobufs_retries=cy.enobufs_retries if cy else 0, drives=drives, message=run.message)
+            deadline_misses=cy.deadline_misses - run.misses0 if cy else 0,
+            enobufs_retries=cy.enobufs_retries - run.enobufs0 if cy else 0, drives=drives,
+            message=run.message)
