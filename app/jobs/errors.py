@@ -1,8 +1,10 @@
 """Error tree of the job layer (mapped to HTTP in app/api/errors.py, to exit codes in the CLI)."""
 from __future__ import annotations
 
+from ..planning.errors import PicklesByState
 
-class JobError(Exception):
+
+class JobError(PicklesByState, Exception):
     """Base of every job-layer refusal or failure. ``code`` is the stable API error code."""
 
     code = "job_error"
@@ -11,18 +13,6 @@ class JobError(Exception):
         super().__init__(message)
         self.message = message
         self.field = field
-
-    def __reduce__(self):
-        """Pickle by state (any subclass, whatever its constructor takes): the errors must
-        cross a process boundary intact (planner worker, motion process)."""
-        return _restore, (type(self), self.args, dict(self.__dict__))
-
-
-def _restore(cls, args, state):
-    err = cls.__new__(cls)
-    Exception.__init__(err, *args)
-    err.__dict__.update(state)
-    return err
 
 
 def quoted_id(value: str, limit: int = 40) -> str:

@@ -6,21 +6,14 @@ rule it broke, so the CLI and the REST layer can report it without re-parsing th
 from __future__ import annotations
 
 
-class PlanningError(Exception):
-    """Base of every planning failure."""
+class PicklesByState:
+    """Exception mixin: pickle by state (args and attributes), not by constructor arguments.
 
-    def __init__(self, message: str, *, field: str | None = None) -> None:
-        super().__init__(message)
-        self.message = message
-        self.field = field
-
-    def __str__(self) -> str:  # one line, field first
-        return f"{self.field}: {self.message}" if self.field else self.message
+    Errors cross process boundaries (the planner worker, the motion process) pickled; a subclass
+    with keyword-only arguments (VerificationFailed) would not unpickle by its constructor and
+    would break the worker pool (→ 503). The job layer's tree uses it too."""
 
     def __reduce__(self):
-        """Pickle by state, not by constructor arguments: the planner runs in a worker process
-        and its errors travel back pickled; a subclass with keyword-only arguments
-        (VerificationFailed) would not unpickle and would break the worker pool (→ 503)."""
         return _restore, (type(self), self.args, dict(self.__dict__))
 
 
@@ -30,6 +23,18 @@ def _restore(cls, args, state):
     Exception.__init__(err, *args)
     err.__dict__.update(state)
     return err
+
+
+class PlanningError(PicklesByState, Exception):
+    """Base of every planning failure."""
+
+    def __init__(self, message: str, *, field: str | None = None) -> None:
+        super().__init__(message)
+        self.message = message
+        self.field = field
+
+    def __str__(self) -> str:  # one line, field first
+        return f"{self.field}: {self.message}" if self.field else self.message
 
 
 class InvalidRequest(PlanningError, ValueError):
