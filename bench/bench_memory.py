@@ -27,6 +27,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+
+from tests.api.support import children  # noqa: E402  (live child pids, from /proc)
+
 TOKEN = "bench-memory-operator-token-0123456789"
 
 
@@ -53,18 +56,6 @@ def status(pid: int) -> dict[str, int]:
         key, _, value = line.partition(":")
         if key in ("VmHWM", "VmRSS"):
             out[key] = int(value.split()[0]) // 1024
-    return out
-
-
-def children(pid: int) -> set[int]:
-    out = set()
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if int(fields[1]) == pid and fields[0] != "Z":
-            out.add(int(stat.parent.name))
     return out
 
 
@@ -121,10 +112,10 @@ def main() -> None:
                 assert proc.poll() is None and time.monotonic() < deadline, "service not up"
                 time.sleep(0.2)
         start = status(proc.pid)
-        before = children(proc.pid)
+        before = set(children(proc.pid))
         code, _ = post(url, small())
         assert code == 201, code
-        [worker] = children(proc.pid) - before
+        [worker] = set(children(proc.pid)) - before
         idle = status(proc.pid)
         rows.append(("started", start, None, ""))
         rows.append(("after a small plan (idle)", idle, status(worker), ""))
