@@ -19,6 +19,8 @@ from __future__ import annotations
 import sys
 from enum import IntEnum
 
+from ..jobs.states import CAUSE_DRIVE, CAUSE_INFEASIBLE, CAUSE_INTERNAL, CAUSE_INVALID
+
 
 class Exit(IntEnum):
     OK = 0
@@ -28,9 +30,9 @@ class Exit(IntEnum):
     FAULT = 4
 
 
-#: a faulted job's ``stats["cause"]`` (app.jobs.runner.CAUSE_*) → exit code
-CAUSE_EXIT = {"drive": Exit.FAULT, "infeasible": Exit.INFEASIBLE, "invalid": Exit.INVALID,
-              "internal": Exit.ERROR}
+#: a faulted job's ``stats["cause"]`` (app.jobs.states.CAUSE_*) → exit code
+CAUSE_EXIT = {CAUSE_DRIVE: Exit.FAULT, CAUSE_INFEASIBLE: Exit.INFEASIBLE,
+              CAUSE_INVALID: Exit.INVALID, CAUSE_INTERNAL: Exit.ERROR}
 
 
 def fail(code: Exit, message: str) -> int:

@@ -16,6 +16,7 @@ import threading
 import time
 from pathlib import Path
 
+from ..jobs.states import CAUSE_DRIVE
 from .exits import CAUSE_EXIT, Exit, fail
 
 
@@ -127,5 +128,5 @@ def _follow(svc, job_id: str) -> int:
         return Exit.OK
     if state == JobState.ABORTED:
         return fail(Exit.ERROR, f"stopped: {row['reason']}")
-    cause = (row.get("stats") or {}).get("cause", "drive")
+    cause = (row.get("stats") or {}).get("cause", CAUSE_DRIVE)
     return fail(CAUSE_EXIT.get(cause, Exit.ERROR), f"{state.value}: {row['reason']}")

@@ -29,13 +29,11 @@ from .errors import Busy, InvalidTransition, NotFound, NotReady, PlanMismatch, q
 from .events import EventBroker
 from .library import PlanLibrary
 from .motion import Segment, acked_row, build_segment, layer_at, layers_done
-from .states import ACTIVE, RESUMABLE, JobState, check_transition
+from .states import (ACTIVE, CAUSE_DRIVE, CAUSE_INFEASIBLE, CAUSE_INTERNAL, CAUSE_INVALID,
+                     RESUMABLE, JobState, check_transition)
 
 log = logging.getLogger("moldclean.jobs")
 S = JobState
-#: why a job ended faulted (``stats["cause"]``): a drive or bus stop, a move that does not fit
-#: the machine, a plan that does not match it, or a defect of ours
-CAUSE_DRIVE, CAUSE_INFEASIBLE, CAUSE_INVALID, CAUSE_INTERNAL = "drive", "infeasible", "invalid", "internal"
 ENABLE_TIMEOUT_S = 5.0
 HOME_TIMEOUT_S = 60.0
 JOIN_TIMEOUT_S = 15.0

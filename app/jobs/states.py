@@ -81,3 +81,9 @@ def transition_table_markdown() -> str:
         nxt = ", ".join(f"`{d.value}`" for d in JobState if d in TRANSITIONS[s]) or "— (final)"
         lines.append(f"| `{s.value}` | {nxt} |")
     return "\n".join(lines)
+
+
+#: why a job ended faulted (its ``stats["cause"]``): a drive or bus stop, a move that does not fit
+#: the machine, a plan that does not match it, or a defect of ours
+CAUSE_DRIVE, CAUSE_INFEASIBLE, CAUSE_INVALID, CAUSE_INTERNAL = (
+    "drive", "infeasible", "invalid", "internal")
