@@ -15,8 +15,6 @@ import json
 
 from .exits import Exit, fail
 
-EXIT_OK, EXIT_INVALID, EXIT_FAULT = Exit.OK, Exit.INVALID, Exit.FAULT
-
 
 def add_parser(subparsers) -> None:
     """Add ``drives scan`` and ``drives check`` to the ``moldclean`` sub-command parsers."""
@@ -69,17 +67,17 @@ def cmd_scan(args: argparse.Namespace) -> int:
     try:
         settings = _settings(args.machine)
     except SettingsError as exc:
-        return fail(EXIT_INVALID, str(exc))
+        return fail(Exit.INVALID, str(exc))
     try:
         result = run_scan(settings, args.listen_s)
     except DriveError as exc:
-        return fail(EXIT_FAULT, str(exc))
+        return fail(Exit.FAULT, str(exc))
     machine = args.machine or "embedded default"
     if args.json:
         print(json.dumps(scan_json(result, machine), indent=1))
     else:
         print_scan(result, machine)
-    return EXIT_OK if result.ok else EXIT_FAULT
+    return Exit.OK if result.ok else Exit.FAULT
 
 
 def scan_json(result, machine: str) -> dict:
@@ -148,11 +146,11 @@ def cmd_check(args: argparse.Namespace) -> int:
     try:
         settings = _settings(args.machine)
     except SettingsError as exc:
-        return fail(EXIT_INVALID, str(exc))
+        return fail(Exit.INVALID, str(exc))
     try:
         result = run_check(settings, args.timeout_s)
     except DriveError as exc:
-        return fail(EXIT_FAULT, str(exc))
+        return fail(Exit.FAULT, str(exc))
     machine = args.machine or "embedded default"
     if args.json:
         print(json.dumps({
@@ -173,4 +171,4 @@ def cmd_check(args: argparse.Namespace) -> int:
             if result.sched_fifo and not result.sched.startswith("fifo") else ""))
         print("check: " + ("every drive commissioned, enabled without moving and disabled again"
                            if result.ok else "failed; the drives were left disabled"))
-    return EXIT_OK if result.ok else EXIT_FAULT
+    return Exit.OK if result.ok else Exit.FAULT
