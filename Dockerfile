@@ -7,6 +7,10 @@
 # --- build stage: install the project and its dependencies into a self-contained venv ---------
 FROM python:3.11-slim AS build
 ENV PIP_NO_CACHE_DIR=1 PIP_DISABLE_PIP_VERSION_CHECK=1
+# a C compiler for the one compiled part, the native cycle core (drivers/_cyclecore.c: plain C,
+# loaded with ctypes); it stays in this stage: the run stage gets only the built library
+RUN apt-get update -q && apt-get install -y -q --no-install-recommends gcc libc6-dev \
+ && rm -rf /var/lib/apt/lists/*
 # the dependencies' wheels change far less often than the code: resolve them in their own layer
 # from pyproject.toml alone (a stub package), so a code change reuses this layer from the cache
 COPY pyproject.toml /src/
@@ -18,11 +22,12 @@ RUN python -m venv /opt/moldclean \
 # the project itself (a regular, non-editable install: the venv does not need /src afterwards);
 # then drop what the running service never imports: the dependencies' own test suites, pip and
 # setuptools (the venv stays a venv; nothing is installed at run time)
-COPY README.md /src/
+COPY README.md setup.py /src/
 COPY app /src/app
 COPY drivers /src/drivers
 COPY configs /src/configs
 RUN /opt/moldclean/bin/pip install -q --no-deps /src \
+ && /opt/moldclean/bin/python -c "import drivers.native as n, sys; print(n.status()); sys.exit(n.load() is None)" \
  && find /opt/moldclean/lib -depth -type d -name tests -path '*/site-packages/*' -exec rm -rf {} + \
  && /opt/moldclean/bin/pip uninstall -q -y pip setuptools
 

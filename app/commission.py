@@ -156,6 +156,8 @@ class CheckResult:
     #: the cycle thread's scheduling policy ("fifo:80", "other") and whether the file asked FIFO
     sched: str = ""
     sched_fifo: bool = False
+    #: which cycle runs a steady stream: "native (…)" or "python (why)" (drivers.native)
+    cycle_core: str = ""
 
     @property
     def ok(self) -> bool:
@@ -193,6 +195,7 @@ def check_drives(system, cfg: BusConfig, timeout_s: float = 5.0) -> CheckResult:
                          [Step("commission"), Step("enable"), Step("hold"), Step("disable")])
     _check_steps(system, cfg, {s.name: s for s in result.steps}, result, timeout_s)
     result.sched, result.sched_fifo = system.cycler.sched, cfg.sched_fifo
+    result.cycle_core = system.cycler.cycle_core_detail
     return result
 
 

@@ -93,6 +93,7 @@ class NullDrivesBus(can.BusABC):
     is copied, no thread runs: what the cycle thread spends on it is a few list operations."""
 
     _PDO = struct.Struct("<Hi")
+    native_wire = True  # drivers.wire: frames exist only in answer to sends
 
     def __init__(self, nodes=NODES, positions: dict[int, int] | None = None, hb_every: int = 25):
         self._rx: collections.deque = collections.deque()
@@ -249,12 +250,16 @@ def bench_virtual(a) -> dict:
 def null_system(cycle: float, sched_fifo: bool):
     """A DriveSystem on a :class:`NullDrivesBus`, cycling and enabled: yields (system, bus)."""
     cfg = make_config("virtual", "null", cycle, sched_fifo)
-    bus = NullDrivesBus(positions={1: 1000, 2: -2000, 3: 0, 4: 12345})
+    positions = {1: 1000, 2: -2000, 3: 0, 4: 12345}
+    bus = NullDrivesBus(positions=positions)
     try:
         with DriveSystem(cfg, bus=bus) as ds:
             cy = ds.cycler
             for ax in cy.axes:  # no SDO server in the null bus: start cycling directly
                 ax.controlword = 0x000F
+                # the null drives adopt every RPDO1 target: hold them where they are from the
+                # first RPDO1 on (a 0 sent before the first TPDO1 would move them there)
+                ax.hold_target, ax.track_actual = positions[ax.node_id], False
             cy.sync_enabled = True
             if not cy.wait_for(lambda: all(x.tpdo_sync >= 0 for x in cy.axes), 5):
                 raise DriveError("null bus gave no TPDO1")

@@ -215,7 +215,8 @@ def v_null(a, exe):
     with null_system(a.cycle, a.sched_fifo) as (ds, _bus):
         pin_thread(ds.cycle_timing().tid, a.cpus)
         var, floor, note = measure(ds, a, a.cycle, exe)
-        sched = ds.cycle_timing().sched
+        ct = ds.cycle_timing()
+        sched = f"{ct.sched}, {ct.core} cycle"
     return f"cycle thread, null bus, this process ({sched})", a.cycle, var, floor, note
 
 
@@ -228,7 +229,8 @@ def v_process(a, exe):
         dp.enable()
         pin_thread(dp.cycle_timing().tid, a.cpus)
         var, floor, note = measure(dp, a, a.cycle, exe)
-        sched = dp.cycle_timing().sched
+        ct = dp.cycle_timing()
+        sched = f"{ct.sched}, {ct.core} cycle"
     return (f"cycle thread + simulated drives, virtual bus, motion process ({sched})",
             a.cycle, var, floor, note)
 
@@ -246,7 +248,8 @@ def v_embedded(a, exe):
         dp.enable()
         pin_thread(dp.cycle_timing().tid, a.cpus)
         var, floor, note = measure(dp, a, cycle, exe)
-        sched = dp.cycle_timing().sched
+        ct = dp.cycle_timing()
+        sched = f"{ct.sched}, {ct.core} cycle"
     finally:
         hw.close()
     return f"embedded default, the service's motion process ({sched})", cycle, var, floor, note

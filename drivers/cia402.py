@@ -150,3 +150,14 @@ def describe_statusword(statusword: int) -> str:
                                      (SW_INTERNAL_LIMIT, "limit"), (SW_OMS12, "bit12"),
                                      (SW_OMS13, "bit13")) if statusword & bit]
     return f"0x{statusword:04X} ({state.value}{', ' + ', '.join(flags) if flags else ''})"
+
+
+STATE_MEMO: dict[int, State] = {}  # statusword -> State (at most 65536 entries)
+
+
+def state_of(statusword: int) -> State:
+    """:func:`decode_statusword` through a memo (the cycle thread decodes 4 words a cycle)."""
+    st = STATE_MEMO.get(statusword)
+    if st is None:
+        st = STATE_MEMO[statusword] = decode_statusword(statusword)
+    return st

@@ -32,33 +32,29 @@ from dataclasses import replace
 
 import can
 
-from . import codec, rt
-from .cia402 import CW_OMS4, State, decode_statusword
+from . import codec, native, rt
+from .cia402 import CW_OMS4, STATE_MEMO as _STATE_OF, State, decode_statusword
+from .cia402 import state_of  # noqa: F401 - the memo's old home (tests import it from here)
 from .codec import PDO1_LAYOUT as _CW_POS
 from .config import BusConfig
 from .diagnosis import FaultDiagnosis
 from .errors import FaultInfo
 from .live import RING, AxisLive
+from .native_cycle import NativeCycles
 from .socketcan_io import SocketcanIO
 from .virtual_io import VirtualIO
+from .wire import Wire, WireIO, wire_usable
 from .stream import EventQueue, StreamEvent, StreamRun
 
 MAX_RX_PER_CYCLE = 256
 MAX_QUEUED_PER_CYCLE = 4
 IDLE_NS = 500_000
+#: the native core hands back to Python at least this often [s] (snapshot freshness, waiters)
+NATIVE_HANDBACK_S = 0.064
 
 _TPDO, _EMCY, _HB, _SDO = range(4)
-_STATE_OF: dict[int, State] = {}  # statusword -> State memo (at most 65536 entries)
 # Enum member access goes through the class (~70 ns each); the checks use bound names
 _FAULT, _FAULT_REACTION, _OP_ENABLED = State.FAULT, State.FAULT_REACTION_ACTIVE, State.OPERATION_ENABLED
-
-
-def state_of(statusword: int) -> State:
-    """:func:`decode_statusword` through a memo (the cycle thread decodes 4 words a cycle)."""
-    st = _STATE_OF.get(statusword)
-    if st is None:
-        st = _STATE_OF[statusword] = decode_statusword(statusword)
-    return st
 
 
 def position_losing(code: int) -> bool:
@@ -67,7 +63,7 @@ def position_losing(code: int) -> bool:
     return code & 0xFF00 == 0x7300 or code & 0xF000 in (0x5000, 0x6000)
 
 
-class Cycler:
+class Cycler(NativeCycles):
     def __init__(self, bus: can.BusABC, config: BusConfig, events: EventQueue):
         self.bus = bus
         self.cfg = config
@@ -119,8 +115,8 @@ class Cycler:
             self._rx_map[codec.SDO_TX_BASE + n] = (_SDO, a)
         self._fe_windows = [a.following_error_window for a in config.axes]
         self._hb_limit_ns = config.heartbeat_timeout_ms * 1_000_000
-        #: TPDO freshness rule [cycles]; a plain attribute read every cycle (tests tighten it live)
-        self.tpdo_timeout_cycles = config.tpdo_timeout_cycles
+        #: TPDO freshness rule [cycles]; read every cycle (tests tighten it live)
+        self._tpdo_timeout_cycles = config.tpdo_timeout_cycles
         self._half_cycle_ns = self.cycle_ns // 2
         # transmit "frames": can.Message for bus.send, or raw 16-byte frames on SocketCAN
         self.raw_io: SocketcanIO | None = None
@@ -130,27 +126,79 @@ class Cycler:
             self._recv = bus._recv_internal
         else:  # a bus that overrides recv() itself: go through it
             self._recv = lambda timeout: (bus.recv(timeout), True)
+        lib = native.load()
+        self.wire: Wire | None = None
+        self.core: native.Core | None = None
+        core_mode, core_fd = 0, -1
         if SocketcanIO.usable(bus):
             self.raw_io = io = SocketcanIO(bus)
             self._bus_send = io.send
             self._recv = io.recv_internal
             self._frame_of = io.build
+            core_mode, core_fd = native.MODE_RAW, io.sock.fileno()
+        elif lib is not None and wire_usable(bus):  # a simulated bus, for the native core
+            self.wire = Wire(bus, lib, config.cycle_s)
+            wio = WireIO(self.wire)
+            self._bus_send = wio.send
+            self._recv = wio.recv_internal
+            self._frame_of = wio.build
+            core_mode = native.MODE_WIRE
         elif VirtualIO.usable(bus):  # the embedded default: no deepcopy per frame
             vio = VirtualIO(bus)
             self._bus_send = vio.send
             self._recv = vio.recv_internal
         self._sync_tx = self._frame_of(self._sync_msg)
         self._hb_tx = self._frame_of(self._hb_msg)
-        if self.raw_io is not None:  # patch the data bytes (offset 8) of each prebuilt frame
-            self._rpdo_tx = [bytearray(self.raw_io.build(m)) for m in self._rpdo_msgs]
+        if self.raw_io is not None or self.wire is not None:  # can_frames: patch the data
+            self._rpdo_tx = [bytearray(self._frame_of(m)) for m in self._rpdo_msgs]  # (offset 8)
             self._rpdo_buf = [(f, 8) for f in self._rpdo_tx]
         else:
             self._rpdo_tx = list(self._rpdo_msgs)
             self._rpdo_buf = [(m.data, 0) for m in self._rpdo_msgs]
+        if lib is not None and core_mode:
+            self.core = native.Core(
+                lib, core_mode, core_fd, len(self.axes), self.cycle_ns,
+                self._hb_limit_ns, self._hb_period_ns,
+                max(1, round(NATIVE_HANDBACK_S / config.cycle_s)),
+                bytes(self._sync_tx), bytes(self._hb_tx),
+                (self.wire.tx, self.wire.rx) if self.wire is not None else None,
+                self.wire.doorbell if self.wire is not None else -1)
+        self.native_reasons = {}
         self.error: BaseException | None = None
         self.published: tuple = ()
         self.on_bootup: Callable[[AxisLive], None] | None = None
         self.diagnosis: FaultDiagnosis | None = None  # reads 0x603F after an alarm (its thread)
+
+    @property
+    def tpdo_timeout_cycles(self) -> int:
+        return self._tpdo_timeout_cycles
+
+    @tpdo_timeout_cycles.setter
+    def tpdo_timeout_cycles(self, value: int) -> None:
+        self._tpdo_timeout_cycles = value
+        self.kick()
+
+    @property
+    def cycle_core(self) -> str:
+        """Which cycle runs a steady stream: "native" (drivers.native) or "python"."""
+        return "native" if self.core is not None else "python"
+
+    @property
+    def cycle_core_detail(self) -> str:
+        """:attr:`cycle_core` with the library or the reason: "native (_cyclecore….so)",
+        "python (disabled by MOLDCLEAN_NATIVE=0)", …."""
+        if self.core is not None:
+            return native.status()
+        why = native.status()
+        return why if why.startswith("python") else \
+            "python (this bus is neither SocketCAN nor a simulated bus)"
+
+    def kick(self) -> None:
+        """A control-thread change the native core must see (controlwords, requests, queued
+        frames, rules): it hands back after its current cycle. Any thread; free without a core."""
+        core = self.core
+        if core is not None:
+            core.kick()
 
     # --- lifecycle ----------------------------------------------------------------------
     def start(self) -> None:
@@ -159,12 +207,16 @@ class Cycler:
 
     def close(self, timeout: float = 2.0) -> None:
         self._stop.set()
+        self.kick()
         t = self._thread
         if t is not None:
             t.join(timeout)
             self._thread = None
-        if self.raw_io is not None and (t is None or not t.is_alive()):
-            self.raw_io.close()
+        if t is None or not t.is_alive():
+            if self.wire is not None:
+                self.wire.close(timeout)
+            elif self.raw_io is not None:
+                self.raw_io.close()
 
     @property
     def alive(self) -> bool:
@@ -178,6 +230,7 @@ class Cycler:
     # --- control-thread API -------------------------------------------------------------
     def enqueue(self, msg: can.Message) -> None:
         self._queue.append(msg)
+        self.kick()
 
     def wait_for(self, predicate: Callable[[], bool], timeout: float) -> bool:
         """Re-evaluate ``predicate`` after every cycle (outside any lock the cycle thread
@@ -218,11 +271,31 @@ class Cycler:
         cond = self._cond
         stop = self._stop
         next_ns = mono() + cyc
+        core = self.core
         try:
             while not stop.is_set():
-                sleep_until(next_ns)
-                now = mono()
-                late = now - next_ns
+                if core is not None and self.sync_enabled and self._native_ready(core):
+                    reason, next_ns = self._native(core, next_ns)
+                    if reason in native.HANDED_OVER:  # its frames are out: Python finishes it
+                        t0 = int(core.st[native.S_T0])
+                        self._finish_native(core, reason)
+                        if self.measure_work:
+                            self.work_ns_total += cpu() - t0
+                            self.work_cycles += 1
+                        self.cycles += 1
+                        next_ns += cyc
+                    if reason not in (native.R_MISS, native.R_REDO):
+                        with cond:
+                            if self._waiting:
+                                cond.notify_all()
+                        continue
+                    # a late wake-up or a SYNC not sent: this cycle runs in Python from here
+                    now = int(core.st[native.S_NOW])
+                    late = now - next_ns
+                else:
+                    sleep_until(next_ns)
+                    now = mono()
+                    late = now - next_ns
                 if not self.sync_enabled:  # pre-operational: poll fast for SDO/NMT, no deadlines
                     self._cycle(now)
                     with cond:
@@ -339,6 +412,13 @@ class Cycler:
         if now_ns >= self._next_hb:
             self._next_hb = now_ns + self._hb_period_ns
             send(self._hb_tx, budget_end)
+        self._cycle_rest(run, failures_before, budget_end)
+
+    def _cycle_rest(self, run: StreamRun | None, failures_before: int, budget_end: int,
+                    received: tuple = ()) -> None:
+        """The cycle after its SYNC, RPDO1s and heartbeat: queued frames, the drain (first the
+        frames ``received`` already), the checks, the published status, the stream step."""
+        send = self._send
         q = self._queue
         if q:
             for _ in range(MAX_QUEUED_PER_CYCLE):
@@ -348,6 +428,8 @@ class Cycler:
         if self.send_failures - failures_before:
             self._bus_problem(f"persistent ENOBUFS / send failure "
                               f"({self.send_failures - failures_before} frame(s) this cycle)")
+        for msg in received:
+            self._dispatch(msg, self.sync_index)
         self._drain()
         diag = self.diagnosis
         if diag is not None and diag.results:
@@ -362,64 +444,69 @@ class Cycler:
 
     def _drain(self) -> None:
         recv = self._recv
-        rx_map = self._rx_map
+        dispatch = self._dispatch
         s = self.sync_index
         for _ in range(MAX_RX_PER_CYCLE):
             msg = recv(0.0)[0]
             if msg is None:
                 return
-            if msg.is_error_frame:
-                cond = codec.decode_error_frame(msg.arbitration_id, bytes(msg.data))
-                self.bus_condition = cond
-                if cond.error_passive or cond.bus_off:
-                    self._bus_problem(f"bus {'off' if cond.bus_off else 'error-passive'}")
-                continue
-            if msg.is_extended_id:
-                continue
-            hit = rx_map.get(msg.arbitration_id)
-            if hit is None:
-                continue
-            kind, ax = hit
-            data = msg.data
-            if kind == _TPDO:
-                if len(data) != 6:
-                    continue
-                ax.statusword, actual = _CW_POS.unpack(data)
-                ax.actual = actual
-                ts = msg.timestamp
-                answered = s - RING + 1
-                wall = self._sync_wall
-                for back in range(0, 3):
-                    if s - back >= 0 and ts >= wall[(s - back) % RING]:
-                        answered = s - back
-                        break
-                if answered >= ax.tpdo_sync:
-                    ax.tpdo_sync = answered
-                    ax.fe = ax.ring[answered % RING] - actual if answered >= 0 else 0
-                ax.tpdo_rx += 1
-            elif kind == _EMCY:
-                if len(data) != 8:
-                    continue
-                em = codec.decode_emcy(data)
-                ax.emcy = em
-                ax.emcy_count += 1
-                if em.code != 0:
-                    self._alarm(ax, "emcy", f"EMCY 0x{em.code:04X} {em.text}", emcy=em)
-                    if position_losing(em.code):
-                        ax.referenced = False
-            elif kind == _HB:
-                if len(data) != 1:
-                    continue
-                st = codec.decode_heartbeat(data)
-                ax.hb_state = st
-                ax.hb_ns = time.monotonic_ns()
-                if st == codec.NmtState.BOOTUP:
-                    ax.bootups += 1
+            dispatch(msg, s)
+
+    def _dispatch(self, msg: can.Message, s: int) -> None:
+        """One received frame (``s``: this cycle's SYNC index)."""
+        rx_map = self._rx_map
+        if msg.is_error_frame:
+            cond = codec.decode_error_frame(msg.arbitration_id, bytes(msg.data))
+            self.bus_condition = cond
+            if cond.error_passive or cond.bus_off:
+                self._bus_problem(f"bus {'off' if cond.bus_off else 'error-passive'}")
+            return
+        if msg.is_extended_id:
+            return
+        hit = rx_map.get(msg.arbitration_id)
+        if hit is None:
+            return
+        kind, ax = hit
+        data = msg.data
+        if kind == _TPDO:
+            if len(data) != 6:
+                return
+            ax.statusword, actual = _CW_POS.unpack(data)
+            ax.actual = actual
+            ts = msg.timestamp
+            answered = s - RING + 1
+            wall = self._sync_wall
+            for back in range(0, 3):
+                if s - back >= 0 and ts >= wall[(s - back) % RING]:
+                    answered = s - back
+                    break
+            if answered >= ax.tpdo_sync:
+                ax.tpdo_sync = answered
+                ax.fe = ax.ring[answered % RING] - actual if answered >= 0 else 0
+            ax.tpdo_rx += 1
+        elif kind == _EMCY:
+            if len(data) != 8:
+                return
+            em = codec.decode_emcy(data)
+            ax.emcy = em
+            ax.emcy_count += 1
+            if em.code != 0:
+                self._alarm(ax, "emcy", f"EMCY 0x{em.code:04X} {em.text}", emcy=em)
+                if position_losing(em.code):
                     ax.referenced = False
-                    if self.monitoring:
-                        self._alarm(ax, "nmt", "unexpected boot-up (drive reset)")
-            elif len(data) == 8:  # _SDO
-                self.sdo_responses[ax.node_id].put(bytes(data))
+        elif kind == _HB:
+            if len(data) != 1:
+                return
+            st = codec.decode_heartbeat(data)
+            ax.hb_state = st
+            ax.hb_ns = time.monotonic_ns()
+            if st == codec.NmtState.BOOTUP:
+                ax.bootups += 1
+                ax.referenced = False
+                if self.monitoring:
+                    self._alarm(ax, "nmt", "unexpected boot-up (drive reset)")
+        elif len(data) == 8:  # _SDO
+            self.sdo_responses[ax.node_id].put(bytes(data))
 
     def _alarm(self, ax: AxisLive, source: str, text: str, emcy: codec.Emcy | None = None) -> None:
         em = emcy or ax.emcy if source in ("emcy", "statusword") else emcy

@@ -263,7 +263,9 @@ class CycleTiming:
     with deadlines; cycles : cycles run with deadlines; misses : deadlines skipped; cpu_ns : the
     thread's CPU clock (user + system, sleep/wake included); work_ns / work_cycles : CPU of the
     per-cycle work only (wake-up to end of the cycle), counted while ``measure_work`` is on;
-    sched : policy in effect ("other", "fifo:80"); cycle_ns : the cycle; tid : kernel thread id."""
+    sched : policy in effect ("other", "fifo:80"); cycle_ns : the cycle; tid : kernel thread id;
+    core : which cycle runs a steady stream ("native", "python"); native_cycles : cycles the
+    native core ran (:mod:`drivers.native`)."""
 
     bins: tuple[int, ...]
     cycles: int
@@ -274,13 +276,15 @@ class CycleTiming:
     sched: str
     cycle_ns: int
     tid: int | None
+    core: str = "python"
+    native_cycles: int = 0
 
     def since(self, earlier: CycleTiming) -> CycleTiming:
         return CycleTiming(tuple(a - b for a, b in zip(self.bins, earlier.bins)),
                            self.cycles - earlier.cycles, self.misses - earlier.misses,
                            self.cpu_ns - earlier.cpu_ns, self.work_ns - earlier.work_ns,
                            self.work_cycles - earlier.work_cycles, self.sched, self.cycle_ns,
-                           self.tid)
+                           self.tid, self.core, self.native_cycles - earlier.native_cycles)
 
     def lateness_us(self, ps: tuple[float, ...] = (50, 99, 99.9, 100)) -> list[int]:
         """Lateness [µs] at the percentiles ``ps`` (bin resolution: 1 µs below 1 ms)."""

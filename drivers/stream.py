@@ -10,6 +10,7 @@ import collections
 import queue
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -135,10 +136,15 @@ class StreamRun:
         # own misses and retries, not the motion process's running totals
         self.misses0 = 0
         self.enobufs0 = 0
+        #: called after every request (the cycle thread's native core hands back for it)
+        self.on_request: Callable[[], None] | None = None
 
     # --- called from other threads ------------------------------------------------------
     def request(self, what: str) -> None:
         self.requests.append(what)
+        kick = self.on_request
+        if kick is not None:
+            kick()
 
     # --- cycle thread -------------------------------------------------------------------
     def _set_state(self, state: str, message: str = "") -> None:

@@ -358,6 +358,7 @@ class DriveSystem:
         for ax in cy.axes:
             ax.controlword = Controlword.SHUTDOWN
             ax.track_actual = True
+        cy.kick()  # a stream's native cycles hand back to send it at once
         if not cy.wait_for(lambda: all(self._state(a) != State.OPERATION_ENABLED for a in cy.axes),
                            timeout_s):
             bad = [a.node_id for a in cy.axes if self._state(a) == State.OPERATION_ENABLED]
@@ -481,7 +482,8 @@ class DriveSystem:
         t = cy._thread
         return rt.CycleTiming(tuple(cy.hist.bins), cy.cycles, cy.deadline_misses,
                               cy.thread_cpu_ns() or 0, cy.work_ns_total, cy.work_cycles,
-                              cy.sched, cy.cycle_ns, t.native_id if t is not None else None)
+                              cy.sched, cy.cycle_ns, t.native_id if t is not None else None,
+                              cy.cycle_core, cy.native_cycles)
 
     # --- streaming ----------------------------------------------------------------------
     def start_stream(self, targets: np.ndarray, *, first_cycle: int = 0) -> StreamHandle:

@@ -42,11 +42,13 @@ class VirtualIO:
                 and hasattr(bus.queue.not_empty, "_waiters")
                 and hasattr(bus, "channel_id") and hasattr(bus, "_open"))
 
-    def send(self, msg: can.Message) -> None:
+    def send(self, msg: can.Message, keep_timestamp: bool = False) -> None:
+        """``keep_timestamp``: deliver with ``msg.timestamp`` (when it went on a wire, see
+        :mod:`drivers.wire`) instead of now, as ``preserve_timestamps`` buses always do."""
         bus = self.bus
         if not bus._open:
             raise can.CanOperationError("Cannot operate on a closed bus")
-        ts = msg.timestamp if bus.preserve_timestamps else time.time()
+        ts = msg.timestamp if keep_timestamp or bus.preserve_timestamps else time.time()
         own, echo, ch = self._own, bus.receive_own_messages, bus.channel_id
         cid, ext, rtr, err, dlc = (msg.arbitration_id, msg.is_extended_id, msg.is_remote_frame,
                                    msg.is_error_frame, msg.dlc)

@@ -3,6 +3,7 @@ and the installed script on the embedded default (simulated drives in its own pr
 from __future__ import annotations
 
 import json
+import os
 import re
 import subprocess
 import sys
@@ -148,8 +149,17 @@ def test_check_on_the_embedded_default():
     assert p.returncode == 0, p.stdout + p.stderr
     for step in ("commission", "enable", "hold", "disable"):
         assert re.search(rf"^{step}\s+ok", p.stdout, re.M), p.stdout
+    assert re.search(r"^cycle core: native \(_cyclecore", p.stdout, re.M), p.stdout
     doc = json.loads(run("drives", "check", "--json").stdout)
     assert doc["ok"] and len({w["node_id"] for w in doc["writes"]}) == 4
+    assert doc["cycle_core"].startswith("native (")
+
+
+def test_check_names_the_python_cycle_and_why():
+    p = subprocess.run([str(SCRIPT), "drives", "check"], capture_output=True, text=True,
+                       timeout=120, env={**os.environ, "MOLDCLEAN_NATIVE": "0"})
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert "cycle core: python (disabled by MOLDCLEAN_NATIVE=0)" in p.stdout, p.stdout
 
 
 def test_invalid_input_is_exit_2(tmp_path):

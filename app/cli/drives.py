@@ -159,7 +159,8 @@ def cmd_check(args: argparse.Namespace) -> int:
             "steps": [{"name": s.name, "ok": s.ok, "detail": s.detail} for s in result.steps],
             "writes": [{"node_id": n, "index": i, "sub": s, "value": val}
                        for n, i, s, val in result.writes],
-            "drives": result.drives, "cycle_thread_policy": result.sched}, indent=1))
+            "drives": result.drives, "cycle_thread_policy": result.sched,
+            "cycle_core": result.cycle_core}, indent=1))
     else:
         print(f"bus {result.interface}:{result.channel} ({machine})")
         for s in result.steps:
@@ -169,6 +170,7 @@ def cmd_check(args: argparse.Namespace) -> int:
             "  (bus.sched_fifo = true was NOT granted: needs CAP_SYS_NICE or an rtprio limit, and "
             "an RT budget in cgroup v1 containers; see docs/deployment.md)"
             if result.sched_fifo and not result.sched.startswith("fifo") else ""))
+        print(f"cycle core: {result.cycle_core or '?'}")
         print("check: " + ("every drive commissioned, enabled without moving and disabled again"
                            if result.ok else "failed; the drives were left disabled"))
     return Exit.OK if result.ok else Exit.FAULT

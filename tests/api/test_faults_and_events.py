@@ -26,7 +26,14 @@ def test_emcy_fault_gives_faulted_with_decoded_reason(homed):
     assert faults and faults[-1]["data"]["fault"]["emcy_code"] == 0x2310
     # the healthy axes stopped along the path: no jump in the applied targets
     steps = np.abs(np.diff(trace_targets(client), axis=0))
-    assert (steps <= max_step_counts(client)).all()
+    limit = max_step_counts(client)
+    healthy = [0, 2, 3]  # X, Z, C
+    assert (steps[:, healthy] <= limit[healthy]).all()
+    # Y (node 2) ramps down on its own from the EMCY on, in real time: between two SYNCs that a
+    # loaded host sent late it moved for longer than a cycle, never faster than v_max
+    cycle = client.app.state.ctx.machine.cycle_s
+    dt = np.diff([row[1] for row in client.app.state.ctx.hardware.sim.trace()])
+    assert (steps[:, 1] <= limit[1] * (np.maximum(dt, cycle) / cycle + 1)).all()
 
     drives = client.get("/api/v1/drives", headers=VW).json()
     assert drives["ready"] is False and "node 2" in drives["reason"]

@@ -295,8 +295,10 @@ def test_host_stall_skips_never_bursts_and_stops(can_channel):
         assert cy.wait_for(lambda: h.snapshot().cycle_sent >= 20 or h.done, 5)
         if not h.done:
             # stall the cycle thread for ~5 cycles: it blocks on the lock it notifies under
+            # (the native core takes it when it hands back: kicked, within one cycle)
             with cy._cond:
-                t_end = time.monotonic() + 5.5 * cfg.cycle_s
+                cy.kick()
+                t_end = time.monotonic() + 6.5 * cfg.cycle_s
                 while time.monotonic() < t_end:
                     pass
         res = h.wait(5)

@@ -132,10 +132,14 @@ def test_multi_axis_move_is_received_exactly_as_planned(bench, host):
     ds = host(channel)
     start = ds.actual_positions()
     tg = move(start, [150, -90, 40, 300], 400, 80)
+    native0 = ds.cycler.native_cycles
     h = ds.start_stream(tg)
     res = h.wait(60)
     settled = ds.cycler.wait_for(lambda: (ds.actual_positions() == tg[-1]).all(), 2)
     first = h.first_sync
+    # the steady cycles ran in the native core, on the raw CAN socket (drivers.native)
+    assert ds.cycler.cycle_core == "native", ds.cycler.cycle_core_detail
+    assert ds.cycler.native_cycles - native0 >= len(tg) // 2, ds.cycler.native_reasons
     ds.close()
     last_sync = ds.snapshot().sync_index
     rows = sim.stop()
@@ -428,6 +432,7 @@ def test_enobufs_under_tbf_is_retried_within_the_cycle(bench, host, netctl):
         end_sync = ds.snapshot().sync_index
     assert res.reason == "completed", (res, retries)
     assert retries > 0, "the tbf queue never overflowed: the scenario tested nothing"
+    assert ds.cycler.native_cycles > 0  # retried by the native core too (its sendmmsg path)
     print(f"HIL enobufs: {retries} ENOBUFS retries over {len(tg)} cycles, stream completed")
     first = h.first_sync
     ds.close()

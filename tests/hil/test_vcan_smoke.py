@@ -79,6 +79,9 @@ def test_enobufs_under_tbf_and_retry_delivers_all(open_bus, netctl, send_retryin
     rx = open_bus(can_filters=[{"can_id": 0x321, "can_mask": 0x7FF, "extended": False}])
     rx.socket.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
     tx = open_bus()
+    # a send buffer far above the qdisc's limit: a full queue must answer ENOBUFS, not make
+    # send() wait for buffer space (on a slow day in UML the socket buffer filled first)
+    tx.socket.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 4 << 20)
     with netctl.tbf(rate="100kbit", burst="1kb", limit="1kb") as qdisc:
         assert qdisc.startswith("qdisc tbf"), qdisc
         # 1) A burst with no pause overruns 1 kB of queue (64 classic frames) at 100 kbit/s.
