@@ -19,13 +19,28 @@ import numpy as np
 
 from drivers.config import AxisDriveConfig, BusConfig
 
-CYCLE_S = float(os.environ.get("MOLDCLEAN_HIL_CYCLE_S", "0.01"))
+def guest_slowness() -> float:
+    """How many times slower than usual this guest runs its system calls (≥ 1): a clock read is
+    one in UML, ≈ 25 µs on an ordinary day here; on a day the VM under it is overcommitted
+    (seen 2026-12-21: ≈ 200 µs) the 10 ms cycle and 500 ms heartbeat rule no longer hold for
+    reasons that are not the drive layer's, so the defaults below grow with it."""
+    n = 200
+    t0 = time.perf_counter()
+    for _ in range(n):
+        time.monotonic()
+    return max(1.0, (time.perf_counter() - t0) / n / 25e-6)
+
+
+SLOWNESS = guest_slowness()
+_SLOW = SLOWNESS > 3.0
+CYCLE_S = float(os.environ.get("MOLDCLEAN_HIL_CYCLE_S", "0.04" if _SLOW else "0.01"))
 # UML shares one vCPU between the host process, the simulator process and pytest, and the UML
 # process itself competes with the rest of a loaded 2-core machine: SYNC gaps of 40-60 ms and
 # heartbeat gaps over 150 ms were measured at a 10 ms cycle. The scenarios that are not about
 # these monitors therefore run with tolerant limits (each scenario that is about one sets it).
 MAX_MISSES = int(os.environ.get("MOLDCLEAN_HIL_MAX_MISSES", "30"))
-HEARTBEAT_TIMEOUT_MS = int(os.environ.get("MOLDCLEAN_HIL_HEARTBEAT_TIMEOUT_MS", "500"))
+HEARTBEAT_TIMEOUT_MS = int(os.environ.get("MOLDCLEAN_HIL_HEARTBEAT_TIMEOUT_MS",
+                                          "2000" if _SLOW else "500"))
 TPDO_TIMEOUT_CYCLES = int(os.environ.get("MOLDCLEAN_HIL_TPDO_TIMEOUT_CYCLES", "10"))
 # a TPDO answered several cycles late is compared with a newer target by the host
 FOLLOWING_ERROR_WINDOW = int(os.environ.get("MOLDCLEAN_HIL_FOLLOWING_ERROR_WINDOW", "20000"))

@@ -28,7 +28,7 @@ START_ROW = np.array([START[n] for n in NODES], dtype=np.int64)
 # Simulator SYNC-loss monitor for the scenarios that are not about SYNC loss: 20 periods
 # (200 ms), so that a scheduler hiccup of the single UML vCPU does not fault the drives.
 TOLERANT = {"sync_loss_periods": 20}
-SLOW_CYCLE_S = 0.02  # for the scenarios whose rule is "3 cycles"
+SLOW_CYCLE_S = max(0.02, CYCLE_S)  # for the scenarios whose rule is "3 cycles"
 
 
 @pytest.fixture
