@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from .support import OP, VW, events_until, is_state, small_request
-from .test_job_lifecycle import max_step_counts, plan, start, trace_targets
+from .test_job_lifecycle import max_step_counts, plan, start
 
 
 def running_past(cycle):
@@ -25,14 +25,15 @@ def test_emcy_fault_gives_faulted_with_decoded_reason(homed):
     faults = [e for e in events if e.get("event") == "fault"]
     assert faults and faults[-1]["data"]["fault"]["emcy_code"] == 0x2310
     # the healthy axes stopped along the path: no jump in the applied targets
-    steps = np.abs(np.diff(trace_targets(client), axis=0))
+    rows = client.app.state.ctx.hardware.sim.trace()  # one copy: the simulator keeps recording
+    steps = np.abs(np.diff(np.array([r[2:] for r in rows], dtype=np.int64), axis=0))
     limit = max_step_counts(client)
     healthy = [0, 2, 3]  # X, Z, C
     assert (steps[:, healthy] <= limit[healthy]).all()
     # Y (node 2) ramps down on its own from the EMCY on, in real time: between two SYNCs that a
     # loaded host sent late it moved for longer than a cycle, never faster than v_max
     cycle = client.app.state.ctx.machine.cycle_s
-    dt = np.diff([row[1] for row in client.app.state.ctx.hardware.sim.trace()])
+    dt = np.diff([r[1] for r in rows])
     assert (steps[:, 1] <= limit[1] * (np.maximum(dt, cycle) / cycle + 1)).all()
 
     drives = client.get("/api/v1/drives", headers=VW).json()
