@@ -33,8 +33,7 @@ from dataclasses import replace
 import can
 
 from . import codec, native, rt
-from .cia402 import CW_OMS4, STATE_MEMO as _STATE_OF, State, decode_statusword
-from .cia402 import state_of  # noqa: F401 - the memo's old home (tests import it from here)
+from .cia402 import CW_OMS4, STATE_MEMO as _STATE_OF, State, decode_statusword, state_of
 from .codec import PDO1_LAYOUT as _CW_POS
 from .config import BusConfig
 from .diagnosis import FaultDiagnosis

@@ -15,6 +15,7 @@ from . import codec, native
 from .cia402 import CW_OMS4, State, state_of
 from .live import RING
 from .stream import StreamEvent
+from .wire import parse_record
 
 _OP_ENABLED = State.OPERATION_ENABLED
 _NMT_OP = codec.NmtState.OPERATIONAL
@@ -152,6 +153,5 @@ class NativeCycles:
         self.send_failures += int(core.st[_C.S_FAILURES])
         received = ()
         if reason == native.R_RX:
-            from .wire import parse_record
             received = tuple(parse_record(r) for r in core.rx_records())
         self._cycle_rest(self.stream, failures_before, now + self._half_cycle_ns, received)

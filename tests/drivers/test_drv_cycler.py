@@ -15,7 +15,7 @@ from drv_support import SIM_SYNC_LOSS_PERIODS, WrappedBus, make_config, ramp, ru
 
 from drivers import rt
 from drivers.cia402 import decode_statusword
-from drivers.cycler import state_of
+from drivers.cia402 import state_of
 from drivers.scaling import MIN_BUDGET, PathScaler
 from drivers.system import DriveSystem, open_bus
 

@@ -9,7 +9,6 @@ import dataclasses
 import threading
 
 import numpy as np
-import pytest
 from drv_support import (NODES, START, applied_rows, make_config, ramp, running, strict_tpdo_timeout,
                          wait_state)
 
