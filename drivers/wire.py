@@ -201,10 +201,6 @@ class Wire:
             with self._tx_lock:
                 self._flush()
 
-    @property
-    def alive(self) -> bool:
-        return self._thread.is_alive()
-
     def close(self, timeout: float = 2.0) -> None:
         """Stop the bridge (idempotent); call only once the cycle thread has ended."""
         if self._closed:
