@@ -13,13 +13,14 @@ import socket
 import struct
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
 import can
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
+# <asm-generic/socket.h>; the socket module has no names for them
+SO_SNDBUFFORCE, SO_RCVBUFFORCE = 32, 33
 
 ECHO = """
     bus = open_bus(can_filters=[{"can_id": 0x101, "can_mask": 0x7FF, "extended": False}])
@@ -73,18 +74,35 @@ def test_kernel_receive_filters(open_bus, recv_until):
     assert rx.recv(timeout=0.2) is None
 
 
+def _big_buffer(sock: socket.socket, force: int, plain: int, size: int) -> int:
+    """Ask for ``size`` bytes of socket buffer past rmem/wmem_max (root: the FORCE option), else
+    as much as the plain option gives; returns what the kernel reports."""
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, force, size)
+    except OSError:
+        sock.setsockopt(socket.SOL_SOCKET, plain, size)
+    return sock.getsockopt(socket.SOL_SOCKET, plain)
+
+
 def test_enobufs_under_tbf_and_retry_delivers_all(open_bus, netctl, send_retrying):
     """A full tbf queue makes send() raise CanOperationError(errno 105) at once; retrying on
-    ENOBUFS delivers every frame, in order, through the same qdisc."""
+    ENOBUFS delivers every frame, in order, through the same qdisc.
+
+    No timing is assumed: the sender runs alone (no reader thread taking turns with it under
+    the GIL, which in UML made it slower than the qdisc's drain on one CI day), the queue is
+    full when part 2 starts, and the receiver reads afterwards from its own large buffer (on
+    vcan the kernel loops a frame back to local sockets once the qdisc has taken it)."""
+    n = 400
     rx = open_bus(can_filters=[{"can_id": 0x321, "can_mask": 0x7FF, "extended": False}])
-    rx.socket.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
+    rcvbuf = _big_buffer(rx.socket, SO_RCVBUFFORCE, socket.SO_RCVBUF, 8 << 20)
     tx = open_bus()
     # a send buffer far above the qdisc's limit: a full queue must answer ENOBUFS, not make
     # send() wait for buffer space (on a slow day in UML the socket buffer filled first)
-    tx.socket.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 4 << 20)
-    with netctl.tbf(rate="100kbit", burst="1kb", limit="1kb") as qdisc:
+    _big_buffer(tx.socket, SO_SNDBUFFORCE, socket.SO_SNDBUF, 4 << 20)
+    # 20 kbit/s: a classic frame (16 bytes to the qdisc) leaves every 6.4 ms
+    with netctl.tbf(rate="20kbit", burst="1kb", limit="1kb") as qdisc:
         assert qdisc.startswith("qdisc tbf"), qdisc
-        # 1) A burst with no pause overruns 1 kB of queue (64 classic frames) at 100 kbit/s.
+        # 1) A burst with no pause overruns 1 kB of queue (64 classic frames).
         err = None
         for i in range(20_000):
             try:
@@ -97,32 +115,21 @@ def test_enobufs_under_tbf_and_retry_delivers_all(open_bus, netctl, send_retryin
         assert err.error_code == errno.ENOBUFS == 105, repr(err)
         assert i >= 16, f"ENOBUFS after only {i} frames: the queue is smaller than configured"
 
-        # 2) The same load with retry-on-ENOBUFS arrives complete and in order.
-        n = 400
-        received: list[int] = []
-        done = threading.Event()
-
-        def reader() -> None:
-            deadline = time.monotonic() + 60
-            while len(received) < n and time.monotonic() < deadline:
-                msg = rx.recv(timeout=0.5)
-                if msg is not None:
-                    received.append(int.from_bytes(msg.data, "little"))
-            done.set()
-
-        thread = threading.Thread(target=reader, name="hil-enobufs-reader")
-        thread.start()
+        # 2) From that full queue, the same load with retry-on-ENOBUFS goes out complete.
         retries = 0
-        try:
-            deadline = time.monotonic() + 45
-            for k in range(n):
-                msg = can.Message(arbitration_id=0x321, is_extended_id=False,
-                                  data=k.to_bytes(4, "little"))
-                retries += send_retrying(tx, msg, deadline)
-        finally:
-            done.wait(70)
-            thread.join(5)
-    assert received == list(range(n)), (len(received), received[:5], received[-5:])
+        deadline = time.monotonic() + 30 + n * 0.0064 * 2
+        for k in range(n):
+            msg = can.Message(arbitration_id=0x321, is_extended_id=False,
+                              data=k.to_bytes(4, "little"))
+            retries += send_retrying(tx, msg, deadline)
+    received: list[int] = []
+    while len(received) < n:
+        msg = rx.recv(timeout=10)
+        if msg is None:
+            break
+        received.append(int.from_bytes(msg.data, "little"))
+    assert received == list(range(n)), \
+        (len(received), received[:5], received[-5:], f"rcvbuf {rcvbuf}")
     assert retries > 0, "the retry loop was never exercised"
 
 
