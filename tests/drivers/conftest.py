@@ -13,7 +13,7 @@ import time
 import uuid
 
 import pytest
-from drv_support import make_config
+from drv_support import STRICT_CYCLE_S, make_config
 
 from drivers.config import BusConfig
 
@@ -45,3 +45,9 @@ def can_channel() -> tuple[str, str]:
 @pytest.fixture
 def config(can_channel) -> BusConfig:
     return make_config(*can_channel)
+
+
+@pytest.fixture
+def strict_config(can_channel) -> BusConfig:
+    """``config`` at STRICT_CYCLE_S: for the tests that switch on the production TPDO rule."""
+    return make_config(*can_channel, cycle_s=STRICT_CYCLE_S)

@@ -36,6 +36,13 @@ HEARTBEAT_TIMEOUT_MS = int(os.environ.get("MOLDCLEAN_TEST_HEARTBEAT_TIMEOUT_MS",
 TPDO_TIMEOUT_CYCLES = int(os.environ.get("MOLDCLEAN_TEST_TPDO_TIMEOUT_CYCLES", str(_STALL_CYCLES)))
 FOLLOWING_ERROR_WINDOW = int(os.environ.get("MOLDCLEAN_TEST_FOLLOWING_ERROR_WINDOW", "1000000"))
 PRODUCTION_TPDO_TIMEOUT = 3
+# The tests that run the production TPDO rule (3 cycles, strict_tpdo_timeout) on a simulator that
+# is a Python thread: a healthy simulated drive scheduled > 3 cycles late trips the rule before
+# the injected fault does. With the native cycle core the host's SYNCs keep real time while the
+# simulator waits for the GIL and a CPU, so at 4 ms a loaded machine (4 busy loops on 2 vCPUs)
+# failed 5-6 of 30 runs, 0 of 30 at 12 ms. The rule counts cycles; the cycle length is not what
+# these tests are about, so they run at STRICT_CYCLE_S (make_config(..., cycle_s=STRICT_CYCLE_S)).
+STRICT_CYCLE_S = max(CYCLE_S, 0.012)
 
 
 def axis(name: str, node: int, **kw) -> AxisDriveConfig:
@@ -138,7 +145,8 @@ def wait_state(handle, state: str, timeout: float = 5.0):
 def strict_tpdo_timeout(ds) -> int:
     """Switch the running host to the production TPDO-timeout rule (3 cycles) right before a
     test silences a drive: the rule is then exercised exactly, while a simulator scheduled late
-    before that moment raises no false alarm (see TPDO_TIMEOUT_CYCLES)."""
+    before that moment raises no false alarm (see TPDO_TIMEOUT_CYCLES). Run such a test at
+    STRICT_CYCLE_S."""
     ds.cycler.tpdo_timeout_cycles = PRODUCTION_TPDO_TIMEOUT
     return PRODUCTION_TPDO_TIMEOUT
 

@@ -107,8 +107,8 @@ def test_slow_sdo_answer_never_delays_the_stop(config):
         assert all(sim.state(n) == HEALTHY_STOPPED for n in (1, 2, 4))
 
 
-def test_silent_drive_stop_completes_without_603f(config):
-    with running(config) as (sim, ds):
+def test_silent_drive_stop_completes_without_603f(strict_config):
+    with running(strict_config) as (sim, ds):
         h = streaming(ds)
         strict_tpdo_timeout(ds)
         sim.silence(1)  # no TPDO, heartbeat, EMCY or SDO answer

@@ -100,8 +100,8 @@ def test_hold_resume_abort_reach_a_native_stream(config):
         assert np.abs(np.diff(rows, axis=0)).max() <= 30 + 1
 
 
-def test_silent_drive_trips_the_tpdo_rule_inside_the_core(config):
-    with running(config) as (sim, ds):
+def test_silent_drive_trips_the_tpdo_rule_inside_the_core(strict_config):
+    with running(strict_config) as (sim, ds):
         cy = ds.cycler
         h = ds.start_stream(ramp(ds.actual_positions(), [10, 10, 10, 10], 5000))
         assert cy.wait_for(lambda: cy.native_cycles > 20, 10)

@@ -1,6 +1,7 @@
 """Protocol tests: DriveSystem against the simulated drives on a real python-can bus
 (in-process virtual by default; set MOLDCLEAN_CAN_INTERFACE/CHANNEL for vcan0)."""
 import dataclasses
+import re
 
 import numpy as np
 import pytest
@@ -197,19 +198,23 @@ def test_step_fault_on_one_axis_stops_others_along_path(can_channel):
         assert ds.snapshot().drives[1].last_fault.emcy_code == 0xFF01
 
 
-def test_silent_drive_detected_within_three_cycles(config):
-    with running(config) as (sim, ds):
+def test_silent_drive_detected_within_three_cycles(strict_config):
+    with running(strict_config) as (sim, ds):
         h = ds.start_stream(ramp(ds.actual_positions(), [50, 50, 50, 50], 2000))
         assert ds.cycler.wait_for(lambda: h.snapshot().cycle_sent >= 50, 5)
-        strict_tpdo_timeout(ds)
+        rule = strict_tpdo_timeout(ds)
         sim.silence(3)
         silenced_sync = sim.trace()[-1][0]
         ev = None
         while ev is None or ev.kind != "fault":
             ev = ds.events.get(5)
             assert ev is not None
-        assert ev.node_id == 3 and ev.fault.source == "tpdo-timeout"
-        assert ev.sync_index - silenced_sync <= 3 + 1  # +1: the SYNC in flight when silenced
+        assert ev.node_id == 3 and ev.fault.source == "tpdo-timeout", ev
+        # the SYNC the simulator was handling when silenced may still have been answered (its
+        # trace row is written after the nodes' answers)
+        last = int(re.search(r"last answered SYNC (\d+)", ev.fault.text).group(1))
+        assert silenced_sync <= last <= silenced_sync + 1, (silenced_sync, ev)
+        assert ev.sync_index == last + rule + 1, ev  # the first SYNC past the rule, not later
         res = h.wait(5)
         assert res.reason == "faulted" and res.fault.node_id == 3
 

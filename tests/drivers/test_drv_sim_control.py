@@ -4,7 +4,7 @@ import struct
 
 import can
 import pytest
-from drv_support import (SIM_SYNC_LOSS_PERIODS, START, EnobufsBus, make_config,
+from drv_support import (SIM_SYNC_LOSS_PERIODS, START, STRICT_CYCLE_S, EnobufsBus, make_config,
                          strict_tpdo_timeout)
 
 from drivers import codec
@@ -95,7 +95,7 @@ def test_refusals_and_timeouts(can_channel):
 
 def test_control_frames_never_reach_a_canopen_host(can_channel):
     """Control traffic is 29-bit: the DriveSystem keeps working while a test injects faults."""
-    cfg = make_config(*can_channel)
+    cfg = make_config(*can_channel, cycle_s=STRICT_CYCLE_S)
     with SimulatedDrives(can_channel, (1, 2, 3, 4), positions=START,
                          sync_loss_periods=SIM_SYNC_LOSS_PERIODS,
                          control_base=DEFAULT_CONTROL_BASE) as sim, DriveSystem(cfg) as ds, \
