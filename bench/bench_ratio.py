@@ -44,6 +44,10 @@ loops do); misses per minute − the floor's; own work = thread CPU clock from t
 end of the cycle's work (the sleep/wake itself excluded), per cycle; thread CPU = all of the
 cycle thread's CPU per wake-up, sleep/wake included, next to the floor's (getrusage of the C
 process). Targets (issue 11): p99 ≤ 1.25 × floor, misses ≤ floor, own work ≤ 25 µs at 2 ms.
+The split column divides own work: the native cycle core's own work per cycle it ran (a
+running stream's steady cycles) with the share of the cycles it ran, then the rest (Python: the
+hand-back every 64 ms, stream restarts, cycles with no stream) spread over all cycles, so that
+own work = core × share + rest.
 
 ``--service on|off|both`` adds the HTTP-load section: the real service (a ``moldclean serve``
 child process, the embedded default on its own virtual channel) runs the same job quiet and
@@ -102,6 +106,9 @@ class Window:
     wakes: int
     cpu_us: float  # all CPU per wake-up (sleep/wake included)
     work_us: float = float("nan")  # per-cycle work only
+    core_share: float = float("nan")  # fraction of the cycles the native core ran
+    core_us: float = float("nan")  # own work per cycle of those (a steady stream's cycle)
+    rest_us: float = float("nan")  # the rest of own work (Python), spread over all cycles
 
     @property
     def misses_per_min(self) -> float:
@@ -129,9 +136,13 @@ def window_of(t0, t1, seconds: float) -> Window:
     """A variant's Window from two ``drivers.rt.CycleTiming`` readings."""
     d = t1.since(t0)
     p50, p99, p999, mx = d.lateness_us((50, 99, 99.9, 100))
+    nan = float("nan")
     return Window(p50, p99, p999, mx, d.misses, seconds, d.cycles,
                   d.cpu_ns / max(d.cycles, 1) / 1e3,
-                  d.work_ns / d.work_cycles / 1e3 if d.work_cycles else float("nan"))
+                  d.work_ns / d.work_cycles / 1e3 if d.work_cycles else nan,
+                  d.native_cycles / d.cycles if d.cycles else nan,
+                  d.native_work_ns / d.native_work_cycles / 1e3 if d.native_work_cycles else nan,
+                  (d.work_ns - d.native_work_ns) / d.work_cycles / 1e3 if d.work_cycles else nan)
 
 
 # --- streaming through the public API ------------------------------------------------------
@@ -327,6 +338,16 @@ def f0(x: float) -> str:
     return "n/a" if x != x else f"{x:.0f}"
 
 
+def f1(x: float) -> str:
+    return "n/a" if x != x else f"{x:.1f}"
+
+
+def split(w: Window) -> str:
+    if w.core_share != w.core_share:
+        return "-"
+    return f"{f1(w.core_us)} ({w.core_share:.0%}) + {f1(w.rest_us)}"
+
+
 def ratio(x: float, y: float) -> str:
     return "n/a" if x != x or y != y or y <= 0 else f"{x / y:.2f}"
 
@@ -380,13 +401,13 @@ def main(argv=None) -> int:
           f"load average at the end {loadavg()}\n")
     if results:
         print("| variant | cycle ms | p50 ÷ floor | p99 ÷ floor | p99.9 ÷ floor | misses/min − floor's "
-              "| own work µs/cycle | thread CPU µs/wake (floor's) | lateness p50/p99/p99.9/max µs "
-              "| floor's | misses (floor's) | load 1-min | streams |")
-        print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+              "| own work µs/cycle | split: core µs (share) + rest µs | thread CPU µs/wake (floor's) "
+              "| lateness p50/p99/p99.9/max µs | floor's | misses (floor's) | load 1-min | streams |")
+        print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
         for name, cycle, v, fl, note, load in results:
             print(f"| {name} | {cycle * 1e3:g} | {ratio(v.p50, fl.p50)} | {ratio(v.p99, fl.p99)} "
                   f"| {ratio(v.p999, fl.p999)} | {v.misses_per_min - fl.misses_per_min:+.1f} "
-                  f"| {f0(v.work_us) if v.work_us != v.work_us else f'{v.work_us:.1f}'} "
+                  f"| {f1(v.work_us)} | {split(v)} "
                   f"| {v.cpu_us:.0f} ({fl.cpu_us:.0f}) | {lat(v)} | {lat(fl)} | {v.misses} ({fl.misses}) "
                   f"| {load} | {note} |")
         print()
@@ -404,6 +425,10 @@ def main(argv=None) -> int:
                       f"({'met' if v.misses_per_min <= fl.misses_per_min else 'MISSED'}{noise})"]
             if abs(cycle - 0.002) < 1e-9 and v.work_us == v.work_us:
                 checks.append(f"own work {v.work_us:.1f} µs ({'met' if v.work_us <= TARGET_WORK_US else 'MISSED'})")
+                if v.core_us == v.core_us:
+                    checks.append(f"a steady cycle in the core {v.core_us:.1f} µs "
+                                  f"({'met' if v.core_us <= TARGET_WORK_US else 'MISSED'}; "
+                                  f"{v.core_share:.0%} of the cycles)")
             print(f"- {name}: " + "; ".join(checks))
     for fifo, rows, load in service:
         print(f"\nService under HTTP load, [bus] sched_fifo = {str(fifo).lower()}, "

@@ -29,6 +29,7 @@ class NativeCycles:
     #: CPU, the calls, and the CPU of going in and out of it (Python, per call)
     native_cycles = 0
     native_work_ns = 0
+    native_work_cycles = 0
     native_calls = 0
     handback_ns = 0
     native_reasons: dict[int, int]  # R_* -> calls that ended so (set by Cycler.__init__)
@@ -131,6 +132,7 @@ class NativeCycles:
             self.work_ns_total += s[_C.S_WORK_NS]
             self.work_cycles += s[_C.S_WORK_CYCLES]
             self.native_work_ns += s[_C.S_WORK_NS]
+            self.native_work_cycles += s[_C.S_WORK_CYCLES]
             self.native_calls += 1
         if reason not in native.HANDED_OVER and nlat:
             self.published = (self.sync_index, tuple([(a.statusword, a.actual, a.fe, a.tpdo_sync)

@@ -265,7 +265,8 @@ class CycleTiming:
     per-cycle work only (wake-up to end of the cycle), counted while ``measure_work`` is on;
     sched : policy in effect ("other", "fifo:80"); cycle_ns : the cycle; tid : kernel thread id;
     core : which cycle runs a steady stream ("native", "python"); native_cycles : cycles the
-    native core ran (:mod:`drivers.native`)."""
+    native core ran (:mod:`drivers.native`); native_work_ns / native_work_cycles : the part of
+    work_ns / work_cycles spent in the core (the steady cycles alone, while ``measure_work``)."""
 
     bins: tuple[int, ...]
     cycles: int
@@ -278,13 +279,17 @@ class CycleTiming:
     tid: int | None
     core: str = "python"
     native_cycles: int = 0
+    native_work_ns: int = 0
+    native_work_cycles: int = 0
 
     def since(self, earlier: CycleTiming) -> CycleTiming:
         return CycleTiming(tuple(a - b for a, b in zip(self.bins, earlier.bins)),
                            self.cycles - earlier.cycles, self.misses - earlier.misses,
                            self.cpu_ns - earlier.cpu_ns, self.work_ns - earlier.work_ns,
                            self.work_cycles - earlier.work_cycles, self.sched, self.cycle_ns,
-                           self.tid, self.core, self.native_cycles - earlier.native_cycles)
+                           self.tid, self.core, self.native_cycles - earlier.native_cycles,
+                           self.native_work_ns - earlier.native_work_ns,
+                           self.native_work_cycles - earlier.native_work_cycles)
 
     def lateness_us(self, ps: tuple[float, ...] = (50, 99, 99.9, 100)) -> list[int]:
         """Lateness [µs] at the percentiles ``ps`` (bin resolution: 1 µs below 1 ms)."""

@@ -483,7 +483,8 @@ class DriveSystem:
         return rt.CycleTiming(tuple(cy.hist.bins), cy.cycles, cy.deadline_misses,
                               cy.thread_cpu_ns() or 0, cy.work_ns_total, cy.work_cycles,
                               cy.sched, cy.cycle_ns, t.native_id if t is not None else None,
-                              cy.cycle_core, cy.native_cycles)
+                              cy.cycle_core, cy.native_cycles, cy.native_work_ns,
+                              cy.native_work_cycles)
 
     # --- streaming ----------------------------------------------------------------------
     def start_stream(self, targets: np.ndarray, *, first_cycle: int = 0) -> StreamHandle:

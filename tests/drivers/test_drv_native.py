@@ -54,11 +54,15 @@ def test_steady_stream_runs_in_the_core_and_applies_every_planned_row(config):
         cy = ds.cycler
         assert cy.cycle_core == "native"
         before = cy.native_cycles
+        t0 = ds.cycle_timing(measure_work=True)
         t = ramp(ds.actual_positions(), [40, -30, 20, 10], 400, rest=5)
         h = ds.start_stream(t)
         res = h.wait(30)
         assert res.reason == "completed", res.message
         assert cy.native_cycles - before >= len(t) // 2, cy.native_reasons
+        d = ds.cycle_timing(measure_work=False).since(t0)  # the benches' split of own work
+        assert 0 < d.native_work_cycles <= d.work_cycles and d.native_cycles <= d.cycles
+        assert 0 < d.native_work_ns <= d.work_ns
         np.testing.assert_array_equal(rows_of(sim, h, len(t)), t)
         snap = h.snapshot()
         assert snap.cycle_acked == len(t) - 1
