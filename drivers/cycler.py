@@ -28,22 +28,21 @@ import queue
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import replace
 
 import can
 
 from . import codec, native, rt
-from .cia402 import CW_OMS4, STATE_MEMO as _STATE_OF, State, decode_statusword, state_of
+from .cia402 import CW_OMS4, State, decode_statusword
 from .codec import PDO1_LAYOUT as _CW_POS
 from .config import BusConfig
 from .diagnosis import FaultDiagnosis
-from .errors import FaultInfo
 from .live import RING, AxisLive
+from .monitor import EMCY, HB, SDO, TPDO, Monitors
 from .native_cycle import NativeCycles
 from .socketcan_io import SocketcanIO
+from .stream import EventQueue, StreamEvent, StreamRun
 from .virtual_io import VirtualIO
 from .wire import Wire, WireIO, wire_usable
-from .stream import EventQueue, StreamEvent, StreamRun
 
 MAX_RX_PER_CYCLE = 256
 MAX_QUEUED_PER_CYCLE = 4
@@ -51,18 +50,8 @@ IDLE_NS = 500_000
 #: the native core hands back to Python at least this often [s] (snapshot freshness, waiters)
 NATIVE_HANDBACK_S = 0.064
 
-_TPDO, _EMCY, _HB, _SDO = range(4)
-# Enum member access goes through the class (~70 ns each); the checks use bound names
-_FAULT, _FAULT_REACTION, _OP_ENABLED = State.FAULT, State.FAULT_REACTION_ACTIVE, State.OPERATION_ENABLED
 
-
-def position_losing(code: int) -> bool:
-    """EMCY codes after which the drive's position reference can no longer be trusted
-    (sensor/encoder 0x73xx, device hardware 0x5xxx, device software 0x6xxx)."""
-    return code & 0xFF00 == 0x7300 or code & 0xF000 in (0x5000, 0x6000)
-
-
-class Cycler(NativeCycles):
+class Cycler(Monitors, NativeCycles):
     def __init__(self, bus: can.BusABC, config: BusConfig, events: EventQueue):
         self.bus = bus
         self.cfg = config
@@ -108,10 +97,10 @@ class Cycler(NativeCycles):
         self._rx_map: dict[int, tuple[int, AxisLive]] = {}
         for a in self.axes:
             n = a.node_id
-            self._rx_map[codec.TPDO1_BASE + n] = (_TPDO, a)
-            self._rx_map[codec.EMCY_BASE + n] = (_EMCY, a)
-            self._rx_map[codec.HEARTBEAT_BASE + n] = (_HB, a)
-            self._rx_map[codec.SDO_TX_BASE + n] = (_SDO, a)
+            self._rx_map[codec.TPDO1_BASE + n] = (TPDO, a)
+            self._rx_map[codec.EMCY_BASE + n] = (EMCY, a)
+            self._rx_map[codec.HEARTBEAT_BASE + n] = (HB, a)
+            self._rx_map[codec.SDO_TX_BASE + n] = (SDO, a)
         self._fe_windows = [a.following_error_window for a in config.axes]
         self._hb_limit_ns = config.heartbeat_timeout_ms * 1_000_000
         #: TPDO freshness rule [cycles]; read every cycle (tests tighten it live)
@@ -450,134 +439,6 @@ class Cycler(NativeCycles):
             if msg is None:
                 return
             dispatch(msg, s)
-
-    def _dispatch(self, msg: can.Message, s: int) -> None:
-        """One received frame (``s``: this cycle's SYNC index)."""
-        rx_map = self._rx_map
-        if msg.is_error_frame:
-            cond = codec.decode_error_frame(msg.arbitration_id, bytes(msg.data))
-            self.bus_condition = cond
-            if cond.error_passive or cond.bus_off:
-                self._bus_problem(f"bus {'off' if cond.bus_off else 'error-passive'}")
-            return
-        if msg.is_extended_id:
-            return
-        hit = rx_map.get(msg.arbitration_id)
-        if hit is None:
-            return
-        kind, ax = hit
-        data = msg.data
-        if kind == _TPDO:
-            if len(data) != 6:
-                return
-            ax.statusword, actual = _CW_POS.unpack(data)
-            ax.actual = actual
-            ts = msg.timestamp
-            answered = s - RING + 1
-            wall = self._sync_wall
-            for back in range(0, 3):
-                if s - back >= 0 and ts >= wall[(s - back) % RING]:
-                    answered = s - back
-                    break
-            if answered >= ax.tpdo_sync:
-                ax.tpdo_sync = answered
-                ax.fe = ax.ring[answered % RING] - actual if answered >= 0 else 0
-            ax.tpdo_rx += 1
-        elif kind == _EMCY:
-            if len(data) != 8:
-                return
-            em = codec.decode_emcy(data)
-            ax.emcy = em
-            ax.emcy_count += 1
-            if em.code != 0:
-                self._alarm(ax, "emcy", f"EMCY 0x{em.code:04X} {em.text}", emcy=em)
-                if position_losing(em.code):
-                    ax.referenced = False
-        elif kind == _HB:
-            if len(data) != 1:
-                return
-            st = codec.decode_heartbeat(data)
-            ax.hb_state = st
-            ax.hb_ns = time.monotonic_ns()
-            if st == codec.NmtState.BOOTUP:
-                ax.bootups += 1
-                ax.referenced = False
-                if self.monitoring:
-                    self._alarm(ax, "nmt", "unexpected boot-up (drive reset)")
-        elif len(data) == 8:  # _SDO
-            self.sdo_responses[ax.node_id].put(bytes(data))
-
-    def _alarm(self, ax: AxisLive, source: str, text: str, emcy: codec.Emcy | None = None) -> None:
-        em = emcy or ax.emcy if source in ("emcy", "statusword") else emcy
-        info = FaultInfo(
-            node_id=ax.node_id, source=source,
-            emcy_code=em.code if em else None, error_register=em.register if em else None,
-            register_bits=em.register_bits if em else (), vendor=em.vendor if em else b"",
-            statusword=ax.statusword, text=text)
-        ax.fault = info
-        if ax.alarm and source != "emcy":
-            return
-        ax.alarm = True
-        self.events.put(StreamEvent("fault", time.monotonic(), self.sync_index, info.describe(),
-                                    node_id=ax.node_id, fault=info))
-        run = self.stream
-        if run is not None:
-            run.stop("faulted", info.describe(), info)
-        if self.diagnosis is not None:  # after the stop is underway; never blocks
-            self.diagnosis.request(ax, info)
-
-    def _apply_diagnosis(self, diag: FaultDiagnosis) -> None:
-        """Put the 0x603F codes read since the last cycle into the faults they belong to
-        (``AxisLive.fault``, the stream's fault and message) and report each completed fault as
-        a follow-up ``"fault"`` event (the cycle thread alone writes these)."""
-        done = diag.results
-        while done:
-            ax, info, code = done.popleft()
-            ax.diag_pending -= 1
-            if code is None:
-                continue
-            new = replace(info, error_code_603f=code)
-            if ax.fault is info:
-                ax.fault = new
-            run = self.stream
-            if run is not None and run.fault is info:
-                if run.message == info.describe():
-                    run.message = new.describe()
-                run.fault = new
-            self.events.put(StreamEvent("fault", time.monotonic(), self.sync_index,
-                                        new.describe(), node_id=ax.node_id, fault=new))
-
-    def _check(self, now_ns: int) -> None:
-        s = self.sync_index
-        hb_limit = self._hb_limit_ns
-        tpdo_timeout = self.tpdo_timeout_cycles
-        sync_enabled = self.sync_enabled
-        run = self.stream
-        streaming = run is not None and run.result is None and run.stop_kind is None
-        for ax, window in zip(self.axes, self._fe_windows):
-            if ax.alarm:
-                continue
-            if sync_enabled and s - ax.tpdo_sync > tpdo_timeout:
-                self._alarm(ax, "tpdo-timeout",
-                            f"no TPDO1 for {s - ax.tpdo_sync} cycles (last answered SYNC {ax.tpdo_sync})")
-                continue
-            if ax.hb_ns and now_ns - ax.hb_ns > hb_limit:
-                self._alarm(ax, "heartbeat-timeout",
-                            f"no heartbeat for {(now_ns - ax.hb_ns) / 1e6:.0f} ms")
-                continue
-            sw = ax.statusword
-            if sw is not None:
-                st = _STATE_OF.get(sw)
-                if st is None:
-                    st = state_of(sw)
-                if st is _FAULT or st is _FAULT_REACTION:
-                    self._alarm(ax, "statusword", f"drive in {st.value}")
-                    continue
-                if streaming and st is _OP_ENABLED and abs(ax.fe) > window:
-                    self._alarm(ax, "following-error",
-                                f"following error {ax.fe} counts above window {window}")
-                elif streaming and st is not _OP_ENABLED:
-                    self._alarm(ax, "statusword", f"drive left operation enabled ({st.value})")
 
     def _after_stream_cycle(self, run: StreamRun) -> None:
         s = self.sync_index
