@@ -53,8 +53,10 @@ own work = core × share + rest.
 child process, the embedded default on its own virtual channel) runs the same job quiet and
 with ``--clients`` pollers (bench_service_load.run_job), alternating, ``--repeat`` times, each
 job with a floor alongside; ``on`` = ``[bus] sched_fifo = true``. Target: loaded p99 ≤ 1.1 ×
-quiet p99 with sched_fifo on; reported with it off. The job record gives p50/p99/max and misses
-(no p99.9); the cycle thread's CPU is read from ``/proc/PID/task/TID/schedstat`` (the same clock
+quiet p99 with sched_fifo on; reported with it off. The verdict compares each job's p99 ÷ its
+own floor's (the median of the loaded jobs' ratios ÷ the quiet jobs'), because the floor of a
+few-second job moves by 2-5 × from one job to the next on this VM; the raw ratio is printed
+too. The job record gives p50/p99/max and the misses of the job's stream (no p99.9); the cycle thread's CPU is read from ``/proc/PID/task/TID/schedstat`` (the same clock
 as the thread CPU clock, readable from another process), found by its kernel name
 ``drivers-cycle``.
 """
@@ -306,10 +308,7 @@ def service_section(a, exe, fifo: bool) -> list[tuple]:
                                  json=small_request(layers=a.layers)).json()
             svc.http.post("/api/v1/drives/home", headers=OP, json={})
             ready(svc)
-            # a discarded first job: warms the service up, and its record holds the motion
-            # process's cumulative miss counter, so every measured job's misses are since the
-            # previous job's end — the span its floor covers
-            prev_misses = (run_job(svc, plan["id"], 0)["timing"] or {}).get("deadline_misses") or 0
+            run_job(svc, plan["id"], 0)  # a discarded first job: warms the service up
             for _ in range(a.repeat):
                 for clients in (0, a.clients):
                     fl = Floor(exe, cycle, fifo, a.cpus)
@@ -318,8 +317,7 @@ def service_section(a, exe, fifo: bool) -> list[tuple]:
                     c1, seconds = cycle_thread_cpu_ns(svc.proc.pid), time.monotonic() - w0
                     floor = fl.stop()
                     t = r["timing"] or {}
-                    misses = (t.get("deadline_misses") or 0) - prev_misses
-                    prev_misses = t.get("deadline_misses") or 0
+                    misses = t.get("deadline_misses") or 0  # the job's stream's own
                     wakes = max(int(seconds / cycle) - misses, 1)
                     cpu = (c1 - c0) / wakes / 1e3 if c0 is not None and c1 is not None else float("nan")
                     var = Window(t.get("lateness_p50_us") or 0, t.get("lateness_p99_us") or 0,
@@ -447,11 +445,12 @@ def main(argv=None) -> int:
         nl = [v.p99 / f.p99 for c, v, f, _n in rows if c and f.p99 > 0]
         if quiet and loaded:
             r = float(np.median(loaded)) / max(float(np.median(quiet)), 1)
-            verdict = ("met" if r <= TARGET_LOADED else "MISSED") if fifo else "reported"
+            rn = float(np.median(nl)) / float(np.median(nq)) if nq and nl else float("nan")
+            verdict = ("met" if rn <= TARGET_LOADED else "MISSED") if fifo else "reported"
             print(f"\np99 median quiet {np.median(quiet):.0f} µs, with {a.clients} pollers "
-                  f"{np.median(loaded):.0f} µs: loaded ÷ quiet = {r:.2f} (target ≤ {TARGET_LOADED} "
-                  f"with sched_fifo: {verdict}); each ÷ its floor: quiet {np.median(nq):.2f}, "
-                  f"loaded {np.median(nl):.2f}")
+                  f"{np.median(loaded):.0f} µs: loaded ÷ quiet = {r:.2f} as measured; each ÷ its "
+                  f"floor: quiet {np.median(nq):.2f}, loaded {np.median(nl):.2f}, so loaded ÷ quiet "
+                  f"against the floor = {rn:.2f} (target ≤ {TARGET_LOADED} with sched_fifo: {verdict})")
     return 0
 
 
