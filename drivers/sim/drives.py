@@ -232,9 +232,14 @@ class SimulatedDrives:
         with self._lock:
             self._commands.append(fn)
 
-    def silence(self, node_id: int, silent: bool = True) -> None:
-        """No heartbeat, TPDO, EMCY or SDO answer from the node (it still listens)."""
-        self.nodes[node_id].inject.silent = silent
+    def silence(self, node_id: int, silent: bool = True) -> int:
+        """No heartbeat, TPDO, EMCY or SDO answer from the node (it still listens). Takes
+        effect between two frames the simulator handles (never inside one SYNC's answers);
+        returns the SYNC index handled last before it: the node answered that SYNC, no later
+        one (as :meth:`drivers.sim.control.SimControl.silence`)."""
+        with self._lock:
+            self.nodes[node_id].inject.silent = silent
+            return self._sync_index
 
     def mute_sdo(self, node_id: int, muted: bool = True) -> None:
         """No SDO answers from the node; PDOs, EMCY and heartbeat go on."""

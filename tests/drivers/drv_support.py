@@ -4,6 +4,7 @@ from __future__ import annotations
 import contextlib
 import errno
 import os
+import re
 
 import can
 import numpy as np
@@ -149,6 +150,12 @@ def strict_tpdo_timeout(ds) -> int:
     STRICT_CYCLE_S."""
     ds.cycler.tpdo_timeout_cycles = PRODUCTION_TPDO_TIMEOUT
     return PRODUCTION_TPDO_TIMEOUT
+
+
+def last_answered_sync(fault) -> int:
+    """The SYNC a tpdo-timeout fault says the drive answered last (the host credits a TPDO to
+    the newest SYNC sent before it arrived, so a late answer counts for a later SYNC)."""
+    return int(re.search(r"last answered SYNC (-?\d+)", fault.text).group(1))
 
 
 def applied_rows(sim, first: int, n: int, timeout: float = 5.0) -> np.ndarray:

@@ -1,11 +1,11 @@
 """Protocol tests: DriveSystem against the simulated drives on a real python-can bus
 (in-process virtual by default; set MOLDCLEAN_CAN_INTERFACE/CHANNEL for vcan0)."""
 import dataclasses
-import re
 
 import numpy as np
 import pytest
-from drv_support import (SIM_SYNC_LOSS_PERIODS, START, applied_rows, axis, feedback_reaches, make_config, ramp, running,
+from drv_support import (SIM_SYNC_LOSS_PERIODS, START, applied_rows, axis, feedback_reaches, last_answered_sync,
+                         make_config, ramp, running,
                          strict_tpdo_timeout, wait_state)
 
 from drivers.cia402 import State
@@ -203,17 +203,16 @@ def test_silent_drive_detected_within_three_cycles(strict_config):
         h = ds.start_stream(ramp(ds.actual_positions(), [50, 50, 50, 50], 2000))
         assert ds.cycler.wait_for(lambda: h.snapshot().cycle_sent >= 50, 5)
         rule = strict_tpdo_timeout(ds)
-        sim.silence(3)
-        silenced_sync = sim.trace()[-1][0]
+        at = sim.silence(3)  # node 3 answered SYNC `at`, none after
         ev = None
         while ev is None or ev.kind != "fault":
             ev = ds.events.get(5)
             assert ev is not None
         assert ev.node_id == 3 and ev.fault.source == "tpdo-timeout", ev
-        # the SYNC the simulator was handling when silenced may still have been answered (its
-        # trace row is written after the nodes' answers)
-        last = int(re.search(r"last answered SYNC (\d+)", ev.fault.text).group(1))
-        assert silenced_sync <= last <= silenced_sync + 1, (silenced_sync, ev)
+        # the host credits the answer to `at` to the newest SYNC sent before it arrived: `at`,
+        # or a later one when the simulator ran behind
+        last = last_answered_sync(ev.fault)
+        assert at <= last <= at + rule, (at, ev)
         assert ev.sync_index == last + rule + 1, ev  # the first SYNC past the rule, not later
         res = h.wait(5)
         assert res.reason == "faulted" and res.fault.node_id == 3

@@ -4,8 +4,8 @@ import struct
 
 import can
 import pytest
-from drv_support import (SIM_SYNC_LOSS_PERIODS, START, STRICT_CYCLE_S, EnobufsBus, make_config,
-                         strict_tpdo_timeout)
+from drv_support import (SIM_SYNC_LOSS_PERIODS, START, STRICT_CYCLE_S, EnobufsBus, last_answered_sync,
+                         make_config, strict_tpdo_timeout)
 
 from drivers import codec
 from drivers.cia402 import State
@@ -104,13 +104,15 @@ def test_control_frames_never_reach_a_canopen_host(can_channel):
         ds.enable()
         for _ in range(5):
             ctl.report(1)
-        strict_tpdo_timeout(ds)
+        rule = strict_tpdo_timeout(ds)
         at = ctl.silence(3)
         ev = ds.events.get(5)
         while ev is not None and ev.kind != "fault":
             ev = ds.events.get(5)
         assert ev is not None and ev.node_id == 3 and ev.fault.source == "tpdo-timeout"
-        assert at < ev.sync_index <= at + 4
+        last = last_answered_sync(ev.fault)  # `at`, or later when the simulator ran behind
+        assert at <= last <= at + rule, (at, ev)
+        assert ev.sync_index == last + rule + 1, ev
         assert sim.node(3).inject.silent
 
 

@@ -250,7 +250,9 @@ def test_silent_drive_detected_within_three_cycles(bench, host):
     ev = wait_fault_event(ds, node_id=3)
     assert ev.fault.source == "tpdo-timeout", ev
     missing = ev.sync_index - silenced_after - 1  # TPDO cycles missed when the host alarmed
-    assert 1 <= missing <= 3, (silenced_after, ev.sync_index)
+    # exactly the rule's 3 when the answer to SYNC `silenced_after` came before the next SYNC;
+    # the host credits a later answer to the newest SYNC sent before it arrived, so up to 3 more
+    assert 3 <= missing <= 6, (silenced_after, ev)
     print(f"HIL silent: node 3 silent after SYNC {silenced_after}, tpdo-timeout at SYNC "
           f"{ev.sync_index} ({missing} TPDO cycles missed)")
     res = h.wait(30)
