@@ -108,7 +108,7 @@ class Window:
     wakes: int
     cpu_us: float  # all CPU per wake-up (sleep/wake included)
     work_us: float = float("nan")  # per-cycle work only
-    core_share: float = float("nan")  # fraction of the cycles the native core ran
+    core_share: float = float("nan")  # fraction of the measured cycles the native core ran
     core_us: float = float("nan")  # own work per cycle of those (a steady stream's cycle)
     rest_us: float = float("nan")  # the rest of own work (Python), spread over all cycles
 
@@ -142,7 +142,7 @@ def window_of(t0, t1, seconds: float) -> Window:
     return Window(p50, p99, p999, mx, d.misses, seconds, d.cycles,
                   d.cpu_ns / max(d.cycles, 1) / 1e3,
                   d.work_ns / d.work_cycles / 1e3 if d.work_cycles else nan,
-                  d.native_cycles / d.cycles if d.cycles else nan,
+                  d.native_work_cycles / d.work_cycles if d.work_cycles else nan,
                   d.native_work_ns / d.native_work_cycles / 1e3 if d.native_work_cycles else nan,
                   (d.work_ns - d.native_work_ns) / d.work_cycles / 1e3 if d.work_cycles else nan)
 
@@ -441,12 +441,14 @@ def main(argv=None) -> int:
                   f"| {v.misses} ({fl.misses}) | {note} |")
         quiet = [v.p99 for c, v, _f, _n in rows if not c]
         loaded = [v.p99 for c, v, _f, _n in rows if c]
-        nq = [v.p99 / f.p99 for c, v, f, _n in rows if not c and f.p99 > 0]
-        nl = [v.p99 / f.p99 for c, v, f, _n in rows if c and f.p99 > 0]
+        nq = [v.p99 / f.p99 for c, v, f, _n in rows if not c and f.p99 > 0 and v.p99 > 0]
+        nl = [v.p99 / f.p99 for c, v, f, _n in rows if c and f.p99 > 0 and v.p99 > 0]
         if quiet and loaded:
             r = float(np.median(loaded)) / max(float(np.median(quiet)), 1)
-            rn = float(np.median(nl)) / float(np.median(nq)) if nq and nl else float("nan")
-            verdict = ("met" if rn <= TARGET_LOADED else "MISSED") if fifo else "reported"
+            mq = float(np.median(nq)) if nq else 0.0
+            rn = float(np.median(nl)) / mq if nl and mq > 0 else float("nan")
+            verdict = ("n/a" if rn != rn else "met" if rn <= TARGET_LOADED else "MISSED") \
+                if fifo else "reported"
             print(f"\np99 median quiet {np.median(quiet):.0f} µs, with {a.clients} pollers "
                   f"{np.median(loaded):.0f} µs: loaded ÷ quiet = {r:.2f} as measured; each ÷ its "
                   f"floor: quiet {np.median(nq):.2f}, loaded {np.median(nl):.2f}, so loaded ÷ quiet "

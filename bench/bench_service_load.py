@@ -113,14 +113,12 @@ def main() -> int:
                 print(log[-3000:], file=sys.stderr)
     print(f"cycle {args.cycle_ms} ms, sched_fifo {args.sched_fifo}, "
           f"plan {p['summary']['n_cycles']} cycles\n")
-    print("| load | job | p50 µs | p99 µs | max µs | misses since the previous job |"
+    print("| load | job | p50 µs | p99 µs | max µs | misses in the job's stream |"
           " GET /jobs/{id} per s | errors |")
     print("|---|---|---|---|---|---|---|---|")
-    prev = 0
     for name, r in rows:
         t = r["timing"] or {}
-        misses = (t.get("deadline_misses") or 0) - prev  # the counter is the motion process's
-        prev = t.get("deadline_misses") or 0
+        misses = t.get("deadline_misses") or 0  # the record counts its own stream's
         rate = r["polls"] / r["duration_s"] if r["duration_s"] > 0 else 0
         print(f"| {name} | {r['state']} | {t.get('lateness_p50_us')} | {t.get('lateness_p99_us')}"
               f" | {t.get('lateness_max_us')} | {misses} | {rate:.0f} |"
