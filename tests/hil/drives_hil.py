@@ -23,12 +23,25 @@ def guest_slowness() -> float:
     """How many times slower than usual this guest runs its system calls (≥ 1): a clock read is
     one in UML, ≈ 25 µs on an ordinary day here; on a day the VM under it is overcommitted
     (seen 2026-12-21: ≈ 200 µs) the 10 ms cycle and 500 ms heartbeat rule no longer hold for
-    reasons that are not the drive layer's, so the defaults below grow with it."""
-    n = 200
-    t0 = time.perf_counter()
-    for _ in range(n):
-        time.monotonic()
-    return max(1.0, (time.perf_counter() - t0) / n / 25e-6)
+    reasons that are not the drive layer's, so the defaults below grow with it.
+
+    Measured once per test session (the median of 7 batches, so that one preempted batch does
+    not decide) and handed to every process started from it through MOLDCLEAN_HIL_SLOWNESS:
+    the host snippets and simulator processes must run the cycle this process expects (they
+    measured on their own before and could pick the other cycle: a 40 ms host against a test
+    that computed its expectations for 10 ms)."""
+    known = os.environ.get("MOLDCLEAN_HIL_SLOWNESS")
+    if known:
+        return float(known)
+    n, per_call = 200, []
+    for _ in range(7):
+        t0 = time.perf_counter()
+        for _ in range(n):
+            time.monotonic()
+        per_call.append((time.perf_counter() - t0) / n)
+    slowness = max(1.0, sorted(per_call)[len(per_call) // 2] / 25e-6)
+    os.environ["MOLDCLEAN_HIL_SLOWNESS"] = f"{slowness:.3f}"
+    return slowness
 
 
 SLOWNESS = guest_slowness()

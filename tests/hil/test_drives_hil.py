@@ -379,7 +379,8 @@ def test_kill9_of_the_streaming_host_quick_stops_the_drives(bench, snippet, reco
         expected = np.sign(v) * v * v / (2 * QUICK_STOP_DECEL)  # ramp at 0x6085
         moved = finals[n] - last[i]
         assert abs(v) >= 0.9 * HOST_VELOCITY[i] / CYCLE_S, f"node {n} was not moving ({v})"
-        assert abs(moved - expected) <= 0.25 * abs(expected) + 5, (n, moved, expected)
+        assert abs(moved - expected) <= 0.25 * abs(expected) + 5, \
+            (n, moved, expected, [(r[0], round(r[1], 4), r[2 + i]) for r in rows[-6:]])
         print(f"HIL kill9: node {n} quick-stop distance {moved:.0f} counts "
               f"(v²/2·0x6085 = {expected:.0f})")
 
