@@ -425,10 +425,14 @@ class Cycler(Monitors, NativeCycles):
         if self.monitoring:
             self._check(time.monotonic_ns())
         # published before the stream step so a reader woken by finish() sees this cycle's data
-        self.published = (self.sync_index, tuple([(a.statusword, a.actual, a.fe, a.tpdo_sync)
-                                                  for a in self.axes]))
+        self._publish()
         if run is not None and run.result is None:
             self._after_stream_cycle(run)
+
+    def _publish(self) -> None:
+        """Replace the status tuple readers see (one reference store; they take no lock)."""
+        self.published = (self.sync_index, tuple([(a.statusword, a.actual, a.fe, a.tpdo_sync)
+                                                  for a in self.axes]))
 
     def _drain(self) -> None:
         recv = self._recv

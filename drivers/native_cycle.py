@@ -135,8 +135,7 @@ class NativeCycles:
             self.native_work_cycles += s[_C.S_WORK_CYCLES]
             self.native_calls += 1
         if reason not in native.HANDED_OVER and nlat:
-            self.published = (self.sync_index, tuple([(a.statusword, a.actual, a.fe, a.tpdo_sync)
-                                                      for a in self.axes]))
+            self._publish()
         if reason == native.R_BADARG:  # never expected: say so once, and stop using the core
             self.core = None
             self.events.put(StreamEvent("bus", time.monotonic(), self.sync_index,
