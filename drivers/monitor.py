@@ -27,7 +27,6 @@ from .stream import StreamEvent
 TPDO, EMCY, HB, SDO = range(4)
 # Enum member access goes through the class (~70 ns each); the checks use bound names
 _FAULT, _FAULT_REACTION, _OP_ENABLED = State.FAULT, State.FAULT_REACTION_ACTIVE, State.OPERATION_ENABLED
-_TPDO, _EMCY, _HB = TPDO, EMCY, HB
 
 
 def position_losing(code: int) -> bool:
@@ -54,7 +53,7 @@ class Monitors:
             return
         kind, ax = hit
         data = msg.data
-        if kind == _TPDO:
+        if kind == TPDO:
             if len(data) != 6:
                 return
             ax.statusword, actual = _CW_POS.unpack(data)
@@ -70,7 +69,7 @@ class Monitors:
                 ax.tpdo_sync = answered
                 ax.fe = ax.ring[answered % RING] - actual if answered >= 0 else 0
             ax.tpdo_rx += 1
-        elif kind == _EMCY:
+        elif kind == EMCY:
             if len(data) != 8:
                 return
             em = codec.decode_emcy(data)
@@ -80,7 +79,7 @@ class Monitors:
                 self._alarm(ax, "emcy", f"EMCY 0x{em.code:04X} {em.text}", emcy=em)
                 if position_losing(em.code):
                     ax.referenced = False
-        elif kind == _HB:
+        elif kind == HB:
             if len(data) != 1:
                 return
             st = codec.decode_heartbeat(data)
@@ -91,7 +90,7 @@ class Monitors:
                 ax.referenced = False
                 if self.monitoring:
                     self._alarm(ax, "nmt", "unexpected boot-up (drive reset)")
-        elif len(data) == 8:  # _SDO
+        elif len(data) == 8:  # SDO
             self.sdo_responses[ax.node_id].put(bytes(data))
 
     def _alarm(self, ax: AxisLive, source: str, text: str, emcy: codec.Emcy | None = None) -> None:
