@@ -120,8 +120,8 @@ class Wire:
 
     def __init__(self, bus: can.BusABC, lib: ctypes.CDLL, cycle_s: float):
         self.bus = bus
-        self.tx = Ring(lib, TX_CAPACITY, 24)
-        self.rx = Ring(lib, RX_CAPACITY, 24)
+        self.tx = Ring(lib, TX_CAPACITY, _RECORD.size)
+        self.rx = Ring(lib, RX_CAPACITY, _RECORD.size)  # the core's RX_RECORD layout
         self._rx_lock = threading.Lock()  # simulated drives' threads write rx one at a time
         self._tx_lock = threading.Lock()  # tx is delivered in order, by one thread at a time
         self.rx_dropped = 0
