@@ -56,7 +56,8 @@ job with a floor alongside; ``on`` = ``[bus] sched_fifo = true``. Target: loaded
 quiet p99 with sched_fifo on; reported with it off. The verdict compares each job's p99 ÷ its
 own floor's (the median of the loaded jobs' ratios ÷ the quiet jobs'), because the floor of a
 few-second job moves by 2-5 × from one job to the next on this VM; the raw ratio is printed
-too. The job record gives p50/p99/max and the misses of the job's stream (no p99.9); the cycle thread's CPU is read from ``/proc/PID/task/TID/schedstat`` (the same clock
+too. The job record gives p50/p99/max and the misses of the job's stream (no p99.9); the
+cycle thread's CPU is read from ``/proc/PID/task/TID/schedstat`` (the same clock
 as the thread CPU clock, readable from another process), found by its kernel name
 ``drivers-cycle``.
 """
@@ -73,7 +74,7 @@ import tempfile
 import threading
 import time
 import uuid
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -210,6 +211,12 @@ def measure(system, a, cycle: float, exe: Path) -> tuple[Window, Window, str]:
     return window_of(t0, t1, seconds), floor, note
 
 
+def policy_and_core(system) -> str:
+    """"other, native cycle": the cycle thread's scheduling policy and which cycle it ran."""
+    ct = system.cycle_timing()
+    return f"{ct.sched}, {ct.core} cycle"
+
+
 def pin_thread(tid: int | None, cpus: set[int] | None) -> None:
     if cpus and tid is not None:
         os.sched_setaffinity(tid, cpus)
@@ -228,8 +235,7 @@ def v_null(a, exe):
     with null_system(a.cycle, a.sched_fifo) as (ds, _bus):
         pin_thread(ds.cycle_timing().tid, a.cpus)
         var, floor, note = measure(ds, a, a.cycle, exe)
-        ct = ds.cycle_timing()
-        sched = f"{ct.sched}, {ct.core} cycle"
+        sched = policy_and_core(ds)
     return f"cycle thread, null bus, this process ({sched})", a.cycle, var, floor, note
 
 
@@ -242,8 +248,7 @@ def v_process(a, exe):
         dp.enable()
         pin_thread(dp.cycle_timing().tid, a.cpus)
         var, floor, note = measure(dp, a, a.cycle, exe)
-        ct = dp.cycle_timing()
-        sched = f"{ct.sched}, {ct.core} cycle"
+        sched = policy_and_core(dp)
     return (f"cycle thread + simulated drives, virtual bus, motion process ({sched})",
             a.cycle, var, floor, note)
 
@@ -261,8 +266,7 @@ def v_embedded(a, exe):
         dp.enable()
         pin_thread(dp.cycle_timing().tid, a.cpus)
         var, floor, note = measure(dp, a, cycle, exe)
-        ct = dp.cycle_timing()
-        sched = f"{ct.sched}, {ct.core} cycle"
+        sched = policy_and_core(dp)
     finally:
         hw.close()
     return f"embedded default, the service's motion process ({sched})", cycle, var, floor, note
