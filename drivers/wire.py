@@ -70,12 +70,13 @@ def record_of(msg: can.Message, timestamp: float | None = None) -> bytes:
                         msg.timestamp if timestamp is None else timestamp)
 
 
-def parse_record(rec: bytes) -> can.Message:
-    """A received record (the native core's rx layout too) as a python-can message."""
+def parse_record(rec: bytes, is_rx: bool = True) -> can.Message:
+    """A record (the native core's rx layout too) as a python-can message: received, or
+    (``is_rx`` False) one the cycle thread sent, to be put on the bus."""
     cid, dlc, data, ts = _RECORD.unpack(rec)
     return can.Message(timestamp=ts, arbitration_id=cid & 0x1FFFFFFF, is_extended_id=bool(cid & EFF),
                        is_remote_frame=bool(cid & RTR), is_error_frame=bool(cid & ERR),
-                       dlc=dlc, data=data[:dlc], is_rx=True)
+                       dlc=dlc, data=data[:dlc], is_rx=is_rx)
 
 
 def wire_usable(bus: can.BusABC) -> bool:
@@ -156,10 +157,7 @@ class Wire:
 
     def _deliver(self, raw: bytes) -> None:
         """Put one tx record on the bus (caller holds ``_tx_lock``)."""
-        cid, dlc, data, ts = _RECORD.unpack(raw)
-        msg = can.Message(timestamp=ts, arbitration_id=cid & 0x1FFFFFFF,
-                          is_extended_id=bool(cid & EFF), is_remote_frame=bool(cid & RTR),
-                          dlc=dlc, data=data[:dlc])
+        msg = parse_record(raw, is_rx=False)
         vio = self._vio
         try:
             if vio is not None:
