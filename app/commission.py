@@ -169,7 +169,7 @@ def _states(system) -> str:
                                               else "") for d in system.snapshot().drives)
 
 
-def run_check(settings, timeout_s: float = 5.0) -> CheckResult:
+def run_check(settings, timeout_s: float | None = None) -> CheckResult:
     """Commission with read-back, enable without moving, hold, disable; close leaves the drives
     disabled and pre-operational. Every step runs only if the one before passed."""
     import can
@@ -188,7 +188,7 @@ def run_check(settings, timeout_s: float = 5.0) -> CheckResult:
             system.close()
 
 
-def check_drives(system, cfg: BusConfig, timeout_s: float = 5.0) -> CheckResult:
+def check_drives(system, cfg: BusConfig, timeout_s: float | None = None) -> CheckResult:
     """The steps of :func:`run_check` on an open ``drivers.system.DriveSystem``; the caller
     closes it (which disables the drives, also after a failed step)."""
     result = CheckResult(cfg.interface, cfg.channel,
@@ -200,7 +200,7 @@ def check_drives(system, cfg: BusConfig, timeout_s: float = 5.0) -> CheckResult:
 
 
 def _check_steps(system, cfg: BusConfig, steps: dict[str, Step], result: CheckResult,
-                 timeout_s: float) -> None:
+                 timeout_s: float | None) -> None:
     step = steps["commission"]
     try:
         t0 = time.monotonic()

@@ -19,7 +19,6 @@ import numpy as np
 from drivers.errors import DriveError, FaultInfo
 
 log = logging.getLogger("moldclean.hardware")
-COMMISSION_TIMEOUT_S = 5.0
 FAULT_STATES = ("fault", "fault_reaction_active")
 
 
@@ -66,7 +65,7 @@ class Hardware:
             if self.system.commissioned:
                 return True
             try:
-                self.system.commission(COMMISSION_TIMEOUT_S)
+                self.system.commission()  # [bus] boot_timeout_ms, sdo_timeout_ms
                 self.last_error = ""
                 return True
             except DriveError as exc:
@@ -139,7 +138,7 @@ class Hardware:
     def home(self, axes: list[str] | None, force: bool = False, timeout_s: float = 60.0) -> None:
         with self._lock:
             self.ensure_commissioned()
-            self.system.enable(5.0)
+            self.system.enable()  # [bus] state_step_timeout_ms a step
             todo = axes if axes is not None else (
                 [d.name for d in self.drive_snapshots()] if force else self.unreferenced())
             if not force:
@@ -156,12 +155,12 @@ class Hardware:
             if not self.system.commissioned:
                 self.ensure_commissioned()
                 return
-            self.system.reset_faults(2.0)
+            self.system.reset_faults()
 
     def quick_stop(self) -> None:
         with self._lock:
             if self.system is not None and self.system.commissioned:
-                self.system.disable(1.0)
+                self.system.disable()
 
     def actual_positions(self) -> np.ndarray:
         return self.system.actual_positions()

@@ -99,6 +99,10 @@ class KinematicsSection(_Strict):
     rows: list[KinematicsRow] = Field(min_length=4, max_length=4)
 
 
+#: ``[bus]`` keys that bound how long the drive layer waits; a plan does not depend on them
+BUS_TIMEOUT_KEYS = ("sdo_timeout_ms", "state_step_timeout_ms", "boot_timeout_ms")
+
+
 class BusSection(_Strict):
     interface: str = Field(min_length=1)
     channel: str = Field(min_length=1)
@@ -109,6 +113,14 @@ class BusSection(_Strict):
     sched_fifo: bool = False
     max_consecutive_misses: int = Field(2, ge=0, le=1000)
     tpdo_timeout_cycles: int = Field(3, ge=1, le=1000)
+    sdo_timeout_ms: int = Field(500, ge=1, le=600_000,
+                                description="longest one SDO request waits for its answer [ms]")
+    state_step_timeout_ms: int = Field(500, ge=1, le=600_000,
+                                       description="longest one CiA 402 state-machine step "
+                                                   "(enable, disable, fault reset) waits [ms]")
+    boot_timeout_ms: int = Field(5000, ge=1, le=600_000,
+                                 description="longest each commissioning wait takes: boot-ups "
+                                             "after NMT reset, NMT operational, first TPDO1 [ms]")
     simulated: bool = False
 
     @model_validator(mode="after")
@@ -244,7 +256,10 @@ class MachineSettings(_Strict):
                          drive_heartbeat_ms=b.drive_heartbeat_ms,
                          heartbeat_timeout_ms=b.heartbeat_timeout_ms, sched_fifo=b.sched_fifo,
                          max_consecutive_misses=b.max_consecutive_misses,
-                         tpdo_timeout_cycles=b.tpdo_timeout_cycles)
+                         tpdo_timeout_cycles=b.tpdo_timeout_cycles,
+                         sdo_timeout_s=b.sdo_timeout_ms / 1000,
+                         step_timeout_s=b.state_step_timeout_ms / 1000,
+                         boot_timeout_s=b.boot_timeout_ms / 1000)
 
     def work_limits(self):
         """The planner's :class:`~app.planning.budget.WorkLimits` from ``[service]``."""
@@ -258,9 +273,9 @@ class MachineSettings(_Strict):
     def config_hash(self) -> str:
         """Stable hash of what a plan depends on (stored with every plan): machine, axes,
         kinematics and bus — not ``[service]`` (a new token, port or limit does not make the
-        stored plans foreign)."""
-        return hashlib.sha256(self.model_dump_json(exclude={"service"}).encode()
-                              ).hexdigest()[:16]
+        stored plans foreign) and not the bus's waiting time-outs, which no plan depends on."""
+        exclude = {"service": True, "bus": set(BUS_TIMEOUT_KEYS)}
+        return hashlib.sha256(self.model_dump_json(exclude=exclude).encode()).hexdigest()[:16]
 
 
 def parse_settings(data: dict, source: str | None = None) -> MachineSettings:

@@ -59,11 +59,12 @@ class BusConfig:
     tpdo_timeout_cycles: int = 3
     max_consecutive_misses: int = 2
     max_bus_load: float = 0.5
-    step_timeout_s: float = 0.5  # per state-machine step while enabling
+    step_timeout_s: float = 0.5  # per CiA 402 state-machine step (enable, disable, fault reset)
     abort_connection_option: int = 3  # 0x6007: quick stop on comms loss
     quick_stop_option: int = 2  # 0x605A
     fault_reaction_option: int = 2  # 0x605E
-    sdo_timeout_s: float = 0.5
+    sdo_timeout_s: float = 0.5   # one SDO request -> answer
+    boot_timeout_s: float = 5.0  # each commissioning wait: boot-ups, NMT operational, first TPDO1
     events_maxsize: int = 256
     options: Mapping[str, Any] = field(default_factory=dict)
 
@@ -133,6 +134,10 @@ class BusConfig:
                               f"({self.drive_heartbeat_ms}) and fit 16 bits")
         if self.start_tolerance < 0:
             raise ConfigError("start_tolerance", "must be >= 0 counts")
+        for key in ("step_timeout_s", "sdo_timeout_s", "boot_timeout_s"):
+            v = getattr(self, key)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and 0 < v <= 600):
+                raise ConfigError(key, f"{v!r} must be within 0..600 s")
         if self.tpdo_timeout_cycles < 1:
             raise ConfigError("tpdo_timeout_cycles", "must be >= 1")
         if self.max_consecutive_misses < 0:

@@ -400,19 +400,24 @@ class DriveProcess:
             self._mark_dead("event pipe closed")
 
     # --- commands -----------------------------------------------------------------------------
-    def commission(self, timeout_s: float = 5.0) -> None:
-        self._cmd.call("commission", (timeout_s,), timeout=_rpc_timeout(timeout_s, 5.0))
+    def commission(self, timeout_s: float | None = None) -> None:
+        self._cmd.call("commission", (timeout_s,),
+                       timeout=_rpc_timeout(timeout_s, self.config.boot_timeout_s))
 
     def enable(self, timeout_s: float | None = None, axes=None) -> None:
         axes = None if axes is None else list(axes)
         self._cmd.call("enable", (timeout_s, axes),
                        timeout=_rpc_timeout(timeout_s, 8 * self.config.step_timeout_s))
 
-    def disable(self, timeout_s: float = 1.0) -> None:
-        self._cmd.call("disable", (timeout_s,), timeout=_rpc_timeout(timeout_s, 1.0))
+    def disable(self, timeout_s: float | None = None) -> None:
+        self._cmd.call("disable", (timeout_s,),
+                       timeout=_rpc_timeout(timeout_s, 2 * self.config.step_timeout_s))
 
-    def reset_faults(self, timeout_s: float = 2.0) -> None:
-        self._cmd.call("reset_faults", (timeout_s,), timeout=_rpc_timeout(5 * timeout_s, 2.0))
+    def reset_faults(self, timeout_s: float | None = None) -> None:
+        default = 4 * self.config.step_timeout_s
+        self._cmd.call("reset_faults", (timeout_s,),
+                       timeout=_rpc_timeout(5 * (default if timeout_s is None else timeout_s),
+                                            default))
 
     def home(self, axes=None, timeout_s: float = 30.0) -> None:
         axes = None if axes is None else list(axes)

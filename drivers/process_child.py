@@ -93,21 +93,6 @@ def unpack_error(module: str, qualname: str, args: tuple, state: dict, tb: str) 
 
 
 # --- the child ------------------------------------------------------------------------------
-def thread_fifo(name: str, priority: int) -> str:
-    """SCHED_FIFO for the thread called ``name`` in this process (Linux: a thread id is a
-    valid ``sched_setscheduler`` target); the policy in effect, best effort like the cycle
-    thread's ``sched_fifo``. Used for the simulator's thread when ``sched_fifo`` is on: under a
-    saturated CPU a CFS simulator thread misses its TPDOs while the FIFO cycle thread is on time."""
-    for t in threading.enumerate():
-        if t.name == name and t.native_id is not None:
-            try:
-                os.sched_setscheduler(t.native_id, os.SCHED_FIFO, os.sched_param(priority))
-                return f"fifo:{priority}"
-            except (AttributeError, OSError):
-                return "other"
-    return "other"
-
-
 def child_main(config, simulated: bool, sim_options: dict, cmd_conn, query_conn, event_conn,
                parent_pid: int, exit_report: str | None) -> None:
     """Entry point of the spawned motion process."""
@@ -159,16 +144,18 @@ class _Server:
         self.shutdown("parent connection closed")  # no-op after a close command
 
     def _open(self) -> None:
+        from .rt import thread_fifo
         from .system import DriveSystem
 
         if self.simulated:
             from .sim import SimulatedDrives
+            from .sim.drives import SIM_THREAD
 
             cfg = self.config
             self.sim = SimulatedDrives((cfg.interface, cfg.channel), cfg.node_ids,
                                        **self.sim_options).start()
             if cfg.sched_fifo:  # real drives have their own CPUs; the simulated ones need one too
-                self.sim_sched = thread_fifo("drivers-sim", cfg.sched_priority - 1)
+                self.sim_sched = thread_fifo(SIM_THREAD, cfg.sched_priority - 1)
         self.system = DriveSystem(self.config).open()
 
     # --- request/response -------------------------------------------------------------------

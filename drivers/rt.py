@@ -124,6 +124,24 @@ def try_sched_fifo(priority: int) -> str:
         return "other"
 
 
+def thread_fifo(name: str, priority: int) -> str:
+    """SCHED_FIFO for the thread called ``name`` in this process (Linux: a thread id is a valid
+    ``sched_setscheduler`` target); the policy in effect afterwards, best effort like
+    :func:`try_sched_fifo`. For a simulator's thread: real drives have CPUs of their own; under
+    a saturated CPU a CFS simulator thread misses its TPDOs and heartbeats while the FIFO cycle
+    thread is on time."""
+    import threading
+
+    for t in threading.enumerate():
+        if t.name == name and t.native_id is not None:
+            try:
+                os.sched_setscheduler(t.native_id, os.SCHED_FIFO, os.sched_param(priority))
+                return f"fifo:{priority}"
+            except (AttributeError, OSError):
+                return "other"
+    return "other"
+
+
 class GcGuard:
     """During motion: freeze and disable the garbage collector and shorten the GIL switch
     interval. Process-wide and reference-counted: the first active guard saves the state and

@@ -204,11 +204,15 @@ class DriveSystem:
         self.writes.append((node, index, sub, value))
 
     # --- commissioning ------------------------------------------------------------------
-    def commission(self, timeout_s: float = 5.0) -> None:
+    def commission(self, timeout_s: float | None = None) -> None:
         """NMT reset communication, wait for every boot-up, SDO configuration with read-back,
-        mode check (0x6502/0x6061), NMT start, then start cycling and wait for every TPDO1."""
+        mode check (0x6502/0x6061), NMT start, then start cycling and wait for every TPDO1.
+        Each of the three waits takes at most ``timeout_s`` (default ``config.boot_timeout_s``);
+        each SDO transfer ``config.sdo_timeout_s``."""
         cy = self.cycler
         cfg = self.config
+        if timeout_s is None:
+            timeout_s = cfg.boot_timeout_s
         self.commissioned = False
         self.writes = []
         cy.monitoring = False
@@ -352,9 +356,12 @@ class DriveSystem:
                 return
             cy.wait_syncs(1, 0.5)
 
-    def disable(self, timeout_s: float = 1.0) -> None:
-        """Shutdown (0x0006) every drive and wait until none is in Operation Enabled."""
+    def disable(self, timeout_s: float | None = None) -> None:
+        """Shutdown (0x0006) every drive and wait until none is in Operation Enabled (at most
+        ``timeout_s``, default twice ``config.step_timeout_s``)."""
         cy = self.cycler
+        if timeout_s is None:
+            timeout_s = 2 * self.config.step_timeout_s
         for ax in cy.axes:
             ax.controlword = Controlword.SHUTDOWN
             ax.track_actual = True
@@ -364,10 +371,13 @@ class DriveSystem:
             bad = [a.node_id for a in cy.axes if self._state(a) == State.OPERATION_ENABLED]
             raise DriveTimeout(f"node(s) {bad} still enabled after {timeout_s} s", node_id=bad[0])
 
-    def reset_faults(self, timeout_s: float = 2.0) -> None:
+    def reset_faults(self, timeout_s: float | None = None) -> None:
         """Fault reset as a real 0 -> 1 edge of controlword bit 7 over synchronous cycles (bit 7
-        low for >= 2 SYNCs, then high until the drive leaves Fault), then clear host alarms."""
+        low for >= 2 SYNCs, then high until the drive leaves Fault), then clear host alarms.
+        Each wait takes at most ``timeout_s`` (default four times ``config.step_timeout_s``)."""
         cy = self.cycler
+        if timeout_s is None:
+            timeout_s = 4 * self.config.step_timeout_s
         if cy.stream is not None:
             raise DriveError("cannot reset faults while a stream is active")
         cy.wait_for(lambda: all(self._state(a) != State.FAULT_REACTION_ACTIVE for a in cy.axes),

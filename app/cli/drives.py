@@ -32,8 +32,10 @@ def add_parser(subparsers) -> None:
                                       "then disable")
     ck.add_argument("--machine", metavar="FILE", default=None,
                     help="machine config (default: the embedded simulator config)")
-    ck.add_argument("--timeout-s", type=_positive, default=5.0, metavar="S",
-                    help="time-out of each waiting step (default 5 s)")
+    ck.add_argument("--timeout-s", type=_positive, default=None, metavar="S",
+                    help="time-out of each waiting step (default: the machine file's "
+                         "bus.boot_timeout_ms for commissioning, 8 x bus.state_step_timeout_ms "
+                         "for the enable walk)")
     ck.add_argument("--json", action="store_true", help="print one JSON document")
     ck.set_defaults(func=cmd_check)
 

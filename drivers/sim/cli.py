@@ -12,8 +12,9 @@ import signal
 import sys
 import threading
 
+from ..rt import thread_fifo
 from .control import DEFAULT_CONTROL_BASE, validate_base
-from .drives import SimulatedDrives
+from .drives import SIM_THREAD, SimulatedDrives
 
 EXIT_USAGE = 2  # bad arguments (as argparse): one line naming the option
 EXIT_BUS = 4    # the bus cannot be opened (no SocketCAN, unknown interface or channel): the
@@ -46,6 +47,10 @@ def build_parser() -> argparse.ArgumentParser:
                    const=DEFAULT_CONTROL_BASE, default=None, metavar="BASE",
                    help="answer remote control frames on 29-bit IDs BASE|cmd<<8|node "
                         f"(default BASE 0x{DEFAULT_CONTROL_BASE:08X}; see drivers.sim.control)")
+    p.add_argument("--sched-fifo", type=int, default=None, metavar="PRIORITY",
+                   help="run the simulator's thread SCHED_FIFO at this priority (1..99; needs "
+                        "CAP_SYS_NICE): real drives have CPUs of their own, a simulator sharing "
+                        "a busy CPU must not fall behind the bus")
     return p
 
 
@@ -80,6 +85,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         nodes = parse_nodes(args.nodes)
         positions = parse_positions(args.positions, nodes)
+        if args.sched_fifo is not None and not 1 <= args.sched_fifo <= 99:
+            raise UsageError(f"--sched-fifo: {args.sched_fifo} is not a priority within 1..99")
     except UsageError as exc:
         print(f"moldclean drives-sim: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
@@ -114,8 +121,11 @@ def _run(args, nodes, positions) -> int:
             return EXIT_BUS
         with sim:  # entered above; leaving closes it
             control = "" if args.control is None else f", control 0x{args.control:08X}"
-            print(f"drives-sim: nodes {list(nodes)} on {args.interface}:{args.channel}{control}",
-                  file=sys.stderr, flush=True)
+            sched = ""
+            if args.sched_fifo is not None:
+                sched = f", scheduling {thread_fifo(SIM_THREAD, args.sched_fifo)}"
+            print(f"drives-sim: nodes {list(nodes)} on {args.interface}:{args.channel}"
+                  f"{control}{sched}", file=sys.stderr, flush=True)
             while not stop.wait(0.2):
                 if sim.error is not None:
                     print(f"drives-sim: {sim.error!r}", file=sys.stderr)

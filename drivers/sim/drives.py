@@ -20,6 +20,7 @@ from . import control
 from .node import SimNode
 
 TRACE_COLUMNS_PREFIX = ("sync", "t_s")
+SIM_THREAD = "drivers-sim"  # the simulator thread's name (what SCHED_FIFO is given to)
 MAX_FRAMES_PER_TICK = 32  # a simulator that falls behind still sends its heartbeats
 
 
@@ -78,7 +79,7 @@ class SimulatedDrives:
         # without it (the sim thread holds the GIL the cycle thread needs for less time)
         self._bus_send = VirtualIO(self.bus).send if VirtualIO.usable(self.bus) else self.bus.send
         self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name="drivers-sim", daemon=True)
+        self._thread = threading.Thread(target=self._run, name=SIM_THREAD, daemon=True)
         self._thread.start()
         return self
 

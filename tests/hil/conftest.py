@@ -64,6 +64,14 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(pytest.mark.hil)
 
 
+def pytest_terminal_summary(terminalreporter):
+    """One line with what the guest delivered this session and the limits derived from it."""
+    if os.environ.get("MOLDCLEAN_HIL"):
+        from .guest import TIMING
+
+        terminalreporter.write_line(f"HIL {os.environ['MOLDCLEAN_HIL']} {TIMING.describe()}")
+
+
 def socketcan_problem(channel: str) -> str | None:
     """Why ``channel`` is not a usable real SocketCAN interface, or None if it is."""
     try:

@@ -19,41 +19,16 @@ import numpy as np
 
 from drivers.config import AxisDriveConfig, BusConfig
 
-def guest_slowness() -> float:
-    """How many times slower than usual this guest runs its system calls (≥ 1): a clock read is
-    one in UML, ≈ 25 µs on an ordinary day here; on a day the VM under it is overcommitted
-    (seen 2026-12-21: ≈ 200 µs) the 10 ms cycle and 500 ms heartbeat rule no longer hold for
-    reasons that are not the drive layer's, so the defaults below grow with it.
+from .guest import HOST_PRIORITY, SIM_PRIORITY, TIMING
 
-    Measured once per test session (the median of 7 batches, so that one preempted batch does
-    not decide) and handed to every process started from it through MOLDCLEAN_HIL_SLOWNESS:
-    the host snippets and simulator processes must run the cycle this process expects (they
-    measured on their own before and could pick the other cycle: a 40 ms host against a test
-    that computed its expectations for 10 ms)."""
-    known = os.environ.get("MOLDCLEAN_HIL_SLOWNESS")
-    if known:
-        return float(known)
-    n, per_call = 200, []
-    for _ in range(7):
-        t0 = time.perf_counter()
-        for _ in range(n):
-            time.monotonic()
-        per_call.append((time.perf_counter() - t0) / n)
-    slowness = max(1.0, sorted(per_call)[len(per_call) // 2] / 25e-6)
-    os.environ["MOLDCLEAN_HIL_SLOWNESS"] = f"{slowness:.3f}"
-    return slowness
-
-
-SLOWNESS = guest_slowness()
-_SLOW = SLOWNESS > 3.0
-CYCLE_S = float(os.environ.get("MOLDCLEAN_HIL_CYCLE_S", "0.04" if _SLOW else "0.01"))
-# UML shares one vCPU between the host process, the simulator process and pytest, and the UML
-# process itself competes with the rest of a loaded 2-core machine: SYNC gaps of 40-60 ms and
-# heartbeat gaps over 150 ms were measured at a 10 ms cycle. The scenarios that are not about
-# these monitors therefore run with tolerant limits (each scenario that is about one sets it).
+CYCLE_S = float(os.environ.get("MOLDCLEAN_HIL_CYCLE_S", TIMING.cycle_s))
+# the scenarios whose rule is "3 cycles" (TPDO silence, SYNC loss) and ENOBUFS
+STRICT_CYCLE_S = max(CYCLE_S, TIMING.strict_cycle_s)
+# The scenarios that are not about a monitor run with tolerant limits (each scenario that is
+# about one sets its production value); the waiting time-outs follow the measured stalls.
 MAX_MISSES = int(os.environ.get("MOLDCLEAN_HIL_MAX_MISSES", "30"))
 HEARTBEAT_TIMEOUT_MS = int(os.environ.get("MOLDCLEAN_HIL_HEARTBEAT_TIMEOUT_MS",
-                                          "2000" if _SLOW else "500"))
+                                          TIMING.heartbeat_timeout_ms))
 TPDO_TIMEOUT_CYCLES = int(os.environ.get("MOLDCLEAN_HIL_TPDO_TIMEOUT_CYCLES", "10"))
 # a TPDO answered several cycles late is compared with a newer target by the host
 FOLLOWING_ERROR_WINDOW = int(os.environ.get("MOLDCLEAN_HIL_FOLLOWING_ERROR_WINDOW", "20000"))
@@ -73,6 +48,11 @@ def hil_config(channel: str, **kw) -> BusConfig:
     kw.setdefault("heartbeat_timeout_ms", HEARTBEAT_TIMEOUT_MS)
     kw.setdefault("tpdo_timeout_cycles", TPDO_TIMEOUT_CYCLES)
     kw.setdefault("cycle_s", CYCLE_S)
+    kw.setdefault("sched_fifo", True)  # the guest is root: its scheduler honours it
+    kw.setdefault("sched_priority", HOST_PRIORITY)
+    kw.setdefault("step_timeout_s", TIMING.step_timeout_s)
+    kw.setdefault("sdo_timeout_s", TIMING.sdo_timeout_s)
+    kw.setdefault("boot_timeout_s", TIMING.boot_timeout_s)
     return BusConfig(interface="socketcan", channel=channel, bitrate=1_000_000, axes=axes, **kw)
 
 
@@ -118,7 +98,8 @@ def read_trace(path: str | Path) -> tuple[list[str], list[tuple]]:
 def sim_argv(channel: str, trace: str | Path, **options) -> list[str]:
     argv = ["drives-sim", "--interface", "socketcan", "--channel", channel,
             "--nodes", ",".join(map(str, NODES)), "--trace", str(trace), "--control",
-            "--positions", ",".join(f"{n}:{p}" for n, p in START.items())]
+            "--positions", ",".join(f"{n}:{p}" for n, p in START.items()),
+            "--sched-fifo", str(SIM_PRIORITY)]
     for key, value in options.items():
         argv += [f"--{key.replace('_', '-')}", str(value)]
     return argv

@@ -4,8 +4,11 @@ machine file on the test's own vcan. What the drives applied (the simulator's tr
 planned pulses, cycle by cycle, after the connecting move.
 
 UML is slow (≈ 20 µs a syscall) and shares one vCPU between the simulator, the host and pytest:
-a 20 ms cycle with relaxed stop rules (600 ms), as the other HIL scenarios that are not about
-the rules themselves (tests/hil/drives_hil.py); each rule is tested by its own scenario.
+a 20 ms cycle with relaxed stop rules and the waiting time-outs the guest's measured stalls call
+for (tests/hil/guest.py), as in the other HIL scenarios that are not about the rules themselves;
+each rule is tested by its own scenario. The simulator's thread and the host's cycle thread run
+SCHED_FIFO (``drives-sim --sched-fifo``, ``bus.sched_fifo``), so that the host's imports and
+pytest cannot starve them.
 """
 from __future__ import annotations
 
@@ -19,6 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
+from tests.hil.guest import SIM_PRIORITY, TIMING
+
 REPO = Path(__file__).resolve().parents[2]
 SCRIPT = Path(sys.executable).with_name("moldclean")
 REQUEST = {"mold": {"shape": "round", "r0_mm": 200, "height_mm": 80, "taper_mm": 0,
@@ -31,8 +36,12 @@ REQUEST = {"mold": {"shape": "round", "r0_mm": 200, "height_mm": 80, "taper_mm":
 def machine_file(tmp_path: Path, channel: str) -> Path:
     text = (REPO / "configs" / "gantry.toml").read_text()
     for key, value in {"cycle_ms": "20.0", "channel": f'"{channel}"',
-                       "heartbeat_timeout_ms": "1000", "drive_heartbeat_ms": "100",
-                       "max_consecutive_misses": "30", "tpdo_timeout_cycles": "30"}.items():
+                       "heartbeat_timeout_ms": str(max(1000, TIMING.heartbeat_timeout_ms)),
+                       "drive_heartbeat_ms": "100", "sched_fifo": "true",
+                       "max_consecutive_misses": "30", "tpdo_timeout_cycles": "30",
+                       "sdo_timeout_ms": str(round(TIMING.sdo_timeout_s * 1000)),
+                       "state_step_timeout_ms": str(round(TIMING.step_timeout_s * 1000)),
+                       "boot_timeout_ms": str(round(TIMING.boot_timeout_s * 1000))}.items():
         text, n = re.subn(rf"(?m)^{key} = [^#\n]+", f"{key} = {value} ", text)
         assert n == 1, key
     # a TPDO answered several cycles late is compared with a newer target by the host
@@ -62,7 +71,8 @@ def test_drives_sim_plus_plan_and_run_streams_exactly_the_plan(private_vcan, tmp
     assert planned.returncode == 0, planned.stderr
     sim = subprocess.Popen([str(SCRIPT), "drives-sim", "--interface", "socketcan", "--channel",
                             channel, "--nodes", "1,2,3,4", "--trace", "trace.csv",
-                            "--sync-loss-periods", "30"], cwd=tmp_path, text=True,
+                            "--sync-loss-periods", "30", "--sched-fifo", str(SIM_PRIORITY)],
+                           cwd=tmp_path, text=True,
                            stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                            stderr=subprocess.STDOUT)
     try:

@@ -11,19 +11,29 @@ from pathlib import Path
 
 from app.settings import CONFIG_DIR
 from tests.hil.drives_hil import START, SimProcess, output_of
+from tests.hil.guest import TIMING
 
 SCRIPT = Path(sys.executable).parent / "moldclean"
 TOLERANT = {"sync_loss_periods": 30, "rpdo_loss_syncs": 30}  # UML: 40-60 ms SYNC gaps
 
 
 def machine_file(tmp_path: Path, channel: str) -> Path:
-    """configs/gantry.toml on ``channel`` at a 10 ms cycle with the HIL suite's tolerances."""
+    """configs/gantry.toml on ``channel`` at a 10 ms cycle with the HIL suite's tolerances and
+    waiting time-outs (tests/hil/guest.py), the cycle thread SCHED_FIFO."""
     text = (CONFIG_DIR / "gantry.toml").read_text()
+    ms = lambda s: str(round(s * 1000))  # noqa: E731
     for old, new in (('channel = "can0"', f'channel = "{channel}"'),
                      ("cycle_ms = 2.0", "cycle_ms = 10.0"),
-                     ("heartbeat_timeout_ms = 150", "heartbeat_timeout_ms = 500"),
+                     ("heartbeat_timeout_ms = 150",
+                      f"heartbeat_timeout_ms = {TIMING.heartbeat_timeout_ms}"),
+                     ("sched_fifo = false", "sched_fifo = true"),
                      ("max_consecutive_misses = 2 ", "max_consecutive_misses = 30 "),
-                     ("tpdo_timeout_cycles = 3 ", "tpdo_timeout_cycles = 10 ")):
+                     ("tpdo_timeout_cycles = 3 ", "tpdo_timeout_cycles = 10 "),
+                     ("sdo_timeout_ms = 500", f"sdo_timeout_ms = {ms(TIMING.sdo_timeout_s)}"),
+                     ("state_step_timeout_ms = 500",
+                      f"state_step_timeout_ms = {ms(TIMING.step_timeout_s)}"),
+                     ("boot_timeout_ms = 5000",
+                      f"boot_timeout_ms = {ms(TIMING.boot_timeout_s)}")):
         assert old in text, old
         text = text.replace(old, new)
     path = tmp_path / "cell.toml"

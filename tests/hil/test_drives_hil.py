@@ -1,4 +1,4 @@
-"""Issue 3's HIL scenarios: the drive layer on real SocketCAN with the simulated drives in another
+"""The HIL scenarios: the drive layer on real SocketCAN with the simulated drives in another
 process (``moldclean drives-sim --control`` on a vcan of the test's own).
 
 The host's DriveSystem runs in the test process, or in a snippet process when it must be stalled
@@ -21,14 +21,14 @@ from drivers.errors import DriveFault, StreamRefused
 from drivers.sim.control import SimControl, reply_filters
 from drivers.system import DriveSystem
 
-from .drives_hil import (A_MAX, CYCLE_S, NODES, QUICK_STOP_DECEL, START, Recorder, SimProcess,
+from .drives_hil import (A_MAX, CYCLE_S, NODES, QUICK_STOP_DECEL, START, STRICT_CYCLE_S, Recorder,
+                         SimProcess,
                          hil_config, move, output_of, polyline_distance)
 
 START_ROW = np.array([START[n] for n in NODES], dtype=np.int64)
 # Simulator SYNC-loss monitor for the scenarios that are not about SYNC loss: 20 periods
 # (200 ms), so that a scheduler hiccup of the single UML vCPU does not fault the drives.
 TOLERANT = {"sync_loss_periods": 20}
-SLOW_CYCLE_S = max(0.02, CYCLE_S)  # for the scenarios whose rule is "3 cycles"
 
 
 @pytest.fixture
@@ -242,7 +242,7 @@ def test_silent_drive_detected_within_three_cycles(bench, host):
     sim, ctl, channel = bench(**TOLERANT)
     # the production rule (3 cycles) at a 20 ms cycle: at 10 ms a loaded UML delays a healthy
     # drive's TPDO by 3 cycles now and then (35 ms measured), which would be a false alarm
-    ds = host(channel, tpdo_timeout_cycles=3, cycle_s=SLOW_CYCLE_S)
+    ds = host(channel, tpdo_timeout_cycles=3, cycle_s=STRICT_CYCLE_S)
     tg = move(ds.actual_positions(), [60, 60, 60, 60], 1500, 50)
     h = ds.start_stream(tg)
     wait_sent(ds, h, 80)
@@ -263,7 +263,7 @@ def test_silent_drive_detected_within_three_cycles(bench, host):
     ds.close()
     rows = sim.stop()
     got = np.array([r[2:] for r in rows[first:]], dtype=np.int64)
-    assert_stopped_along_path(got, tg, [0, 1, 3], A_MAX * SLOW_CYCLE_S ** 2)
+    assert_stopped_along_path(got, tg, [0, 1, 3], A_MAX * STRICT_CYCLE_S ** 2)
 
 
 HOST_VELOCITY = [100, 100, 50, 100]  # |counts per cycle| of the HOST snippet's cruise
@@ -316,7 +316,7 @@ def test_host_stall_over_three_cycles_faults_the_drives(bench, snippet, recorder
     sim, ctl, channel = bench(sync_loss_periods=3)
     rec = recorder(channel, [codec.SYNC_ID] + EMCY_IDS)
     proc = snippet(HOST, channel=channel, env={"HOST_CONFIG": json.dumps(
-        {"cycle_s": SLOW_CYCLE_S})}, timeout=60)
+        {"cycle_s": STRICT_CYCLE_S})}, timeout=60)
     os.kill(proc.pid, signal.SIGSTOP)  # the whole host process stalls
     try:
         assert rec.wait_for(_emcy_from_all(0x8100), 5), \
@@ -329,7 +329,7 @@ def test_host_stall_over_three_cycles_faults_the_drives(bench, snippet, recorder
                     and codec.decode_emcy(bytes(m.data)).code == 0x8100)
         last_sync = max(m.timestamp for m in frames
                         if m.arbitration_id == codec.SYNC_ID and m.timestamp < emcy.timestamp)
-        assert emcy.timestamp - last_sync >= 3 * SLOW_CYCLE_S  # only after 3 silent periods
+        assert emcy.timestamp - last_sync >= 3 * STRICT_CYCLE_S  # only after 3 silent periods
         print(f"HIL stall: node {n} EMCY 0x8100 {1e3 * (emcy.timestamp - last_sync):.0f} ms "
               "after the last SYNC")
         assert "communication" in codec.decode_emcy(bytes(emcy.data)).register_bits
@@ -421,7 +421,7 @@ def test_enobufs_under_tbf_is_retried_within_the_cycle(bench, host, netctl):
     sim, ctl, channel = bench(**TOLERANT)
     # 20 ms cycle: the retry budget is half a cycle, and UML's qdisc watchdog timer, which
     # releases the tbf queue, now and then fires several ms late on a loaded machine
-    ds = host(channel, cycle_s=SLOW_CYCLE_S)
+    ds = host(channel, cycle_s=STRICT_CYCLE_S)
     start = ds.actual_positions()
     tg = move(start, [80, -80, 40, 120], 200, 40)
     before = ds.snapshot().enobufs_retries
