@@ -15,6 +15,10 @@ from concurrent.futures import CancelledError, ProcessPoolExecutor
 
 PARENT_POLL_S = 0.5  # how often a worker checks that the service is still its parent [s]
 WAIT_POLL_S = 0.1    # how often a waiting request checks its cancel event [s]
+#: longest a new worker may take to start and import the planner before it takes a request [s]
+#: (spawn + numpy/scipy: ≈ 1 s on a quiet machine, several on a loaded one); not counted into
+#: ``planner_timeout_s``, which bounds the request's own work
+WARMUP_TIMEOUT_S = 120.0
 #: address space the worker may map beyond its size after start-up plus ``memory_bytes``
 #: (allocator arenas, thread stacks are mapped but mostly not resident)
 ADDRESS_SLACK_BYTES = 512 * 2**20
@@ -32,6 +36,14 @@ def _plan_in_worker(job, machine):
         raise InfeasiblePlan("planning needs more memory than service.planner_memory_mb "
                              "allows; use fewer layers or a higher feed_mm_s",
                              field="cleaning") from None
+
+
+def _warm() -> int:
+    """The first task of every worker: import the planner, so a request's time-out counts its
+    own work and never the worker's start-up. Returns the worker's pid."""
+    from .planning import plan  # noqa: F401 - numpy, scipy and the core
+
+    return os.getpid()
 
 
 def _init_worker(service_pid: int, memory_bytes: int | None) -> None:
@@ -75,6 +87,10 @@ def _watch_parent(service_pid: int) -> None:
     threading.Thread(target=watch, name="planner-parent-watch", daemon=True).start()
 
 
+class _WarmupTimeout(Exception):
+    """A new worker did not finish its warm-up in time (internal to :class:`PlannerPool`)."""
+
+
 class PlannerPool:
     """Planning in one spawned worker process: numpy/scipy calls that hold the GIL for tens of
     ms would otherwise delay the cycle thread (the drives see SYNC loss).
@@ -87,7 +103,8 @@ class PlannerPool:
     worker the same way (a hung worker would otherwise hold every later request).
 
     Requests queue *here*, one at a time, so the timeout counts from the start of the work,
-    not from the queue. ``cancel`` (a ``threading.Event``, set when the HTTP client has gone)
+    not from the queue. Every new worker first runs a warm-up task (spawn and imports, at most
+    ``WARMUP_TIMEOUT_S``); a request waits for it outside its own time-out. ``cancel`` (a ``threading.Event``, set when the HTTP client has gone)
     ends the wait in the queue, or kills the worker mid-plan; the call then raises
     ``concurrent.futures.CancelledError`` and nothing is stored.
     """
@@ -104,9 +121,11 @@ class PlannerPool:
         self._closed = False
 
     def _new_pool(self):
-        return ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"),
+        pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"),
                                    initializer=_init_worker,
                                    initargs=(os.getpid(), self.memory_bytes))
+        self._warmup = pool.submit(_warm)  # the worker starts now, before any request needs it
+        return pool
 
     def __call__(self, job, machine, cancel: threading.Event | None = None):
         while not self._turn.acquire(timeout=WAIT_POLL_S):
@@ -124,8 +143,10 @@ class PlannerPool:
             if self._closed:
                 raise BrokenProcessPool("the planner is shut down (service stopping)")
             pool = self._pool
+            warmup = self._warmup
             workers = _workers(pool)
         try:
+            self._wait_warm(pool, warmup, workers, cancel)
             future = pool.submit(_plan_in_worker, job, machine)
             workers.update(_workers(pool))
             deadline = time.monotonic() + self.timeout_s
@@ -139,6 +160,10 @@ class PlannerPool:
                     if cancel is not None and cancel.is_set():
                         self._stop(pool, workers)
                         raise CancelledError("the client went away; planning was stopped")
+        except _WarmupTimeout:
+            raise BrokenProcessPool(
+                f"the planner worker did not start within {WARMUP_TIMEOUT_S:g} s; it was stopped "
+                "and a new one is started, retry the request") from None
         except TimeoutError:  # hung or far too slow: the worker holds no state of ours
             self._stop(pool, workers)
             raise BrokenProcessPool(
@@ -149,6 +174,25 @@ class PlannerPool:
             died = ", ".join(_ended(p) for p in workers.values()) or "not started"
             raise BrokenProcessPool(f"the planner worker process died ({died}); a new one is "
                                     "started, retry the request") from exc
+
+    def _wait_warm(self, pool, warmup, workers: dict, cancel) -> None:
+        """Wait until ``pool``'s worker has started and imported the planner (not counted into
+        the request's time-out). A worker that does not get there in ``WARMUP_TIMEOUT_S`` is
+        stopped like a hung one; a dead one raises ``BrokenProcessPool``."""
+        deadline = time.monotonic() + WARMUP_TIMEOUT_S
+        while True:
+            try:
+                warmup.result(timeout=WAIT_POLL_S)
+                workers.update(_workers(pool))
+                return
+            except TimeoutError:
+                workers.update(_workers(pool))
+                if cancel is not None and cancel.is_set():
+                    self._stop(pool, workers)
+                    raise CancelledError("the client went away; planning was stopped") from None
+                if time.monotonic() > deadline:
+                    self._stop(pool, workers)
+                    raise _WarmupTimeout from None
 
     def _stop(self, pool, workers: dict) -> None:
         """Kill the pool's worker (it holds no state of ours) and start a fresh pool."""
@@ -166,7 +210,7 @@ class PlannerPool:
         broken.shutdown(wait=True, cancel_futures=True)
 
     def worker_pids(self) -> list[int]:
-        """Pids of the current worker processes (none before the first plan). For tests and
+        """Pids of the current worker processes (the worker starts with the pool). For tests and
         diagnostics."""
         with self._lock:
             return sorted(_workers(self._pool))
