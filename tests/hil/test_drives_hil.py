@@ -9,6 +9,7 @@ simulator writes on SIGTERM; what went over the wire from a recording socket on 
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 
@@ -22,8 +23,8 @@ from drivers.sim.control import SimControl, reply_filters
 from drivers.system import DriveSystem
 
 from .drives_hil import (A_MAX, CYCLE_S, NODES, QUICK_STOP_DECEL, START, STRICT_CYCLE_S, Recorder,
-                         SimProcess,
-                         hil_config, move, output_of, polyline_distance)
+                         SimProcess, hil_config, move, output_of, polyline_distance)
+from .guest import TIMING
 
 START_ROW = np.array([START[n] for n in NODES], dtype=np.int64)
 # Simulator SYNC-loss monitor for the scenarios that are not about SYNC loss: 20 periods
@@ -419,15 +420,19 @@ def test_emcy_is_decoded_and_reported(bench, host):
 # --- (9) ---------------------------------------------------------------------------------------
 def test_enobufs_under_tbf_is_retried_within_the_cycle(bench, host, netctl):
     sim, ctl, channel = bench(**TOLERANT)
-    # 20 ms cycle: the retry budget is half a cycle, and UML's qdisc watchdog timer, which
-    # releases the tbf queue, now and then fires several ms late on a loaded machine
-    ds = host(channel, cycle_s=STRICT_CYCLE_S)
+    # 200 kbit/s with a bucket of one frame and a queue of one more: the host's SYNC + 4 RPDO
+    # burst (one sendmmsg) overruns it in every cycle unless the guest stalls inside the call.
+    # Every frame on the interface (the host's 5, the drives' 4 TPDOs) passes the one queue,
+    # 640 µs a frame; the cycle gives the half-cycle retry budget room for that drain plus two
+    # of the worst stalls the guest delivered (the qdisc's release timer waits for the guest).
+    drain_s = 9 * 16 * 8 / 200_000
+    cycle_s = max(STRICT_CYCLE_S,
+                  math.ceil(2 * (drain_s + 2 * TIMING.rt_max_ms / 1e3) * 100) / 100)
+    ds = host(channel, cycle_s=cycle_s)
     start = ds.actual_positions()
     tg = move(start, [80, -80, 40, 120], 200, 40)
     before = ds.snapshot().enobufs_retries
-    # 400 kbit/s, a bucket of 2 frames and a queue of 2 more: the host's SYNC + 4 RPDO burst
-    # overruns it every cycle, but the queue drains within the half-cycle retry budget.
-    with netctl.tbf(dev=channel, rate="400kbit", burst="32", limit="32") as qdisc:
+    with netctl.tbf(dev=channel, rate="200kbit", burst="16", limit="16") as qdisc:
         assert qdisc.startswith("qdisc tbf"), qdisc
         h = ds.start_stream(tg)
         res = h.wait(60)
@@ -436,7 +441,8 @@ def test_enobufs_under_tbf_is_retried_within_the_cycle(bench, host, netctl):
     assert res.reason == "completed", (res, retries)
     assert retries > 0, "the tbf queue never overflowed: the scenario tested nothing"
     assert ds.cycler.native_cycles > 0  # retried by the native core too (its sendmmsg path)
-    print(f"HIL enobufs: {retries} ENOBUFS retries over {len(tg)} cycles, stream completed")
+    print(f"HIL enobufs: {retries} ENOBUFS retries over {len(tg)} cycles of "
+          f"{cycle_s * 1e3:g} ms, stream completed")
     first = h.first_sync
     ds.close()
     rows = sim.stop()
