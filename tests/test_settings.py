@@ -101,3 +101,19 @@ def test_config_hash_is_stable_and_sensitive(raw):
     assert a.config_hash() == b.config_hash() != c.config_hash()
     d = parse_settings(_set(raw, "service.max_plan_cycles", 5000))
     assert d.config_hash() == a.config_hash()  # the service's limits do not change plans
+
+
+def test_wait_timeouts_reach_the_drive_layer_and_leave_the_plan_hash_alone(raw):
+    """``[bus]`` sdo/state-step/boot time-outs (ms) arrive in BusConfig (s); a plan does not
+    depend on them, so they do not change the config hash; a bad one is named."""
+    default = parse_settings(raw).to_bus_config()
+    assert (default.sdo_timeout_s, default.step_timeout_s, default.boot_timeout_s) == (0.5, 0.5, 5.0)
+    data = _set(_set(_set(raw, "bus.sdo_timeout_ms", 1500), "bus.state_step_timeout_ms", 2500),
+                "bus.boot_timeout_ms", 30000)
+    s = parse_settings(data)
+    cfg = s.to_bus_config()
+    assert (cfg.sdo_timeout_s, cfg.step_timeout_s, cfg.boot_timeout_s) == (1.5, 2.5, 30.0)
+    assert s.config_hash() == parse_settings(raw).config_hash()
+    with pytest.raises(SettingsError) as err:
+        parse_settings(_set(raw, "bus.state_step_timeout_ms", 0))
+    assert err.value.field == "bus.state_step_timeout_ms"

@@ -93,3 +93,24 @@ def test_hung_planner_worker_is_killed_after_the_timeout_then_the_next_plan_succ
         again = client.post("/api/v1/plans", headers=OP, json=small_request())
         assert again.status_code == 201, again.text
         assert planner.worker_pids() != [pid]
+
+
+def test_a_new_workers_start_up_is_not_counted_into_the_planner_timeout(tmp_path, monkeypatch):
+    """Every new worker starts (spawn, numpy/scipy) before it takes a request: a start-up longer
+    than ``planner_timeout_s`` (made so here by a ``sitecustomize`` that sleeps in the worker
+    only) still plans, since the time-out bounds the request's own work."""
+    site = tmp_path / "site"
+    site.mkdir()
+    (site / "sitecustomize.py").write_text(
+        "import os, time\n"
+        "if os.environ.get('SLOW_START_S'):\n"
+        "    time.sleep(float(os.environ['SLOW_START_S']))\n")
+    timeout_s = 2.0
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(site), os.environ.get("PYTHONPATH", "")]))
+    monkeypatch.setenv("SLOW_START_S", str(2 * timeout_s))
+    with TestClient(create_app(service_settings(planner_timeout_s=timeout_s),
+                               tmp_path / "data")) as client:
+        t0 = time.monotonic()
+        r = client.post("/api/v1/plans", headers=OP, json=small_request())
+        assert r.status_code == 201, r.text
+        assert time.monotonic() - t0 >= 2 * timeout_s  # the worker's start-up was waited for

@@ -79,3 +79,9 @@ def test_enobufs_is_retried_and_counted(can_channel):
             assert (applied_rows(sim, h.first_sync, len(tg)) == tg).all()
     finally:
         bus.shutdown()
+
+
+def test_cli_refuses_a_sched_fifo_priority_outside_1_to_99(capsys):
+    assert main(["--interface", "virtual", "--channel", "x", "--sched-fifo", "0"]) == 2
+    err = capsys.readouterr().err
+    assert "--sched-fifo: 0 is not a priority within 1..99" in err and err.count("\n") == 1

@@ -131,6 +131,8 @@ class SimProcess:
                                                                              **options))),
                                     channel=channel, ready=False)
         self.proc.wait_for("drives-sim: nodes", timeout=60)
+        # the harness depends on it: the guest's scheduler runs the simulated drives first
+        self.proc.wait_for(f"scheduling fifo:{SIM_PRIORITY}", timeout=5)
 
     def stop(self) -> list[tuple]:
         """SIGTERM; the simulator writes its trace and exits 0. Returns the trace rows."""

@@ -70,6 +70,7 @@ def host():
         ds = DriveSystem(hil_config(channel, **kw)).open()
         made.append(ds)
         ds.commission(timeout_s=20)
+        assert ds.cycler.sched.startswith("fifo"), ds.cycler.sched  # the harness depends on it
         if enable:
             ds.enable(timeout_s=10)
         return ds
@@ -276,6 +277,7 @@ HOST = """
     cfg = hil_config(HIL_CHANNEL, **json.loads(os.environ["HOST_CONFIG"]))
     ds = DriveSystem(cfg).open()
     ds.commission(timeout_s=20)
+    assert ds.cycler.sched.startswith("fifo"), ds.cycler.sched
     ds.enable(timeout_s=10)
     start = ds.actual_positions()
     tg = move(start, HOST_VELOCITY, 3000, 40)
