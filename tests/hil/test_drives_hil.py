@@ -12,6 +12,7 @@ import json
 import math
 import os
 import signal
+import time
 
 import numpy as np
 import pytest
@@ -305,11 +306,12 @@ def _line(proc, tag):
     return json.loads(line[len(tag):])
 
 
-def _emcy_from_all(code):
+def _emcy_from_all(code, after=0.0):
+    """Predicate: every drive has sent EMCY ``code`` at kernel time ``after`` or later."""
     def pred(frames):
         return {m.arbitration_id & 0x7F for m in frames
-                if m.arbitration_id in EMCY_IDS and codec.decode_emcy(bytes(m.data)).code == code} \
-            == set(NODES)
+                if m.arbitration_id in EMCY_IDS and m.timestamp >= after
+                and codec.decode_emcy(bytes(m.data)).code == code} == set(NODES)
     return pred
 
 
@@ -357,8 +359,12 @@ def test_kill9_of_the_streaming_host_quick_stops_the_drives(bench, snippet, reco
     info = _line(proc, "STREAMING ")
     before = {n: ctl.report(n) for n in NODES}
     assert all(r.state == State.OPERATION_ENABLED for r in before.values()), before
+    # only the EMCYs after the kill count: a host-heartbeat gap during commissioning (the whole
+    # guest stalled for 300 ms) quick-stops drives not yet enabled, and enable() walks them on
+    killed_at = time.time()  # the kernel's frame timestamps are wall-clock time too
     proc.kill9()
-    assert rec.wait_for(_emcy_from_all(0x8130), 5), "no heartbeat-loss EMCY from every drive"
+    assert rec.wait_for(_emcy_from_all(0x8130, after=killed_at), 5), \
+        "no heartbeat-loss EMCY from every drive"
     for n in NODES:
         assert ctl.wait_for(lambda: ctl.report(n).state == State.SWITCH_ON_DISABLED, 5), \
             ctl.report(n)
@@ -367,7 +373,8 @@ def test_kill9_of_the_streaming_host_quick_stops_the_drives(bench, snippet, reco
     last_hb = max(m.timestamp for m in frames if m.arbitration_id == codec.HEARTBEAT_BASE + 127)
     last_sync = max(m.timestamp for m in frames if m.arbitration_id == codec.SYNC_ID)
     for n in NODES:
-        emcy = next(m for m in frames if m.arbitration_id == codec.EMCY_BASE + n)
+        emcy = next(m for m in frames
+                    if m.arbitration_id == codec.EMCY_BASE + n and m.timestamp >= killed_at)
         assert codec.decode_emcy(bytes(emcy.data)).code == 0x8130
         assert emcy.timestamp >= last_sync and emcy.timestamp - last_hb >= 0.300
         print(f"HIL kill9: node {n} EMCY 0x8130 {1e3 * (emcy.timestamp - last_hb):.0f} ms after "
