@@ -2,12 +2,14 @@
 (in-process virtual by default; set MOLDCLEAN_CAN_INTERFACE/CHANNEL for vcan0)."""
 import dataclasses
 
+import can
 import numpy as np
 import pytest
 from drv_support import (SIM_SYNC_LOSS_PERIODS, START, applied_rows, axis, feedback_reaches, last_answered_sync,
                          make_config, ramp, running,
                          strict_tpdo_timeout, wait_state)
 
+from drivers import codec
 from drivers.cia402 import State
 from drivers.config import BusConfig
 from drivers.errors import (ConfigError, DriveFault, DriveTimeout, SdoAbort, StreamRefused)
@@ -233,20 +235,42 @@ def test_emcy_decoded_and_reported(config):
 
 
 def test_host_heartbeat_loss_quick_stops_drives(can_channel):
+    """The host dies mid-stream: every drive's consumer (0x1016) trips no earlier than its
+    time-out after the last host heartbeat it heard, and quick-stops (0x6007 = 3) at 0x6085
+    from the velocity of the last applied SYNC: the distance is v²/(2·0x6085)."""
     cfg = make_config(*can_channel)
     sim_kw = {"sync_loss_periods": None, "rpdo_loss_syncs": None}
     with running(cfg, sim_kw=sim_kw) as (sim, ds):
-        h = ds.start_stream(ramp(ds.actual_positions(), [100, 100, 100, 100], 5000))
-        assert ds.cycler.wait_for(lambda: h.snapshot().cycle_sent >= 200, 5)
-        # the drives' consumer gets the production time-out only now (commissioned with the
-        # suite's stall tolerance, so that a loaded machine raised no false alarm before)
-        production = BusConfig.__dataclass_fields__["heartbeat_timeout_ms"].default
-        for n in (1, 2, 3, 4):
-            ds._sdo.download(n, 0x1016, 1, (cfg.host_node_id << 16) | production, "u32")
-        ds._crash_for_test()  # the host dies: no SYNC, RPDO, heartbeat, no shutdown frames
-        assert sim.wait_for(lambda: all(sim.state(n) == State.SWITCH_ON_DISABLED for n in (1, 2, 3, 4)), 3)
-        for n in (1, 2, 3, 4):
+        listener = can.Bus(interface=cfg.interface, channel=cfg.channel)  # every frame, timed
+        try:
+            # cruise at 100 counts/cycle from row 200 to 600
+            h = ds.start_stream(ramp(ds.actual_positions(), [100, 100, 100, 100], 800))
+            assert ds.cycler.wait_for(lambda: h.snapshot().cycle_sent >= 250, 5)
+            # the drives' consumer gets the production time-out only now (commissioned with the
+            # suite's stall tolerance, so that a loaded machine raised no false alarm before)
+            production = BusConfig.__dataclass_fields__["heartbeat_timeout_ms"].default
+            for n in (1, 2, 3, 4):
+                ds._sdo.download(n, 0x1016, 1, (cfg.host_node_id << 16) | production, "u32")
+            ds._crash_for_test()  # the host dies: no SYNC, RPDO, heartbeat, no shutdown frames
+            assert sim.wait_for(lambda: all(sim.state(n) == State.SWITCH_ON_DISABLED
+                                            for n in (1, 2, 3, 4)), 3)
+            frames = []
+            while (m := listener.recv(0)) is not None:
+                frames.append(m)
+        finally:
+            listener.shutdown()
+        host_hb = [m.timestamp for m in frames if m.arbitration_id == 0x700 + cfg.host_node_id]
+        rows = sim.trace()
+        for i, n in enumerate((1, 2, 3, 4)):
             assert sim.node(n).emcy_log[-1].code == 0x8130
+            emcy = [m for m in frames if m.arbitration_id == 0x80 + n]
+            assert [codec.decode_emcy(bytes(m.data)).code for m in emcy] == [0x8130]
+            assert emcy[0].timestamp - max(host_hb) >= production / 1000
+            v = (rows[-1][2 + i] - rows[-2][2 + i]) / cfg.cycle_s  # counts/s
+            assert abs(v) >= 0.9 * 100 / cfg.cycle_s, (n, v)  # at cruise
+            expected = v * abs(v) / (2 * cfg.axes[i].quick_stop_decel)
+            moved = sim.node(n).pos - rows[-1][2 + i]
+            assert abs(moved - expected) <= 0.05 * abs(expected) + 1, (n, moved, expected)
         h.wait(1)  # the handle is resolved
 
 
