@@ -11,7 +11,7 @@ import os
 import signal
 import threading
 import time
-from concurrent.futures import CancelledError, ProcessPoolExecutor
+from concurrent.futures import CancelledError, Future, ProcessPoolExecutor
 
 PARENT_POLL_S = 0.5  # how often a worker checks that the service is still its parent [s]
 WAIT_POLL_S = 0.1    # how often a waiting request checks its cancel event [s]
@@ -87,8 +87,8 @@ def _watch_parent(service_pid: int) -> None:
     threading.Thread(target=watch, name="planner-parent-watch", daemon=True).start()
 
 
-class _WarmupTimeout(Exception):
-    """A new worker did not finish its warm-up in time (internal to :class:`PlannerPool`)."""
+class _WarmupFailed(Exception):
+    """A new worker did not finish its warm-up (internal to :class:`PlannerPool`)."""
 
 
 class PlannerPool:
@@ -103,9 +103,11 @@ class PlannerPool:
     worker the same way (a hung worker would otherwise hold every later request).
 
     Requests queue *here*, one at a time, so the timeout counts from the start of the work,
-    not from the queue. Every new worker first runs a warm-up task (spawn and imports, at most
-    ``WARMUP_TIMEOUT_S``); a request waits for it outside its own time-out. ``cancel`` (a ``threading.Event``, set when the HTTP client has gone)
-    ends the wait in the queue, or kills the worker mid-plan; the call then raises
+    not from the queue. A new worker (the first, or one that replaced a dead or hung one) first
+    runs a warm-up task — spawn and the planner's imports, at most ``WARMUP_TIMEOUT_S`` — and a
+    request waits for it outside its own time-out. ``cancel`` (a ``threading.Event``, set when
+    the HTTP client has gone) ends the wait in the queue or for the warm-up (which goes on for
+    the next request), or kills the worker mid-plan; the call then raises
     ``concurrent.futures.CancelledError`` and nothing is stored.
     """
 
@@ -118,14 +120,13 @@ class PlannerPool:
         self._lock = threading.Lock()
         self._turn = threading.Lock()  # one plan in the worker at a time; the rest queue here
         self._pool = self._new_pool()
+        self._warmup: Future | None = None  # the current pool's warm-up, once a request asked
         self._closed = False
 
     def _new_pool(self):
-        pool = ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"),
+        return ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn"),
                                    initializer=_init_worker,
                                    initargs=(os.getpid(), self.memory_bytes))
-        self._warmup = pool.submit(_warm)  # the worker starts now, before any request needs it
-        return pool
 
     def __call__(self, job, machine, cancel: threading.Event | None = None):
         while not self._turn.acquire(timeout=WAIT_POLL_S):
@@ -143,11 +144,16 @@ class PlannerPool:
             if self._closed:
                 raise BrokenProcessPool("the planner is shut down (service stopping)")
             pool = self._pool
+            if self._warmup is None:
+                self._warmup = pool.submit(_warm)
             warmup = self._warmup
-            workers = _workers(pool)
+        workers = _workers(pool)
         try:
             self._wait_warm(pool, warmup, workers, cancel)
-            future = pool.submit(_plan_in_worker, job, machine)
+            with self._lock:
+                if self._closed:
+                    raise BrokenProcessPool("the planner is shut down (service stopping)")
+                future = pool.submit(_plan_in_worker, job, machine)
             workers.update(_workers(pool))
             deadline = time.monotonic() + self.timeout_s
             while True:
@@ -160,25 +166,29 @@ class PlannerPool:
                     if cancel is not None and cancel.is_set():
                         self._stop(pool, workers)
                         raise CancelledError("the client went away; planning was stopped")
-        except _WarmupTimeout:
-            raise BrokenProcessPool(
-                f"the planner worker did not start within {WARMUP_TIMEOUT_S:g} s; it was stopped "
-                "and a new one is started, retry the request") from None
+        except _WarmupFailed as exc:
+            raise BrokenProcessPool(f"the planner worker did not start ({exc}); a new one is "
+                                    "started, retry the request") from None
         except TimeoutError:  # hung or far too slow: the worker holds no state of ours
             self._stop(pool, workers)
             raise BrokenProcessPool(
                 f"planning took longer than {self.timeout_s:g} s (service.planner_timeout_s); "
                 "the planner worker was stopped and a new one is started") from None
         except BrokenProcessPool as exc:
+            if self._closed:
+                raise
             self._replace(pool)  # joins the dead worker: its exit code is known after this
             died = ", ".join(_ended(p) for p in workers.values()) or "not started"
             raise BrokenProcessPool(f"the planner worker process died ({died}); a new one is "
                                     "started, retry the request") from exc
 
-    def _wait_warm(self, pool, warmup, workers: dict, cancel) -> None:
+    def _wait_warm(self, pool, warmup: Future, workers: dict, cancel) -> None:
         """Wait until ``pool``'s worker has started and imported the planner (not counted into
-        the request's time-out). A worker that does not get there in ``WARMUP_TIMEOUT_S`` is
-        stopped like a hung one; a dead one raises ``BrokenProcessPool``."""
+        the request's time-out). A client that goes away leaves the warm-up running for the
+        next request; a worker that does not get there in ``WARMUP_TIMEOUT_S``, or whose
+        imports fail, is stopped (``_WarmupFailed``); a dead one raises ``BrokenProcessPool``."""
+        from concurrent.futures.process import BrokenProcessPool
+
         deadline = time.monotonic() + WARMUP_TIMEOUT_S
         while True:
             try:
@@ -188,11 +198,16 @@ class PlannerPool:
             except TimeoutError:
                 workers.update(_workers(pool))
                 if cancel is not None and cancel.is_set():
-                    self._stop(pool, workers)
-                    raise CancelledError("the client went away; planning was stopped") from None
+                    raise CancelledError("the client went away while the planner started") \
+                        from None
                 if time.monotonic() > deadline:
                     self._stop(pool, workers)
-                    raise _WarmupTimeout from None
+                    raise _WarmupFailed(f"no warm-up within {WARMUP_TIMEOUT_S:g} s") from None
+            except (BrokenProcessPool, CancelledError):
+                raise
+            except Exception as exc:  # the imports failed: this worker is of no use
+                self._stop(pool, workers)
+                raise _WarmupFailed(f"its warm-up raised {exc!r}") from exc
 
     def _stop(self, pool, workers: dict) -> None:
         """Kill the pool's worker (it holds no state of ours) and start a fresh pool."""
@@ -207,19 +222,24 @@ class PlannerPool:
             if self._closed or self._pool is not broken:
                 return
             self._pool = self._new_pool()
+            self._warmup = None
         broken.shutdown(wait=True, cancel_futures=True)
 
     def worker_pids(self) -> list[int]:
-        """Pids of the current worker processes (the worker starts with the pool). For tests and
+        """Pids of the current worker processes (none before the first plan). For tests and
         diagnostics."""
         with self._lock:
             return sorted(_workers(self._pool))
 
     def close(self) -> None:
-        """Shut the worker down and wait for it (lifespan exit)."""
+        """Shut the worker down and wait for it (lifespan exit); a worker still warming up is
+        killed first (it holds nothing of ours, and a hung import would hold the exit)."""
         with self._lock:
             self._closed = True
-            pool = self._pool
+            pool, warmup = self._pool, self._warmup
+        if warmup is not None and not warmup.done():
+            for p in _workers(pool).values():
+                p.kill()
         pool.shutdown(wait=True, cancel_futures=True)
 
 

@@ -96,9 +96,10 @@ def test_hung_planner_worker_is_killed_after_the_timeout_then_the_next_plan_succ
 
 
 def test_a_new_workers_start_up_is_not_counted_into_the_planner_timeout(tmp_path, monkeypatch):
-    """Every new worker starts (spawn, numpy/scipy) before it takes a request: a start-up longer
-    than ``planner_timeout_s`` (made so here by a ``sitecustomize`` that sleeps in the worker
-    only) still plans, since the time-out bounds the request's own work."""
+    """A new worker starts (spawn, numpy/scipy) before it takes a request: a start-up longer
+    than ``planner_timeout_s`` (made so here by a ``sitecustomize`` that sleeps in every new
+    interpreter: the motion process's start is slowed too) still plans, since the time-out
+    bounds the request's own work. The worker is spawned by the request (none before)."""
     site = tmp_path / "site"
     site.mkdir()
     (site / "sitecustomize.py").write_text(
@@ -110,6 +111,7 @@ def test_a_new_workers_start_up_is_not_counted_into_the_planner_timeout(tmp_path
     monkeypatch.setenv("SLOW_START_S", str(2 * timeout_s))
     with TestClient(create_app(service_settings(planner_timeout_s=timeout_s),
                                tmp_path / "data")) as client:
+        assert client.app.state.ctx.planner.worker_pids() == []
         t0 = time.monotonic()
         r = client.post("/api/v1/plans", headers=OP, json=small_request())
         assert r.status_code == 201, r.text
