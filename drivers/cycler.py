@@ -47,6 +47,9 @@ from .wire import Wire, WireIO, wire_usable
 MAX_RX_PER_CYCLE = 256
 MAX_QUEUED_PER_CYCLE = 4
 IDLE_NS = 500_000
+#: pre-operational: after each poll the thread sleeps at least this many times the CPU the poll
+#: took (at most a quarter of a CPU however slow the machine)
+IDLE_DUTY_REST = 3
 #: the native core hands back to Python at least this often [s] (snapshot freshness, waiters)
 NATIVE_HANDBACK_S = 0.064
 
@@ -285,11 +288,16 @@ class Cycler(Monitors, NativeCycles):
                     now = mono()
                     late = now - next_ns
                 if not self.sync_enabled:  # pre-operational: poll fast for SDO/NMT, no deadlines
+                    c0 = cpu()
                     self._cycle(now)
                     with cond:
                         if self._waiting:
                             cond.notify_all()
-                    next_ns = max(next_ns + IDLE_NS, now)
+                    # every IDLE_NS, but never more than a share of a CPU: on a slow CPU a poll
+                    # costs more than IDLE_NS, and a SCHED_FIFO thread polling back to back
+                    # starves the rest of the process and the machine
+                    rest = IDLE_DUTY_REST * (cpu() - c0)
+                    next_ns = max(next_ns + IDLE_NS, mono() + rest)
                     continue
                 if late >= cyc:  # missed at least one deadline: skip, never burst
                     missed = late // cyc
