@@ -521,9 +521,12 @@ class DriveSystem:
         for ax in cy.axes:
             st = self._state(ax)
             if ax.alarm or st != State.OPERATION_ENABLED:
-                raise StreamRefused(f"axis {ax.name!r} (node {ax.node_id}) is {st.value}"
-                                    f"{' with an active alarm' if ax.alarm else ''}; enable() first",
-                                    axis=ax.name)
+                alarm = ""
+                if ax.alarm:
+                    alarm = " with an active alarm" + (f" ({ax.fault.describe()})"
+                                                       if ax.fault is not None else "")
+                raise StreamRefused(f"axis {ax.name!r} (node {ax.node_id}) is {st.value}{alarm}; "
+                                    "enable() first", axis=ax.name)
         if (t < -2**31).any() or (t >= 2**31).any():
             raise StreamRefused("targets must fit 32-bit positions")
         tt = t[first_cycle:]
