@@ -128,7 +128,9 @@ class Hardware:
         return [d.name for d in self.drive_snapshots() if not d.referenced]
 
     # ---- commands (caller makes sure no stream is active) ------------------------------------
-    def prepare_motion(self, auto_home: bool, timeout_s: float) -> None:
+    def prepare_motion(self, auto_home: bool, timeout_s: float | None = None) -> None:
+        """Commission if needed, enable (``timeout_s`` for the whole walk, default 8 steps of
+        ``[bus] state_step_timeout_ms``), home what is unreferenced when ``auto_home``."""
         with self._lock:
             self.ensure_commissioned()
             self.system.enable(timeout_s)

@@ -54,6 +54,8 @@ START_TIMEOUT_S = 30.0
 QUERY_TIMEOUT_S = 5.0
 STREAM_START_TIMEOUT_S = 30.0
 JOIN_TIMEOUT_S = 15.0
+#: SDO transfers one drive's commissioning makes at most (writes with read-back, checks)
+SDO_PER_DRIVE = 64
 SOURCE = "motion-process"
 
 
@@ -401,13 +403,18 @@ class DriveProcess:
 
     # --- commands -----------------------------------------------------------------------------
     def commission(self, timeout_s: float | None = None) -> None:
-        self._cmd.call("commission", (timeout_s,),
-                       timeout=_rpc_timeout(timeout_s, self.config.boot_timeout_s))
+        cfg = self.config
+        # the child's waits: three boot waits, then per drive its SDO writes and reads and the
+        # mode check; the pipe must not give up before the child reports which one failed
+        own = 3 * (cfg.boot_timeout_s if timeout_s is None else timeout_s) \
+            + len(cfg.axes) * (SDO_PER_DRIVE * cfg.sdo_timeout_s + cfg.step_timeout_s)
+        self._cmd.call("commission", (timeout_s,), timeout=own + 10.0)
 
     def enable(self, timeout_s: float | None = None, axes=None) -> None:
         axes = None if axes is None else list(axes)
+        step = self.config.step_timeout_s
         self._cmd.call("enable", (timeout_s, axes),
-                       timeout=_rpc_timeout(timeout_s, 8 * self.config.step_timeout_s))
+                       timeout=_rpc_timeout(timeout_s, 8 * step) + step)
 
     def disable(self, timeout_s: float | None = None) -> None:
         self._cmd.call("disable", (timeout_s,),

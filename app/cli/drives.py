@@ -35,7 +35,7 @@ def add_parser(subparsers) -> None:
     ck.add_argument("--timeout-s", type=_positive, default=None, metavar="S",
                     help="time-out of each waiting step (default: the machine file's "
                          "bus.boot_timeout_ms for commissioning, 8 x bus.state_step_timeout_ms "
-                         "for the enable walk)")
+                         "for the enable walk, 2 x for the disable)")
     ck.add_argument("--json", action="store_true", help="print one JSON document")
     ck.set_defaults(func=cmd_check)
 

@@ -34,7 +34,6 @@ from .states import (ACTIVE, CAUSE_DRIVE, CAUSE_INFEASIBLE, CAUSE_INTERNAL, CAUS
 
 log = logging.getLogger("moldclean.jobs")
 S = JobState
-ENABLE_TIMEOUT_S = 5.0
 HOME_TIMEOUT_S = 60.0
 JOIN_TIMEOUT_S = 15.0
 
@@ -250,7 +249,7 @@ class JobRunner:
 
     def _run(self, a: _Active) -> None:
         try:
-            self.hardware.prepare_motion(auto_home=self.auto_home, timeout_s=ENABLE_TIMEOUT_S)
+            self.hardware.prepare_motion(auto_home=self.auto_home)
             actual = self.hardware.actual_positions()
             seg = build_segment(a.plan, self.machine, actual, a.start_layer)
             with self._lock:
