@@ -48,7 +48,7 @@ def hil_config(channel: str, **kw) -> BusConfig:
     kw.setdefault("heartbeat_timeout_ms", HEARTBEAT_TIMEOUT_MS)
     kw.setdefault("tpdo_timeout_cycles", TPDO_TIMEOUT_CYCLES)
     kw.setdefault("cycle_s", CYCLE_S)
-    kw.setdefault("sched_fifo", True)  # the guest is root: its scheduler honours it
+    kw.setdefault("sched_fifo", TIMING.fifo)  # the UML guest is root: its scheduler honours it
     kw.setdefault("sched_priority", HOST_PRIORITY)
     kw.setdefault("step_timeout_s", TIMING.step_timeout_s)
     kw.setdefault("sdo_timeout_s", TIMING.sdo_timeout_s)
@@ -98,8 +98,9 @@ def read_trace(path: str | Path) -> tuple[list[str], list[tuple]]:
 def sim_argv(channel: str, trace: str | Path, **options) -> list[str]:
     argv = ["drives-sim", "--interface", "socketcan", "--channel", channel,
             "--nodes", ",".join(map(str, NODES)), "--trace", str(trace), "--control",
-            "--positions", ",".join(f"{n}:{p}" for n, p in START.items()),
-            "--sched-fifo", str(SIM_PRIORITY)]
+            "--positions", ",".join(f"{n}:{p}" for n, p in START.items())]
+    if TIMING.fifo:
+        argv += ["--sched-fifo", str(SIM_PRIORITY)]
     for key, value in options.items():
         argv += [f"--{key.replace('_', '-')}", str(value)]
     return argv
@@ -131,8 +132,8 @@ class SimProcess:
                                                                              **options))),
                                     channel=channel, ready=False)
         self.proc.wait_for("drives-sim: nodes", timeout=60)
-        # the harness depends on it: the guest's scheduler runs the simulated drives first
-        self.proc.wait_for(f"scheduling fifo:{SIM_PRIORITY}", timeout=5)
+        if TIMING.fifo:  # the harness depends on it: the scheduler runs the drives first
+            self.proc.wait_for(f"scheduling fifo:{SIM_PRIORITY}", timeout=5)
 
     def stop(self) -> list[tuple]:
         """SIGTERM; the simulator writes its trace and exits 0. Returns the trace rows."""

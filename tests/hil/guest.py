@@ -36,6 +36,8 @@ USUAL_CLOCK_READ_S = 25e-6  # a clock read in UML on an ordinary day here
 SIM_PRIORITY = 90   # SCHED_FIFO of the simulated drives' thread: above the host (real drives
                     # have CPUs of their own and never wait for the host)
 HOST_PRIORITY = 80  # SCHED_FIFO of the host's cycle thread (BusConfig.sched_priority default)
+MAX_CYCLE_S = 0.1   # BusConfig's longest cycle
+MAX_WAIT_S = 600.0  # BusConfig's longest waiting time-out
 
 
 @dataclasses.dataclass(frozen=True)
@@ -47,6 +49,9 @@ class GuestTiming:
     cfs_max_ms: float
     rt_p99_ms: float
     rt_max_ms: float
+    #: SCHED_FIFO was granted (root, or CAP_SYS_NICE on a native vcan host): the simulated
+    #: drives and the host's cycle thread then run with it, and the scenarios check that
+    fifo: bool = False
 
     # ---- derived ------------------------------------------------------------------------
     @property
@@ -65,34 +70,36 @@ class GuestTiming:
         """The cycle of the scenarios whose rule counts cycles (TPDO silence, SYNC loss in
         3 cycles): at least 20 ms and at least twice the worst real-time stall measured, so
         that a stall the guest is known to deliver cannot pass for a missed cycle."""
-        return max(0.02, self.cycle_s, math.ceil(2 * self.rt_max_ms / 10.0) / 100.0)
+        return min(MAX_CYCLE_S,
+                   max(0.02, self.cycle_s, math.ceil(2 * self.rt_max_ms / 10.0) / 100.0))
 
     @property
     def heartbeat_timeout_ms(self) -> int:
         """The host's heartbeat rule in the scenarios that are not about it: 500 ms, or 20 of
         the worst real-time stall, in 100 ms steps."""
-        return int(max(500, math.ceil(20 * self.rt_max_ms / 100.0) * 100))
+        return int(min(60_000, max(500, math.ceil(20 * self.rt_max_ms / 100.0) * 100)))
 
     @property
     def step_timeout_s(self) -> float:
         """One CiA 402 state-machine step: the walk runs in a normal-priority caller thread,
         so 5 s or 100 of the worst normal-priority stall (production default 0.5 s)."""
-        return max(5.0, 100 * self.cfs_max_ms / 1000)
+        return min(MAX_WAIT_S, max(5.0, 100 * self.cfs_max_ms / 1000))
 
     @property
     def sdo_timeout_s(self) -> float:
         """One SDO transfer: 2 s or 50 of the worst normal-priority stall (default 0.5 s)."""
-        return max(2.0, 50 * self.cfs_max_ms / 1000)
+        return min(MAX_WAIT_S, max(2.0, 50 * self.cfs_max_ms / 1000))
 
     @property
     def boot_timeout_s(self) -> float:
         """Each commissioning wait: 20 s or 200 of the worst stall (default 5 s)."""
-        return max(20.0, 200 * self.cfs_max_ms / 1000)
+        return min(MAX_WAIT_S, max(20.0, 200 * self.cfs_max_ms / 1000))
 
     def describe(self) -> str:
+        rt = "SCHED_FIFO" if self.fifo else "SCHED_FIFO refused, normal priority"
         return (f"guest: syscalls {self.slowness:.1f}x usual; wake-up stall with a CPU hog "
                 f"p99/max {self.cfs_p99_ms:.1f}/{self.cfs_max_ms:.1f} ms normal, "
-                f"{self.rt_p99_ms:.1f}/{self.rt_max_ms:.1f} ms SCHED_FIFO -> cycle "
+                f"{self.rt_p99_ms:.1f}/{self.rt_max_ms:.1f} ms {rt} -> cycle "
                 f"{self.cycle_s * 1e3:g} ms (strict rules {self.strict_cycle_s * 1e3:g} ms), "
                 f"heartbeat rule {self.heartbeat_timeout_ms} ms, state step "
                 f"{self.step_timeout_s:g} s, SDO {self.sdo_timeout_s:g} s, boot "
@@ -125,8 +132,9 @@ def _wakeups(n: int, period_s: float) -> list[float]:
     return sorted(late)
 
 
-def _stall(fifo: bool, n: int = 600, period_s: float = 0.002) -> tuple[float, float]:
-    """p99 and max wake-up lateness [ms] with a CPU-bound process competing."""
+def _stall(fifo: bool, n: int = 600, period_s: float = 0.002) -> tuple[float, float, bool]:
+    """p99 and max wake-up lateness [ms] with a CPU-bound process competing, and whether
+    SCHED_FIFO was granted when asked for."""
     if fifo:
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(SIM_PRIORITY))
@@ -137,7 +145,7 @@ def _stall(fifo: bool, n: int = 600, period_s: float = 0.002) -> tuple[float, fl
     finally:
         if fifo:
             os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-    return late[int(0.99 * (len(late) - 1))] * 1e3, late[-1] * 1e3
+    return late[int(0.99 * (len(late) - 1))] * 1e3, late[-1] * 1e3, fifo
 
 
 def measure() -> GuestTiming:
@@ -147,15 +155,15 @@ def measure() -> GuestTiming:
                            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL)
     try:
         time.sleep(0.05)
-        cfs = _stall(fifo=False)
-        rt = _stall(fifo=True)
+        cfs = _stall(fifo=False)[:2]
+        *rt, fifo = _stall(fifo=True)
     finally:
         hog.kill()
         hog.wait()
-    return GuestTiming(round(slowness, 2), *(round(v, 2) for v in (*cfs, *rt)))
+    return GuestTiming(round(slowness, 2), *(round(v, 2) for v in (*cfs, *rt)), fifo=fifo)
 
 
-DEFAULT = GuestTiming(1.0, 0.0, 0.0, 0.0, 0.0)
+DEFAULT = GuestTiming(1.0, 0.0, 0.0, 0.0, 0.0, fifo=False)
 
 
 def session_timing() -> GuestTiming:

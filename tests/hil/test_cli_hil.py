@@ -37,7 +37,7 @@ def machine_file(tmp_path: Path, channel: str) -> Path:
     text = (REPO / "configs" / "gantry.toml").read_text()
     for key, value in {"cycle_ms": "20.0", "channel": f'"{channel}"',
                        "heartbeat_timeout_ms": str(max(1000, TIMING.heartbeat_timeout_ms)),
-                       "drive_heartbeat_ms": "100", "sched_fifo": "true",
+                       "drive_heartbeat_ms": "100", "sched_fifo": str(TIMING.fifo).lower(),
                        "max_consecutive_misses": "30", "tpdo_timeout_cycles": "30",
                        "sdo_timeout_ms": str(round(TIMING.sdo_timeout_s * 1000)),
                        "state_step_timeout_ms": str(round(TIMING.step_timeout_s * 1000)),
@@ -71,7 +71,8 @@ def test_drives_sim_plus_plan_and_run_streams_exactly_the_plan(private_vcan, tmp
     assert planned.returncode == 0, planned.stderr
     sim = subprocess.Popen([str(SCRIPT), "drives-sim", "--interface", "socketcan", "--channel",
                             channel, "--nodes", "1,2,3,4", "--trace", "trace.csv",
-                            "--sync-loss-periods", "30", "--sched-fifo", str(SIM_PRIORITY)],
+                            "--sync-loss-periods", "30",
+                            *(["--sched-fifo", str(SIM_PRIORITY)] if TIMING.fifo else [])],
                            cwd=tmp_path, text=True,
                            stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                            stderr=subprocess.STDOUT)

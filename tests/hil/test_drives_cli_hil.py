@@ -26,7 +26,7 @@ def machine_file(tmp_path: Path, channel: str) -> Path:
                      ("cycle_ms = 2.0", "cycle_ms = 10.0"),
                      ("heartbeat_timeout_ms = 150",
                       f"heartbeat_timeout_ms = {TIMING.heartbeat_timeout_ms}"),
-                     ("sched_fifo = false", "sched_fifo = true"),
+                     ("sched_fifo = false", f"sched_fifo = {str(TIMING.fifo).lower()}"),
                      ("max_consecutive_misses = 2 ", "max_consecutive_misses = 30 "),
                      ("tpdo_timeout_cycles = 3 ", "tpdo_timeout_cycles = 10 "),
                      ("sdo_timeout_ms = 500", f"sdo_timeout_ms = {ms(TIMING.sdo_timeout_s)}"),

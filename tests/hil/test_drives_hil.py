@@ -25,7 +25,7 @@ from drivers.system import DriveSystem
 
 from .drives_hil import (A_MAX, CYCLE_S, NODES, QUICK_STOP_DECEL, START, STRICT_CYCLE_S, Recorder,
                          SimProcess, hil_config, move, output_of, polyline_distance)
-from .guest import TIMING
+from .guest import MAX_CYCLE_S, TIMING
 
 START_ROW = np.array([START[n] for n in NODES], dtype=np.int64)
 # Simulator SYNC-loss monitor for the scenarios that are not about SYNC loss: 20 periods
@@ -71,7 +71,8 @@ def host():
         ds = DriveSystem(hil_config(channel, **kw)).open()
         made.append(ds)
         ds.commission(timeout_s=20)
-        assert ds.cycler.sched.startswith("fifo"), ds.cycler.sched  # the harness depends on it
+        # the harness depends on it where SCHED_FIFO can be had (the UML guest is root)
+        assert ds.cycler.sched.startswith("fifo") or not TIMING.fifo, ds.cycler.sched
         if enable:
             ds.enable(timeout_s=10)
         return ds
@@ -278,7 +279,7 @@ HOST = """
     cfg = hil_config(HIL_CHANNEL, **json.loads(os.environ["HOST_CONFIG"]))
     ds = DriveSystem(cfg).open()
     ds.commission(timeout_s=20)
-    assert ds.cycler.sched.startswith("fifo"), ds.cycler.sched
+    assert ds.cycler.sched.startswith("fifo") or not cfg.sched_fifo, ds.cycler.sched
     ds.enable(timeout_s=10)
     start = ds.actual_positions()
     tg = move(start, HOST_VELOCITY, 3000, 40)
@@ -435,8 +436,8 @@ def test_enobufs_under_tbf_is_retried_within_the_cycle(bench, host, netctl):
     # 640 µs a frame; the cycle gives the half-cycle retry budget room for that drain plus two
     # of the worst stalls the guest delivered (the qdisc's release timer waits for the guest).
     drain_s = 9 * 16 * 8 / 200_000
-    cycle_s = max(STRICT_CYCLE_S,
-                  math.ceil(2 * (drain_s + 2 * TIMING.rt_max_ms / 1e3) * 100) / 100)
+    cycle_s = min(MAX_CYCLE_S, max(STRICT_CYCLE_S,
+                                   math.ceil(2 * (drain_s + 2 * TIMING.rt_max_ms / 1e3) * 100) / 100))
     ds = host(channel, cycle_s=cycle_s)
     start = ds.actual_positions()
     tg = move(start, [80, -80, 40, 120], 200, 40)
