@@ -360,8 +360,8 @@ def test_kill9_of_the_streaming_host_quick_stops_the_drives(bench, snippet, reco
     info = _line(proc, "STREAMING ")
     before = {n: ctl.report(n) for n in NODES}
     assert all(r.state == State.OPERATION_ENABLED for r in before.values()), before
-    # only the EMCYs after the kill count: a host-heartbeat gap during commissioning (the whole
-    # guest stalled for 300 ms) quick-stops drives not yet enabled, and enable() walks them on
+    # only the EMCYs after the kill count: a host-heartbeat gap before (a guest stall during
+    # commissioning) would quick-stop drives not yet enabled, and enable() walks them on
     killed_at = time.time()  # the kernel's frame timestamps are wall-clock time too
     proc.kill9()
     assert rec.wait_for(_emcy_from_all(0x8130, after=killed_at), 5), \
