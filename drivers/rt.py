@@ -113,12 +113,13 @@ def set_thread_name(name: str) -> bool:
     return lib.prctl(PR_SET_NAME, ctypes.c_char_p(name.encode()[:15]), 0, 0, 0) == 0
 
 
-def try_sched_fifo(priority: int) -> str:
-    """Switch the calling thread to SCHED_FIFO; return the policy actually in effect."""
+def try_sched_fifo(priority: int, tid: int = 0) -> str:
+    """Switch thread ``tid`` (0: the calling thread) to SCHED_FIFO; return the policy actually
+    in effect."""
     if not hasattr(os, "sched_setscheduler"):
         return "unsupported"
     try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
         return f"fifo:{priority}"
     except (PermissionError, OSError):
         return "other"
@@ -134,11 +135,7 @@ def thread_fifo(name: str, priority: int) -> str:
 
     for t in threading.enumerate():
         if t.name == name and t.native_id is not None:
-            try:
-                os.sched_setscheduler(t.native_id, os.SCHED_FIFO, os.sched_param(priority))
-                return f"fifo:{priority}"
-            except (AttributeError, OSError):
-                return "other"
+            return try_sched_fifo(priority, t.native_id)
     return "other"
 
 
