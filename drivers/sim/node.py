@@ -499,7 +499,9 @@ class SimNode:
             self.sdo_backlog = [(due, f) for due, f in self.sdo_backlog if due > now]
         hb = self._get(0x1017)
         if hb and now >= self.next_hb:
-            self.next_hb = max(self.next_hb + hb / 1000, now)
+            self.next_hb += hb / 1000  # keeps its phase; after a gap, one now and then on time
+            if self.next_hb <= now:
+                self.next_hb = now + hb / 1000
             if not self.inject.silent:
                 out.append(self._msg(codec.HEARTBEAT_BASE, codec.encode_heartbeat(self.nmt)))
         consumer = self._get(0x1016, 1)
@@ -509,9 +511,7 @@ class SimNode:
             self.host_hb_lost = True
             out += self._abort_connection(0x8130, now)
         period = self._get(0x1006) / 1e6
-        if (self.sync_loss_periods is not None and period and self.last_sync is not None
-                and self.state == State.OPERATION_ENABLED and self.nmt == codec.NmtState.OPERATIONAL
-                and now - self.last_sync > self.sync_loss_periods * period):
+        if self._watching_sync() and now - self.last_sync > self.sync_loss_periods * period:
             self.last_sync = None
             out += self.fault(0x8100, now)
         if self.state in (State.QUICK_STOP_ACTIVE, State.FAULT_REACTION_ACTIVE):
@@ -520,29 +520,46 @@ class SimNode:
                 if dt > 0:
                     self._autonomous(dt, now, out)
                     self.last_plant = now
-        if self.nmt == codec.NmtState.OPERATIONAL and not self.inject.silent:
-            out += self._event_tpdos(now)
+        out += self._event_tpdos(now)
         return out
+
+    def _watching_sync(self) -> bool:
+        """Whether the SYNC-loss monitor runs (one rule for :meth:`tick`, which faults, and
+        :meth:`next_due`, which wakes for it: a wake-up for work tick() will not do would spin
+        the simulator's thread)."""
+        return (self.sync_loss_periods is not None and bool(self._get(0x1006))
+                and self.last_sync is not None and self.state == State.OPERATION_ENABLED
+                and self.nmt == codec.NmtState.OPERATIONAL)
+
+    def _event_tpdo_slots(self) -> list[tuple[int, int, float, float, bytes]]:
+        """The event-driven TPDOs (transmission type 254/255) that transmit now: ``(k, COB-ID,
+        inhibit s, event timer s, data)`` for each valid, mapped one while the node is operational
+        and not silenced (one rule for :meth:`tick` and :meth:`next_due`)."""
+        if self.nmt != codec.NmtState.OPERATIONAL or self.inject.silent:
+            return []
+        slots = []
+        for k in range(PDOS):
+            cob = self._get(0x1800 + k, 1)
+            if cob & pdo.PDO_INVALID or self._get(0x1800 + k, 2) < 254:
+                continue
+            data = self._tpdo_data(k)
+            if data:  # something mapped
+                slots.append((k, cob & 0x7FF, self._get(0x1800 + k, 3) / 10_000,
+                              self._get(0x1800 + k, 5) / 1000, data))
+        return slots
 
     def _event_tpdos(self, now: float) -> list[tuple[int, bytes]]:
         """Event-driven TPDOs (transmission type 254/255): sent when the mapped data change, no
         sooner than the inhibit time (sub 3, 100 µs) after the last one, and at least every
         event timer (sub 5, ms; 0 = on change only)."""
         out = []
-        for k in range(PDOS):
-            cob = self._get(0x1800 + k, 1)
-            if cob & pdo.PDO_INVALID or self._get(0x1800 + k, 2) < 254:
-                continue
-            data = self._tpdo_data(k)
-            if not data:
-                continue  # nothing mapped
+        for k, cob, inhibit, timer, data in self._event_tpdo_slots():
             sent_at, last = self._tpdo_last.get(k, (-1e9, None))
-            timer = self._get(0x1800 + k, 5) / 1000
-            if now - sent_at < self._get(0x1800 + k, 3) / 10_000:
+            if now - sent_at < inhibit:
                 continue
             if data != last or (timer and now - sent_at >= timer):
                 self._tpdo_last[k] = (now, data)
-                out.append((cob & 0x7FF, data))
+                out.append((cob, data))
         return out
 
     def next_due(self, now: float) -> float:
@@ -558,14 +575,14 @@ class SimNode:
         consumer = self._get(0x1016, 1)
         if consumer & 0xFFFF and self.last_host_hb is not None and not self.host_hb_lost:
             due.append(self.last_host_hb + (consumer & 0xFFFF) / 1000 + 1e-4)
-        for k, (sent_at, _) in self._tpdo_last.items():  # event timers of event-driven TPDOs
-            timer = self._get(0x1800 + k, 5)
-            if timer and self._get(0x1800 + k, 2) >= 254:
-                due.append(sent_at + timer / 1000)
-        period = self._get(0x1006) / 1e6
-        if (self.sync_loss_periods is not None and period and self.last_sync is not None
-                and self.state == State.OPERATION_ENABLED):
-            due.append(self.last_sync + self.sync_loss_periods * period + 1e-4)
+        for k, _, inhibit, timer, data in self._event_tpdo_slots():
+            sent_at, last = self._tpdo_last.get(k, (-1e9, None))
+            if data != last:  # a change waits for the inhibit time
+                due.append(sent_at + inhibit)
+            elif timer:
+                due.append(sent_at + timer)
+        if self._watching_sync():
+            due.append(self.last_sync + self.sync_loss_periods * self._get(0x1006) / 1e6 + 1e-4)
         if self.state in (State.QUICK_STOP_ACTIVE, State.FAULT_REACTION_ACTIVE):
             due.append(now + 0.002)
         return min(due)

@@ -207,6 +207,10 @@ def test_next_due_names_the_nearest_time_driven_event():
     node.od[(0x1006, 0)][1] = 10_000
     node.od[(0x1016, 1)][1] = (127 << 16) | 150
     node.state, node.last_sync, node.last_host_hb = State.OPERATION_ENABLED, 10.0, 10.0
+    node.nmt = codec.NmtState.OPERATIONAL
+    node.tick(10.0)  # the event-driven TPDO1 (type 255) goes out; no timer: nothing due for it
     assert node.next_due(10.0) == pytest.approx(10.03, abs=1e-3)  # SYNC loss after 30 ms
     node.state = State.QUICK_STOP_ACTIVE
+    assert node.next_due(10.0) == 10.0  # the statusword changed: TPDO1 is due
+    node.tick(10.0)
     assert node.next_due(10.0) == pytest.approx(10.002)  # a running ramp

@@ -192,3 +192,32 @@ def test_identity_read_from_the_simulated_drives(config):
                                      "revision": 0x00010000, "serial": 2}
     assert mode_names(report.supported_modes) == ("pp", "hm", "ip", "csp")
     assert report.error_register == 0x03 and report.error_history == (0x2310,)
+
+
+@pytest.mark.parametrize("leave", ["pre-operational", "silent", "pdo-invalid"])
+def test_event_timer_wakes_the_simulator_only_while_the_tpdo_transmits(leave):
+    """After a tick, the node's next time-driven work lies ahead: a wake-up for an event timer
+    whose TPDO no longer transmits would spin the simulator's thread (at SCHED_FIFO, the guest)."""
+    node = booted()
+    assert codec.decode_sdo_response(sdo_write(node, 0x1800, 5, 20, "u16")).kind == "download-ok"
+    node.handle(codec.NMT_ID, codec.encode_nmt(codec.NmtCommand.START, N), 0.0)
+    assert [f for f in node.tick(0.001) if f[0] == 0x180 + N]  # sent once, its timer runs
+    assert node.next_due(0.001) == pytest.approx(0.021)
+    if leave == "pre-operational":
+        node.handle(codec.NMT_ID, codec.encode_nmt(codec.NmtCommand.ENTER_PRE_OPERATIONAL, N), 0.002)
+    elif leave == "silent":
+        node.inject.silent = True
+    else:
+        sdo_write(node, 0x1800, 1, 0x80000180 + N, "u32", t=0.002)
+    for t in (0.03, 0.5, 2.0):
+        assert not [f for f in node.tick(t) if f[0] == 0x180 + N]
+        assert node.next_due(t) > t
+
+
+def test_sync_loss_watch_wakes_the_simulator_only_while_it_can_fault():
+    node = SimNode(N, sync_loss_periods=3)
+    node.boot(0.0)
+    node.od[(0x1006, 0)][1] = 10_000
+    node.state, node.last_sync = State.OPERATION_ENABLED, 0.0  # enabled, NMT pre-operational
+    assert node.tick(0.5) == [] or node.state == State.OPERATION_ENABLED
+    assert node.next_due(0.5) > 0.5
