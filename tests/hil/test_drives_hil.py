@@ -168,6 +168,13 @@ def test_enable_with_target_equal_to_actual(bench, host, recorder):
     for n in NODES:
         rep = ctl.report(n)
         assert rep.state == State.OPERATION_ENABLED and rep.actual == START[n], rep
+
+    def enabled_seen(frames) -> bool:  # the drives acted on it: it is on the wire, read it
+        return all(any(m.arbitration_id == codec.RPDO1_BASE + n
+                       and codec.decode_rpdo1(bytes(m.data))[0] == 0x000F for m in frames)
+                   for n in NODES)
+
+    assert rec.wait_for(enabled_seen, 10), "the recorder never saw controlword 0x000F"
     frames = rec.snapshot()
     for n in NODES:
         mine = [codec.decode_rpdo1(bytes(m.data)) for m in frames
