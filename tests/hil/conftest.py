@@ -296,11 +296,30 @@ def ready():
 '''
 
 
+def thread_states(pid: int) -> str:
+    """One line per thread of ``pid`` from /proc: name, state, policy, priority, CPU ticks."""
+    lines = []
+    for task in sorted(Path(f"/proc/{pid}/task").glob("*")):
+        try:
+            stat = (task / "stat").read_text()
+        except OSError:
+            continue
+        name = stat[stat.index("(") + 1:stat.rindex(")")]
+        f = stat[stat.rindex(")") + 2:].split()  # fields from 3 (state) on
+        utime, stime, prio, policy = int(f[11]), int(f[12]), f[15], f[38]
+        lines.append(f"  {task.name} {name} {f[0]} policy {policy} prio {prio} "
+                     f"cpu {utime + stime}")
+    return "\n".join(lines) or "  (gone)"
+
+
 class Snippet:
     """A Python snippet running in its own process (stdout+stderr captured)."""
 
     def __init__(self, code: str, bus: SocketCan, env: dict | None = None) -> None:
-        full_env = dict(os.environ, PYTHONUNBUFFERED="1", MOLDCLEAN_HIL_INTERFACE=bus.interface,
+        # PYTHONFAULTHANDLER: a snippet that will not exit is sent SIGABRT and prints where
+        # each of its threads was (``wait``)
+        full_env = dict(os.environ, PYTHONUNBUFFERED="1", PYTHONFAULTHANDLER="1",
+                        MOLDCLEAN_HIL_INTERFACE=bus.interface,
                         MOLDCLEAN_HIL_CHANNEL=bus.channel, **(env or {}))
         self.code = PRELUDE + textwrap.dedent(code)
         self.proc = subprocess.Popen([sys.executable, "-c", self.code], cwd=REPO_ROOT,
@@ -356,11 +375,24 @@ class Snippet:
         return status
 
     def wait(self, timeout: float = 30.0) -> int:
-        """Wait for a normal exit; returns the exit status."""
+        """Wait for a normal exit; returns the exit status. A snippet still running after
+        ``timeout`` fails the test with what its threads were doing: their scheduler states
+        and, from SIGABRT (the fault handler), their Python stacks."""
         deadline = time.monotonic() + timeout
         while self._drain(max(0.0, deadline - time.monotonic())) and time.monotonic() < deadline:
             pass
-        return self.proc.wait(max(0.0, deadline - time.monotonic()))
+        try:
+            return self.proc.wait(max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            threads = thread_states(self.pid)
+            os.kill(self.pid, signal.SIGABRT)
+            end = time.monotonic() + 10
+            while self._drain(max(0.0, end - time.monotonic())) and time.monotonic() < end:
+                pass
+            raise AssertionError(
+                f"snippet pid {self.pid} still running {timeout} s after it was asked to exit; "
+                f"threads (name state policy priority cpu-ticks):\n{threads}\n"
+                f"output:\n{self._out.decode(errors='replace')}") from None
 
     def close(self) -> None:
         if self.proc.poll() is None:
