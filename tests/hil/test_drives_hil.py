@@ -441,10 +441,13 @@ def test_enobufs_under_tbf_is_retried_within_the_cycle(bench, host, netctl):
     # burst (one sendmmsg) overruns it in every cycle unless the guest stalls inside the call.
     # Every frame on the interface (the host's 5, the drives' 4 TPDOs) passes the one queue,
     # 640 µs a frame; the cycle gives the half-cycle retry budget room for that drain plus two
-    # of the worst stalls the guest delivered (the qdisc's release timer waits for the guest).
+    # of the worst stalls the guest delivered (the qdisc's release timer waits for the guest),
+    # and never less than 15 ms: a stall of the whole guest (its host preempted) does not show
+    # in the 1.2 s the measurement samples. The overflow happens in every cycle at any length.
     drain_s = 9 * 16 * 8 / 200_000
+    stall_room_s = max(2 * TIMING.rt_max_ms / 1e3, 0.015)
     cycle_s = min(MAX_CYCLE_S, max(STRICT_CYCLE_S,
-                                   math.ceil(2 * (drain_s + 2 * TIMING.rt_max_ms / 1e3) * 100) / 100))
+                                   math.ceil(2 * (drain_s + stall_room_s) * 100) / 100))
     ds = host(channel, cycle_s=cycle_s)
     start = ds.actual_positions()
     tg = move(start, [80, -80, 40, 120], 200, 40)
@@ -453,9 +456,11 @@ def test_enobufs_under_tbf_is_retried_within_the_cycle(bench, host, netctl):
         assert qdisc.startswith("qdisc tbf"), qdisc
         h = ds.start_stream(tg)
         res = h.wait(60)
-        retries = h.snapshot().enobufs_retries - before
+        snap = h.snapshot()
+        retries = snap.enobufs_retries - before
         end_sync = ds.snapshot().sync_index
-    assert res.reason == "completed", (res, retries)
+    assert res.reason == "completed", (res, retries, f"cycle {cycle_s * 1e3:g} ms, lateness "
+                                       f"max {snap.lateness_max_us} µs, misses {snap.deadline_misses}")
     assert retries > 0, "the tbf queue never overflowed: the scenario tested nothing"
     assert ds.cycler.native_cycles > 0  # retried by the native core too (its sendmmsg path)
     print(f"HIL enobufs: {retries} ENOBUFS retries over {len(tg)} cycles of "
