@@ -8,7 +8,8 @@ from pydantic import BaseModel, ConfigDict, Field
 from ..auth import Principal
 from ..planning.machine import AXES
 from .deps import Context, audited, get_ctx, operator, viewer
-from .jobs import ERRORS
+from .errors import error_responses
+from .responses import DriveList, DriveOverview, QuickStop
 
 router = APIRouter(tags=["drives"])
 
@@ -23,14 +24,17 @@ class HomeRequest(BaseModel):
     force: bool = Field(False, description="home the axes even when already referenced")
 
 
-@router.get("/drives", responses=ERRORS,
+@router.get("/drives", response_model=DriveOverview, response_model_exclude_unset=True,
+            responses=error_responses(401, 403),
             summary="per drive: state, statusword, position, following error, last fault")
 def get_drives(ctx: Context = Depends(get_ctx), _: Principal = Depends(viewer)) -> dict:
     ready, reason = ctx.hardware.readiness()
     return {"ready": ready, "reason": reason, "drives": ctx.hardware.drives()}
 
 
-@router.post("/drives/home", status_code=200, responses=ERRORS, summary="reference the axes")
+@router.post("/drives/home", status_code=200, response_model=DriveList,
+             response_model_exclude_unset=True,
+             responses=error_responses(401, 403, 409, 413, 422, 503), summary="reference the axes")
 async def home(body: HomeRequest | None = None, ctx: Context = Depends(get_ctx),
                who: Principal = Depends(operator)) -> dict:
     body = body or HomeRequest()
@@ -46,14 +50,16 @@ async def home(body: HomeRequest | None = None, ctx: Context = Depends(get_ctx),
                                    lambda: ctx.runner.home(body.axes, body.force, who.name))
 
 
-@router.post("/drives/reset", status_code=200, responses=ERRORS,
+@router.post("/drives/reset", status_code=200, response_model=DriveList,
+             response_model_exclude_unset=True, responses=error_responses(401, 403, 409, 503),
              summary="fault reset (0→1 edge on controlword bit 7), then re-commission")
 async def reset(ctx: Context = Depends(get_ctx), who: Principal = Depends(operator)) -> dict:
     return await run_in_threadpool(audited, ctx, who, "drives.reset", "", None,
                                    lambda: ctx.runner.reset_faults(who.name))
 
 
-@router.post("/quick-stop", status_code=202, responses=ERRORS,
+@router.post("/quick-stop", status_code=202, response_model=QuickStop,
+             response_model_exclude_unset=True, responses=error_responses(401, 403, 503),
              summary="stop all axes (along the path when a job runs), then disable")
 async def quick_stop(ctx: Context = Depends(get_ctx), who: Principal = Depends(operator)) -> dict:
     return await run_in_threadpool(audited, ctx, who, "quick_stop", "", None,

@@ -42,15 +42,38 @@ from ..hardware import fault_json
 from ..jobs.errors import Busy, JobError, MotionFailed, NotFound
 from ..planning.errors import InfeasiblePlan, InvalidRequest, PlanningError, VerificationFailed
 from ..validation import problems
+from .responses import ErrorBody
 
 log = logging.getLogger("moldclean.api")
 
 _HTTP_CODES = {400: "bad_request", 404: "not_found", 405: "method_not_allowed",
                406: "not_acceptable", 413: "payload_too_large", 415: "unsupported_media_type"}
 
-#: documented error responses (for the OpenAPI spec of every router)
-ERROR_SCHEMA = {"type": "object", "required": ["error", "detail"], "properties": {
-    "error": {"type": "string"}, "detail": {"type": "string"}, "field": {"type": "string"}}}
+#: what each error status means, for the OpenAPI document (the table above in one line each)
+STATUS_MEANING = {
+    401: "missing or wrong token (or no session)",
+    403: "role not allowed, or a session cookie without its CSRF header",
+    404: "no such plan or job",
+    409: "busy, not ready, not allowed in the job's state, or a plan for another machine",
+    413: "request body larger than the limit",
+    422: "invalid request (field and rule), infeasible plan or failed verification",
+    500: "internal error",
+    503: "drive or bus fault (decoded EMCY), or the planner worker restarted (Retry-After)",
+}
+
+ERROR_BODY_REF = f"#/components/schemas/{ErrorBody.__name__}"
+
+
+def error_responses(*statuses: int, not_json: bool = False,
+                    **meanings: str) -> dict[int | str, dict[str, Any]]:
+    """``responses=`` of a route: the error body for each status it can answer (and 500); a
+    keyword ``s409="…"`` says what that status means on this route. ``not_json``: the route
+    answers CSV, SVG, text or events, so the JSON error body is named by reference (FastAPI
+    would file a ``model`` under the route's own media type)."""
+    body = ({"content": {"application/json": {"schema": {"$ref": ERROR_BODY_REF}}}}
+            if not_json else {"model": ErrorBody})
+    return {status: {**body, "description": meanings.get(f"s{status}", STATUS_MEANING[status])}
+            for status in (*statuses, 500)}
 
 
 def error_body(code: str, detail: str, field: str | None = None, **extra: Any) -> dict:
@@ -146,5 +169,5 @@ def install_error_handlers(app: FastAPI) -> None:
     app.add_exception_handler(Exception, on_any)
 
 
-__all__ = ["ERROR_SCHEMA", "Busy", "error_body", "http_for",
+__all__ = ["Busy", "STATUS_MEANING", "error_body", "error_responses", "http_for",
            "install_error_handlers"]

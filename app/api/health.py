@@ -11,11 +11,14 @@ from fastapi.responses import PlainTextResponse
 from ..auth import Principal
 from ..jobs.states import JobState
 from .deps import Context, get_ctx, viewer
+from .errors import error_responses
+from .responses import Health
 
 router = APIRouter(tags=["health"])
 
 
-@router.get("/healthz", summary="liveness and readiness (no token needed)")
+@router.get("/healthz", response_model=Health, response_model_exclude_unset=True,
+            responses=error_responses(), summary="liveness and readiness (no token needed)")
 def healthz(ctx: Context = Depends(get_ctx)) -> dict:
     ready, reason = ctx.hardware.readiness()
     active = ctx.runner.active_job()
@@ -47,7 +50,9 @@ class _Metrics:
         return "\n".join(self.lines) + "\n"
 
 
-@router.get("/metrics", response_class=PlainTextResponse,
+@router.get("/metrics", response_class=PlainTextResponse, responses={
+    **error_responses(401, 403, not_json=True),
+    200: {"description": "Prometheus text exposition format 0.0.4"}},
             summary="Prometheus metrics: cycle lateness, deadline misses, bus load, jobs")
 def metrics(ctx: Context = Depends(get_ctx), _: Principal = Depends(viewer)) -> PlainTextResponse:
     m = _Metrics()

@@ -13,15 +13,12 @@ from pydantic import BaseModel, ConfigDict, Field
 from ..auth import Principal
 from ..jobs.states import SETTLED, JobState
 from .deps import Context, audited, get_ctx, operator, viewer
-from .errors import ERROR_SCHEMA
+from .errors import error_responses
+from .responses import EventStreamResponse, JobList, JobStatus
 
 router = APIRouter(tags=["jobs"])
-_E = {"content": {"application/json": {"schema": ERROR_SCHEMA}}}
-ERRORS = {401: {"description": "missing or wrong token", **_E},
-          403: {"description": "role not allowed", **_E},
-          404: {"description": "no such job or plan", **_E},
-          409: {"description": "busy, not ready, or not allowed in this state", **_E},
-          503: {"description": "drive or bus fault (decoded EMCY)", **_E}}
+#: a job status answer: the keys of the runner's dict, the ones of an active job only then
+STATUS = {"response_model": JobStatus, "response_model_exclude_unset": True}
 KEEPALIVE_S = 10.0
 
 
@@ -34,7 +31,9 @@ class JobCreate(BaseModel):
                                     "the job approaches it with a limit-checked re-entry move")
 
 
-@router.post("/jobs", status_code=202, responses=ERRORS, summary="start a job on a plan")
+@router.post("/jobs", status_code=202, **STATUS,
+             responses=error_responses(401, 403, 404, 409, 413, 422, 503),
+             summary="start a job on a plan")
 async def start_job(body: JobCreate, ctx: Context = Depends(get_ctx),
                     who: Principal = Depends(operator)) -> dict:
     """Refused with 409 while another job is active or the drives are not ready (not
@@ -45,7 +44,8 @@ async def start_job(body: JobCreate, ctx: Context = Depends(get_ctx),
         lambda: ctx.runner.start(body.plan_id, body.start_layer, who.name))
 
 
-@router.get("/jobs", responses=ERRORS, summary="list jobs (newest first)")
+@router.get("/jobs", response_model=JobList, response_model_exclude_unset=True,
+            responses=error_responses(401, 403, 422), summary="list jobs (newest first)")
 def list_jobs(limit: int = Query(50, ge=1, le=500),
               offset: int = Query(0, ge=0, le=1_000_000),
               state: JobState | None = Query(None), ctx: Context = Depends(get_ctx),
@@ -54,7 +54,7 @@ def list_jobs(limit: int = Query(50, ge=1, le=500),
     return {"items": rows}
 
 
-@router.get("/jobs/{job_id}", responses=ERRORS,
+@router.get("/jobs/{job_id}", **STATUS, responses=error_responses(401, 403, 404, 422),
             summary="state, layer, cycle, % done, ETA, timing, per-drive snapshot")
 def get_job(job_id: str, ctx: Context = Depends(get_ctx), _: Principal = Depends(viewer)) -> dict:
     return ctx.runner.status(job_id)
@@ -70,14 +70,17 @@ def _command(action: str):
     return endpoint
 
 
+COMMAND_ERRORS = error_responses(401, 403, 404, 409, 422, 503)
 router.add_api_route("/jobs/{job_id}/hold", _command("hold"), methods=["POST"], status_code=202,
-                     responses=ERRORS, summary="controlled stop along the path, then hold")
+                     **STATUS, responses=COMMAND_ERRORS,
+                     summary="controlled stop along the path, then hold")
 router.add_api_route("/jobs/{job_id}/resume", _command("resume"), methods=["POST"],
-                     status_code=202, responses=ERRORS,
+                     status_code=202, **STATUS, responses=COMMAND_ERRORS,
                      summary="continue a held job; or an interrupted/faulted one from the next "
                              "unfinished layer")
 router.add_api_route("/jobs/{job_id}/abort", _command("abort"), methods=["POST"], status_code=202,
-                     responses=ERRORS, summary="controlled stop along the path, then disable")
+                     **STATUS, responses=COMMAND_ERRORS,
+                     summary="controlled stop along the path, then disable")
 
 
 def _sse(event_id: int | None, event: str, data: dict) -> str:
@@ -85,8 +88,12 @@ def _sse(event_id: int | None, event: str, data: dict) -> str:
     return f"{head}event: {event}\ndata: {json.dumps(data, separators=(',', ':'))}\n\n"
 
 
-@router.get("/jobs/{job_id}/events", responses={**ERRORS, 200: {
-    "content": {"text/event-stream": {}}, "description": "server-sent events"}},
+@router.get("/jobs/{job_id}/events", response_class=EventStreamResponse, responses={
+    **error_responses(401, 403, 404, 422, not_json=True), 200: {
+        "content": {"text/event-stream": {"schema": {"type": "string"}}},
+        "description": "server-sent events: `snapshot` (the job status, first, without id), "
+                       "then `state`, `progress`, `layer_done`, `fault` and `gap`; each `data` "
+                       "is one JSON object"}},
     summary="server-sent events: state, layer_done, fault, progress (≥ 5 Hz)")
 async def job_events(request: Request, job_id: str,
                      last_event_id: str | None = Header(None, alias="Last-Event-ID"),

@@ -6,12 +6,15 @@ from fastapi import APIRouter, Depends, Request
 from ..auth import Principal
 from ..planning.machine import AXES, UNITS
 from .deps import Context, get_ctx, viewer
-from .jobs import ERRORS
+from .errors import error_responses
+from .responses import MachineInfo
 
 router = APIRouter(tags=["machine"])
 
 
-@router.get("/machine", responses=ERRORS, summary="effective config, limits, cycle, bus load %")
+@router.get("/machine", response_model=MachineInfo, response_model_exclude_unset=True,
+            responses=error_responses(401, 403),
+            summary="effective config, limits, cycle, bus load %")
 def get_machine(request: Request, ctx: Context = Depends(get_ctx),
                 _: Principal = Depends(viewer)) -> dict:
     """``config`` is the file's configuration; ``service`` is what this process actually uses:

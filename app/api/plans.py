@@ -19,12 +19,11 @@ from ..planning.mold import make_mold
 from ..schemas import PlanRequest
 from . import preview
 from .deps import Context, audited, get_ctx, operator, viewer
-from .errors import ERROR_SCHEMA
+from .errors import error_responses
+from .responses import PlanCreated, PlanList, PlanRecord, SVGResponse, Trajectory, Waypoints
 
 router = APIRouter(tags=["plans"])
-ERRORS = {code: {"description": desc, "content": {"application/json": {"schema": ERROR_SCHEMA}}}
-          for code, desc in ((401, "missing or wrong token"), (403, "role not allowed"),
-                             (404, "no such plan"), (422, "invalid request (field and rule)"))}
+ERRORS = error_responses(401, 403, 404, 422, s404="no such plan")
 JSON_ROW_LIMIT = 200_000
 CSV_CHUNK = 20_000
 
@@ -48,9 +47,10 @@ def _brief(row: dict) -> dict:
 DISCONNECT_POLL_S = 0.25  # how often a planning request checks that its client is still there
 
 
-@router.post("/plans", status_code=201, responses={**ERRORS, 201: {
-    "description": "planned and verified", "content": {"application/json": {
-        "example": PLAN_CREATED_EXAMPLE}}}}, summary="plan a cleaning job")
+@router.post("/plans", status_code=201, response_model=PlanCreated, responses={
+    **error_responses(401, 403, 413, 422, 503), 201: {
+        "description": "planned and verified", "content": {"application/json": {
+            "example": PLAN_CREATED_EXAMPLE}}}}, summary="plan a cleaning job")
 async def create_plan(http: Request, body: PlanRequest, ctx: Context = Depends(get_ctx),
                       who: Principal = Depends(operator)) -> Response:
     """The body is the planner's request JSON (same contract as ``moldclean plan``). A request
@@ -77,9 +77,10 @@ async def create_plan(http: Request, body: PlanRequest, ctx: Context = Depends(g
         return Response(status_code=499)  # nobody reads it: the client has gone
 
 
-@router.delete("/plans/{plan_id}", status_code=204, responses={**ERRORS, 409: {
-    "description": "a job may still run this plan (active, interrupted or faulted)",
-    "content": {"application/json": {"schema": ERROR_SCHEMA}}}}, summary="delete a plan")
+@router.delete("/plans/{plan_id}", status_code=204, responses=error_responses(
+    401, 403, 404, 409, 422, s404="no such plan",
+    s409="a job may still run this plan (active, interrupted or faulted)"),
+    summary="delete a plan")
 def delete_plan(plan_id: str, ctx: Context = Depends(get_ctx),
                 who: Principal = Depends(operator)) -> Response:
     """Delete the plan's files and record. Jobs that ran it keep their history (the plan id
@@ -88,14 +89,16 @@ def delete_plan(plan_id: str, ctx: Context = Depends(get_ctx),
     return Response(status_code=204)
 
 
-@router.get("/plans", responses=ERRORS, summary="list plans (newest first)")
+@router.get("/plans", response_model=PlanList, response_model_exclude_unset=True,
+            responses=ERRORS, summary="list plans (newest first)")
 def list_plans(limit: int = Query(50, ge=1, le=500),
               offset: int = Query(0, ge=0, le=1_000_000),
                ctx: Context = Depends(get_ctx), _: Principal = Depends(viewer)) -> dict:
     return {"items": [_brief(r) for r in ctx.storage.list_plans(limit, offset)]}
 
 
-@router.get("/plans/{plan_id}", responses=ERRORS, summary="one plan: request and full summary")
+@router.get("/plans/{plan_id}", response_model=PlanRecord, response_model_exclude_unset=True,
+            responses=ERRORS, summary="one plan: request and full summary")
 def get_plan(plan_id: str, ctx: Context = Depends(get_ctx),
              _: Principal = Depends(viewer)) -> dict:
     row = ctx.library.record(plan_id)
@@ -115,9 +118,12 @@ def _rows(plan, layer: int | None, every: int) -> np.ndarray:
     return idx[::every]
 
 
-@router.get("/plans/{plan_id}/trajectory", summary="the sampled stream (CSV or JSON by Accept)",
-            responses={**ERRORS, 200: {"content": {"text/csv": {}, "application/json": {}},
-                                       "description": "one row per servo cycle"}})
+@router.get("/plans/{plan_id}/trajectory", response_model=Trajectory,
+            summary="the sampled stream (CSV or JSON by Accept)",
+            responses={**ERRORS, 200: {"content": {"text/csv": {"schema": {"type": "string"}}},
+                                       "description": "one row per servo cycle: CSV, or JSON "
+                                       "with `Accept: application/json` (at most "
+                                       f"{JSON_ROW_LIMIT} rows)"}})
 def get_trajectory(request: Request, plan_id: str,
                    layer: int | None = Query(None, ge=-1, description="only rows of this layer "
                                              "(-1: approach/step/retract outside layers)"),
@@ -148,8 +154,10 @@ def get_trajectory(request: Request, plan_id: str,
     return StreamingResponse(chunks(), media_type="text/csv")
 
 
-@router.get("/plans/{plan_id}/waypoints", summary="waypoints per layer (JSON or CSV by Accept)",
-            responses=ERRORS)
+@router.get("/plans/{plan_id}/waypoints", response_model=Waypoints,
+            summary="waypoints per layer (JSON or CSV by Accept)",
+            responses={**ERRORS, 200: {"content": {"text/csv": {"schema": {"type": "string"}}},
+                                       "description": "JSON, or CSV with `Accept: text/csv`"}})
 def get_waypoints(request: Request, plan_id: str, ctx: Context = Depends(get_ctx),
                   _: Principal = Depends(viewer)) -> Response:
     wps = ctx.library.waypoints(plan_id)
@@ -164,9 +172,11 @@ def get_waypoints(request: Request, plan_id: str, ctx: Context = Depends(get_ctx
         media_type="application/json")
 
 
-@router.get("/plans/{plan_id}/preview.svg", summary="top view per layer and v/a against limits",
-            responses={**ERRORS, 200: {"content": {"image/svg+xml": {}},
-                                       "description": "SVG image"}})
+@router.get("/plans/{plan_id}/preview.svg", response_class=SVGResponse,
+            summary="top view per layer and v/a against limits",
+            responses={**error_responses(401, 403, 404, 422, not_json=True, s404="no such plan"),
+                       200: {"content": {"image/svg+xml": {"schema": {"type": "string"}}},
+                             "description": "SVG image"}})
 def get_preview(plan_id: str, layer: int | None = Query(None, ge=-1),
                 ctx: Context = Depends(get_ctx), _: Principal = Depends(viewer)) -> Response:
     row = ctx.library.record(plan_id)

@@ -10,12 +10,11 @@ from pydantic import BaseModel, ConfigDict, Field
 from ..auth import Principal
 from ..sessions import COOKIE, SESSION_TTL_S, Session
 from .deps import sessions_of, viewer
-from .errors import ERROR_SCHEMA
+from .errors import error_responses
+from .responses import SessionInfo
 
 router = APIRouter(tags=["session"])
-_E = {"content": {"application/json": {"schema": ERROR_SCHEMA}}}
-ERRORS = {401: {"description": "wrong token or no session", **_E},
-          403: {"description": "missing or wrong X-CSRF-Token", **_E}}
+NO_SESSION = "wrong token or no session"
 
 
 class SignIn(BaseModel):
@@ -30,7 +29,9 @@ def _body(s: Session) -> dict:
             "expires_at": s.expires_at}
 
 
-@router.post("/session", responses=ERRORS, summary="sign in: sets the session cookie")
+@router.post("/session", response_model=SessionInfo, response_model_exclude_unset=True,
+             responses=error_responses(401, 413, 422, s401=NO_SESSION),
+             summary="sign in: sets the session cookie")
 def sign_in(body: SignIn, request: Request, response: Response) -> dict:
     """Answers the role and the CSRF token to send as ``X-CSRF-Token`` with every POST and
     DELETE that uses the cookie. The token itself is never stored, logged or echoed."""
@@ -40,13 +41,18 @@ def sign_in(body: SignIn, request: Request, response: Response) -> dict:
     return _body(s)
 
 
-@router.get("/session", responses=ERRORS, summary="the current session (role, CSRF token)")
+@router.get("/session", response_model=SessionInfo, response_model_exclude_unset=True,
+            responses=error_responses(401, 403, s401=NO_SESSION),
+            summary="the current session (role, CSRF token)")
 def current(request: Request, _: Principal = Depends(viewer)) -> dict:
     """Lets a reloaded page pick up its session: 401 when there is none."""
     return _body(sessions_of(request).lookup(request.cookies.get(COOKIE)))
 
 
-@router.delete("/session", status_code=204, responses=ERRORS, summary="sign out")
+@router.delete("/session", status_code=204,
+               responses=error_responses(401, 403, s401=NO_SESSION,
+                                         s403="missing or wrong X-CSRF-Token"),
+               summary="sign out")
 def sign_out(request: Request, _: Principal = Depends(viewer)) -> Response:
     sessions_of(request).sign_out(request.cookies.get(COOKIE))
     response = Response(status_code=204)

@@ -9,13 +9,15 @@ from fastapi import APIRouter, Depends, Query, Response
 
 from ..auth import Principal
 from .deps import Context, get_ctx, viewer
-from .jobs import ERRORS
+from .errors import error_responses
+from .responses import AuditLog, BrushPath, FaultLog
 
 router = APIRouter(tags=["views"])
 PATH_POINTS = 6000  #: a path longer than this is decimated (every N-th cycle)
 
 
-@router.get("/plans/{plan_id}/path", responses=ERRORS,
+@router.get("/plans/{plan_id}/path", response_model=BrushPath,
+            responses=error_responses(401, 403, 404, 422),
             summary="brush-tip path in the machine frame, decimated, with layer and cycle")
 def get_path(plan_id: str, every: int | None = Query(None, ge=1, le=1_000_000,
                                                      description="every N-th cycle (default: "
@@ -40,13 +42,15 @@ def get_path(plan_id: str, every: int | None = Query(None, ge=1, le=1_000_000,
                     media_type="application/json")
 
 
-@router.get("/faults", responses=ERRORS, summary="fault log (newest first)")
+@router.get("/faults", response_model=FaultLog, response_model_exclude_unset=True,
+            responses=error_responses(401, 403, 422), summary="fault log (newest first)")
 def faults(limit: int = Query(100, ge=1, le=1000), ctx: Context = Depends(get_ctx),
            _: Principal = Depends(viewer)) -> dict:
     return {"items": ctx.storage.list_faults(limit)}
 
 
-@router.get("/audit", responses=ERRORS,
+@router.get("/audit", response_model=AuditLog, response_model_exclude_unset=True,
+            responses=error_responses(401, 403, 422),
             summary="audit log of motion commands: who, what, result (newest first)")
 def audit(limit: int = Query(100, ge=1, le=1000), ctx: Context = Depends(get_ctx),
           _: Principal = Depends(viewer)) -> dict:

@@ -1,0 +1,395 @@
+"""The answers of the REST API as pydantic models: what ``/openapi.json`` shows an integrator.
+
+One model per concept, reused wherever the concept appears (a drive, a fault, a job record,
+a plan summary). The models are written from what the routes, the job runner, the hardware
+facade and the storage build; they describe those bodies, they do not reshape them:
+
+- every model allows extra keys and the validated routes use ``response_model_exclude_unset``,
+  so an answer has exactly the keys its dict had (optional keys stay absent, not ``null``);
+- :data:`Number` keeps an integer an integer and a float a float (pydantic's ``float`` would
+  turn ``3`` into ``3.0``).
+
+The large answers (a plan's trajectory, path, waypoints, a new plan) are built as JSON bytes by
+their routes and returned as a ``Response``: there the model documents the body and is not run.
+"""
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, WithJsonSchema
+from starlette.responses import Response, StreamingResponse
+
+from ..jobs.states import JobState
+
+#: a JSON number as produced: an int stays an int, a float a float
+Number = Annotated[float | int, WithJsonSchema({"type": "number"})]
+#: per axis (x, y, z, c) a number
+AxisValues = dict[str, Number]
+
+
+class Answer(BaseModel):
+    model_config = ConfigDict(extra="allow")
+
+
+# ---- errors --------------------------------------------------------------------------------
+class Problem(Answer):
+    field: str | None = Field(None, description="dotted path of the field")
+    rule: str = Field(description="the rule the value broke")
+
+
+class VerificationDetail(Answer):
+    layer: int | None
+    t_s: Number | None
+    axis: str | None
+    quantity: str | None
+    value: Number | None
+    limit: Number | None
+
+
+class Fault(Answer):
+    """A drive's decoded fault (EMCY, statusword, timeouts)."""
+    node_id: int
+    source: str = Field(description="emcy, statusword, tpdo-timeout, heartbeat-timeout, "
+                                    "following-error or host")
+    emcy_code: int | None
+    emcy_hex: str | None
+    error_register: int | None
+    register_bits: list[str]
+    error_code_603f: int | None
+    text: str
+    description: str
+
+
+class ErrorBody(Answer):
+    """Every error answer (``app.api.errors``)."""
+    error: str = Field(description="stable code, e.g. not_found, busy, validation_error")
+    detail: str = Field(description="one line for a human")
+    field: str | None = Field(None, description="dotted path of the offending field")
+    problems: list[Problem] | None = Field(None, description="validation_error: every problem")
+    verification: VerificationDetail | None = Field(
+        None, description="verification_failed: where and what broke the limit")
+    fault: Fault | None = Field(None, description="drive_fault and motion failures")
+    observed: Any = Field(None, description="drive_timeout: what was seen instead")
+    node_id: int | None = Field(None, description="drive_timeout: the drive")
+
+
+# ---- health --------------------------------------------------------------------------------
+class ActiveJob(Answer):
+    id: str
+    state: JobState
+
+
+class Health(Answer):
+    status: Literal["ok", "degraded"]
+    drives_ready: bool
+    reason: str
+    active_job: ActiveJob | None
+    uptime_s: Number
+
+
+# ---- drives --------------------------------------------------------------------------------
+class Drive(Answer):
+    """One drive as the hardware facade reports it."""
+    axis: str
+    node_id: int
+    state: str = Field(description="CiA 402 state")
+    statusword: int | None
+    statusword_hex: str | None
+    position: int | None = Field(description="actual position [pulses]")
+    following_error: int = Field(description="[pulses]")
+    referenced: bool
+    alarm: bool
+    last_fault: Fault | None
+    tpdo_age_cycles: int | None
+    heartbeat_state: str | None
+    heartbeat_age_ms: Number | None
+
+
+class DriveOverview(Answer):
+    ready: bool
+    reason: str
+    drives: list[Drive]
+
+
+class DriveList(Answer):
+    drives: list[Drive]
+
+
+class QuickStop(Answer):
+    stopped_job: str | None = Field(description="the job stopping along its path, if any")
+    detail: str
+
+
+# ---- jobs ----------------------------------------------------------------------------------
+class StateChange(Answer):
+    at: Number = Field(description="unix time [s]")
+    state: JobState
+    reason: str
+
+
+class Checkpoint(Answer):
+    layer: int
+    cycle: int
+    at: Number
+
+
+class JobRun(Answer):
+    """One streaming run of a job (the first, or a resume)."""
+    run: int
+    start_layer: int
+    plan_first_cycle: int
+    prefix_cycles: int
+    started_at: Number
+    ended_at: Number | None
+    result: str
+    cycles_acked: int
+
+
+class Timing(Answer):
+    lateness_p50_us: Number | None = None
+    lateness_p99_us: Number | None = None
+    lateness_max_us: Number | None = None
+    deadline_misses: int | None = None
+    enobufs_retries: int | None = None
+
+
+class StreamState(Answer):
+    state: str
+    rate: Number
+    cycle_sent: int
+    cycle_acked: int
+    message: str
+
+
+class StreamDrive(Answer):
+    """A drive as the running stream last saw it."""
+    node_id: int
+    statusword: int | None
+    actual: int | None
+    following_error: int
+    tpdo_age_cycles: int | None
+
+
+class JobRecord(Answer):
+    id: str
+    plan_id: str
+    created_at: Number
+    updated_at: Number
+    created_by: str
+    state: JobState
+    reason: str
+    start_layer: int
+    last_completed_layer: int
+    last_cycle_acked: int
+    stats: dict[str, Any] = Field(description="final timing and, when faulted, the cause")
+
+
+class JobStatus(JobRecord):
+    """A job with its history and progress; ``layer``, ``stream`` and ``drives`` while it is
+    active."""
+    history: list[StateChange]
+    checkpoints: list[Checkpoint]
+    runs: list[JobRun]
+    n_layers: int
+    n_cycles: int
+    layer: int | None = None
+    stream: StreamState | None = None
+    timing: Timing | None
+    drives: list[StreamDrive] | list[Drive] | None = None
+    cycle: int = Field(description="last plan cycle acknowledged by the drives")
+    last_event_id: int = Field(description="subscribe to the event stream from here")
+    percent: Number
+    eta_s: Number | None
+
+
+class JobList(Answer):
+    items: list[JobRecord]
+
+
+# ---- plans ---------------------------------------------------------------------------------
+class LayerSummary(Answer):
+    index: int
+    depth_mm: Number
+    z_mm: Number
+    direction: Literal["ccw", "cw"]
+    waypoints: int
+    first_cycle: int
+    end_cycle: int
+    duration_s: Number
+    path_length_mm: Number
+    max_v: AxisValues
+    max_a: AxisValues
+    max_j: AxisValues
+    max_deviation_mm: Number
+    rms_deviation_mm: Number
+    waypoint_error_mm: Number | None
+    binding: str = Field(description="the axis whose limit sets the pace")
+    binding_shares: dict[str, Any]
+
+
+class Limits(Answer):
+    v_max: AxisValues
+    a_max: AxisValues
+    j_max: dict[str, Number | None] = Field(description="null: no jerk limit")
+
+
+class Travel(Answer):
+    center_mm: list[Number]
+    safe_z_mm: Number
+
+
+class PlanSummary(Answer):
+    """What the planner reports about a plan. The planner writes every key; a plan registered
+    from an older plan directory may lack some (``= None``: optional, not nullable)."""
+    n_layers: int = None
+    n_cycles: int = None
+    cycle_s: Number = None
+    duration_s: Number = None
+    phase_durations_s: dict[str, Number] = None
+    phases: list[str] = None
+    axes: list[str] = None
+    interpolation: str = None
+    direction: str = None
+    brush_offset_mm: Number = None
+    layer_pitch_mm: Number | None = None
+    path_length_mm: Number = None
+    contour_length_mm: Number = None
+    max_v: AxisValues = None
+    max_a: AxisValues = None
+    max_j: AxisValues = None
+    limits: Limits = None
+    q_min: AxisValues = None
+    q_max: AxisValues = None
+    max_deviation_mm: Number = None
+    travel: Travel = None
+    pulses_per_unit: AxisValues = None
+    layers: list[LayerSummary] = None
+    warnings: list[str] = None
+
+
+class PlanBrief(Answer):
+    id: str
+    created_at: Number
+    shape: str | None = Field(description="the mold's shape; null when the request is unknown")
+    machine_hash: str
+    summary: PlanSummary = Field(description="n_layers, n_cycles, duration_s, cycle_s and "
+                                             "interpolation of the summary")
+
+
+class PlanList(Answer):
+    items: list[PlanBrief]
+
+
+class PlanCreated(Answer):
+    id: str
+    summary: PlanSummary
+
+
+class PlanRecord(Answer):
+    id: str
+    created_at: Number
+    machine_hash: str = Field(description="hash of the machine config it was planned for")
+    request: dict[str, Any] = Field(description="the plan request as given")
+    summary: PlanSummary
+    matches_machine: bool = Field(description="planned for this service's machine config")
+
+
+class Trajectory(Answer):
+    columns: list[str]
+    rows: list[list[Number | str]] = Field(description="one row per servo cycle, in the "
+                                                       "order of columns")
+
+
+class WaypointLayer(Answer):
+    layer: int
+    points: list[list[Number]] = Field(description="[x_mm, y_mm, z_mm] per waypoint")
+
+
+class Waypoints(Answer):
+    columns: list[str]
+    layers: list[WaypointLayer]
+
+
+class BrushPath(Answer):
+    cycle_s: Number
+    n_cycles: int
+    every: int = Field(description="every N-th cycle is a row (the last cycle always is)")
+    layer_cycles: list[list[int]] = Field(description="[first, end) cycle per layer")
+    columns: list[str]
+    rows: list[list[Number]] = Field(description="[cycle, layer, x_mm, y_mm, z_mm]")
+
+
+# ---- machine, session, logs ----------------------------------------------------------------
+class AxisInfo(Answer):
+    unit: str
+    v_max: Number
+    a_max: Number
+    j_max: Number | None = Field(description="null: no jerk limit")
+    min: Number
+    max: Number
+    pulses_per_unit: Number
+
+
+class ServiceInUse(Answer):
+    """The ``[service]`` section as this process uses it (no token is ever shown)."""
+    host: str | None
+    port: int | None
+    data_dir: str
+    operator_token: Literal["configured", "none"]
+    viewer_token: Literal["configured", "none"]
+
+
+class MachineInfo(Answer):
+    config: dict[str, Any] = Field(description="the machine config file (tokens masked)")
+    config_hash: str
+    cycle_ms: Number
+    bus_load_percent: Number
+    simulated: bool
+    axes: dict[str, AxisInfo]
+    data_dir: str
+    service: ServiceInUse
+
+
+class SessionInfo(Answer):
+    role: Literal["viewer", "operator"]
+    name: str
+    csrf_token: str = Field(description="send as X-CSRF-Token with every POST and DELETE")
+    expires_at: Number
+
+
+class FaultEntry(Answer):
+    id: int
+    at: Number
+    job_id: str | None
+    code: str
+    message: str
+    detail: dict[str, Any]
+
+
+class FaultLog(Answer):
+    items: list[FaultEntry]
+
+
+class AuditEntry(Answer):
+    id: int
+    at: Number
+    who: str
+    role: str
+    action: str
+    target: str
+    result: str = Field(description="ok, or refused:<error code>")
+    detail: str
+    params: dict[str, Any]
+
+
+class AuditLog(Answer):
+    items: list[AuditEntry]
+
+
+# ---- non-JSON answers (documentation: the routes build their responses) ---------------------
+class SVGResponse(Response):
+    media_type = "image/svg+xml"
+
+
+class EventStreamResponse(StreamingResponse):
+    media_type = "text/event-stream"
