@@ -34,7 +34,7 @@ def get_drives(ctx: Context = Depends(get_ctx), _: Principal = Depends(viewer)) 
 
 @router.post("/drives/home", status_code=200, response_model=DriveList,
              response_model_exclude_unset=True,
-             responses=error_responses(401, 403, 409, 413, 422, 503), summary="reference the axes")
+             responses=error_responses(400, 401, 403, 409, 413, 422, 503), summary="reference the axes")
 async def home(body: HomeRequest | None = None, ctx: Context = Depends(get_ctx),
                who: Principal = Depends(operator)) -> dict:
     body = body or HomeRequest()

@@ -51,6 +51,7 @@ _HTTP_CODES = {400: "bad_request", 404: "not_found", 405: "method_not_allowed",
 
 #: what each error status means, for the OpenAPI document (the table above in one line each)
 STATUS_MEANING = {
+    400: "the request body is not JSON, or its Content-Length is invalid",
     401: "missing or wrong token (or no session)",
     403: "role not allowed, or a session cookie without its CSRF header",
     404: "no such plan or job",

@@ -32,7 +32,7 @@ class JobCreate(BaseModel):
 
 
 @router.post("/jobs", status_code=202, **STATUS,
-             responses=error_responses(401, 403, 404, 409, 413, 422, 503),
+             responses=error_responses(400, 401, 403, 404, 409, 413, 422, 503),
              summary="start a job on a plan")
 async def start_job(body: JobCreate, ctx: Context = Depends(get_ctx),
                     who: Principal = Depends(operator)) -> dict:

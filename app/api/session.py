@@ -30,7 +30,7 @@ def _body(s: Session) -> dict:
 
 
 @router.post("/session", response_model=SessionInfo, response_model_exclude_unset=True,
-             responses=error_responses(401, 413, 422, s401=NO_SESSION),
+             responses=error_responses(400, 401, 413, 422, s401=NO_SESSION),
              summary="sign in: sets the session cookie")
 def sign_in(body: SignIn, request: Request, response: Response) -> dict:
     """Answers the role and the CSRF token to send as ``X-CSRF-Token`` with every POST and

@@ -13,8 +13,14 @@ def _plain(obj):
     return json.loads(json.dumps(obj))
 
 
+#: live values that move between two reads (compared by JSON type only)
+LIVE = ("heartbeat_age_ms", "tpdo_age_cycles")
+
+
 def _same(a, b, where="$") -> list[str]:
     """Differences in keys, values or JSON types (int vs float, list vs object)."""
+    if a is None or b is None:
+        return [] if a is b else [f"{where}: {a!r} != {b!r}"]
     if type(a) is not type(b):
         return [f"{where}: {type(a).__name__} {a!r} != {type(b).__name__} {b!r}"]
     if isinstance(a, dict):
@@ -26,7 +32,7 @@ def _same(a, b, where="$") -> list[str]:
         if len(a) != len(b):
             return [f"{where}: {len(a)} != {len(b)} items"]
         return [d for i, (x, y) in enumerate(zip(a, b)) for d in _same(x, y, f"{where}[{i}]")]
-    return [] if a == b else [f"{where}: {a!r} != {b!r}"]
+    return [] if a == b or where.endswith(LIVE) else [f"{where}: {a!r} != {b!r}"]
 
 
 def test_answers_are_what_the_producers_built(homed):
