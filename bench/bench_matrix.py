@@ -1,4 +1,4 @@
-"""The request matrix of issue 8 on configs/gantry.toml: how many requests plan, how many are
+"""The request matrix on configs/gantry.toml: how many requests plan, how many are
 refused and why, the worst deviation from the contour and the worst limit ratio per quantity.
 
 Every case is planned, written with ``save_plan(plan, out, fmt="npz")`` and checked from the

@@ -43,7 +43,7 @@ Columns: p50/p99/p99.9 wake lateness ÷ the floor's (after skipping missed deadl
 loops do); misses per minute − the floor's; own work = thread CPU clock from the wake-up to the
 end of the cycle's work (the sleep/wake itself excluded), per cycle; thread CPU = all of the
 cycle thread's CPU per wake-up, sleep/wake included, next to the floor's (getrusage of the C
-process). Targets (issue 11): p99 ≤ 1.25 × floor, misses ≤ floor, own work ≤ 25 µs at 2 ms.
+process). Targets: p99 ≤ 1.25 × floor, misses ≤ floor, own work ≤ 25 µs at 2 ms.
 The split column divides own work: the native cycle core's own work per cycle it ran (a
 running stream's steady cycles) with the share of the cycles it ran, then the rest (Python: the
 hand-back every 64 ms, stream restarts, cycles with no stream) spread over all cycles, so that

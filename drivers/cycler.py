@@ -325,7 +325,7 @@ class Cycler(Monitors, NativeCycles):
                     if self._waiting:
                         cond.notify_all()
                 next_ns += cyc
-        except BaseException as exc:  # noqa: BLE001 - reported, never silent (F7)
+        except BaseException as exc:  # noqa: BLE001 - reported, never silent
             self.error = exc
             self.events.put(StreamEvent("bus", time.monotonic(), self.sync_index,
                                         f"cycle thread died: {exc!r}"))

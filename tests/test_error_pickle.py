@@ -1,6 +1,6 @@
 """Every error type of the planning core and the job layer survives pickle intact: the planner
-runs in a worker process and its errors travel back pickled (issue 9: VerificationFailed did
-not unpickle, which broke the worker pool and turned a 422 into a 503)."""
+runs in a worker process and its errors travel back pickled (an error that does not unpickle
+breaks the worker pool and turns a 422 into a 503)."""
 from __future__ import annotations
 
 import pickle

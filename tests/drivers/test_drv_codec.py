@@ -39,7 +39,7 @@ def test_statusword_codes_roundtrip():
     (0x000F, 0, Command.ENABLE_OPERATION),
     (0x001F, 0, Command.ENABLE_OPERATION),  # bit 4 is mode specific
     (0x0080, 0x0000, Command.FAULT_RESET),  # rising edge
-    (0x0080, 0x0080, Command.DISABLE_VOLTAGE),  # bit 7 held high is no reset (F13)
+    (0x0080, 0x0080, Command.DISABLE_VOLTAGE),  # bit 7 held high is no reset
     (0x008F, 0x000F, Command.FAULT_RESET),
 ])
 def test_controlword_table(cw, prev, cmd):

@@ -1,4 +1,4 @@
-"""Issue 8 item 5: the request matrix on configs/gantry.toml, and property tests over the same
+"""The request matrix on configs/gantry.toml, and property tests over the same
 space at smaller sizes.
 
 Every request either plans — and what was written (summary.json, waypoints.csv,
@@ -61,13 +61,13 @@ def test_the_embedded_default_plans_the_same_requests(name, req, tmp_path):
     _assert_outcome(plan_case(name, req, machine, tmp_path / "plan", SIMULATOR))
 
 
-def test_the_issue_examples_plan(gantry, tmp_path):
-    """Refused before issue 8: the 800 × 600 rounded rectangle (corner 100) in every direction,
-    and several alternating layers of c2_spline / bspline plums."""
+def test_rectangles_and_alternating_plums_plan(gantry, tmp_path):
+    """The 800 × 600 rounded rectangle (corner 100) in every direction, and several alternating
+    layers of c2_spline / bspline plums, plan and pass the independent check."""
     reqs = [body("rounded_rectangle", "improved_bspline", d) for d in ("alternate", "ccw", "cw")]
     reqs += [body("plum_blossom", m, "alternate", height=200) for m in ("c2_spline", "bspline")]
     for i, req in enumerate(reqs):
-        res = plan_case(f"issue-{i}", req, gantry, tmp_path / f"p{i}")
+        res = plan_case(f"example-{i}", req, gantry, tmp_path / f"p{i}")
         assert res.planned and not res.problems, (res.reason, res.problems)
 
 

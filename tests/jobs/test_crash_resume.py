@@ -63,7 +63,7 @@ def test_kill9_mid_job_then_resume_runs_exactly_the_remaining_layers(tmp_path):
         assert [c["layer"] for c in rec["checkpoints"]] == [0, 1, 2]
         runs = rec["runs"]
         assert len(runs) == 2 and runs[1]["start_layer"] == done + 1
-        # the killed process's run is closed too (was ended_at null, result "" forever)
+        # the killed process's run is closed too: an end time and the result "interrupted"
         assert runs[0]["ended_at"] is not None and runs[0]["result"] == "interrupted", runs[0]
         assert runs[0]["cycles_acked"] >= 0 and runs[0]["ended_at"] <= runs[1]["started_at"]
         plan = b.http.get(f"/api/v1/plans/{p['id']}", headers=VW).json()

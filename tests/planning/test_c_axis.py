@@ -193,7 +193,7 @@ def test_a_wall_whose_normal_swings_back_needs_more_than_one_loop():
     assert c.min() >= -200 and c.max() <= 200
 
 
-# ------------------------------------------------------------ whole plans (issue 8 examples)
+# ---------------------------------------------- whole plans: rectangles and alternating plums
 
 @pytest.fixture(scope="module")
 def gantry():

@@ -78,7 +78,6 @@ def test_joint_range():
 
 def test_message_format():
     q = np.zeros((50, 4))
-    q[30:, 1] = np.arange(20) * 1012.3e-6 * np.arange(20) / 2 * 0 + 0
     q[25, 1] = 1012.3e-6 * 1.0   # second difference 1012.3 mm/s² at sample 25
     lim = AxisLimits(np.full(4, 1e9), np.full(4, 1000.0), np.full(4, np.inf), np.full(4, -1e3),
                      np.full(4, 1e3))

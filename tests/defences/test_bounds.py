@@ -1,5 +1,5 @@
-"""Work bounded before it starts, and strict numbers at the door (issue 9), through HTTP against
-a running service."""
+"""Work bounded before it starts, and strict numbers at the door, through HTTP against a running
+service."""
 from __future__ import annotations
 
 import json
@@ -48,8 +48,8 @@ def test_feed_too_low_for_the_job_limit_names_feed(svc):
 
 
 def test_one_loop_too_slow_for_the_planner_names_the_feed(svc):
-    """One layer whose loop alone would exceed the planner's per-loop limit (was: 422 naming
-    ``limits``, "needs 9481 s > max_duration_s 3600")."""
+    """One layer whose loop alone would exceed the planner's per-loop limit: the 422 names the
+    request field the user can change (``cleaning.feed_mm_s``), not an internal limit."""
     req = small_request(layers=1)
     req["cleaning"]["feed_mm_s"] = 0.04
     r = svc.http.post("/api/v1/plans", headers=OP, json=req)
@@ -187,7 +187,8 @@ def _rss_mb(pid: int) -> float:
 
 
 def test_service_memory_returns_near_idle_after_large_plans(start_service):
-    """The plan cache is bounded by bytes (was: 4 plans whatever their size; 3.1 GB idle)."""
+    """The plan cache is bounded by bytes, not by a count of plans: after large plans the idle
+    service returns near its idle memory."""
     svc = start_service(plan_cache_mb=16)
     assert svc.http.post("/api/v1/plans", headers=OP, json=small_request()).status_code == 201
     idle = _rss_mb(svc.proc.pid)

@@ -1,5 +1,5 @@
 """A viewer that leaves an event stream early costs at most one log line; GET /machine shows
-what the process uses (issue 9)."""
+what the process uses."""
 from __future__ import annotations
 
 import socket

@@ -1,5 +1,5 @@
 """A valid request the planner refuses is a 422 with field and rule, not a 503, and the planner
-worker survives it (issue 9)."""
+worker survives it."""
 from __future__ import annotations
 
 from tests.api.support import OP, children, small_request

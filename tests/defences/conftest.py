@@ -1,4 +1,4 @@
-"""Hardening tests (issue 9) run against a real service process (``tests/api/support.Service``:
+"""The service's defences run against a real service process (``tests/api/support.Service``:
 uvicorn, the lifespan, the planner worker), as an HMI or a hostile client sees it."""
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Storage refuses to lose data silently, and keeps its files private (issue 9). Refusals are
+"""Storage refuses to lose data silently, and keeps its files private. Refusals are
 checked through the installed ``moldclean serve`` script: one line naming the path, exit 2."""
 from __future__ import annotations
 

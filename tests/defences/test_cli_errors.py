@@ -1,4 +1,4 @@
-"""Config errors name the key the user wrote; ``drives-sim`` fails in one line (issue 9).
+"""Config errors name the key the user wrote; ``drives-sim`` fails in one line.
 Through the installed ``moldclean`` console script."""
 from __future__ import annotations
 
