@@ -1,4 +1,5 @@
-"""One table per vocabulary, and the README says what the code accepts."""
+"""One table per vocabulary, and the request reference (docs/request.md) says what the code
+accepts."""
 from __future__ import annotations
 
 import re
@@ -12,12 +13,12 @@ from app.planning.mold import SHAPES
 from app.planning.spline import METHODS
 from drivers.config import BITRATES
 
-README = (Path(__file__).resolve().parent.parent / "README.md").read_text()
+REQUEST_DOC = (Path(__file__).resolve().parent.parent / "docs" / "request.md").read_text()
 
 
-def readme_rule(field: str) -> str:
-    m = re.search(rf"^\| `{re.escape(field)}` \| (.*) \|$", README, re.M)
-    assert m, f"README request table has no row for {field}"
+def documented_rule(field: str) -> str:
+    m = re.search(rf"^\| `{re.escape(field)}` \| (.*) \|$", REQUEST_DOC, re.M)
+    assert m, f"docs/request.md has no row for {field}"
     return m.group(1)
 
 
@@ -30,10 +31,10 @@ def test_the_request_schema_uses_the_core_tables():
     assert settings.AXIS_NAMES is AXES and settings.CAN_BITRATES is BITRATES
 
 
-def test_the_readme_names_exactly_the_accepted_values():
-    shape_rule = re.findall(r"`([a-z_]+)`", readme_rule("mold.shape"))
+def test_the_request_reference_names_exactly_the_accepted_values():
+    shape_rule = re.findall(r"`([a-z_]+)`", documented_rule("mold.shape"))
     assert set(shape_rule) == set(SHAPES)
-    method_rule = re.findall(r"`([a-z_0-9]+)`", readme_rule("cleaning.interpolation"))
+    method_rule = re.findall(r"`([a-z_0-9]+)`", documented_rule("cleaning.interpolation"))
     assert set(method_rule) == set(METHODS)
-    direction_rule = re.findall(r"`([a-z]+)`", readme_rule("cleaning.direction"))
+    direction_rule = re.findall(r"`([a-z]+)`", documented_rule("cleaning.direction"))
     assert set(direction_rule) == set(DIRECTIONS)

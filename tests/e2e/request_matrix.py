@@ -13,7 +13,7 @@ verification is used:
   the machine's v_max, a_max, j_max (ratios are reported);
 * pulses are the rounded absolute positions, each per-cycle step within max_pulse_rate_hz;
 * every contour sample of a layer lies at the layer's z and within the stated deviation bound
-  (``tolerance_mm``, or 1.0 mm without it: README) of the brush-centre contour, measured as
+  (``tolerance_mm``, or 1.0 mm without it: docs/request.md) of the brush-centre contour, measured as
   the distance to the wall polyline moved inward by ``b/2 − press`` along its normals;
 * interpolating methods pass through every written waypoint (distance to the polyline of the
   samples, beyond the sagitta L²κ/8 of the longest chord on the contour's sharpest bend);
@@ -59,7 +59,7 @@ GEOMETRIC_FIELDS = {
     "cleaning.tolerance_mm": "tolerance unreachable",
     "cleaning.waypoints_per_layer": "deviation over the 1 mm bound",
 }
-DEFAULT_DEVIATION_MM = 1.0          # README: without tolerance_mm, 1.0 mm from the true contour
+DEFAULT_DEVIATION_MM = 1.0          # docs/request.md: without tolerance_mm, 1.0 mm from the true contour
 HIT_MM = 1e-4                       # waypoint to sampled polyline, beyond the chords' sagitta
 ON_CONTOUR_MM = 1e-4                # waypoint to the brush-centre contour
 FACING_DEG = 1e-3                   # C at a waypoint against the wall normal
@@ -347,7 +347,7 @@ def check_written(name: str, req: dict, out: Path, m: Machine) -> Outcome:
     layers = summary["layers"]
     depths = [lay["depth_mm"] for lay in layers]
     b, H = clean["brush_diameter_mm"], mold["height_mm"]
-    if H <= b:                                       # README: one layer at H/2
+    if H <= b:                                       # docs/request.md: one layer at H/2
         rule = len(depths) == 1 and math.isclose(depths[0], H / 2)
     else:                                            # b/2 … H − b/2, gaps ≤ the pitch
         rule = (math.isclose(depths[0], b / 2) and math.isclose(depths[-1], H - b / 2)

@@ -1,4 +1,4 @@
-"""The README's "Command line" section, run as a user runs it: the installed ``moldclean``
+"""The command line of docs/cli.md, run as a user runs it: the installed ``moldclean``
 script in a working directory of its own, judged by exit code, stdout/stderr and the files.
 (``drives-sim`` + ``run`` on vcan0: tests/hil/test_cli_hil.py; ``serve``: test_readme_tour.py.)
 """

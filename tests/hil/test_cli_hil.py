@@ -1,4 +1,4 @@
-"""The README's command line on real SocketCAN, as a user runs it: ``moldclean drives-sim`` in
+"""The command line (docs/cli.md) on real SocketCAN, as a user runs it: ``moldclean drives-sim`` in
 one process, ``moldclean plan`` and ``moldclean run`` (the installed console script) against a
 machine file on the test's own vcan. What the drives applied (the simulator's trace) equals the
 planned pulses, cycle by cycle, after the connecting move.

@@ -1,4 +1,4 @@
-// Plan screen: the request form (every field, its unit and the README's rule), presets for the
+// Plan screen: the request form (every field, its unit and its rule in docs/request.md), presets for the
 // three shapes, the server's 422 next to the field it names, the result and a comparison.
 import { $, api, flash, h, isOperator, num, state, t } from "./core.js";
 import { sideView } from "./views.js";

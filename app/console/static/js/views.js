@@ -1,4 +1,4 @@
-// Drawings in SVG: the wall contour of a mold section (the README's formulas), the top view of
+// Drawings in SVG: the wall contour of a mold section (the formulas of docs/request.md), the top view of
 // a layer with the completed part and the live dot, and the side view with the layer depths.
 import { s } from "./core.js";
 
