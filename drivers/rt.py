@@ -40,11 +40,6 @@ def _lib():
     return _libc
 
 
-def has_clock_nanosleep() -> bool:
-    lib = _lib()
-    return bool(lib) and hasattr(lib, "clock_nanosleep")
-
-
 def sleep_until_ns(deadline_ns: int) -> None:
     """Sleep until ``time.monotonic_ns() >= deadline_ns`` (absolute, no drift accumulation)."""
     lib = _lib()

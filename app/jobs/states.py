@@ -59,10 +59,6 @@ RESUMABLE: frozenset[JobState] = frozenset({S.INTERRUPTED, S.FAULTED})
 SETTLED: frozenset[JobState] = frozenset({S.COMPLETED, S.ABORTED, S.FAULTED, S.INTERRUPTED})
 
 
-def can_transition(src: JobState, dst: JobState) -> bool:
-    return dst in TRANSITIONS[src]
-
-
 def check_transition(src: JobState | str, dst: JobState | str, what: str = "") -> JobState:
     """Return ``dst`` as a JobState or raise InvalidTransition naming both states."""
     s, d = JobState(src), JobState(dst)
@@ -72,15 +68,6 @@ def check_transition(src: JobState | str, dst: JobState | str, what: str = "") -
             f"{what or 'transition'} not allowed: job is {s.value}, cannot go to {d.value}"
             f" (allowed from {s.value}: {allowed})")
     return d
-
-
-def transition_table_markdown() -> str:
-    """The table as Markdown (used to keep docs/service.md in step with the code)."""
-    lines = ["| from | allowed next states |", "|---|---|"]
-    for s in JobState:
-        nxt = ", ".join(f"`{d.value}`" for d in JobState if d in TRANSITIONS[s]) or "— (final)"
-        lines.append(f"| `{s.value}` | {nxt} |")
-    return "\n".join(lines)
 
 
 #: why a job ended faulted (its ``stats["cause"]``): a drive or bus stop, a move that does not fit

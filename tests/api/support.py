@@ -11,7 +11,6 @@ import signal
 import socket
 import subprocess
 import sys
-import threading
 import time
 import uuid
 from pathlib import Path
@@ -110,10 +109,6 @@ def events_until(client, job_id: str, stop, headers=VW, last_id: str | None = No
 
 def is_state(*states):
     return lambda ev: ev.get("event") == "state" and ev["data"]["state"] in states
-
-
-def thread_names() -> set[str]:
-    return {t.name for t in threading.enumerate()}
 
 
 def children(pid: int) -> list[int]:

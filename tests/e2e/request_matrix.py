@@ -62,7 +62,6 @@ GEOMETRIC_FIELDS = {
 DEFAULT_DEVIATION_MM = 1.0          # docs/request.md: without tolerance_mm, 1.0 mm from the true contour
 HIT_MM = 1e-4                       # waypoint to sampled polyline, beyond the chords' sagitta
 ON_CONTOUR_MM = 1e-4                # waypoint to the brush-centre contour
-FACING_DEG = 1e-3                   # C at a waypoint against the wall normal
 RTOL = 1e-6                         # v/a/j ratio allowance for float rounding
 RANGE_TOL = 1e-9                    # joint range [mm, deg]
 

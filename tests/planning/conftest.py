@@ -39,11 +39,6 @@ def plum_waypoints(n=120, r0=500.0, amp=50.0, petals=6, center=(1000.0, 900.0), 
     return np.column_stack([x, y, np.full(n, z), c])
 
 
-def plum_contour(th, r0=500.0, amp=50.0, petals=6, center=(1000.0, 900.0)):
-    r = r0 + amp * np.cos(petals * th)
-    return np.column_stack([center[0] + r * np.cos(th), center[1] + r * np.sin(th)])
-
-
 def _unwrap_closed(qw):
     """Closing increment for a closed loop: the last waypoint returns to the first one, and
     the C axis continues by +360° (it never unwinds)."""
