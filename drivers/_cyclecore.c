@@ -10,7 +10,7 @@
  * so these cycles neither wait for the GIL nor run bytecode on caches the sleep left cold.
  *
  * Everything is passed in caller-owned arrays (no allocation, no global state): st (int64
- * state, indices below, mirrored in drivers/native.py), ax (int64 per drive, AX_STRIDE each),
+ * state, S_* slots of _cyclecore.h), ax (int64 per drive, AX_STRIDE each, A_* slots),
  * targets (int64 rows × drives), wall (double, RING SYNC wall times [s, CLOCK_REALTIME]),
  * lat (int64 lateness [µs] of each cycle run), rx (RX_RECORD bytes per frame handed back),
  * tx (the prebuilt 16-byte SYNC and heartbeat frames).
@@ -19,39 +19,82 @@
  * recvmmsg batches; receive time from the SO_TIMESTAMPNS/SO_TIMESTAMP control message python-can
  * enables, else the clock); MODE_WIRE — two in-memory rings in front of a simulated bus
  * (drivers/wire.py; st[S_TXRING], st[S_RXRING] hold their addresses): records of the 16-byte
- * can_frame and its time on the wire [s, double] both ways (sent: the cycle's SYNC time), and one eventfd write a cycle (st[S_DOORBELL])
- * that wakes the bridge. Linux only.
+ * can_frame and its time on the wire [s, double] both ways (struct mc_record; sent: the
+ * cycle's SYNC time), and one eventfd write a cycle (st[S_DOORBELL]) that wakes the bridge.
+ * Linux only.
+ *
+ * Every index, size and constant shared with Python is in _cyclecore.h; the library exports
+ * them (mc_layout) with its ABI version, and drivers/native.py refuses a library whose table
+ * differs from that header. Another thread touches only st[S_KICK] (mc_kick) and the rings'
+ * head and tail (mc_ring_*): C11 atomics, below.
  */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h> /* PyInit__cyclecore only: the core itself never touches Python */
+#ifndef _GNU_SOURCE
 #define _GNU_SOURCE
+#endif
 #include <errno.h>
+#include <stdatomic.h>
 #include <stdint.h>
 #include <string.h>
 #include <sys/socket.h>
 #include <sys/uio.h>
-#include <stdint.h>
 #include <time.h>
 #include <unistd.h>
 
-enum {
-    S_MODE, S_FD, S_CYCLE_NS, S_NAX, S_TPDO_TIMEOUT, S_HB_LIMIT_NS, S_HB_PERIOD_NS,
-    S_MAX_CYCLES, S_NROWS, S_MEASURE, S_HALF_NS,
-    S_NEXT_NS, S_SYNC, S_U, S_SYNC0, S_NEXT_HB, S_ACKED,
-    S_KICK, S_KICK_SEEN,
-    S_REASON, S_NOW, S_LATE, S_T0, S_NRX, S_NLAT, S_WORK_NS, S_WORK_CYCLES,
-    S_ENOBUFS, S_FAILURES, S_SYNC_FAILED, S_SENT, S_TXRING, S_RXRING, S_DOORBELL,
-    S_LEN
-};
-enum { A_NODE, A_CW, A_SW, A_ACTUAL, A_TPDO_SYNC, A_FE, A_WINDOW, A_HB_NS, A_TPDO_RX,
-       A_HB_OP, A_RING, AX_STRIDE = A_RING + 8 };
-enum { R_BUDGET = 1, R_KICK, R_MISS, R_REDO, R_AFTER_SEND, R_RX, R_CHECK, R_END, R_BADARG };
-enum { MODE_RAW = 1, MODE_WIRE = 2 };
+#include "_cyclecore.h"
 
-#define RING 8
-#define RX_RECORD 24
-#define MAX_RX 256
 #define CAN_EFF_FLAG 0x80000000u
 #define CAN_RTR_FLAG 0x40000000u
 #define CAN_ERR_FLAG 0x20000000u
+
+/* --- the values other threads share: C11 atomics on the int64 slots -----------------------
+ * st[S_KICK] (any thread adds, mc_run reads) and a ring's head and tail (one producer, one
+ * consumer) live in numpy int64 arrays; they are accessed as atomic int64 here and only here. */
+_Static_assert(sizeof(_Atomic int64_t) == sizeof(int64_t), "atomic int64 is a plain int64");
+_Static_assert(ATOMIC_LLONG_LOCK_FREE == 2, "atomic int64 without a lock");
+
+static int64_t load_acquire(int64_t *slot) {
+    return atomic_load_explicit((_Atomic int64_t *)slot, memory_order_acquire);
+}
+
+static int64_t load_relaxed(int64_t *slot) {
+    return atomic_load_explicit((_Atomic int64_t *)slot, memory_order_relaxed);
+}
+
+static void store_release(int64_t *slot, int64_t value) {
+    atomic_store_explicit((_Atomic int64_t *)slot, value, memory_order_release);
+}
+
+/* Make a running mc_run hand back after its current cycle (any thread). */
+void mc_kick(int64_t *st) {
+    atomic_fetch_add_explicit((_Atomic int64_t *)&st[S_KICK], 1, memory_order_release);
+}
+
+/* Before a call to mc_run (its thread): a kick from here on hands back. Returns the count. */
+int64_t mc_arm(int64_t *st) {
+    int64_t seen = load_acquire(&st[S_KICK]);
+    st[S_KICK_SEEN] = seen;
+    return seen;
+}
+
+static int kicked(int64_t *st) {
+    return load_acquire(&st[S_KICK]) != st[S_KICK_SEEN];
+}
+
+/* --- the boundary: what drivers/native.py compares with drivers/_cyclecore.h ---------------- */
+#define MC_ENTRY_(name, value) { #name, name },
+static const struct mc_entry layout[] = {
+    MC_CONSTANTS(MC_ENTRY_)
+    MC_STATE_SLOTS(MC_ENTRY_)
+    MC_AXIS_SLOTS(MC_ENTRY_)
+    MC_RING_SLOTS(MC_ENTRY_)
+    { NULL, 0 }
+};
+
+int64_t mc_abi_version(void) { return MC_ABI_VERSION; }
+
+const struct mc_entry *mc_layout(void) { return layout; }
 
 static int64_t mono_ns(void) {
     struct timespec t;
@@ -80,29 +123,33 @@ static void sleep_until(int64_t deadline) {
 }
 
 /* --- rings: the wire of a simulated bus (drivers/wire.py) -------------------------------
- * int64 header [head, tail, capacity, record size], then capacity records. One producer at a
- * time (the cycle thread for tx; the Python side serialises its rx producers with a lock), one
- * consumer; head and tail only grow, published with release stores. */
-enum { RG_HEAD, RG_TAIL, RG_CAP, RG_REC, RG_HDR = 4 };
-
+ * int64 header (RG_*), then capacity records. One producer at a time (the cycle thread for tx;
+ * the Python side serialises its rx producers with a lock), one consumer; head and tail only
+ * grow, each published with a release store after its record is written or read. */
 int64_t mc_ring_push(int64_t *ring, const uint8_t *rec) {
-    int64_t h = ring[RG_HEAD];
-    int64_t t = __atomic_load_n(&ring[RG_TAIL], __ATOMIC_ACQUIRE);
+    int64_t h = load_relaxed(&ring[RG_HEAD]); /* the producer's own */
+    int64_t t = load_acquire(&ring[RG_TAIL]);
     if (h - t >= ring[RG_CAP])
         return 0;
     memcpy((uint8_t *)(ring + RG_HDR) + (h % ring[RG_CAP]) * ring[RG_REC], rec, (size_t)ring[RG_REC]);
-    __atomic_store_n(&ring[RG_HEAD], h + 1, __ATOMIC_RELEASE);
+    store_release(&ring[RG_HEAD], h + 1);
     return 1;
 }
 
 int64_t mc_ring_pop(int64_t *ring, uint8_t *out) {
-    int64_t t = ring[RG_TAIL];
-    int64_t h = __atomic_load_n(&ring[RG_HEAD], __ATOMIC_ACQUIRE);
+    int64_t t = load_relaxed(&ring[RG_TAIL]); /* the consumer's own */
+    int64_t h = load_acquire(&ring[RG_HEAD]);
     if (t >= h)
         return 0;
     memcpy(out, (uint8_t *)(ring + RG_HDR) + (t % ring[RG_CAP]) * ring[RG_REC], (size_t)ring[RG_REC]);
-    __atomic_store_n(&ring[RG_TAIL], t + 1, __ATOMIC_RELEASE);
+    store_release(&ring[RG_TAIL], t + 1);
     return 1;
+}
+
+/* Records in the ring (any thread: a moment's count). */
+int64_t mc_ring_len(int64_t *ring) {
+    int64_t t = load_acquire(&ring[RG_TAIL]);
+    return load_acquire(&ring[RG_HEAD]) - t;
 }
 
 /* Send one 16-byte frame; ENOBUFS retried after 50 µs until budget_end (at least once), as
@@ -111,16 +158,16 @@ static int send_frame(int64_t *st, const uint8_t *frame, int64_t budget_end, dou
     int retried = 0;
     if (st[S_MODE] == MODE_WIRE) { /* a full ring is a full transmit buffer: not sent */
         uint8_t rec[RX_RECORD];
-        memcpy(rec, frame, 16);
-        memcpy(rec + 16, &ts, sizeof ts); /* when it went on the wire, as a bus stamps it */
+        memcpy(rec, frame, FRAME);
+        memcpy(rec + FRAME, &ts, sizeof ts); /* when it went on the wire, as a bus stamps it */
         if (mc_ring_push((int64_t *)(intptr_t)st[S_TXRING], rec))
             return 0;
         st[S_FAILURES] += 1;
         return -1;
     }
     for (;;) {
-        ssize_t n = send((int)st[S_FD], frame, 16, MSG_DONTWAIT);
-        if (n == 16)
+        ssize_t n = send((int)st[S_FD], frame, FRAME, MSG_DONTWAIT);
+        if (n == FRAME)
             return 0;
         if (n >= 0 || errno != ENOBUFS) {
             st[S_FAILURES] += 1;
@@ -158,7 +205,7 @@ static int64_t recv_all(int64_t *st, uint8_t *rx, int *err) {
         memset(mm, 0, sizeof(mm[0]) * want);
         for (int i = 0; i < want; i++) {
             iov[i].iov_base = rx + (n + i) * RX_RECORD;
-            iov[i].iov_len = wire ? RX_RECORD : 16;
+            iov[i].iov_len = wire ? RX_RECORD : FRAME;
             mm[i].msg_hdr.msg_iov = &iov[i];
             mm[i].msg_hdr.msg_iovlen = 1;
             if (!wire) {
@@ -174,7 +221,7 @@ static int64_t recv_all(int64_t *st, uint8_t *rx, int *err) {
         }
         for (int i = 0; i < got; i++) {
             uint8_t *rec = rx + (n + i) * RX_RECORD;
-            if (mm[i].msg_len != (wire ? RX_RECORD : 16u)) {
+            if (mm[i].msg_len != (wire ? RX_RECORD : (unsigned)FRAME)) {
                 *err = 1; /* a CAN FD frame on a classic socket, or a torn record: Python's */
                 return n + i;
             }
@@ -197,7 +244,7 @@ static int64_t recv_all(int64_t *st, uint8_t *rx, int *err) {
             }
             if (ts < 0)
                 ts = wall_s();
-            memcpy(rec + 16, &ts, sizeof ts);
+            memcpy(rec + FRAME, &ts, sizeof ts);
         }
         n += got;
         if (got < want)
@@ -219,13 +266,13 @@ static int64_t send_all(int64_t *st, const uint8_t *frames, int64_t count, int64
         if (send_frame(st, frames, budget_end, ts) != 0)
             return 0;
         for (int64_t i = 1; i < count; i++)
-            send_frame(st, frames + 16 * i, budget_end, ts);
+            send_frame(st, frames + FRAME * i, budget_end, ts);
         return count;
     }
     memset(mm, 0, sizeof(mm[0]) * count);
     for (int64_t i = 0; i < count; i++) {
-        iov[i].iov_base = (void *)(frames + 16 * i);
-        iov[i].iov_len = 16;
+        iov[i].iov_base = (void *)(frames + FRAME * i);
+        iov[i].iov_len = FRAME;
         mm[i].msg_hdr.msg_iov = &iov[i];
         mm[i].msg_hdr.msg_iovlen = 1;
     }
@@ -236,7 +283,7 @@ static int64_t send_all(int64_t *st, const uint8_t *frames, int64_t count, int64
         sent = 1;
     }
     for (int64_t i = sent; i < count; i++)
-        send_frame(st, frames + 16 * i, budget_end, ts);
+        send_frame(st, frames + FRAME * i, budget_end, ts);
     return count;
 }
 
@@ -275,7 +322,7 @@ static void apply_frame(const int64_t *st, int64_t *ax, const double *wall, cons
             int32_t actual;
             double ts;
             memcpy(&actual, rec + 10, 4);
-            memcpy(&ts, rec + 16, 8);
+            memcpy(&ts, rec + FRAME, sizeof ts);
             a[A_SW] = rec[8] | rec[9] << 8; /* other bits than the state's may change */
             a[A_ACTUAL] = actual;
             int64_t answered = s - RING + 1;
@@ -323,14 +370,13 @@ static int64_t finish(int64_t *st, int64_t reason) {
 int64_t mc_run(int64_t *st, int64_t *ax, const int64_t *targets, double *wall, int64_t *lat,
                uint8_t *rx, const uint8_t *tx) {
     const int64_t cyc = st[S_CYCLE_NS], nax = st[S_NAX];
-    if (cyc <= 0 || nax <= 0 || nax > 16 || (st[S_MODE] != MODE_RAW && st[S_MODE] != MODE_WIRE))
+    if (cyc <= 0 || nax <= 0 || nax > MAX_AXES || (st[S_MODE] != MODE_RAW && st[S_MODE] != MODE_WIRE))
         return finish(st, R_BADARG);
     st[S_NRX] = 0;
     st[S_NLAT] = 0;
     st[S_SYNC_FAILED] = 0;
     for (int64_t done = 0;; done++) {
-        volatile int64_t *kick = &st[S_KICK];
-        if (*kick != st[S_KICK_SEEN])
+        if (kicked(st))
             return finish(st, R_KICK);
         if (done >= st[S_MAX_CYCLES])
             return finish(st, R_BUDGET);
@@ -348,19 +394,19 @@ int64_t mc_run(int64_t *st, int64_t *ax, const int64_t *targets, double *wall, i
         int64_t budget_end = now + st[S_HALF_NS];
         /* SYNC, one RPDO1 per drive (controlword + the next planned row, applied at SYNC s + 1),
          * the host heartbeat when due: one sendmmsg */
-        uint8_t frames[16 * 18];
+        uint8_t frames[FRAME * (MAX_AXES + 2)];
         int64_t nf = 0;
-        memcpy(frames, tx, 16);
+        memcpy(frames, tx, FRAME);
         nf = 1;
         int64_t s = st[S_SYNC] + 1;
         const int64_t *row = targets + st[S_U] * nax;
         for (int64_t i = 0; i < nax; i++, nf++) {
             const int64_t *a = ax + i * AX_STRIDE;
-            uint8_t *f = frames + 16 * nf;
+            uint8_t *f = frames + FRAME * nf;
             uint32_t cob = 0x200u + (uint32_t)a[A_NODE];
             uint16_t cw = (uint16_t)a[A_CW];
             int32_t t32 = (int32_t)row[i];
-            memset(f, 0, 16);
+            memset(f, 0, FRAME);
             memcpy(f, &cob, 4);
             f[4] = 6;
             memcpy(f + 8, &cw, 2);
@@ -368,7 +414,7 @@ int64_t mc_run(int64_t *st, int64_t *ax, const int64_t *targets, double *wall, i
         }
         int hb = now >= st[S_NEXT_HB];
         if (hb) {
-            memcpy(frames + 16 * nf, tx + 16, 16);
+            memcpy(frames + FRAME * nf, tx + FRAME, FRAME);
             nf++;
         }
         double w = wall_s();
@@ -392,7 +438,7 @@ int64_t mc_run(int64_t *st, int64_t *ax, const int64_t *targets, double *wall, i
             uint64_t one = 1;
             if (write((int)st[S_DOORBELL], &one, sizeof one) < 0) { /* full counter: awake */ }
         }
-        if (st[S_FAILURES] != failures || *kick != st[S_KICK_SEEN])
+        if (st[S_FAILURES] != failures || kicked(st))
             return finish(st, R_AFTER_SEND);
         /* drain: every pending frame into rx; applied here only if all are fast-path frames */
         int err = 0;
@@ -426,4 +472,22 @@ int64_t mc_run(int64_t *st, int64_t *ax, const int64_t *targets, double *wall, i
         }
         st[S_NEXT_NS] = next + cyc;
     }
+}
+
+/* --- the extension module: `import drivers._cyclecore` finds this library by its name ------
+ * drivers/native.py imports it for its path and loads the same library with ctypes (which
+ * releases the GIL around mc_run); the module itself holds only the ABI version. */
+static struct PyModuleDef module = {
+    PyModuleDef_HEAD_INIT, "drivers._cyclecore",
+    "The native cycle core (drivers/_cyclecore.c), called through ctypes by drivers.native.",
+    -1, NULL, NULL, NULL, NULL, NULL
+};
+
+PyMODINIT_FUNC PyInit__cyclecore(void) {
+    PyObject *m = PyModule_Create(&module);
+    if (m != NULL && PyModule_AddIntConstant(m, "ABI_VERSION", MC_ABI_VERSION) < 0) {
+        Py_DECREF(m);
+        return NULL;
+    }
+    return m;
 }

@@ -17,72 +17,142 @@ missing or disabled; :func:`status` says which and why.
 from __future__ import annotations
 
 import ctypes
-import importlib.machinery
+import importlib
+import logging
 import os
+import re
 from pathlib import Path
 
 import numpy as np
 
-from .live import RING
+from .live import RING as _PYTHON_RING
 
-# state indices: the order of the enum in _cyclecore.c
-(S_MODE, S_FD, S_CYCLE_NS, S_NAX, S_TPDO_TIMEOUT, S_HB_LIMIT_NS, S_HB_PERIOD_NS,
- S_MAX_CYCLES, S_NROWS, S_MEASURE, S_HALF_NS,
- S_NEXT_NS, S_SYNC, S_U, S_SYNC0, S_NEXT_HB, S_ACKED,
- S_KICK, S_KICK_SEEN,
- S_REASON, S_NOW, S_LATE, S_T0, S_NRX, S_NLAT, S_WORK_NS, S_WORK_CYCLES,
- S_ENOBUFS, S_FAILURES, S_SYNC_FAILED, S_SENT, S_TXRING, S_RXRING, S_DOORBELL,
- S_LEN) = range(35)
-# per-drive fields
-(A_NODE, A_CW, A_SW, A_ACTUAL, A_TPDO_SYNC, A_FE, A_WINDOW, A_HB_NS, A_TPDO_RX, A_HB_OP,
- A_RING) = range(11)
-AX_STRIDE = A_RING + RING
-# why mc_run returned
-R_BUDGET, R_KICK, R_MISS, R_REDO, R_AFTER_SEND, R_RX, R_CHECK, R_END, R_BADARG = range(1, 10)
+log = logging.getLogger(__name__)
+
+#: the one source of the core's slots, sizes and constants (both sides read it)
+HEADER = Path(__file__).resolve().parent / "_cyclecore.h"
+_LISTS = ("MC_CONSTANTS", "MC_STATE_SLOTS", "MC_AXIS_SLOTS", "MC_RING_SLOTS")
+
+
+def parse_header(text: str) -> tuple[int, dict[str, int]]:
+    """(MC_ABI_VERSION, {name: value}) of a ``_cyclecore.h``: the constants with their values,
+    each slot list's slots with their indices (and its 0-wide last entry: the length) — the
+    table the library built from that header returns from ``mc_layout``."""
+    text = re.sub(r"/\*.*?\*/", " ", text, flags=re.S)
+    version = re.search(r"^#define\s+MC_ABI_VERSION\s+(\d+)\s*$", text, re.M)
+    if version is None:
+        raise ValueError("no MC_ABI_VERSION")
+    table: dict[str, int] = {}
+    for name in _LISTS:
+        m = re.search(rf"^#define\s+{name}\(X\)((?:.*\\\n)*.*)$", text, re.M)
+        if m is None:
+            raise ValueError(f"no {name}(X)")
+        index = 0
+        for entry, raw in re.findall(r"\bX\(\s*(\w+)\s*,\s*(\w+)\s*\)", m.group(1)):
+            value = table[raw] if raw in table else int(raw, 0)
+            if name == "MC_CONSTANTS":
+                table[entry] = value
+            else:
+                table[entry], index = index, index + value
+    return int(version.group(1)), table
+
+
+ABI_VERSION, LAYOUT = parse_header(HEADER.read_text())
+# the names of the header as this module's constants: S_* (state slots, S_LEN of them), A_*
+# (per-drive slots, AX_STRIDE of them), RG_* (ring header, RG_HDR), R_* (why mc_run returned),
+# MODE_*, RING, FRAME, RX_RECORD, MAX_RX, MAX_CYCLES, MAX_AXES
+globals().update(LAYOUT)
 #: reasons after which the last cycle's frames are out and Python finishes that cycle
 HANDED_OVER = (R_AFTER_SEND, R_RX, R_CHECK)
-MODE_RAW, MODE_WIRE = 1, 2
-RG_HEAD, RG_TAIL, RG_CAP, RG_REC, RG_HDR = range(5)  # ring header (int64 words)
-RX_RECORD = 24  # 16-byte can_frame + receive time (double, s)
-MAX_RX = 256
-MAX_CYCLES = 64
 
 _lib: ctypes.CDLL | None | bool = None
 _why = ""
 
 
-def _library_path() -> Path | None:
-    here = Path(__file__).resolve().parent
-    for suffix in importlib.machinery.EXTENSION_SUFFIXES:
-        p = here / f"_cyclecore{suffix}"
-        if p.is_file():
-            return p
-    return None
+class _Entry(ctypes.Structure):
+    _fields_ = [("name", ctypes.c_char_p), ("value", ctypes.c_int64)]
+
+
+_SIGNATURES = {  # name: (restype, argtypes) of every call into the library
+    "mc_abi_version": (ctypes.c_int64, []),
+    "mc_layout": (ctypes.POINTER(_Entry), []),
+    "mc_run": (ctypes.c_int64, [ctypes.c_void_p] * 7),
+    "mc_kick": (None, [ctypes.c_void_p]),
+    "mc_arm": (ctypes.c_int64, [ctypes.c_void_p]),
+    "mc_ring_push": (ctypes.c_int64, [ctypes.c_void_p, ctypes.c_char_p]),
+    "mc_ring_pop": (ctypes.c_int64, [ctypes.c_void_p, ctypes.c_char_p]),
+    "mc_ring_len": (ctypes.c_int64, [ctypes.c_void_p]),
+}
+
+
+def _library_path() -> Path | str:
+    """The built core's file (the extension module ``drivers._cyclecore``), or why there is
+    none (a str)."""
+    try:
+        module = importlib.import_module("drivers._cyclecore")
+    except ModuleNotFoundError as exc:
+        if exc.name != "drivers._cyclecore":
+            raise
+        return "not built (installed without a C compiler?)"
+    except ImportError as exc:  # e.g. a build from before the module had its init function
+        return f"not loadable: {exc}"
+    return Path(module.__file__)
+
+
+def _differences(theirs: dict[str, int]) -> list[str]:
+    """What the library's table has other than the header's."""
+    out = [f"{k} is {theirs[k]} there, {v} here" for k, v in LAYOUT.items()
+           if k in theirs and theirs[k] != v]
+    out += [f"it has no {k}" for k in LAYOUT if k not in theirs]
+    out += [f"{k} is unknown here" for k in theirs if k not in LAYOUT]
+    return out
+
+
+def open_library(path: Path) -> tuple[ctypes.CDLL | None, str]:
+    """Load one built core and check it against :data:`HEADER`: (library, its file name) or
+    (None, why it was refused)."""
+    try:
+        lib = ctypes.CDLL(str(path))
+        for name, (restype, argtypes) in _SIGNATURES.items():
+            fn = getattr(lib, name)
+            fn.restype, fn.argtypes = restype, argtypes
+    except (OSError, AttributeError) as exc:
+        return None, f"not loadable: {exc}"
+    version = lib.mc_abi_version()
+    if version != ABI_VERSION:
+        return None, f"{path.name} is built for ABI {version}, {HEADER.name} says {ABI_VERSION}"
+    theirs = {}
+    table = lib.mc_layout()
+    for i in range(4 * len(LAYOUT)):  # NULL-terminated; bounded against a broken one
+        if table[i].name is None:
+            break
+        theirs[table[i].name.decode()] = table[i].value
+    diff = _differences(theirs)
+    if diff:
+        more = f" (and {len(diff) - 3} more)" if len(diff) > 3 else ""
+        return None, (f"{path.name} is built from another {HEADER.name} (ABI {version}): "
+                      f"{'; '.join(diff[:3])}{more}")
+    return lib, f"{path.name}, ABI {version}"
 
 
 def load() -> ctypes.CDLL | None:
-    """The core's library, or None (not built, not loadable, or ``MOLDCLEAN_NATIVE=0``)."""
+    """The core's library, or None (not built, refused, or ``MOLDCLEAN_NATIVE=0``). A built
+    library that cannot be used is named once in the log; the Python cycle runs instead."""
     global _lib, _why
     if os.environ.get("MOLDCLEAN_NATIVE", "1").strip() in ("0", "false", "no", "off"):
         _why = "disabled by MOLDCLEAN_NATIVE=0"
         return None
     if _lib is None:
         path = _library_path()
-        if path is None:
-            _lib, _why = False, "not built (installed without a C compiler?)"
+        if isinstance(path, str):
+            lib, why = None, path
+        elif RING != _PYTHON_RING:
+            lib, why = None, f"{HEADER.name} says RING {RING}, drivers.live {_PYTHON_RING}"
         else:
-            try:
-                lib = ctypes.CDLL(str(path))
-                fn = lib.mc_run
-                fn.restype = ctypes.c_int64
-                fn.argtypes = [ctypes.c_void_p] * 7
-                for name in ("mc_ring_push", "mc_ring_pop"):
-                    f = getattr(lib, name)
-                    f.restype = ctypes.c_int64
-                    f.argtypes = [ctypes.c_void_p, ctypes.c_char_p]
-                _lib, _why = lib, str(path.name)
-            except (OSError, AttributeError) as exc:
-                _lib, _why = False, f"not loadable: {exc}"
+            lib, why = open_library(path)
+        _lib, _why = (lib if lib is not None else False), why
+        if lib is None and not why.startswith("not built"):
+            log.warning("native cycle core refused, the Python cycle runs instead: %s", why)
     return _lib or None
 
 
@@ -101,7 +171,7 @@ class Ring:
         self.a = np.zeros(RG_HDR + capacity * record // 8, dtype=np.int64)
         self.a[RG_CAP], self.a[RG_REC] = capacity, record
         self.addr = self.a.ctypes.data
-        self._push, self._pop = lib.mc_ring_push, lib.mc_ring_pop
+        self._push, self._pop, self._len = lib.mc_ring_push, lib.mc_ring_pop, lib.mc_ring_len
         self._out = ctypes.create_string_buffer(record)
 
     def push(self, rec: bytes) -> bool:
@@ -113,7 +183,7 @@ class Ring:
         return out.raw if self._pop(self.addr, out) else None
 
     def __len__(self) -> int:
-        return int(self.a[RG_HEAD] - self.a[RG_TAIL])
+        return int(self._len(self.addr))
 
 
 class Core:
@@ -149,13 +219,19 @@ class Core:
         st[S_HB_LIMIT_NS], st[S_HB_PERIOD_NS] = hb_limit_ns, hb_period_ns
         st[S_MAX_CYCLES] = max(1, min(int(max_cycles), MAX_CYCLES))
         st[S_HALF_NS] = cycle_ns // 2
-        self._fn = lib.mc_run
+        self._fn, self._kick, self._arm = lib.mc_run, lib.mc_kick, lib.mc_arm
+        self._st = self.st.ctypes.data
         self._targets: np.ndarray | None = None
         self._args: tuple = ()
 
     def kick(self) -> None:
-        """Make a running :meth:`run` hand back after its current cycle (any thread)."""
-        self.st[S_KICK] += 1
+        """Make a running :meth:`run` hand back after its current cycle (any thread; an atomic
+        add in the library, never a read-modify-write of the array here)."""
+        self._kick(self._st)
+
+    def arm(self) -> None:
+        """Before :meth:`run` (the cycle thread): a :meth:`kick` from here on hands back."""
+        self._arm(self._st)
 
     def set_targets(self, targets: np.ndarray) -> None:
         """The stream's planned rows, shape (n, n_axes), int64, C-contiguous (kept alive)."""

@@ -36,7 +36,7 @@ class NativeCycles:
 
     def _native_ready(self, core: native.Core) -> bool:
         """May the next cycles run in the core? (checked before every call)"""
-        core.st[_C.S_KICK_SEEN] = core.st[_C.S_KICK]  # a kick from here on hands back
+        core.arm()  # a kick from here on hands back
         run = self.stream
         if run is None or run.result is not None or run.stop_kind is not None \
                 or run.state != "running" or run.requests or run.sync0 is None \
