@@ -39,12 +39,12 @@ def parse_header(text: str) -> tuple[int, dict[str, int]]:
     each slot list's slots with their indices (and its 0-wide last entry: the length) — the
     table the library built from that header returns from ``mc_layout``."""
     text = re.sub(r"/\*.*?\*/", " ", text, flags=re.S)
-    version = re.search(r"^#define\s+MC_ABI_VERSION\s+(\d+)\s*$", text, re.M)
+    version = re.search(r"^[ \t]*#[ \t]*define\s+MC_ABI_VERSION\s+(\d+)\s*$", text, re.M)
     if version is None:
         raise ValueError("no MC_ABI_VERSION")
     table: dict[str, int] = {}
     for name in _LISTS:
-        m = re.search(rf"^#define\s+{name}\(X\)((?:.*\\\n)*.*)$", text, re.M)
+        m = re.search(rf"^[ \t]*#[ \t]*define\s+{name}\(X\)((?:.*\\\n)*.*)$", text, re.M)
         if m is None:
             raise ValueError(f"no {name}(X)")
         index = 0
