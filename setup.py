@@ -1,7 +1,8 @@
 """The one compiled part: the native cycle core (drivers/_cyclecore.c, see drivers/native.py).
 
-A CPython extension module, ``drivers._cyclecore``, so the import system finds it by its name;
-its functions are called through ctypes. Optional: an install without a C compiler succeeds and
+A CPython extension module, ``drivers._cyclecore`` (its init function and boundary table in
+drivers/_cyclecore_module.c), so the import system finds it by its name; its functions are
+called through ctypes. Optional: an install without a C compiler succeeds and
 the cycle thread runs every cycle in Python (drivers.native.status()). Its header,
 drivers/_cyclecore.h, is also read by drivers/native.py at run time, so it ships with the
 package and a change to it rebuilds the core. Everything else about the package is in
@@ -27,6 +28,7 @@ class BuildPy(build_py):
 
 
 setup(cmdclass={"build_py": BuildPy},
-      ext_modules=[Extension("drivers._cyclecore", ["drivers/_cyclecore.c"],
+      ext_modules=[Extension("drivers._cyclecore",
+                             ["drivers/_cyclecore.c", "drivers/_cyclecore_module.c"],
                              depends=[f"drivers/{HEADER}"], optional=True,
                              extra_compile_args=["-O2", "-std=gnu11"])])

@@ -23,16 +23,12 @@
  * cycle's SYNC time), and one eventfd write a cycle (st[S_DOORBELL]) that wakes the bridge.
  * Linux only.
  *
- * Every index, size and constant shared with Python is in _cyclecore.h; the library exports
- * them (mc_layout) with its ABI version, and drivers/native.py refuses a library whose table
- * differs from that header. Another thread touches only st[S_KICK] (mc_kick) and the rings'
+ * Every index, size and constant shared with Python is in _cyclecore.h; _cyclecore_module.c
+ * exports them (mc_layout) with the ABI version, and drivers/native.py refuses a library whose
+ * table differs from that header. Another thread touches only st[S_KICK] (mc_kick) and the rings'
  * head and tail (mc_ring_*): C11 atomics, below.
  */
-#define PY_SSIZE_T_CLEAN
-#include <Python.h> /* PyInit__cyclecore only: the core itself never touches Python */
-#ifndef _GNU_SOURCE
 #define _GNU_SOURCE
-#endif
 #include <errno.h>
 #include <stdatomic.h>
 #include <stdint.h>
@@ -81,20 +77,6 @@ int64_t mc_arm(int64_t *st) {
 static int kicked(int64_t *st) {
     return load_acquire(&st[S_KICK]) != st[S_KICK_SEEN];
 }
-
-/* --- the boundary: what drivers/native.py compares with drivers/_cyclecore.h ---------------- */
-#define MC_ENTRY_(name, value) { #name, name },
-static const struct mc_entry layout[] = {
-    MC_CONSTANTS(MC_ENTRY_)
-    MC_STATE_SLOTS(MC_ENTRY_)
-    MC_AXIS_SLOTS(MC_ENTRY_)
-    MC_RING_SLOTS(MC_ENTRY_)
-    { NULL, 0 }
-};
-
-int64_t mc_abi_version(void) { return MC_ABI_VERSION; }
-
-const struct mc_entry *mc_layout(void) { return layout; }
 
 static int64_t mono_ns(void) {
     struct timespec t;
@@ -472,22 +454,4 @@ int64_t mc_run(int64_t *st, int64_t *ax, const int64_t *targets, double *wall, i
         }
         st[S_NEXT_NS] = next + cyc;
     }
-}
-
-/* --- the extension module: `import drivers._cyclecore` finds this library by its name ------
- * drivers/native.py imports it for its path and loads the same library with ctypes (which
- * releases the GIL around mc_run); the module itself holds only the ABI version. */
-static struct PyModuleDef module = {
-    PyModuleDef_HEAD_INIT, "drivers._cyclecore",
-    "The native cycle core (drivers/_cyclecore.c), called through ctypes by drivers.native.",
-    -1, NULL, NULL, NULL, NULL, NULL
-};
-
-PyMODINIT_FUNC PyInit__cyclecore(void) {
-    PyObject *m = PyModule_Create(&module);
-    if (m != NULL && PyModule_AddIntConstant(m, "ABI_VERSION", MC_ABI_VERSION) < 0) {
-        Py_DECREF(m);
-        return NULL;
-    }
-    return m;
 }

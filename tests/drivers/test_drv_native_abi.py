@@ -16,21 +16,23 @@ import pytest
 from drivers import live, native, wire
 from drivers.system import DriveSystem
 
-SOURCE = Path(native.__file__).resolve().parent / "_cyclecore.c"
+SOURCES = [native.HEADER.with_name(n) for n in ("_cyclecore.c", "_cyclecore_module.c")]
 
 
 def build_core(tmp_path: Path, edit=lambda header: header, body: str | None = None) -> Path:
-    """Compile drivers/_cyclecore.c (or ``body``) in tmp_path beside ``edit(the header)``."""
+    """Compile the core's sources (or one file of ``body``) in tmp_path beside
+    ``edit(the header)``, as setup.py does."""
     cc = shutil.which("cc")
     if cc is None:
         pytest.skip("no C compiler")
     (tmp_path / native.HEADER.name).write_text(edit(native.HEADER.read_text()))
-    src = tmp_path / SOURCE.name
-    src.write_text(SOURCE.read_text() if body is None else body)
+    texts = {p.name: p.read_text() for p in SOURCES} if body is None else {"foreign.c": body}
+    for name, text in texts.items():
+        (tmp_path / name).write_text(text)
     out = tmp_path / "_cyclecore.so"
     subprocess.run([cc, "-shared", "-fPIC", "-O0", "-std=gnu11",
-                    f"-I{sysconfig.get_paths()['include']}", str(src), "-o", str(out)],
-                   check=True, capture_output=True, timeout=120)
+                    f"-I{sysconfig.get_paths()['include']}", *texts, "-o", str(out)],
+                   cwd=tmp_path, check=True, capture_output=True, timeout=120)
     return out
 
 
