@@ -135,12 +135,15 @@ def open_library(path: Path) -> tuple[ctypes.CDLL | None, str]:
     return lib, f"{path.name}, ABI {version}"
 
 
+def _disabled() -> bool:
+    return os.environ.get("MOLDCLEAN_NATIVE", "1").strip() in ("0", "false", "no", "off")
+
+
 def load() -> ctypes.CDLL | None:
     """The core's library, or None (not built, refused, or ``MOLDCLEAN_NATIVE=0``). A built
     library that cannot be used is named once in the log; the Python cycle runs instead."""
     global _lib, _why
-    if os.environ.get("MOLDCLEAN_NATIVE", "1").strip() in ("0", "false", "no", "off"):
-        _why = "disabled by MOLDCLEAN_NATIVE=0"
+    if _disabled():
         return None
     if _lib is None:
         path = _library_path()
@@ -158,6 +161,8 @@ def load() -> ctypes.CDLL | None:
 
 def status() -> str:
     """'native (<file>)' or 'python (<why>)': which cycle runs a steady stream."""
+    if _disabled():  # the library's own state stays cached for when it is enabled again
+        return "python (disabled by MOLDCLEAN_NATIVE=0)"
     lib = load()
     return f"native ({_why})" if lib is not None else f"python ({_why})"
 
