@@ -10,9 +10,15 @@ reason is :attr:`Core.reason` (``R_*``). The Python cycle remains the reference:
 implemented there, the core only repeats the steady case of it, and the HIL and host suites
 run both (``MOLDCLEAN_NATIVE=0`` selects the Python cycle everywhere).
 
-The library is built with the package (``setup.py``: an optional extension, so an install
-without a C compiler still works, on the Python cycle). :func:`load` returns None when it is
-missing or disabled; :func:`status` says which and why.
+The boundary is ``drivers/_cyclecore.h``: every slot index (``S_*`` state, ``A_*`` per drive,
+``RG_*`` ring header), size and constant (``R_*``, ``MODE_*``, ``RING``, ``RX_RECORD`` …) is
+written there once. The C core compiles it; this module parses it on import (:func:`parse_header`:
+the names become this module's constants) and :func:`load` compares it with the table and ABI
+version the built library exports (``mc_layout``, ``mc_abi_version``), refusing a library built
+from another header with one log line. The library is built with the package (``setup.py``: the
+optional extension module ``drivers._cyclecore``, so an install without a C compiler still
+works, on the Python cycle) and found by importing it. :func:`load` returns None when it is
+missing, refused or disabled; :func:`status` says which and why.
 """
 from __future__ import annotations
 
