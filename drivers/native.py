@@ -115,8 +115,8 @@ def _differences(theirs: dict[str, int]) -> list[str]:
 
 
 def open_library(path: Path) -> tuple[ctypes.CDLL | None, str]:
-    """Load one built core and check it against :data:`HEADER`: (library, its file name) or
-    (None, why it was refused)."""
+    """Load one built core and check it against :data:`HEADER`: (library, "<file>, ABI <n>")
+    or (None, why it was refused)."""
     try:
         lib = ctypes.CDLL(str(path))
         for name, (restype, argtypes) in _SIGNATURES.items():
