@@ -1,4 +1,4 @@
-"""The hardware the service owns: one motion process (:class:`drivers.process.DriveProcess`)
+"""The hardware the service owns: one motion process (:class:`drivers.motion_process.client.DriveProcess`)
 with the CAN bus and the DriveSystem and, for the embedded default (``[bus] simulated = true``),
 four simulated CiA 402 drives on the same bus inside that process.
 
@@ -41,7 +41,7 @@ class Hardware:
         return self
 
     def _start_process(self) -> None:
-        from drivers.process import DriveProcess
+        from drivers.motion_process.client import DriveProcess
 
         cfg = self.config
         opts = None

@@ -51,7 +51,8 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from drivers import codec, rt  # noqa: E402
+from drivers.protocol import codec  # noqa: E402
+from drivers.cycle import rt  # noqa: E402
 from drivers.config import AxisDriveConfig, BusConfig  # noqa: E402
 from drivers.errors import DriveError, StreamRefused  # noqa: E402
 from drivers.system import DriveSystem  # noqa: E402
@@ -93,7 +94,7 @@ class NullDrivesBus(can.BusABC):
     is copied, no thread runs: what the cycle thread spends on it is a few list operations."""
 
     _PDO = struct.Struct("<Hi")
-    native_wire = True  # drivers.wire: frames exist only in answer to sends
+    native_wire = True  # drivers.transport.wire: frames exist only in answer to sends
 
     def __init__(self, nodes=NODES, positions: dict[int, int] | None = None, hb_every: int = 25):
         self._rx: collections.deque = collections.deque()

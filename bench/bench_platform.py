@@ -7,7 +7,7 @@ runs, each for ``--duration`` seconds at ``--cycle-us``:
 
 * ``sleep``        — one absolute-deadline loop (clock_nanosleep, timer slack 1 ns), normal
   scheduling; the same skip-never-burst rule and the same stop rule (a wake-up that missed
-  ≥ 3 deadlines = "more than 2 consecutive misses") as ``drivers/cycler.py``;
+  ≥ 3 deadlines = "more than 2 consecutive misses") as ``drivers/cycle/cycler.py``;
 * ``sleep fifo``   — the same under SCHED_FIFO 80 (needs root / CAP_SYS_NICE);
 * ``2 sleepers``   — two such loops in two processes at once; a stop of one that falls within
   one cycle of a stop of the other is *coincident* (both vCPUs were late together);

@@ -22,9 +22,9 @@ programs get, i.e. the ratio's own noise.
 Variants (``--only``, comma-separated):
 
 * ``floor``    — a second copy of the C loop (calibration: the ratios of identical programs);
-* ``null``     — the drive layer's cycle thread (``drivers/cycler.py``) in this process on the
+* ``null``     — the drive layer's cycle thread (``drivers/cycle/cycler.py``) in this process on the
   null bus (four perfect drives inside the bus object: bench_cycle.NullDrivesBus), streaming;
-* ``process``  — a ``DriveProcess`` (``drivers/process.py``): the cycle thread in a motion
+* ``process``  — a ``DriveProcess`` (``drivers/motion_process/client.py``): the cycle thread in a motion
   process of its own, with the simulated drives on the virtual bus in that process, real-bus
   rules (2 misses, TPDO timeout 3), streaming;
 * ``embedded`` — the embedded default exactly as the service opens it (``app.hardware.Hardware``
@@ -136,7 +136,7 @@ class Floor:
 
 
 def window_of(t0, t1, seconds: float) -> Window:
-    """A variant's Window from two ``drivers.rt.CycleTiming`` readings."""
+    """A variant's Window from two ``drivers.cycle.rt.CycleTiming`` readings."""
     d = t1.since(t0)
     p50, p99, p999, mx = d.lateness_us((50, 99, 99.9, 100))
     nan = float("nan")
@@ -240,7 +240,7 @@ def v_null(a, exe):
 
 
 def v_process(a, exe):
-    from drivers.process import DriveProcess
+    from drivers.motion_process.client import DriveProcess
 
     cfg = make_config("virtual", f"ratio-{uuid.uuid4().hex[:8]}", a.cycle, a.sched_fifo)
     with DriveProcess(cfg, simulated=True) as dp:

@@ -3,7 +3,7 @@
  *
  *   platform_floor sleep SECONDS CYCLE_US [fifo]
  *       absolute-deadline loop (clock_nanosleep TIMER_ABSTIME, timer slack 1 ns), skipping
- *       missed deadlines like drivers/cycler.py; prints one line per wake-up that missed at
+ *       missed deadlines like drivers/cycle/cycler.py; prints one line per wake-up that missed at
  *       least one deadline ("miss T_NS LATE_NS CYCLES_MISSED"), then a summary line
  *       ("summary WAKES P50_NS P99_NS P999_NS MAX_NS MISSED STOPS CPU_NS").  STOPS counts the
  *       wake-ups that missed >= 3 deadlines (the drive layer's "> 2 consecutive" stop rule).

@@ -11,7 +11,7 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from . import busload
+from .protocol import busload
 from .errors import ConfigError
 
 MODES = {"csp": 8, "ip": 7}

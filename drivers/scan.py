@@ -24,9 +24,9 @@ from dataclasses import dataclass
 
 import can
 
-from . import codec
+from .protocol import codec
 from .errors import DriveError, DriveTimeout, SdoAbort
-from .sdo import SdoClient
+from .protocol.sdo import SdoClient
 
 DEVICE_PROFILE_402 = 0x0192
 #: bit of 0x6502 -> CiA 402 mode abbreviation
@@ -70,7 +70,7 @@ class NodeReport:
 
 class BusProbe:
     """A receive thread on one bus (borrowed or owned): heartbeats of every node are recorded,
-    SDO answers are routed to an :class:`~drivers.sdo.SdoClient`. Close it (context manager)."""
+    SDO answers are routed to an :class:`~drivers.protocol.sdo.SdoClient`. Close it (context manager)."""
 
     def __init__(self, bus: can.BusABC, *, owns_bus: bool = False, sdo_timeout_s: float = 0.5):
         self.bus = bus

@@ -1,6 +1,6 @@
 """DriveSystem: commissioning, enable, homing, fault reset and streaming of N CiA 402 drives.
 
-Owns (or borrows) one python-can bus and the one cycle thread (:mod:`drivers.cycler`). All methods
+Owns (or borrows) one python-can bus and the one cycle thread (:mod:`drivers.cycle.cycler`). All methods
 here run in the caller's thread and *wait on cycle events* with explicit timeouts; they never block
 the cycle thread and never talk to the socket directly.
 """
@@ -13,17 +13,18 @@ from dataclasses import dataclass
 import can
 import numpy as np
 
-from . import codec, rt
-from .cia402 import (ENABLE_NEXT, ENABLE_PATH, SW_OMS12, SW_OMS13, SW_TARGET_REACHED, Controlword,
-                     State, decode_statusword, describe_statusword)
+from .protocol import codec
+from .cycle import rt
+from .protocol.cia402 import (ENABLE_NEXT, ENABLE_PATH, SW_OMS12, SW_OMS13, SW_TARGET_REACHED,
+                              Controlword, State, decode_statusword, describe_statusword)
 from .config import MODES, BusConfig
-from .cycler import Cycler
-from .live import AxisLive
-from .diagnosis import FaultDiagnosis, diagnosis_timeout_s
+from .cycle.cycler import Cycler
+from .cycle.live import AxisLive
+from .cycle.diagnosis import FaultDiagnosis, diagnosis_timeout_s
 from .errors import (CommissioningError, ConfigError, DriveError, DriveFault, DriveTimeout,
                      FaultInfo, StreamRefused)
-from .sdo import SdoClient
-from .stream import DriveStatus, EventQueue, StreamHandle, StreamRun, StreamSnapshot
+from .protocol.sdo import SdoClient
+from .cycle.stream import DriveStatus, EventQueue, StreamHandle, StreamRun, StreamSnapshot
 
 DEVICE_TYPE_402 = 0x0192
 CAN_FILTERS = [{"can_id": base, "can_mask": 0x780, "extended": False}
@@ -483,7 +484,7 @@ class DriveSystem:
         return LatenessHistogram(LATENESS_BOUNDS_US, le, count, total_us)
 
     def cycle_timing(self, measure_work: bool | None = None) -> rt.CycleTiming:
-        """The cycle thread's cumulative timing counters (:class:`drivers.rt.CycleTiming`);
+        """The cycle thread's cumulative timing counters (:class:`drivers.cycle.rt.CycleTiming`);
         ``measure_work`` True/False first switches the per-cycle work clock on/off (two CPU
         clock reads a cycle; benchmarks only). O(bins): not for every poll."""
         cy = self.cycler

@@ -15,7 +15,7 @@ import can
 import pytest
 
 from app.commission import (FAULT, MISMATCH, MISSING, OK, UNEXPECTED, check_drives, judge)
-from drivers import codec
+from drivers.protocol import codec
 from drivers.config import AxisDriveConfig, BusConfig
 from drivers.scan import BusProbe, scan
 from drivers.sim import SimulatedDrives
@@ -111,7 +111,7 @@ def test_check_walks_enable_and_disable_without_moving(channel):
 
 
 def test_check_stops_at_the_failing_step_and_names_the_node(channel):
-    from drivers.cia402 import State
+    from drivers.protocol.cia402 import State
 
     cfg = config(channel)
     with SimulatedDrives(("virtual", channel), (1, 2, 3, 4), sync_loss_periods=55) as sim, \

@@ -12,7 +12,7 @@ import signal
 import sys
 import threading
 
-from ..rt import thread_fifo
+from ..cycle.rt import thread_fifo
 from .control import DEFAULT_CONTROL_BASE, validate_base
 from .drives import SIM_THREAD, SimulatedDrives
 

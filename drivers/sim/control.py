@@ -43,8 +43,8 @@ from collections.abc import Mapping
 
 import can
 
-from .. import codec
-from ..cia402 import State
+from ..protocol import codec
+from ..protocol.cia402 import State
 from .node import SimNode
 
 DEFAULT_CONTROL_BASE = 0x1D5C0000

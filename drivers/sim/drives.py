@@ -13,9 +13,9 @@ from collections.abc import Callable, Iterable
 
 import can
 
-from .. import codec
-from ..virtual_io import VirtualIO
-from ..cia402 import State
+from ..protocol import codec
+from ..transport.virtual_io import VirtualIO
+from ..protocol.cia402 import State
 from . import control
 from .node import SimNode
 

@@ -9,9 +9,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from .. import codec
-from ..cia402 import (CW_OMS4, SW_OMS12, SW_OMS13, SW_REMOTE, SW_TARGET_REACHED, STATE_CODE,
-                      TRANSITIONS, Command, State, decode_controlword)
+from ..protocol import codec
+from ..protocol.cia402 import (CW_OMS4, SW_OMS12, SW_OMS13, SW_REMOTE, SW_TARGET_REACHED,
+                               STATE_CODE, TRANSITIONS, Command, State, decode_controlword)
 from . import pdo
 from .objects import PDOS, RO, RW, RPDO_MAPPABLE, SUPPORTED_MODES, TPDO_MAPPABLE, default_od
 

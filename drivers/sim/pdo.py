@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import struct
 
-from ..codec import TYPES
+from ..protocol.codec import TYPES
 from .objects import BITS, ERROR_HISTORY, MAP_ENTRIES, PDOS, RPDO_MAPPABLE, TPDO_MAPPABLE
 
 PDO_INVALID = 0x80000000        # COB-ID bit 31: PDO does not exist / is not valid

@@ -21,7 +21,7 @@ from drivers.config import BusConfig
 @pytest.fixture(autouse=True)
 def no_thread_left():
     """Every test must leave no thread running (bus, simulator and cycle threads closed) and no
-    child process (the motion process of ``drivers.process`` joined)."""
+    child process (the motion process of ``drivers.motion_process.client`` joined)."""
     before = set(threading.enumerate())
     yield
     deadline = time.monotonic() + 3.0

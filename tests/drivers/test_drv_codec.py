@@ -1,9 +1,9 @@
 """Codec tables from CiA 301/402 (values from docs/.../canopen-cia402.md §3)."""
 import pytest
 
-from drivers import codec
-from drivers.cia402 import (ENABLE_NEXT, ENABLE_PATH, TRANSITIONS, Command, Controlword, State,
-                            decode_controlword, decode_statusword, STATE_CODE)
+from drivers.protocol import codec
+from drivers.protocol.cia402 import (ENABLE_NEXT, ENABLE_PATH, TRANSITIONS, Command, Controlword,
+                                     State, decode_controlword, decode_statusword, STATE_CODE)
 
 
 @pytest.mark.parametrize("sw, state", [

@@ -4,7 +4,7 @@ import dataclasses
 import pytest
 from drv_support import axis, make_config
 
-from drivers import busload
+from drivers.protocol import busload
 from drivers.config import BusConfig, make_bus_config
 from drivers.errors import ConfigError
 

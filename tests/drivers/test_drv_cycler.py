@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 from drv_support import SIM_SYNC_LOSS_PERIODS, WrappedBus, make_config, ramp, running
 
-from drivers import rt
-from drivers.cia402 import decode_statusword
-from drivers.cia402 import state_of
-from drivers.scaling import MIN_BUDGET, PathScaler
+from drivers.cycle import rt
+from drivers.protocol.cia402 import decode_statusword
+from drivers.protocol.cia402 import state_of
+from drivers.cycle.scaling import MIN_BUDGET, PathScaler
 from drivers.system import DriveSystem, open_bus
 
 
@@ -263,7 +263,7 @@ def test_socketcan_io_frames_and_errors_map_like_python_can():
 
     from can.interfaces.socketcan.socketcan import build_can_frame
 
-    from drivers.socketcan_io import SocketcanIO
+    from drivers.transport.socketcan_io import SocketcanIO
 
     io = SocketcanIO.__new__(SocketcanIO)  # no AF_CAN on this kernel: inject the socket
     io.sock = FakeSock([OSError(e.ENOBUFS, "No buffer space available"), BlockingIOError(e.EAGAIN, "x"),

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from hypothesis import given, settings, strategies as st
 
-from drivers.rt import Histogram
+from drivers.cycle.rt import Histogram
 from drivers.system import LATENESS_BOUNDS_US
 
 

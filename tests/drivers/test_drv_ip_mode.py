@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 from drv_support import applied_rows, axis, feedback_reaches, make_config, ramp, running
 
-from drivers.cia402 import CW_OMS4, SW_OMS12, Controlword, State
-from drivers import codec
+from drivers.protocol.cia402 import CW_OMS4, SW_OMS12, Controlword, State
+from drivers.protocol import codec
 from drivers.sim.node import SimNode
 
 IP_NODE = 2

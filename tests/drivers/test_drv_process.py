@@ -15,11 +15,11 @@ import numpy as np
 import pytest
 from drv_support import SIM_SYNC_LOSS_PERIODS, START, applied_rows, make_config, ramp, wait_state
 
-from drivers.cia402 import State
+from drivers.protocol.cia402 import State
 from drivers.errors import (ConfigError, DriveError, DriveFault, DriveTimeout, FaultInfo,
                             SdoAbort, StreamRefused)
-from drivers.process import DriveProcess, MotionProcessDied
-from drivers.process_child import RemoteTraceback, pack_error, unpack_error
+from drivers.motion_process.client import DriveProcess, MotionProcessDied
+from drivers.motion_process.server import RemoteTraceback, pack_error, unpack_error
 
 ROOT = Path(__file__).resolve().parents[2]
 SIM = {"positions": START, "sync_loss_periods": SIM_SYNC_LOSS_PERIODS}
@@ -258,7 +258,7 @@ def test_parent_killed_child_stops_along_the_path_and_exits(can_channel, tmp_pat
 import sys, time
 sys.path[:0] = [{str(ROOT)!r}, {str(ROOT / 'tests' / 'drivers')!r}]
 from drv_support import START, make_config, ramp
-from drivers.process import DriveProcess
+from drivers.motion_process.client import DriveProcess
 dp = DriveProcess(make_config(*{tuple(can_channel)!r}), simulated=True,
                   sim_options={SIM!r}, exit_report={str(report)!r}).open()
 dp.commission(5.0); dp.enable()

@@ -9,8 +9,8 @@ from drv_support import (SIM_SYNC_LOSS_PERIODS, START, applied_rows, axis, feedb
                          make_config, ramp, running,
                          strict_tpdo_timeout, wait_state)
 
-from drivers import codec
-from drivers.cia402 import State
+from drivers.protocol import codec
+from drivers.protocol.cia402 import State
 from drivers.config import BusConfig
 from drivers.errors import (ConfigError, DriveFault, DriveTimeout, SdoAbort, StreamRefused)
 from drivers.sim import SimulatedDrives

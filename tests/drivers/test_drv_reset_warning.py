@@ -2,7 +2,7 @@
 again must leave the drives enabled: found by the HIL EMCY scenario (tests/hil)."""
 from drv_support import NODES, ramp, running
 
-from drivers.cia402 import State
+from drivers.protocol.cia402 import State
 
 
 def test_enable_after_reset_of_a_warning_emcy_keeps_the_drives_enabled(config):

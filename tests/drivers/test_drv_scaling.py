@@ -3,7 +3,7 @@ import numpy as np
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
-from drivers.scaling import PathScaler
+from drivers.cycle.scaling import PathScaler
 
 T = 0.004
 

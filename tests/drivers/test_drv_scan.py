@@ -7,7 +7,7 @@ import time
 import can
 import pytest
 
-from drivers import codec
+from drivers.protocol import codec
 from drivers.scan import BusProbe, mode_names, read_node, scan
 from drivers.sim import SimulatedDrives
 

@@ -9,7 +9,7 @@ import numpy as np
 from drv_support import (SIM_SYNC_LOSS_PERIODS, EnobufsBus, applied_rows, make_config, ramp,
                          running)
 
-from drivers import codec
+from drivers.protocol import codec
 from drivers.sim.cli import main
 
 

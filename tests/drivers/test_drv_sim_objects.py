@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from drivers import codec
-from drivers.cia402 import State
+from drivers.protocol import codec
+from drivers.protocol.cia402 import State
 from drivers.sim.eds import EDS_PATH, render_eds
 from drivers.sim.node import SimNode
 from drivers.sim.objects import OBJECTS, markdown_table

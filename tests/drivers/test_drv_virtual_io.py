@@ -6,7 +6,7 @@ import uuid
 import can
 import pytest
 
-from drivers.virtual_io import VirtualIO
+from drivers.transport.virtual_io import VirtualIO
 
 
 def fields(m: can.Message) -> tuple:

@@ -26,7 +26,7 @@ canopen = pytest.importorskip("canopen", reason="the canopen package is a dev de
 
 from canopen.sdo.exceptions import SdoAbortedError  # noqa: E402
 
-from drivers.cia402 import State  # noqa: E402
+from drivers.protocol.cia402 import State  # noqa: E402
 from drivers.sim.control import SimControl, reply_filters  # noqa: E402
 from drivers.sim.eds import EDS_PATH  # noqa: E402
 

@@ -17,8 +17,8 @@ import time
 import numpy as np
 import pytest
 
-from drivers import codec
-from drivers.cia402 import State
+from drivers.protocol import codec
+from drivers.protocol.cia402 import State
 from drivers.errors import DriveFault, StreamRefused
 from drivers.sim.control import SimControl, reply_filters
 from drivers.system import DriveSystem

@@ -3,7 +3,7 @@
 Thin I/O over two callables so it works both before and while the cycle thread owns the socket:
 ``send(msg)`` queues a frame, ``responses[node]`` is a queue the receiver fills with 0x580 + node.
 One transfer at a time (a lock): the control thread and the fault diagnosis thread
-(:mod:`drivers.diagnosis`) share the client, and a drive's SDO server answers one request at a
+(:mod:`drivers.cycle.diagnosis`) share the client, and a drive's SDO server answers one request at a
 time on one COB-ID pair.
 """
 from __future__ import annotations
@@ -15,7 +15,7 @@ from collections.abc import Callable, Mapping
 import can
 
 from . import codec
-from .errors import DriveError, DriveTimeout, SdoAbort
+from ..errors import DriveError, DriveTimeout, SdoAbort
 
 
 class SdoClient:

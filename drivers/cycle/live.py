@@ -1,12 +1,12 @@
-"""Per-drive live data, shared by the cycle thread (:mod:`drivers.cycler`, which writes it) and
-the fault diagnosis thread (:mod:`drivers.diagnosis`, which reads the node id and counts its
+"""Per-drive live data, shared by the cycle thread (:mod:`drivers.cycle.cycler`, which writes it) and
+the fault diagnosis thread (:mod:`drivers.cycle.diagnosis`, which reads the node id and counts its
 pending reads)."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from . import codec
-from .errors import FaultInfo
+from ..protocol import codec
+from ..errors import FaultInfo
 
 RING = 8  # targets remembered per axis, indexed by SYNC index % RING
 
@@ -35,7 +35,7 @@ class AxisLive:
     emcy_count: int = 0
     fault: FaultInfo | None = None
     alarm: bool = False
-    diag_pending: int = 0  # alarms whose 0x603F read (drivers.diagnosis) has not come back
+    diag_pending: int = 0  # alarms whose 0x603F read (drivers.cycle.diagnosis) has not come back
     referenced: bool = False
     fe: int = 0
     ring: list[int] = field(default_factory=lambda: [0] * RING)

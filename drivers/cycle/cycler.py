@@ -17,8 +17,8 @@ resolved once. The status tuple is replaced (one reference store) every cycle; r
 take a lock the cycle thread needs.
 
 On a python-can SocketCAN bus the cycle thread talks to the bus's raw socket itself
-(:class:`drivers.socketcan_io.SocketcanIO`); on python-can's virtual bus it delivers frames to the
-other buses' queues without ``deepcopy`` (:class:`drivers.virtual_io.VirtualIO`).
+(:class:`drivers.transport.socketcan_io.SocketcanIO`); on python-can's virtual bus it delivers frames to the
+other buses' queues without ``deepcopy`` (:class:`drivers.transport.virtual_io.VirtualIO`).
 """
 from __future__ import annotations
 
@@ -31,18 +31,20 @@ from collections.abc import Callable
 
 import can
 
-from . import codec, native, rt
-from .cia402 import CW_OMS4, State, decode_statusword
-from .codec import PDO1_LAYOUT as _CW_POS
-from .config import BusConfig
+from ..protocol import codec
+from .. import native
+from . import rt
+from ..protocol.cia402 import CW_OMS4, State, decode_statusword
+from ..protocol.codec import PDO1_LAYOUT as _CW_POS
+from ..config import BusConfig
 from .diagnosis import FaultDiagnosis
 from .live import RING, AxisLive
 from .monitor import EMCY, HB, SDO, TPDO, Monitors
-from .native_cycle import NativeCycles
-from .socketcan_io import SocketcanIO
+from ..native_cycle import NativeCycles
+from ..transport.socketcan_io import SocketcanIO
 from .stream import EventQueue, StreamEvent, StreamRun
-from .virtual_io import VirtualIO
-from .wire import Wire, WireIO, wire_usable
+from ..transport.virtual_io import VirtualIO
+from ..transport.wire import Wire, WireIO, wire_usable
 
 MAX_RX_PER_CYCLE = 256
 MAX_QUEUED_PER_CYCLE = 4

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import FaultInfo
+from ..errors import FaultInfo
 from .rt import GcGuard, Histogram
 from .scaling import PathScaler
 
@@ -222,7 +222,7 @@ class StreamHandle:
         self._run.request("abort")
 
     def wait(self, timeout_s: float | None = None) -> StreamResult:
-        from .errors import DriveTimeout
+        from ..errors import DriveTimeout
 
         if not self._run.done.wait(timeout_s):
             raise DriveTimeout(f"stream still {self._run.state} after {timeout_s} s",

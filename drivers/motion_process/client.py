@@ -4,7 +4,7 @@ The cycle thread must not share a GIL with a web server: with 50 HTTP clients in
 process its p99 lateness rose 77 %. ``DriveProcess(config, simulated=..., sim_options=...)``
 spawns (multiprocessing "spawn") a child that owns the bus, a :class:`~drivers.system.DriveSystem`
 and — simulated — the :class:`~drivers.sim.SimulatedDrives` on the same channel
-(:mod:`drivers.process_child`). This object mirrors the DriveSystem API:
+(:mod:`drivers.motion_process.server`). This object mirrors the DriveSystem API:
 
 =======================  ============================================================
 ``commission/enable/``   command pipe, one request at a time; the child's own timeouts
@@ -13,8 +13,8 @@ and — simulated — the :class:`~drivers.sim.SimulatedDrives` on the same chan
 ``snapshot()``,          query pipe (never behind a homing); ``snapshot()`` of a dead
 ``actual_positions()``   child reports every axis faulted with the reason
 ``start_stream`` →       :class:`RemoteStream`: hold/resume/abort/wait/snapshot/events/
-                         state/done/first_sync like :class:`~drivers.stream.StreamHandle`
-``events``               system :class:`~drivers.stream.EventQueue`, fed from the event pipe
+                         state/done/first_sync like :class:`~drivers.cycle.stream.StreamHandle`
+``events``               system :class:`~drivers.cycle.stream.EventQueue`, fed from the event pipe
 ``sim``                  :class:`SimProxy`: the simulator's methods by name (copies back)
 ``commissioned``         as of the last answer; False once the child is gone
 =======================  ============================================================
@@ -44,10 +44,10 @@ from dataclasses import replace
 
 import numpy as np
 
-from .config import BusConfig
-from .errors import BusError, DriveError, DriveTimeout, FaultInfo
-from .process_child import child_main, unpack_error
-from .stream import EventQueue, StreamEvent, StreamResult, StreamSnapshot
+from ..config import BusConfig
+from ..errors import BusError, DriveError, DriveTimeout, FaultInfo
+from .server import child_main, unpack_error
+from ..cycle.stream import EventQueue, StreamEvent, StreamResult, StreamSnapshot
 
 log = logging.getLogger("drivers.process")
 START_TIMEOUT_S = 30.0
@@ -456,21 +456,21 @@ class DriveProcess:
 
     def lateness_histogram(self):
         """The child cycle thread's ``LatenessHistogram`` (see DriveSystem); empty when gone."""
-        from .system import LATENESS_BOUNDS_US, LatenessHistogram
+        from ..system import LATENESS_BOUNDS_US, LatenessHistogram
 
         if self._proc is None or self._failure is not None:
             return LatenessHistogram(LATENESS_BOUNDS_US, (0,) * len(LATENESS_BOUNDS_US), 0, 0)
         return self._query.call("lateness_histogram")
 
     def cycle_timing(self, measure_work: bool | None = None):
-        """The child cycle thread's ``drivers.rt.CycleTiming`` (see DriveSystem.cycle_timing)."""
+        """The child cycle thread's ``drivers.cycle.rt.CycleTiming`` (see DriveSystem.cycle_timing)."""
         return self._query.call("cycle_timing", (measure_work,))
 
     def snapshot(self):
         """``SystemSnapshot`` from the child; once the child is gone: every axis ``fault``
         with ``last_fault.source == "motion-process"`` and the reason."""
         if self._proc is None or (self._closing and self._failure is None):
-            from .system import SystemSnapshot
+            from ..system import SystemSnapshot
 
             return SystemSnapshot(False, -1, 0, 0, False, ())
         if self._failure is None:
@@ -482,7 +482,7 @@ class DriveProcess:
         return self._dead_snapshot()
 
     def _dead_snapshot(self):
-        from .system import DriveSnapshot, SystemSnapshot
+        from ..system import DriveSnapshot, SystemSnapshot
 
         last = self._last
         prev = {d.node_id: d for d in last.drives} if last is not None else {}

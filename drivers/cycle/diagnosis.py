@@ -1,6 +1,6 @@
 """Fault diagnosis off the cycle thread: the drive's own error code (0x603F) after an alarm.
 
-When the cycle thread raises a drive alarm (:meth:`drivers.cycler.Cycler._alarm`: EMCY, Fault in
+When the cycle thread raises a drive alarm (:meth:`drivers.cycle.cycler.Cycler._alarm`: EMCY, Fault in
 the statusword, a silent drive, a following error …) it has already started the controlled stop
 along the path; it then hands the alarm to :class:`FaultDiagnosis` (one ``SimpleQueue.put``, no
 lock, no I/O). This thread reads 0x603F:00 (U16) from the faulted node by expedited SDO — the
@@ -23,9 +23,9 @@ import math
 import queue
 import threading
 
-from .errors import DriveError, FaultInfo
+from ..errors import DriveError, FaultInfo
 from .live import AxisLive
-from .sdo import SdoClient
+from ..protocol.sdo import SdoClient
 
 log = logging.getLogger("drivers.diagnosis")
 ERROR_CODE = (0x603F, 0x00)

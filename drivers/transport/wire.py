@@ -38,7 +38,7 @@ import time
 
 import can
 
-from .native import Ring
+from ..native import Ring
 from .virtual_io import VirtualIO
 
 _FRAME = struct.Struct("=IB3x8s")  # struct can_frame (classic)

@@ -1,4 +1,4 @@
-"""The motion process itself: what runs in the child that :class:`drivers.process.DriveProcess`
+"""The motion process itself: what runs in the child that :class:`drivers.motion_process.client.DriveProcess`
 spawns. It owns the bus, the :class:`~drivers.system.DriveSystem` (and its cycle thread) and,
 when simulated, the :class:`~drivers.sim.SimulatedDrives` on the same channel (python-can's
 ``virtual`` bus only connects buses of one process).
@@ -70,7 +70,7 @@ def unpack_error(module: str, qualname: str, args: tuple, state: dict, tb: str) 
     Built without calling ``__init__`` (the drivers' errors take keyword-only fields, so the
     default ``cls(*args)`` of pickle would lose or refuse them). Builtins are rebuilt from their
     args; anything else becomes a ``DriveError`` naming the remote type."""
-    from .errors import DriveError
+    from ..errors import DriveError
 
     exc: BaseException | None = None
     if module.startswith("drivers.") or module == "drivers":
@@ -144,12 +144,12 @@ class _Server:
         self.shutdown("parent connection closed")  # no-op after a close command
 
     def _open(self) -> None:
-        from .rt import thread_fifo
-        from .system import DriveSystem
+        from ..cycle.rt import thread_fifo
+        from ..system import DriveSystem
 
         if self.simulated:
-            from .sim import SimulatedDrives
-            from .sim.drives import SIM_THREAD
+            from ..sim import SimulatedDrives
+            from ..sim.drives import SIM_THREAD
 
             cfg = self.config
             self.sim = SimulatedDrives((cfg.interface, cfg.channel), cfg.node_ids,
@@ -223,7 +223,7 @@ class _Server:
             with self.lock:
                 handle = self.streams.get(sid)
             if handle is None:
-                from .errors import DriveError
+                from ..errors import DriveError
 
                 raise DriveError(f"stream {sid} is not known to the motion process")
             if what in ("hold", "resume", "abort"):
@@ -236,7 +236,7 @@ class _Server:
         if name == "sim":
             what, a, kw = args
             if self.sim is None:
-                from .errors import DriveError
+                from ..errors import DriveError
 
                 raise DriveError("this motion process has no simulated drives")
             if what.startswith("_"):

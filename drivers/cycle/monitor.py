@@ -3,7 +3,7 @@ EMCY, heartbeat, SDO answer, error frame) into the drives' live state, and the s
 after each cycle's drain (TPDO freshness in SYNCs, heartbeat time-out, fault states, following
 error, leaving Operation Enabled), each raising one alarm per drive.
 
-Mixed into :class:`drivers.cycler.Cycler`; runs on the cycle thread only. The native core
+Mixed into :class:`drivers.cycle.cycler.Cycler`; runs on the cycle thread only. The native core
 (:mod:`drivers.native`) repeats the steady case of ``_dispatch`` (TPDO1, heartbeat) and of
 ``_check`` in C and hands everything else back here.
 """
@@ -14,12 +14,12 @@ from dataclasses import replace
 
 import can
 
-from . import codec
-from .cia402 import STATE_MEMO as _STATE_OF
-from .cia402 import State, state_of
-from .codec import PDO1_LAYOUT as _CW_POS
+from ..protocol import codec
+from ..protocol.cia402 import STATE_MEMO as _STATE_OF
+from ..protocol.cia402 import State, state_of
+from ..protocol.codec import PDO1_LAYOUT as _CW_POS
 from .diagnosis import FaultDiagnosis
-from .errors import FaultInfo
+from ..errors import FaultInfo
 from .live import RING, AxisLive
 from .stream import StreamEvent
 
@@ -35,7 +35,7 @@ def position_losing(code: int) -> bool:
     return code & 0xFF00 == 0x7300 or code & 0xF000 in (0x5000, 0x6000)
 
 class Monitors:
-    """Mixin: receive dispatch, alarms and stop checks of :class:`~drivers.cycler.Cycler`."""
+    """Mixin: receive dispatch, alarms and stop checks of :class:`~drivers.cycle.cycler.Cycler`."""
 
     def _dispatch(self, msg: can.Message, s: int) -> None:
         """One received frame (``s``: this cycle's SYNC index)."""
