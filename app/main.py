@@ -3,7 +3,7 @@
 ``create_app(settings, data_dir)`` builds the app; nothing is opened at import time or in the
 factory. The lifespan owns everything with a life cycle — storage, the tokens, the bus with the
 drives (and the embedded simulated drives), the job runner thread — opened by the one
-composition root :func:`app.service.open_service` and closed on shutdown. Exactly one uvicorn worker: only one process may own the CAN bus.
+composition root :func:`app.service.composition.open_service` and closed on shutdown. Exactly one uvicorn worker: only one process may own the CAN bus.
 """
 from __future__ import annotations
 
@@ -38,12 +38,12 @@ def create_app(settings=None, data_dir: str | os.PathLike | None = None,
                fresh_start: bool = False) -> FastAPI:
     """The service. ``settings`` is a validated MachineSettings (None → embedded default).
     ``fresh_start``: a missing/empty/corrupt database beside existing plans is moved aside
-    (``<data>/aside-<time>/``) instead of refusing to start (``app.datadir.check_data_dir``)."""
+    (``<data>/aside-<time>/``) instead of refusing to start (``app.storage.datadir.check_data_dir``)."""
     from .api import console, drives, health, jobs, machine, plans, session, views
     from .api.errors import install_error_handlers
     from .api.limits import BodySizeLimit
-    from .service import open_service
-    from .settings import load_settings
+    from .service.composition import open_service
+    from .config.settings import load_settings
 
     if settings is None:
         settings = load_settings(None)
@@ -80,8 +80,8 @@ def serve(machine: str | None = None, data_dir: str | None = None,
     """Run the service with uvicorn, exactly one worker. Returns the exit code: 0 after a
     graceful shutdown (also on SIGTERM / SIGINT), 1 if the service did not start, 2 for an
     invalid machine config or an unusable data directory (one line naming the path)."""
-    from .settings import SettingsError, load_settings
-    from .storage import Storage, StorageError
+    from .config.settings import SettingsError, load_settings
+    from .storage.database import Storage, StorageError
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     try:

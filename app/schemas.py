@@ -13,7 +13,7 @@ from pydantic import BaseModel, ConfigDict, Field, Strict, model_validator
 from .planning.layers import DIRECTIONS
 from .planning.mold import SHAPES
 from .planning.spline import METHODS as INTERPOLATIONS
-from .validation import DISCRIMINATOR_TAGS
+from .config.validation import DISCRIMINATOR_TAGS
 
 #: waypoints per layer when neither waypoints_per_layer nor tolerance_mm is given
 DEFAULT_WAYPOINTS = 120

@@ -20,7 +20,7 @@ CASE = r'''
 import dataclasses, json, resource, sys, time, copy, tomllib
 import numpy as np
 sys.path.insert(0, {root!r})
-from app.settings import CONFIG_DIR, parse_settings
+from app.config.settings import CONFIG_DIR, parse_settings
 from app.schemas import PlanRequest
 from app.planning.plan import make_plan
 cfg = tomllib.loads((CONFIG_DIR / "gantry.toml").read_text())

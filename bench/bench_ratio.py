@@ -27,7 +27,7 @@ Variants (``--only``, comma-separated):
 * ``process``  — a ``DriveProcess`` (``drivers/motion_process/client.py``): the cycle thread in a motion
   process of its own, with the simulated drives on the virtual bus in that process, real-bus
   rules (2 misses, TPDO timeout 3), streaming;
-* ``embedded`` — the embedded default exactly as the service opens it (``app.hardware.Hardware``
+* ``embedded`` — the embedded default exactly as the service opens it (``app.hardware.motion.Hardware``
   on ``configs/simulator.toml``: 4 ms, the service's motion process and simulator options),
   streaming through its DriveProcess.
 
@@ -254,8 +254,8 @@ def v_process(a, exe):
 
 
 def v_embedded(a, exe):
-    from app.hardware import Hardware
-    from app.settings import load_settings
+    from app.hardware.motion import Hardware
+    from app.config.settings import load_settings
 
     s = load_settings(None)
     s = s.model_copy(update={"bus": s.bus.model_copy(update={"sched_fifo": a.sched_fifo})})

@@ -3,7 +3,7 @@
 Passive apart from expedited SDO uploads: no NMT command, no SYNC, no host heartbeat, no write,
 so it is safe on a bus whose drives are in any state (a drive whose heartbeat consumer watches
 the host is not disturbed either). Integers only; the comparison with a machine file is the
-application's (``app.commission``).
+application's (``app.hardware.commission``).
 
     with BusProbe.open_channel("socketcan", "can0") as probe:
         reports = scan(probe, expected=(1, 2, 3, 4), listen_s=1.0)

@@ -181,13 +181,13 @@ def test_cycle_finder_finds_a_planted_cycle():
 def test_checker_detects_a_planted_violation(tmp_path):
     """The checker itself must be able to fail."""
     planted = ROOT / "app" / "planning" / "_planted_violation_tmp.py"
-    planted.write_text("import pydantic\nfrom ..settings import load_settings\n")
+    planted.write_text("import pydantic\nfrom ..config.settings import load_settings\n")
     try:
         found = violations([planted], planning_allowed)
     finally:
         planted.unlink()
     assert any("pydantic" in v for v in found)
-    assert any("app.settings" in v for v in found)
+    assert any("app.config.settings" in v for v in found)
 
 
 @pytest.mark.parametrize("package", ["app", "drivers"])

@@ -10,15 +10,15 @@ import numpy as np
 import pytest
 
 from app.cli import Exit, main
-from app.planfiles import TRAJECTORY_COLUMNS, WAYPOINT_COLUMNS, load_plan
-from app.settings import load_settings
+from app.storage.planfiles import TRAJECTORY_COLUMNS, WAYPOINT_COLUMNS, load_plan
+from app.config.settings import load_settings
 
 from tests.planning.plan_fixtures import request_body
 
 
 @pytest.fixture
 def machine_toml(tmp_path):
-    from app.settings import CONFIG_DIR
+    from app.config.settings import CONFIG_DIR
     text = re.sub(r"(?m)^cycle_ms = [0-9.]+", "cycle_ms = 4.0",
                   (CONFIG_DIR / "simulator.toml").read_text())
     p = tmp_path / "machine.toml"

@@ -14,7 +14,7 @@ from pathlib import Path
 import can
 import pytest
 
-from app.commission import (FAULT, MISMATCH, MISSING, OK, UNEXPECTED, check_drives, judge)
+from app.hardware.commission import (FAULT, MISMATCH, MISSING, OK, UNEXPECTED, check_drives, judge)
 from drivers.protocol import codec
 from drivers.config import AxisDriveConfig, BusConfig
 from drivers.scan import BusProbe, scan
@@ -164,7 +164,7 @@ def test_check_names_the_python_cycle_and_why():
 
 def test_invalid_input_is_exit_2(tmp_path):
     bad = tmp_path / "machine.toml"
-    from app.settings import CONFIG_DIR
+    from app.config.settings import CONFIG_DIR
     bad.write_text((CONFIG_DIR / "simulator.toml").read_text().replace(
         "node_id = 2", "node_id = 1", 1))
     for cmd in ("scan", "check"):
@@ -175,7 +175,7 @@ def test_invalid_input_is_exit_2(tmp_path):
 
 
 def test_a_bus_that_cannot_be_opened_is_exit_4(tmp_path):
-    from app.settings import CONFIG_DIR
+    from app.config.settings import CONFIG_DIR
     m = tmp_path / "machine.toml"
     m.write_text((CONFIG_DIR / "gantry.toml").read_text().replace(
         'channel = "can0"', 'channel = "mcnosuch0"'))

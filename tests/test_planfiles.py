@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from app.jobs.motion import build_segment
-from app.planfiles import PlanFileError, load_plan, save_plan
+from app.storage.planfiles import PlanFileError, load_plan, save_plan
 from app.planning.plan import Plan, make_plan
 from app.schemas import PlanRequest
 

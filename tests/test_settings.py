@@ -6,7 +6,7 @@ import tomllib
 
 import pytest
 
-from app.settings import CONFIG_DIR, SettingsError, load_settings, parse_settings
+from app.config.settings import CONFIG_DIR, SettingsError, load_settings, parse_settings
 
 
 @pytest.fixture(scope="module")

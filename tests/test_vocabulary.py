@@ -5,7 +5,8 @@ import re
 import typing
 from pathlib import Path
 
-from app import schemas, settings
+from app import schemas
+from app.config import settings
 from app.planning.layers import DIRECTIONS
 from app.planning.machine import AXES
 from app.planning.mold import SHAPES

@@ -8,10 +8,10 @@ from typing import Any, Callable, TypeVar
 from fastapi import Depends, Request
 from fastapi.security import HTTPBearer
 
-from ..auth import Principal, Role, TokenStore
-from ..service import Service
-from ..sessions import COOKIE, CSRF_HEADER, SessionStore
-from ..sessions import FILE as SESSIONS_FILE
+from ..auth.tokens import Principal, Role, TokenStore
+from ..service.composition import Service
+from ..auth.sessions import COOKIE, CSRF_HEADER, SessionStore
+from ..auth.sessions import FILE as SESSIONS_FILE
 from .errors import http_for
 
 T = TypeVar("T")
@@ -48,7 +48,7 @@ SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
 
 def _principal(request: Request, role: Role) -> Principal:
     """A bearer token when the request has ``Authorization``; else the console's session
-    cookie, and for a state-changing method also its CSRF header (``app.sessions``)."""
+    cookie, and for a state-changing method also its CSRF header (``app.auth.sessions``)."""
     ctx = request.app.state.ctx
     tokens: TokenStore = ctx.tokens
     auth = request.headers.get("authorization")

@@ -5,7 +5,7 @@ from fastapi import APIRouter, Depends
 from fastapi.concurrency import run_in_threadpool
 from pydantic import BaseModel, ConfigDict, Field
 
-from ..auth import Principal
+from ..auth.tokens import Principal
 from ..planning.machine import AXES
 from .deps import Context, audited, get_ctx, operator, viewer
 from .jobs import ERRORS

@@ -37,11 +37,11 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from drivers.errors import BusError, DriveError, DriveFault, DriveTimeout, StreamRefused
 
-from ..auth import AuthError
-from ..hardware import fault_json
+from ..auth.tokens import AuthError
+from ..hardware.motion import fault_json
 from ..jobs.errors import Busy, JobError, MotionFailed, NotFound
 from ..planning.errors import InfeasiblePlan, InvalidRequest, PlanningError, VerificationFailed
-from ..validation import problems
+from ..config.validation import problems
 
 log = logging.getLogger("moldclean.api")
 

@@ -8,7 +8,7 @@ import time
 from fastapi import APIRouter, Depends
 from fastapi.responses import PlainTextResponse
 
-from ..auth import Principal
+from ..auth.tokens import Principal
 from ..jobs.states import JobState
 from .deps import Context, get_ctx, viewer
 

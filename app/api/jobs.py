@@ -10,7 +10,7 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import StreamingResponse
 from pydantic import BaseModel, ConfigDict, Field
 
-from ..auth import Principal
+from ..auth.tokens import Principal
 from ..jobs.states import SETTLED, JobState
 from .deps import Context, audited, get_ctx, operator, viewer
 from .errors import ERROR_SCHEMA

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Depends, Request
 
-from ..auth import Principal
+from ..auth.tokens import Principal
 from ..planning.machine import AXES, UNITS
 from .deps import Context, get_ctx, viewer
 from .jobs import ERRORS

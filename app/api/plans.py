@@ -11,9 +11,9 @@ from fastapi import APIRouter, Depends, Query, Request, Response
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import StreamingResponse
 
-from ..auth import Principal
+from ..auth.tokens import Principal
 from ..jobs.errors import JobError
-from ..planfiles import TRAJECTORY_COLUMNS, WAYPOINT_COLUMNS, trajectory_csv
+from ..storage.planfiles import TRAJECTORY_COLUMNS, WAYPOINT_COLUMNS, trajectory_csv
 from ..planning.errors import InvalidRequest
 from ..planning.mold import make_mold
 from ..schemas import PlanRequest

@@ -1,14 +1,14 @@
 """``/session``: the console's sign-in (token in the body → HttpOnly cookie + CSRF token).
 
-The design and its reasons are in ``app.sessions`` and docs/service.md (Security).
+The design and its reasons are in ``app.auth.sessions`` and docs/service.md (Security).
 """
 from __future__ import annotations
 
 from fastapi import APIRouter, Depends, Request, Response
 from pydantic import BaseModel, ConfigDict, Field
 
-from ..auth import Principal
-from ..sessions import COOKIE, SESSION_TTL_S, Session
+from ..auth.tokens import Principal
+from ..auth.sessions import COOKIE, SESSION_TTL_S, Session
 from .deps import sessions_of, viewer
 from .errors import ERROR_SCHEMA
 

@@ -7,7 +7,7 @@ import json
 import numpy as np
 from fastapi import APIRouter, Depends, Query, Response
 
-from ..auth import Principal
+from ..auth.tokens import Principal
 from .deps import Context, get_ctx, viewer
 from .jobs import ERRORS
 

@@ -51,7 +51,7 @@ def _positive(text: str) -> float:
 
 
 def _settings(machine: str | None):
-    from ..settings import load_settings
+    from ..config.settings import load_settings
 
     return load_settings(machine)
 
@@ -63,8 +63,8 @@ def _hex(v: int | None, width: int = 8) -> str:
 def cmd_scan(args: argparse.Namespace) -> int:
     from drivers.errors import DriveError
 
-    from ..commission import run_scan
-    from ..settings import SettingsError
+    from ..hardware.commission import run_scan
+    from ..config.settings import SettingsError
 
     try:
         settings = _settings(args.machine)
@@ -142,8 +142,8 @@ def print_scan(result, machine: str) -> None:
 def cmd_check(args: argparse.Namespace) -> int:
     from drivers.errors import DriveError
 
-    from ..commission import run_check
-    from ..settings import SettingsError
+    from ..hardware.commission import run_check
+    from ..config.settings import SettingsError
 
     try:
         settings = _settings(args.machine)

@@ -1,7 +1,7 @@
 """``moldclean plan REQUEST.json [--machine M.toml] --out DIR [--format csv|npz] [--force]``.
 
 Validates the request and the output path before any work, plans on the machine, and writes
-the plan directory atomically (``app.planfiles``). ``--out`` never destroys what this tool did
+the plan directory atomically (``app.storage.planfiles``). ``--out`` never destroys what this tool did
 not write: a plan directory is replaced as a whole, a new or empty directory is filled, and a
 file or any other non-empty directory is refused unless ``--force``.
 """
@@ -32,13 +32,13 @@ def add_parser(sub) -> None:
 def run(args: argparse.Namespace) -> int:
     from pydantic import ValidationError
 
-    from ..planfiles import PlanFileError, check_out, save_plan
+    from ..storage.planfiles import PlanFileError, check_out, save_plan
     from ..planning.budget import check_budget, estimate_work
     from ..planning.errors import InfeasiblePlan, InvalidRequest
     from ..planning.plan import make_plan
     from ..schemas import PlanRequest
-    from ..settings import SettingsError, load_settings
-    from ..validation import first_problem
+    from ..config.settings import SettingsError, load_settings
+    from ..config.validation import first_problem
 
     try:
         settings = load_settings(args.machine)

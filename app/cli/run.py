@@ -1,6 +1,6 @@
 """``moldclean run PLAN_DIR [--machine MACHINE.toml]``: a plan directory to the drives.
 
-Opens exactly what the service opens (:func:`app.service.open_service`, storage in memory) and
+Opens exactly what the service opens (:func:`app.service.composition.open_service`, storage in memory) and
 runs the same :class:`~app.jobs.runner.JobRunner`: commission and enable the drives, home the
 unreferenced axes, the limit-checked connecting move from the actual position, then every
 planned cycle. A progress line on stderr. Ctrl-C = controlled stop along the path (a second
@@ -62,10 +62,10 @@ def run(args: argparse.Namespace) -> int:
     from drivers.errors import DriveError
 
     from ..jobs.errors import JobError
-    from ..planfiles import PlanFileError
+    from ..storage.planfiles import PlanFileError
     from ..planning.errors import PlanningError
-    from ..service import open_service
-    from ..settings import SettingsError, load_settings
+    from ..service.composition import open_service
+    from ..config.settings import SettingsError, load_settings
 
     try:
         settings = load_settings(args.machine)

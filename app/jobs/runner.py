@@ -21,10 +21,10 @@ from typing import Any
 
 from drivers.errors import DriveError, DriveTimeout
 
-from ..hardware import fault_json
+from ..hardware.motion import fault_json
 from ..planning.errors import InvalidRequest, PlanningError
 from ..planning.plan import Plan
-from ..storage import Storage, new_id
+from ..storage.database import Storage, new_id
 from .errors import Busy, InvalidTransition, NotFound, NotReady, PlanMismatch, quoted_id
 from .events import EventBroker
 from .library import PlanLibrary

@@ -1,6 +1,6 @@
 """Machine description as the planning core sees it: per-axis limits, cycle, pulses, kinematics.
 
-Built from the validated TOML settings (``app.settings``); the core trusts these values.
+Built from the validated TOML settings (``app.config.settings``); the core trusts these values.
 Axis order everywhere in the core is ``AXES`` = (x, y, z, c) with units ``UNITS``.
 """
 from __future__ import annotations

@@ -19,7 +19,7 @@ from typing import Iterator
 
 import httpx
 
-from app.settings import load_settings, parse_settings
+from app.config.settings import load_settings, parse_settings
 
 ROOT = Path(__file__).resolve().parents[2]
 CHILD = ROOT / "tests" / "jobs" / "serve_child.py"

@@ -6,7 +6,7 @@ import stat
 
 import pytest
 
-from app.auth import TOKEN_FILE, load_tokens
+from app.auth.tokens import TOKEN_FILE, load_tokens
 
 from .support import OP, VW, service_settings
 

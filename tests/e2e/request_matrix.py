@@ -281,7 +281,7 @@ class Outcome:
 def plan_case(name: str, req: dict, machine, out: Path, config: Path = GANTRY) -> Outcome:
     """Plan ``req`` on ``machine`` (the app's Machine from ``config``), write it to ``out``
     (npz) and check it against ``config`` read directly."""
-    from app.planfiles import save_plan
+    from app.storage.planfiles import save_plan
     from app.planning.errors import InfeasiblePlan
     from app.planning.plan import make_plan
     from app.schemas import PlanRequest
@@ -410,7 +410,7 @@ def check_written(name: str, req: dict, out: Path, m: Machine) -> Outcome:
 def run_matrix(cases: list[tuple[str, dict]], tmp: Path, config: Path = GANTRY) -> list[Outcome]:
     """Plan, write and check every case on the machine ``config``; the plan directories go
     under ``tmp``."""
-    from app.settings import load_settings
+    from app.config.settings import load_settings
 
     machine = load_settings(config).to_machine()
     out = []

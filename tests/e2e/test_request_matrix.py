@@ -31,7 +31,7 @@ FAST = {name for name, _ in ci_subset(base_matrix()) + ci_subset(variant_matrix(
 
 @pytest.fixture(scope="module")
 def gantry():
-    from app.settings import load_settings
+    from app.config.settings import load_settings
 
     return load_settings(GANTRY).to_machine()
 
@@ -55,7 +55,7 @@ def test_request_plans_and_checks_out_or_is_refused_for_geometry(name, req, gant
                                        for n, r in ci_subset(base_matrix(), every=11)])
 def test_the_embedded_default_plans_the_same_requests(name, req, tmp_path):
     """configs/simulator.toml (the embedded default: same axes, 4 ms cycle), every 11th case."""
-    from app.settings import load_settings
+    from app.config.settings import load_settings
 
     machine = load_settings(SIMULATOR).to_machine()
     _assert_outcome(plan_case(name, req, machine, tmp_path / "plan", SIMULATOR))

@@ -32,7 +32,7 @@ def start_service(tmp_path):
 
 def embedded_default():
     """configs/simulator.toml as shipped (4 ms, its limits), on a fresh channel, test tokens."""
-    from app.settings import load_settings, parse_settings
+    from app.config.settings import load_settings, parse_settings
     from tests.api.support import OPERATOR, VIEWER
     import uuid
 

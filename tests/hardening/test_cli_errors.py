@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from app.settings import EMBEDDED_DEFAULT
+from app.config.settings import EMBEDDED_DEFAULT
 
 SCRIPT = Path(sys.executable).with_name("moldclean")
 

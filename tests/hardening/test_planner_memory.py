@@ -2,7 +2,7 @@
 (here: a tiny cap, the estimate check switched off) is a 422 naming the key, the worker lives."""
 from __future__ import annotations
 
-from app.planner import PlannerPool
+from app.service.planner_pool import PlannerPool
 from app.planning.errors import InfeasiblePlan
 from app.schemas import PlanRequest
 from tests.api.support import service_settings, small_request

@@ -13,7 +13,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from app.main import create_app
-from app.storage import DB_NAME
+from app.storage.database import DB_NAME
 from tests.api.support import OP, VW, free_port, service_settings, small_request
 
 SCRIPT = Path(sys.executable).with_name("moldclean")

@@ -9,7 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from app.settings import CONFIG_DIR
+from app.config.settings import CONFIG_DIR
 from tests.hil.drives_hil import START, SimProcess, output_of
 from tests.hil.guest import TIMING
 

@@ -6,7 +6,7 @@ import json
 import sys
 
 from app.main import create_app, run_server
-from app.settings import parse_settings
+from app.config.settings import parse_settings
 
 if __name__ == "__main__":  # the planner's spawned worker re-imports this file
     settings = parse_settings(json.loads(open(sys.argv[1]).read()))

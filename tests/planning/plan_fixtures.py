@@ -6,7 +6,7 @@ import copy
 import tomllib
 
 from app.schemas import PlanRequest
-from app.settings import CONFIG_DIR, parse_settings
+from app.config.settings import CONFIG_DIR, parse_settings
 
 BASE_TOML = tomllib.loads((CONFIG_DIR / "simulator.toml").read_text())
 

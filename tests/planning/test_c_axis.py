@@ -20,7 +20,7 @@ from app.planning.spline import (H_AUX, METHODS, bounded_channel, bounded_handle
                                  channel_extremes, make_improved_bspline, make_path)
 from app.planning.verify import distinct, verify_stream
 from app.planning.waypoints import layer_path, make_layer_waypoints, start_parameter, swing_excess
-from app.settings import CONFIG_DIR, load_settings
+from app.config.settings import CONFIG_DIR, load_settings
 
 from .plan_fixtures import job, machine_settings
 

@@ -18,13 +18,13 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:  # pragma: no cover
-    from .auth import TokenStore
-    from .hardware import Hardware
-    from .jobs.events import EventBroker
-    from .jobs.library import PlanLibrary
-    from .jobs.runner import JobRunner
-    from .settings import MachineSettings
-    from .storage import Storage
+    from ..auth.tokens import TokenStore
+    from ..hardware.motion import Hardware
+    from ..jobs.events import EventBroker
+    from ..jobs.library import PlanLibrary
+    from ..jobs.runner import JobRunner
+    from ..config.settings import MachineSettings
+    from ..storage.database import Storage
 
 log = logging.getLogger("moldclean")
 
@@ -35,7 +35,7 @@ class Service:
 
     data_dir : the service's data directory (None for ``moldclean run``: storage in memory)
     tokens : the bearer tokens (None for ``moldclean run``, which has no HTTP side)
-    planner : the planner worker pool (``app.planner.PlannerPool``; None without ``planner``)
+    planner : the planner worker pool (``app.service.planner_pool.PlannerPool``; None without ``planner``)
     """
 
     settings: "MachineSettings"
@@ -64,18 +64,18 @@ def open_service(settings: "MachineSettings", stack: contextlib.ExitStack, *,
     ``auto_home``: the runner homes unreferenced axes before a job (``run``; the service
     homes only on request). Commissioning failures do not raise here: the hardware reports
     them as not ready (``Hardware.readiness``) until a reset. ``fresh_start``: a lost database
-    beside existing plans is moved aside instead of refused (``app.datadir``); the work limits,
+    beside existing plans is moved aside instead of refused (``app.storage.datadir``); the work limits,
     plan cache and retention come from ``[service]``.
     """
-    from .hardware import Hardware
-    from .jobs.events import EventBroker
-    from .jobs.library import PlanLibrary
-    from .jobs.runner import JobRunner
-    from .storage import Storage
+    from ..hardware.motion import Hardware
+    from ..jobs.events import EventBroker
+    from ..jobs.library import PlanLibrary
+    from ..jobs.runner import JobRunner
+    from ..storage.database import Storage
 
     tokens = None
     if data_dir is not None:
-        from .auth import load_tokens
+        from ..auth.tokens import load_tokens
 
         storage = Storage.in_dir(data_dir, fresh_start)  # makes the directory, 0700
         stack.callback(storage.close)
@@ -96,7 +96,7 @@ def open_service(settings: "MachineSettings", stack: contextlib.ExitStack, *,
     hardware.open()
     pool = None
     if planner:
-        from .planner import PlannerPool
+        from .planner_pool import PlannerPool
 
         pool = PlannerPool(settings.service.planner_timeout_s,
                            settings.service.planner_memory_mb * 2**20)

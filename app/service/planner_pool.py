@@ -27,8 +27,8 @@ ADDRESS_SLACK_BYTES = 512 * 2**20
 def _plan_in_worker(job, machine):
     """``make_plan`` in the worker; running out of the address-space backstop is a refusal
     naming the limit, not a dead worker."""
-    from .planning.errors import InfeasiblePlan
-    from .planning.plan import make_plan
+    from ..planning.errors import InfeasiblePlan
+    from ..planning.plan import make_plan
 
     try:
         return make_plan(job, machine)
@@ -41,7 +41,7 @@ def _plan_in_worker(job, machine):
 def _warm() -> int:
     """The first task of every worker: import the planner, so a request's time-out counts its
     own work and never the worker's start-up. Returns the worker's pid."""
-    from .planning import plan  # noqa: F401 - numpy, scipy and the core
+    from ..planning import plan  # noqa: F401 - numpy, scipy and the core
 
     return os.getpid()
 
@@ -53,7 +53,7 @@ def _init_worker(service_pid: int, memory_bytes: int | None) -> None:
     if memory_bytes:
         import resource
 
-        from .planning import plan  # noqa: F401 - numpy, scipy and the core, mapped now
+        from ..planning import plan  # noqa: F401 - numpy, scipy and the core, mapped now
 
         limit = _vm_size() + memory_bytes + ADDRESS_SLACK_BYTES
         try:

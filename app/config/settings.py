@@ -18,14 +18,14 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from drivers.config import BITRATES as CAN_BITRATES
 
-from .planning.machine import AXES as AXIS_NAMES
+from ..planning.machine import AXES as AXIS_NAMES
 from .validation import first_problem
 
 
 def _config_dir() -> Path:
     """The shipped configs: beside the package in a checkout, else where a wheel installs them
     (``<prefix>/share/moldclean/configs``)."""
-    candidates = [Path(__file__).resolve().parent.parent / "configs",
+    candidates = [Path(__file__).resolve().parents[2] / "configs",
                   Path(sys.prefix) / "share" / "moldclean" / "configs"]
     for c in candidates:
         if (c / "simulator.toml").is_file():
@@ -218,8 +218,8 @@ class MachineSettings(_Strict):
 
     def to_machine(self):
         """The planning core's :class:`~app.planning.machine.Machine`."""
-        from .planning.kinematics import make_kinematics
-        from .planning.machine import AxisLimits, Machine
+        from ..planning.kinematics import make_kinematics
+        from ..planning.machine import AxisLimits, Machine
 
         limits = AxisLimits(v_max=self._arr("v_max"), a_max=self._arr("a_max"),
                             j_max=self._arr("j_max"), q_min=self._arr("min"),
@@ -263,7 +263,7 @@ class MachineSettings(_Strict):
 
     def work_limits(self):
         """The planner's :class:`~app.planning.budget.WorkLimits` from ``[service]``."""
-        from .planning.budget import WorkLimits
+        from ..planning.budget import WorkLimits
 
         s = self.service
         return WorkLimits(max_cycles=s.max_plan_cycles, max_duration_s=s.max_job_duration_s,

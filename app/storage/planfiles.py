@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:  # pragma: no cover
-    from .planning.plan import Plan
+    from ..planning.plan import Plan
 
 TRAJECTORY_COLUMNS = ("cycle", "t_s", "phase", "layer", "x_mm", "y_mm", "z_mm", "c_deg",
                       "x_pulses", "y_pulses", "z_pulses", "c_pulses")
@@ -188,8 +188,8 @@ def load_plan(path: str | Path, machine) -> "Plan":
     stream, preview or resume on ``machine`` (an :class:`app.planning.machine.Machine`): the
     travel frame comes from the summary and the machine's kinematics, the waypoints from
     waypoints.csv. Raises PlanFileError naming the file and what is wrong."""
-    from .planning.plan import Plan
-    from .planning.travel import TravelFrame
+    from ..planning.plan import Plan
+    from ..planning.travel import TravelFrame
 
     path = Path(path)
     try:

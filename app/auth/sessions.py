@@ -25,7 +25,7 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from .auth import Principal, Role, TokenStore, Unauthorized
+from .tokens import Principal, Role, TokenStore, Unauthorized
 
 COOKIE = "moldclean_session"
 CSRF_HEADER = "x-csrf-token"

@@ -112,7 +112,7 @@ def simulated_drives(settings, cfg: BusConfig) -> Iterator[object | None]:
         return
     from drivers.sim import SimulatedDrives
 
-    from .hardware import simulator_options
+    from .motion import simulator_options
 
     sim = SimulatedDrives((cfg.interface, cfg.channel), cfg.node_ids,
                           **simulator_options(settings, cfg))

@@ -1,0 +1,2 @@
+"""The service's wiring: the one composition root (``composition``) and the planner's worker
+process (``planner_pool``)."""
