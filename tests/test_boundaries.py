@@ -3,8 +3,12 @@
 app.planning: numpy/scipy/stdlib only.  drivers: never app, never fastapi/pydantic.
 Imports flow app.api → app.jobs → app.planning and → drivers, never back.
 No import cycle inside a package (module-level, function-level and TYPE_CHECKING imports
-alike: each is a dependency). Importing any module starts no thread (the lifespan owns the
-hardware).
+alike: each is a dependency), and none between the subpackages of app or of drivers, which
+import only downwards through the layers of LAYERS (drivers: errors, protocol/config, transport,
+cycle, system/sim, scan, motion_process; app: planning, config/storage/auth/console/schemas,
+hardware, jobs, service, api, main/cli). drivers.protocol holds values only; the simulator does
+not know the master.
+Importing any module starts no thread (the lifespan owns the hardware).
 """
 from __future__ import annotations
 
@@ -170,6 +174,95 @@ def find_cycles(graph: dict[str, set[str]]) -> list[list[str]]:
 
 def test_no_import_cycle_inside_a_package():
     assert find_cycles(_internal_graph()) == []
+
+
+# The native cycle core (drivers.native, drivers.native_cycle) is the C counterpart of
+# drivers.cycle but sits at the package top, importing five modules through aliases at their
+# top-level paths; the wire (transport) uses its rings. Its edges are left out of the layer graph.
+NATIVE_CORE = {"drivers.native", "drivers.native_cycle", "drivers.codec", "drivers.cia402",
+               "drivers.live", "drivers.stream", "drivers.wire"}
+
+
+def unit_of(mod: str) -> str:
+    """The layer a module belongs to: its subpackage of app/drivers, or the top module itself."""
+    return ".".join(mod.split(".")[:2])
+
+
+def unit_graph(graph: dict[str, set[str]]) -> dict[str, set[str]]:
+    """Subpackage → the subpackages of the same top package it imports."""
+    units: dict[str, set[str]] = {}
+    for mod, deps in graph.items():
+        if mod in NATIVE_CORE or "." not in mod:
+            continue
+        u = units.setdefault(unit_of(mod), set())
+        for d in deps:
+            if d not in NATIVE_CORE and "." in d and top(d) == top(mod) and unit_of(d) != unit_of(mod):
+                u.add(unit_of(d))
+    return units
+
+
+def test_no_import_cycle_between_subpackages():
+    assert find_cycles(unit_graph(_internal_graph())) == []
+
+
+def test_layer_finder_finds_a_planted_cycle_between_subpackages():
+    graph = {"drivers.protocol.codec": {"drivers.cycle.live"}, "drivers.cycle.live": {"drivers.errors"},
+             "drivers.cycle.rt": {"drivers.protocol.sdo"}, "drivers.protocol.sdo": set(),
+             "drivers.errors": set()}
+    assert find_cycles(unit_graph(graph)) == [["drivers.cycle", "drivers.protocol"]]
+
+
+# Each package's layers, bottom first: a layer imports only its own and lower ones.
+LAYERS = {
+    "drivers": [{"drivers.errors"}, {"drivers.protocol", "drivers.config"}, {"drivers.transport"},
+                {"drivers.cycle"}, {"drivers.system", "drivers.sim"}, {"drivers.scan"},
+                {"drivers.motion_process"}],
+    "app": [{"app.planning"}, {"app.config", "app.storage", "app.auth", "app.console", "app.schemas"},
+            {"app.hardware"}, {"app.jobs"}, {"app.service"}, {"app.api"}, {"app.main", "app.cli"}],
+}
+
+
+def layer_violations(units: dict[str, set[str]], layers: list[set[str]]) -> list[str]:
+    rank = {u: i for i, layer in enumerate(layers) for u in layer}
+    out = [f"{u} is in no layer" for u in units if u not in rank]
+    out += [f"{u} → {d}" for u, deps in units.items() for d in deps
+            if u in rank and rank.get(d, len(layers)) > rank[u]]
+    return sorted(out)
+
+
+@pytest.mark.parametrize("package", ["app", "drivers"])
+def test_layers_import_downwards(package):
+    units = {u: deps for u, deps in unit_graph(_internal_graph()).items() if top(u) == package}
+    assert units, f"no subpackages of {package} found"
+    assert layer_violations(units, LAYERS[package]) == []
+
+
+def test_layer_check_finds_an_upward_import():
+    units = {"drivers.protocol": {"drivers.cycle"}, "drivers.cycle": {"drivers.protocol"}}
+    assert layer_violations(units, LAYERS["drivers"]) == ["drivers.protocol → drivers.cycle"]
+
+
+def _imports_of_package(package: str) -> dict[str, set[str]]:
+    graph = _internal_graph()
+    return {m: deps for m, deps in graph.items() if m == package or m.startswith(package + ".")}
+
+
+def test_protocol_holds_values_only():
+    """CANopen values know no cycle, bus transport, system or simulator: errors only."""
+    bad = [f"{m} → {d}" for m, deps in _imports_of_package("drivers.protocol").items()
+           for d in deps if top(d) == "drivers"
+           and not (d.startswith("drivers.protocol") or d == "drivers.errors")]
+    assert bad == []
+
+
+def test_simulator_does_not_know_the_master():
+    """The simulated drives are a node on any bus: no DriveSystem, motion process, cycle thread,
+    stream or bus scan (the real-time helpers and the transports are shared tools)."""
+    master = ("drivers.system", "drivers.motion_process", "drivers.scan", "drivers.cycle.cycler",
+              "drivers.cycle.monitor", "drivers.cycle.stream", "drivers.cycle.diagnosis")
+    bad = [f"{m} → {d}" for m, deps in _imports_of_package("drivers.sim").items()
+           for d in deps if d.startswith(master)]
+    assert bad == []
 
 
 def test_cycle_finder_finds_a_planted_cycle():
