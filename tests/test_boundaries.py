@@ -4,10 +4,10 @@ app.planning: numpy/scipy/stdlib only.  drivers: never app, never fastapi/pydant
 Imports flow app.api → app.jobs → app.planning and → drivers, never back.
 No import cycle inside a package (module-level, function-level and TYPE_CHECKING imports
 alike: each is a dependency), and none between the subpackages of app or of drivers, which
-import only downwards through the layers of LAYERS (drivers: errors, protocol/config, transport,
-cycle, system/sim, scan, motion_process; app: planning, config/storage/auth/console/schemas,
-hardware, jobs, service, api, main/cli). drivers.protocol holds values only; the simulator does
-not know the master.
+import only downwards through the layers of LAYERS (drivers: errors, protocol/config,
+transport, cycle, sequences, system/sim, scan, motion_process; app: planning,
+config/storage/auth/console/schemas, hardware, jobs, service, api, main/cli).
+drivers.protocol holds values only; the simulator does not know the master.
 Importing any module starts no thread (the lifespan owns the hardware).
 """
 from __future__ import annotations
@@ -196,7 +196,8 @@ def unit_graph(graph: dict[str, set[str]]) -> dict[str, set[str]]:
             continue
         u = units.setdefault(unit_of(mod), set())
         for d in deps:
-            if d not in NATIVE_CORE and "." in d and top(d) == top(mod) and unit_of(d) != unit_of(mod):
+            if (d not in NATIVE_CORE and "." in d and top(d) == top(mod)
+                    and unit_of(d) != unit_of(mod)):
                 u.add(unit_of(d))
     return units
 
@@ -206,18 +207,20 @@ def test_no_import_cycle_between_subpackages():
 
 
 def test_layer_finder_finds_a_planted_cycle_between_subpackages():
-    graph = {"drivers.protocol.codec": {"drivers.cycle.live"}, "drivers.cycle.live": {"drivers.errors"},
-             "drivers.cycle.rt": {"drivers.protocol.sdo"}, "drivers.protocol.sdo": set(),
-             "drivers.errors": set()}
+    graph = {"drivers.protocol.codec": {"drivers.cycle.live"},
+             "drivers.cycle.live": {"drivers.errors"},
+             "drivers.cycle.rt": {"drivers.protocol.sdo"},
+             "drivers.protocol.sdo": set(), "drivers.errors": set()}
     assert find_cycles(unit_graph(graph)) == [["drivers.cycle", "drivers.protocol"]]
 
 
 # Each package's layers, bottom first: a layer imports only its own and lower ones.
 LAYERS = {
     "drivers": [{"drivers.errors"}, {"drivers.protocol", "drivers.config"}, {"drivers.transport"},
-                {"drivers.cycle"}, {"drivers.system", "drivers.sim"}, {"drivers.scan"},
-                {"drivers.motion_process"}],
-    "app": [{"app.planning"}, {"app.config", "app.storage", "app.auth", "app.console", "app.schemas"},
+                {"drivers.cycle"}, {"drivers.sequences"}, {"drivers.system", "drivers.sim"},
+                {"drivers.scan"}, {"drivers.motion_process"}],
+    "app": [{"app.planning"},
+            {"app.config", "app.storage", "app.auth", "app.console", "app.schemas"},
             {"app.hardware"}, {"app.jobs"}, {"app.service"}, {"app.api"}, {"app.main", "app.cli"}],
 }
 
