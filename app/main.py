@@ -3,7 +3,8 @@
 ``create_app(settings, data_dir)`` builds the app; nothing is opened at import time or in the
 factory. The lifespan owns everything with a life cycle — storage, the tokens, the bus with the
 drives (and the embedded simulated drives), the job runner thread — opened by the one
-composition root :func:`app.service.composition.open_service` and closed on shutdown. Exactly one uvicorn worker: only one process may own the CAN bus.
+composition root :func:`app.service.composition.open_service` and closed on shutdown. Exactly one
+uvicorn worker: only one process may own the CAN bus.
 """
 from __future__ import annotations
 
@@ -38,7 +39,8 @@ def create_app(settings=None, data_dir: str | os.PathLike | None = None,
                fresh_start: bool = False) -> FastAPI:
     """The service. ``settings`` is a validated MachineSettings (None → embedded default).
     ``fresh_start``: a missing/empty/corrupt database beside existing plans is moved aside
-    (``<data>/aside-<time>/``) instead of refusing to start (``app.storage.datadir.check_data_dir``)."""
+    (``<data>/aside-<time>/``) instead of refusing to start
+    (``app.storage.datadir.check_data_dir``)."""
     from .api import console, drives, health, jobs, machine, plans, session, views
     from .api.errors import install_error_handlers
     from .api.limits import BodySizeLimit

@@ -24,12 +24,12 @@ Variants (``--only``, comma-separated):
 * ``floor``    — a second copy of the C loop (calibration: the ratios of identical programs);
 * ``null``     — the drive layer's cycle thread (``drivers/cycle/cycler.py``) in this process on the
   null bus (four perfect drives inside the bus object: bench_cycle.NullDrivesBus), streaming;
-* ``process``  — a ``DriveProcess`` (``drivers/motion_process/client.py``): the cycle thread in a motion
-  process of its own, with the simulated drives on the virtual bus in that process, real-bus
+* ``process``  — a ``DriveProcess`` (``drivers/motion_process/client.py``): the cycle thread in a
+  motion process of its own, with the simulated drives on the virtual bus in that process, real-bus
   rules (2 misses, TPDO timeout 3), streaming;
-* ``embedded`` — the embedded default exactly as the service opens it (``app.hardware.motion.Hardware``
-  on ``configs/simulator.toml``: 4 ms, the service's motion process and simulator options),
-  streaming through its DriveProcess.
+* ``embedded`` — the embedded default exactly as the service opens it
+  (``app.hardware.motion.Hardware`` on ``configs/simulator.toml``: 4 ms, the service's motion
+  process and simulator options), streaming through its DriveProcess.
 
 ``--poll-hz N`` also queries the system's snapshot N times a second while measuring, as the
 service's job monitor does (10 Hz at the default progress rate).

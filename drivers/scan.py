@@ -70,7 +70,8 @@ class NodeReport:
 
 class BusProbe:
     """A receive thread on one bus (borrowed or owned): heartbeats of every node are recorded,
-    SDO answers are routed to an :class:`~drivers.protocol.sdo.SdoClient`. Close it (context manager)."""
+    SDO answers are routed to an :class:`~drivers.protocol.sdo.SdoClient`. Close it (context
+    manager)."""
 
     def __init__(self, bus: can.BusABC, *, owns_bus: bool = False, sdo_timeout_s: float = 0.5):
         self.bus = bus

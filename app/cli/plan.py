@@ -1,8 +1,8 @@
 """``moldclean plan REQUEST.json [--machine M.toml] --out DIR [--format csv|npz] [--force]``.
 
 Validates the request and the output path before any work, plans on the machine, and writes
-the plan directory atomically (``app.storage.planfiles``). ``--out`` never destroys what this tool did
-not write: a plan directory is replaced as a whole, a new or empty directory is filled, and a
+the plan directory atomically (``app.storage.planfiles``). ``--out`` never destroys what this tool
+did not write: a plan directory is replaced as a whole, a new or empty directory is filled, and a
 file or any other non-empty directory is refused unless ``--force``.
 """
 from __future__ import annotations

@@ -1,8 +1,8 @@
 """``moldclean run PLAN_DIR [--machine MACHINE.toml]``: a plan directory to the drives.
 
-Opens exactly what the service opens (:func:`app.service.composition.open_service`, storage in memory) and
-runs the same :class:`~app.jobs.runner.JobRunner`: commission and enable the drives, home the
-unreferenced axes, the limit-checked connecting move from the actual position, then every
+Opens exactly what the service opens (:func:`app.service.composition.open_service`, storage in
+memory) and runs the same :class:`~app.jobs.runner.JobRunner`: commission and enable the drives,
+home the unreferenced axes, the limit-checked connecting move from the actual position, then every
 planned cycle. A progress line on stderr. Ctrl-C = controlled stop along the path (a second
 Ctrl-C is ignored while the drives decelerate); exit codes from :mod:`app.cli.exits`.
 """

@@ -1,6 +1,7 @@
-"""The hardware the service owns: one motion process (:class:`drivers.motion_process.client.DriveProcess`)
-with the CAN bus and the DriveSystem and, for the embedded default (``[bus] simulated = true``),
-four simulated CiA 402 drives on the same bus inside that process.
+"""The hardware the service owns: one motion process
+(:class:`drivers.motion_process.client.DriveProcess`) with the CAN bus and the DriveSystem and, for
+the embedded default (``[bus] simulated = true``), four simulated CiA 402 drives on the same bus
+inside that process.
 
 The cycle thread runs in that process, so it never shares a GIL with uvicorn, the API threads
 or the job thread here. Created and opened only in the lifespan (or by ``moldclean run``),

@@ -35,7 +35,8 @@ class Service:
 
     data_dir : the service's data directory (None for ``moldclean run``: storage in memory)
     tokens : the bearer tokens (None for ``moldclean run``, which has no HTTP side)
-    planner : the planner worker pool (``app.service.planner_pool.PlannerPool``; None without ``planner``)
+    planner : the planner worker pool (``app.service.planner_pool.PlannerPool``; None without
+    ``planner``)
     """
 
     settings: "MachineSettings"
@@ -64,8 +65,8 @@ def open_service(settings: "MachineSettings", stack: contextlib.ExitStack, *,
     ``auto_home``: the runner homes unreferenced axes before a job (``run``; the service
     homes only on request). Commissioning failures do not raise here: the hardware reports
     them as not ready (``Hardware.readiness``) until a reset. ``fresh_start``: a lost database
-    beside existing plans is moved aside instead of refused (``app.storage.datadir``); the work limits,
-    plan cache and retention come from ``[service]``.
+    beside existing plans is moved aside instead of refused (``app.storage.datadir``); the work
+    limits, plan cache and retention come from ``[service]``.
     """
     from ..hardware.motion import Hardware
     from ..jobs.events import EventBroker

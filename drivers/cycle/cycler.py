@@ -17,8 +17,9 @@ resolved once. The status tuple is replaced (one reference store) every cycle; r
 take a lock the cycle thread needs.
 
 On a python-can SocketCAN bus the cycle thread talks to the bus's raw socket itself
-(:class:`drivers.transport.socketcan_io.SocketcanIO`); on python-can's virtual bus it delivers frames to the
-other buses' queues without ``deepcopy`` (:class:`drivers.transport.virtual_io.VirtualIO`).
+(:class:`drivers.transport.socketcan_io.SocketcanIO`); on python-can's virtual bus it delivers
+frames to the other buses' queues without ``deepcopy``
+(:class:`drivers.transport.virtual_io.VirtualIO`).
 """
 from __future__ import annotations
 

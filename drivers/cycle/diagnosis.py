@@ -1,7 +1,7 @@
 """Fault diagnosis off the cycle thread: the drive's own error code (0x603F) after an alarm.
 
-When the cycle thread raises a drive alarm (:meth:`drivers.cycle.cycler.Cycler._alarm`: EMCY, Fault in
-the statusword, a silent drive, a following error …) it has already started the controlled stop
+When the cycle thread raises a drive alarm (:meth:`drivers.cycle.cycler.Cycler._alarm`: EMCY, Fault
+in the statusword, a silent drive, a following error …) it has already started the controlled stop
 along the path; it then hands the alarm to :class:`FaultDiagnosis` (one ``SimpleQueue.put``, no
 lock, no I/O). This thread reads 0x603F:00 (U16) from the faulted node by expedited SDO — the
 request goes out through the cycle thread's frame queue, the answer comes back through

@@ -1,6 +1,6 @@
-"""Per-drive live data, shared by the cycle thread (:mod:`drivers.cycle.cycler`, which writes it) and
-the fault diagnosis thread (:mod:`drivers.cycle.diagnosis`, which reads the node id and counts its
-pending reads)."""
+"""Per-drive live data, shared by the cycle thread (:mod:`drivers.cycle.cycler`, which writes it)
+and the fault diagnosis thread (:mod:`drivers.cycle.diagnosis`, which reads the node id and counts
+its pending reads)."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field

@@ -463,7 +463,8 @@ class DriveProcess:
         return self._query.call("lateness_histogram")
 
     def cycle_timing(self, measure_work: bool | None = None):
-        """The child cycle thread's ``drivers.cycle.rt.CycleTiming`` (see DriveSystem.cycle_timing)."""
+        """The child cycle thread's ``drivers.cycle.rt.CycleTiming`` (see
+        DriveSystem.cycle_timing)."""
         return self._query.call("cycle_timing", (measure_work,))
 
     def snapshot(self):

@@ -1,8 +1,8 @@
 """Direct, non-blocking I/O on a python-can ``SocketcanBus``'s raw socket, for the cycle thread.
 
-The cycle thread (:mod:`drivers.cycle.cycler`) talks to the bus's raw socket itself: one non-blocking
-``send`` of a prebuilt 16-byte frame per CAN frame and one non-blocking ``recvmsg`` per received
-frame, parsed by python-can's own ``capture_message``
+The cycle thread (:mod:`drivers.cycle.cycler`) talks to the bus's raw socket itself: one
+non-blocking ``send`` of a prebuilt 16-byte frame per CAN frame and one non-blocking ``recvmsg`` per
+received frame, parsed by python-can's own ``capture_message``
 (same timestamps and flags). python-can's ``send``/``recv`` add a ``select`` and clock reads per
 frame, which is half of the syscalls of a cycle (each costs ≈ 20 µs in UML). Errors map exactly
 as python-can maps them: ENOBUFS → ``CanOperationError(error_code=ENOBUFS)`` (retried within

@@ -1,6 +1,6 @@
-"""0x603F after a drive alarm: read by SDO off the cycle thread (drivers.cycle.diagnosis) and carried by
-the FaultInfo of the stream result, the snapshot, DriveFault and the fault events — or left out
-when the drive does not answer, without holding up the stop."""
+"""0x603F after a drive alarm: read by SDO off the cycle thread (drivers.cycle.diagnosis) and
+carried by the FaultInfo of the stream result, the snapshot, DriveFault and the fault events — or
+left out when the drive does not answer, without holding up the stop."""
 import numpy as np
 import pytest
 from drv_support import ramp, running, strict_tpdo_timeout
