@@ -22,14 +22,14 @@ programs get, i.e. the ratio's own noise.
 Variants (``--only``, comma-separated):
 
 * ``floor``    — a second copy of the C loop (calibration: the ratios of identical programs);
-* ``null``     — the drive layer's cycle thread (``drivers/cycler.py``) in this process on the
+* ``null``     — the drive layer's cycle thread (``drivers/cycle/cycler.py``) in this process on the
   null bus (four perfect drives inside the bus object: bench_cycle.NullDrivesBus), streaming;
-* ``process``  — a ``DriveProcess`` (``drivers/process.py``): the cycle thread in a motion
-  process of its own, with the simulated drives on the virtual bus in that process, real-bus
+* ``process``  — a ``DriveProcess`` (``drivers/motion_process/client.py``): the cycle thread in a
+  motion process of its own, with the simulated drives on the virtual bus in that process, real-bus
   rules (2 misses, TPDO timeout 3), streaming;
-* ``embedded`` — the embedded default exactly as the service opens it (``app.hardware.Hardware``
-  on ``configs/simulator.toml``: 4 ms, the service's motion process and simulator options),
-  streaming through its DriveProcess.
+* ``embedded`` — the embedded default exactly as the service opens it
+  (``app.hardware.motion.Hardware`` on ``configs/simulator.toml``: 4 ms, the service's motion
+  process and simulator options), streaming through its DriveProcess.
 
 ``--poll-hz N`` also queries the system's snapshot N times a second while measuring, as the
 service's job monitor does (10 Hz at the default progress rate).
@@ -136,7 +136,7 @@ class Floor:
 
 
 def window_of(t0, t1, seconds: float) -> Window:
-    """A variant's Window from two ``drivers.rt.CycleTiming`` readings."""
+    """A variant's Window from two ``drivers.cycle.rt.CycleTiming`` readings."""
     d = t1.since(t0)
     p50, p99, p999, mx = d.lateness_us((50, 99, 99.9, 100))
     nan = float("nan")
@@ -240,7 +240,7 @@ def v_null(a, exe):
 
 
 def v_process(a, exe):
-    from drivers.process import DriveProcess
+    from drivers.motion_process.client import DriveProcess
 
     cfg = make_config("virtual", f"ratio-{uuid.uuid4().hex[:8]}", a.cycle, a.sched_fifo)
     with DriveProcess(cfg, simulated=True) as dp:
@@ -254,8 +254,8 @@ def v_process(a, exe):
 
 
 def v_embedded(a, exe):
-    from app.hardware import Hardware
-    from app.settings import load_settings
+    from app.hardware.motion import Hardware
+    from app.config.settings import load_settings
 
     s = load_settings(None)
     s = s.model_copy(update={"bus": s.bus.model_copy(update={"sched_fifo": a.sched_fifo})})

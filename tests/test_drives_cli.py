@@ -14,8 +14,8 @@ from pathlib import Path
 import can
 import pytest
 
-from app.commission import (FAULT, MISMATCH, MISSING, OK, UNEXPECTED, check_drives, judge)
-from drivers import codec
+from app.hardware.commission import (FAULT, MISMATCH, MISSING, OK, UNEXPECTED, check_drives, judge)
+from drivers.protocol import codec
 from drivers.config import AxisDriveConfig, BusConfig
 from drivers.scan import BusProbe, scan
 from drivers.sim import SimulatedDrives
@@ -111,7 +111,7 @@ def test_check_walks_enable_and_disable_without_moving(channel):
 
 
 def test_check_stops_at_the_failing_step_and_names_the_node(channel):
-    from drivers.cia402 import State
+    from drivers.protocol.cia402 import State
 
     cfg = config(channel)
     with SimulatedDrives(("virtual", channel), (1, 2, 3, 4), sync_loss_periods=55) as sim, \
@@ -164,7 +164,7 @@ def test_check_names_the_python_cycle_and_why():
 
 def test_invalid_input_is_exit_2(tmp_path):
     bad = tmp_path / "machine.toml"
-    from app.settings import CONFIG_DIR
+    from app.config.settings import CONFIG_DIR
     bad.write_text((CONFIG_DIR / "simulator.toml").read_text().replace(
         "node_id = 2", "node_id = 1", 1))
     for cmd in ("scan", "check"):
@@ -175,7 +175,7 @@ def test_invalid_input_is_exit_2(tmp_path):
 
 
 def test_a_bus_that_cannot_be_opened_is_exit_4(tmp_path):
-    from app.settings import CONFIG_DIR
+    from app.config.settings import CONFIG_DIR
     m = tmp_path / "machine.toml"
     m.write_text((CONFIG_DIR / "gantry.toml").read_text().replace(
         'channel = "can0"', 'channel = "mcnosuch0"'))
