@@ -7,7 +7,7 @@
 # --- build stage: install the project and its dependencies into a self-contained venv ---------
 FROM python:3.11-slim AS build
 ENV PIP_NO_CACHE_DIR=1 PIP_DISABLE_PIP_VERSION_CHECK=1
-# a C compiler for the one compiled part, the native cycle core (drivers/_cyclecore.c: plain C,
+# a C compiler for the one compiled part, the native cycle core (drivers/native/_cyclecore.c: plain C,
 # loaded with ctypes); it stays in this stage: the run stage gets only the built library
 RUN apt-get update -q && apt-get install -y -q --no-install-recommends gcc libc6-dev \
  && rm -rf /var/lib/apt/lists/*

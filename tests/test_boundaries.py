@@ -5,7 +5,7 @@ Imports flow app.api → app.jobs → app.planning and → drivers, never back.
 No import cycle inside a package (module-level, function-level and TYPE_CHECKING imports
 alike: each is a dependency), and none between the subpackages of app or of drivers, which
 import only downwards through the layers of LAYERS (drivers: errors, protocol/config,
-transport, cycle, sequences, system/sim, scan, motion_process; app: planning,
+native, transport, cycle, sequences, system/sim, scan, motion_process; app: planning,
 config/storage/auth/console/schemas, hardware, jobs, service, api, main/cli).
 drivers.protocol holds values only; the simulator does not know the master.
 Importing any module starts no thread (the lifespan owns the hardware).
@@ -176,13 +176,6 @@ def test_no_import_cycle_inside_a_package():
     assert find_cycles(_internal_graph()) == []
 
 
-# The native cycle core (drivers.native, drivers.native_cycle) is the C counterpart of
-# drivers.cycle but sits at the package top, importing five modules through aliases at their
-# top-level paths; the wire (transport) uses its rings. Its edges are left out of the layer graph.
-NATIVE_CORE = {"drivers.native", "drivers.native_cycle", "drivers.codec", "drivers.cia402",
-               "drivers.live", "drivers.stream", "drivers.wire"}
-
-
 def unit_of(mod: str) -> str:
     """The layer a module belongs to: its subpackage of app/drivers, or the top module itself."""
     return ".".join(mod.split(".")[:2])
@@ -192,11 +185,11 @@ def unit_graph(graph: dict[str, set[str]]) -> dict[str, set[str]]:
     """Subpackage → the subpackages of the same top package it imports."""
     units: dict[str, set[str]] = {}
     for mod, deps in graph.items():
-        if mod in NATIVE_CORE or "." not in mod:
+        if "." not in mod:
             continue
         u = units.setdefault(unit_of(mod), set())
         for d in deps:
-            if (d not in NATIVE_CORE and "." in d and top(d) == top(mod)
+            if ("." in d and top(d) == top(mod)
                     and unit_of(d) != unit_of(mod)):
                 u.add(unit_of(d))
     return units
@@ -216,7 +209,8 @@ def test_layer_finder_finds_a_planted_cycle_between_subpackages():
 
 # Each package's layers, bottom first: a layer imports only its own and lower ones.
 LAYERS = {
-    "drivers": [{"drivers.errors"}, {"drivers.protocol", "drivers.config"}, {"drivers.transport"},
+    "drivers": [{"drivers.errors"}, {"drivers.protocol", "drivers.config"}, {"drivers.native"},
+                {"drivers.transport"},
                 {"drivers.cycle"}, {"drivers.sequences"}, {"drivers.system", "drivers.sim"},
                 {"drivers.scan"}, {"drivers.motion_process"}],
     "app": [{"app.planning"},

@@ -41,7 +41,7 @@ from ..config import BusConfig
 from .diagnosis import FaultDiagnosis
 from .live import RING, AxisLive
 from .monitor import EMCY, HB, SDO, TPDO, Monitors
-from ..native_cycle import NativeCycles
+from .native_cycles import NativeCycles
 from ..transport.socketcan_io import SocketcanIO
 from .stream import EventQueue, StreamEvent, StreamRun
 from ..transport.virtual_io import VirtualIO

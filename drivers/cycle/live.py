@@ -5,10 +5,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from ..protocol import codec
 from ..errors import FaultInfo
-
-RING = 8  # targets remembered per axis, indexed by SYNC index % RING
+from ..native import RING  # targets remembered per axis, indexed by SYNC index % RING (the header's)
+from ..protocol import codec
 
 
 @dataclass(slots=True)

@@ -44,7 +44,7 @@ class VirtualIO:
 
     def send(self, msg: can.Message, keep_timestamp: bool = False) -> None:
         """``keep_timestamp``: deliver with ``msg.timestamp`` (when it went on a wire, see
-        :mod:`drivers.wire`) instead of now, as ``preserve_timestamps`` buses always do."""
+        :mod:`drivers.transport.wire`) instead of now, as ``preserve_timestamps`` buses always do."""
         bus = self.bus
         if not bus._open:
             raise can.CanOperationError("Cannot operate on a closed bus")

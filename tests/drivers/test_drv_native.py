@@ -1,4 +1,4 @@
-"""The native cycle core (drivers.native, drivers/_cyclecore.c): built with the package, the same
+"""The native cycle core (drivers.native, drivers/native/_cyclecore.c): built with the package, the same
 frames as the Python cycle, and every reason to hand a cycle back honoured.
 
 These run on the test's bus (python-can virtual by default: the wire's rings,

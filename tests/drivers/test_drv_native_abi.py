@@ -1,4 +1,4 @@
-"""The native cycle core's boundary with Python (drivers/_cyclecore.h): one header read by both
+"""The native cycle core's boundary with Python (drivers/native/_cyclecore.h): one header read by both
 sides, the ABI check that refuses a library built from another header, the extension module
 the import system finds, and the atomic kick counter."""
 from __future__ import annotations
@@ -69,7 +69,7 @@ def test_the_header_is_the_layout_of_both_sides():
 
 
 def test_the_core_is_an_extension_module_found_by_its_name():
-    module = importlib.import_module("drivers._cyclecore")
+    module = importlib.import_module("drivers.native._cyclecore")
     assert module.ABI_VERSION == native.ABI_VERSION
     assert native._library_path() == Path(module.__file__)
     assert native.status() == f"native ({Path(module.__file__).name}, ABI {native.ABI_VERSION})"

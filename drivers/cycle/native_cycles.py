@@ -11,11 +11,12 @@ from __future__ import annotations
 
 import time
 
-from . import codec, native
-from .cia402 import CW_OMS4, State, state_of
+from .. import native
+from ..protocol import codec
+from ..protocol.cia402 import CW_OMS4, State, state_of
+from ..transport.wire import parse_record
 from .live import RING
 from .stream import StreamEvent
-from .wire import parse_record
 
 _OP_ENABLED = State.OPERATION_ENABLED
 _NMT_OP = codec.NmtState.OPERATIONAL

@@ -1,4 +1,4 @@
-"""The native cycle core (``drivers/_cyclecore.c``): loader and the arrays it works on.
+"""The native cycle core (``drivers/native/_cyclecore.c``): loader and the arrays it works on.
 
 A running stream's steady cycles — SYNC, RPDO1 per drive from the planned row, the host
 heartbeat, the drain of TPDO1/heartbeat frames, the stop checks — are the same every cycle, and
@@ -10,13 +10,13 @@ reason is :attr:`Core.reason` (``R_*``). The Python cycle remains the reference:
 implemented there, the core only repeats the steady case of it, and the HIL and host suites
 run both (``MOLDCLEAN_NATIVE=0`` selects the Python cycle everywhere).
 
-The boundary is ``drivers/_cyclecore.h``: every slot index (``S_*`` state, ``A_*`` per drive,
+The boundary is ``drivers/native/_cyclecore.h``: every slot index (``S_*`` state, ``A_*`` per drive,
 ``RG_*`` ring header), size and constant (``R_*``, ``MODE_*``, ``RING``, ``RX_RECORD`` …) is
 written there once. The C core compiles it; this module parses it on import (:func:`parse_header`:
 the names become this module's constants) and :func:`load` compares it with the table and ABI
 version the built library exports (``mc_layout``, ``mc_abi_version``), refusing a library built
 from another header with one log line. The library is built with the package (``setup.py``: the
-optional extension module ``drivers._cyclecore``, so an install without a C compiler still
+optional extension module ``drivers.native._cyclecore``, so an install without a C compiler still
 works, on the Python cycle) and found by importing it. :func:`load` returns None when it is
 missing, refused or disabled; :func:`status` says which and why.
 """
@@ -31,7 +31,6 @@ from pathlib import Path
 
 import numpy as np
 
-from .live import RING as _PYTHON_RING
 
 log = logging.getLogger(__name__)
 
@@ -92,12 +91,12 @@ _SIGNATURES = {  # name: (restype, argtypes) of every call into the library
 
 
 def _library_path() -> Path | str:
-    """The built core's file (the extension module ``drivers._cyclecore``), or why there is
+    """The built core's file (the extension module ``drivers.native._cyclecore``), or why there is
     none (a str)."""
     try:
-        module = importlib.import_module("drivers._cyclecore")
+        module = importlib.import_module("drivers.native._cyclecore")
     except ModuleNotFoundError as exc:
-        if exc.name != "drivers._cyclecore":
+        if exc.name != "drivers.native._cyclecore":
             raise
         return "not built (installed without a C compiler?)"
     except ImportError as exc:  # e.g. a build from before the module had its init function
@@ -155,8 +154,6 @@ def load() -> ctypes.CDLL | None:
         path = _library_path()
         if isinstance(path, str):
             lib, why = None, path
-        elif RING != _PYTHON_RING:
-            lib, why = None, f"{HEADER.name} says RING {RING}, drivers.live {_PYTHON_RING}"
         else:
             lib, why = open_library(path)
         _lib, _why = (lib if lib is not None else False), why
@@ -175,7 +172,7 @@ def status() -> str:
 
 class Ring:
     """A bounded ring of fixed-size records in memory the core reads and writes too (the wire of
-    a simulated bus, :mod:`drivers.wire`). One producer and one consumer at a time; callers
+    a simulated bus, :mod:`drivers.transport.wire`). One producer and one consumer at a time; callers
     that share a side serialise themselves. ``push``/``pop`` go through the library's atomics."""
 
     def __init__(self, lib: ctypes.CDLL, capacity: int, record: int):

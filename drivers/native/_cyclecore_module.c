@@ -1,4 +1,4 @@
-/* The native cycle core's face to Python (drivers/native.py): the table of its boundary and
+/* The native cycle core's face to Python (drivers/native/__init__.py): the table of its boundary and
  * the extension module the import system finds it by. Built into the same library as
  * _cyclecore.c (setup.py); the only file of it that includes Python's headers.
  */
@@ -7,7 +7,7 @@
 
 #include "_cyclecore.h"
 
-/* --- the boundary: what drivers/native.py compares with drivers/_cyclecore.h ---------------- */
+/* --- the boundary: what drivers/native/__init__.py compares with drivers/native/_cyclecore.h ---------------- */
 #define MC_ENTRY_(name, value) { #name, name },
 static const struct mc_entry layout[] = {
     MC_CONSTANTS(MC_ENTRY_)
@@ -21,12 +21,12 @@ int64_t mc_abi_version(void) { return MC_ABI_VERSION; }
 
 const struct mc_entry *mc_layout(void) { return layout; }
 
-/* --- the extension module: `import drivers._cyclecore` finds this library by its name ------
- * drivers/native.py imports it for its path and loads the same library with ctypes (which
+/* --- the extension module: `import drivers.native._cyclecore` finds this library by its name ------
+ * drivers/native/__init__.py imports it for its path and loads the same library with ctypes (which
  * releases the GIL around mc_run); the module itself holds only the ABI version. */
 static struct PyModuleDef module = {
-    PyModuleDef_HEAD_INIT, "drivers._cyclecore",
-    "The native cycle core (drivers/_cyclecore.c), called through ctypes by drivers.native.",
+    PyModuleDef_HEAD_INIT, "drivers.native._cyclecore",
+    "The native cycle core (drivers/native/_cyclecore.c), called through ctypes by drivers.native.",
     -1, NULL, NULL, NULL, NULL, NULL
 };
 

@@ -1,4 +1,4 @@
-/* The cycle thread's steady-stream cycles without the Python interpreter (drivers/native.py).
+/* The cycle thread's steady-stream cycles without the Python interpreter (drivers/native/__init__.py).
  *
  * One call, mc_run(), runs up to st[S_MAX_CYCLES] cycles of a running stream exactly as
  * drivers/cycler.py does them in Python — absolute sleep, SYNC, one RPDO1 per drive with the
@@ -18,13 +18,13 @@
  * Transports: MODE_RAW — a bound CAN_RAW socket (struct can_frame; one sendmmsg per cycle,
  * recvmmsg batches; receive time from the SO_TIMESTAMPNS/SO_TIMESTAMP control message python-can
  * enables, else the clock); MODE_WIRE — two in-memory rings in front of a simulated bus
- * (drivers/wire.py; st[S_TXRING], st[S_RXRING] hold their addresses): records of the 16-byte
+ * (drivers/transport/wire.py; st[S_TXRING], st[S_RXRING] hold their addresses): records of the 16-byte
  * can_frame and its time on the wire [s, double] both ways (struct mc_record; sent: the
  * cycle's SYNC time), and one eventfd write a cycle (st[S_DOORBELL]) that wakes the bridge.
  * Linux only.
  *
  * Every index, size and constant shared with Python is in _cyclecore.h; _cyclecore_module.c
- * exports them (mc_layout) with the ABI version, and drivers/native.py refuses a library whose
+ * exports them (mc_layout) with the ABI version, and drivers/native/__init__.py refuses a library whose
  * table differs from that header. Another thread touches only st[S_KICK] (mc_kick) and the rings'
  * head and tail (mc_ring_*): C11 atomics, below.
  */
@@ -104,7 +104,7 @@ static void sleep_until(int64_t deadline) {
         ;
 }
 
-/* --- rings: the wire of a simulated bus (drivers/wire.py) -------------------------------
+/* --- rings: the wire of a simulated bus (drivers/transport/wire.py) -------------------------------
  * int64 header (RG_*), then capacity records. One producer at a time (the cycle thread for tx;
  * the Python side serialises its rx producers with a lock), one consumer; head and tail only
  * grow, each published with a release store after its record is written or read. */

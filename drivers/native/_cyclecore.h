@@ -1,7 +1,7 @@
 /* The native cycle core's boundary with Python: every slot index, size and constant that
- * drivers/_cyclecore.c and drivers/native.py share, in one place.
+ * drivers/native/_cyclecore.c and drivers/native/__init__.py share, in one place.
  *
- * Both sides read this file. The C core compiles it; drivers/native.py parses it when it is
+ * Both sides read this file. The C core compiles it; drivers/native/__init__.py parses it when it is
  * imported (the lists below, nothing else) and compares it with the table the built library
  * exports (mc_abi_version, mc_layout), so a library built from another version of this file is
  * refused and the Python cycle runs instead. Rules for editing:
@@ -29,7 +29,7 @@
     X(MAX_CYCLES, 64)   /* cycles one mc_run call runs at most */ \
     X(MAX_AXES, 16) \
     X(MODE_RAW, 1)      /* st[S_FD]: a bound CAN_RAW socket */ \
-    X(MODE_WIRE, 2)     /* st[S_TXRING], st[S_RXRING]: the rings of drivers/wire.py */ \
+    X(MODE_WIRE, 2)     /* st[S_TXRING], st[S_RXRING]: the rings of drivers/transport/wire.py */ \
     X(R_BUDGET, 1)      /* st[S_MAX_CYCLES] cycles done */ \
     X(R_KICK, 2)        /* kicked (mc_kick) before the next sleep */ \
     X(R_MISS, 3)        /* woke a cycle or more late */ \
