@@ -8,10 +8,10 @@
 
 Variants (``--only`` picks a comma-separated subset):
 
-* ``virtual`` — DriveSystem streaming to the 4 simulated drives on python-can's in-process
-  ``virtual`` bus. The simulator runs in the *same* process (``virtual`` cannot cross
-  processes), so the cycle thread's CPU includes the bus's deep copy of every frame into the
-  simulator's queue, and the two threads share the GIL.
+* ``virtual`` — DriveSystem streaming to the 4 simulated drives on the in-process ``virtual``
+  bus (:mod:`drivers.virtual_io`). The simulator runs in the *same* process (``virtual`` cannot
+  cross processes), so the cycle thread's CPU includes the bus's delivery of every frame into
+  the simulator's queue, and the two threads share the GIL.
 * ``null`` — the same DriveSystem on :class:`NullDrivesBus`: four perfect drives inside the bus
   object (no threads, no copies; every SYNC queues the 4 TPDO1 answers with the last targets).
   This isolates the cycle thread's own cost.
@@ -55,6 +55,7 @@ from drivers import codec, rt  # noqa: E402
 from drivers.config import AxisDriveConfig, BusConfig  # noqa: E402
 from drivers.errors import DriveError, StreamRefused  # noqa: E402
 from drivers.system import DriveSystem  # noqa: E402
+from drivers.virtual_io import open_can  # noqa: E402
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 NODES = (1, 2, 3, 4)
@@ -356,7 +357,7 @@ class SyncRecorder:
     def __init__(self, interface: str, channel: str):
         kw = {"can_filters": [{"can_id": codec.SYNC_ID, "can_mask": 0x7FF, "extended": False}]} \
             if interface == "socketcan" else {}
-        self.bus = can.Bus(interface=interface, channel=channel, **kw)
+        self.bus = open_can(interface, channel, **kw)
         self.ts: list[float] = []
         self._stop = threading.Event()
         self._t = threading.Thread(target=self._run, daemon=True)
@@ -381,7 +382,7 @@ def ref_channel(a) -> str:
 def bench_send_periodic(a) -> dict:
     ch = ref_channel(a)
     rec = SyncRecorder(a.interface, ch)
-    bus = can.Bus(interface=a.interface, channel=ch)
+    bus = open_can(a.interface, ch)
     load0 = loadavg()
     try:
         task = bus.send_periodic(can.Message(arbitration_id=codec.SYNC_ID, data=b"",
@@ -408,7 +409,7 @@ def bench_send_periodic(a) -> dict:
 def bench_naive(a) -> dict:
     ch = ref_channel(a)
     rec = SyncRecorder(a.interface, ch)
-    bus = can.Bus(interface=a.interface, channel=ch)
+    bus = open_can(a.interface, ch)
     lat = array.array("d")
     load0 = loadavg()
     try:

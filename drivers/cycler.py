@@ -9,16 +9,15 @@ A late wake-up skips the missed deadlines, never bursts.
 Per-cycle cost (the loop must stay far below the cycle): the SYNC and the RPDO1 ``can.Message``
 objects are built once and their 6 data bytes rewritten in place (``struct.pack_into``); this
 relies on ``bus.send`` being synchronous (python-can's interfaces encode or copy the frame before
-returning, the virtual bus deep-copies it). Received frames are dispatched through one dict
-lookup by COB-ID, pulled with the bus's ``_recv_internal(0)`` (python-can's documented
-extension point; the ``recv`` wrapper only adds timing, logging and software filtering that the
-dispatch makes redundant), statuswords are decoded through a memo, and configuration values are
-resolved once. The status tuple is replaced (one reference store) every cycle; readers never
-take a lock the cycle thread needs.
+returning, the in-process bus copies its data into each receiver's message). Received frames
+are dispatched through one dict lookup by COB-ID, pulled without waiting (the I/O path's
+``poll``), statuswords are decoded through a memo, and configuration values are resolved once.
+The status tuple is replaced (one reference store) every cycle; readers never take a lock the
+cycle thread needs.
 
-On a python-can SocketCAN bus the cycle thread talks to the bus's raw socket itself
-(:class:`drivers.socketcan_io.SocketcanIO`); on python-can's virtual bus it delivers frames to the
-other buses' queues without ``deepcopy`` (:class:`drivers.virtual_io.VirtualIO`).
+Which I/O the thread uses on its bus (the raw SocketCAN socket, the native core's wire, the
+in-process bus's own calls, or python-can's public ``send``/``recv``) is chosen once, by
+:func:`drivers.cycle_io.cycle_io`.
 """
 from __future__ import annotations
 
@@ -39,10 +38,8 @@ from .diagnosis import FaultDiagnosis
 from .live import RING, AxisLive
 from .monitor import EMCY, HB, SDO, TPDO, Monitors
 from .native_cycle import NativeCycles
-from .socketcan_io import SocketcanIO
+from .cycle_io import cycle_io
 from .stream import EventQueue, StreamEvent, StreamRun
-from .virtual_io import VirtualIO
-from .wire import Wire, WireIO, wire_usable
 
 MAX_RX_PER_CYCLE = 256
 MAX_QUEUED_PER_CYCLE = 4
@@ -109,51 +106,30 @@ class Cycler(Monitors, NativeCycles):
         #: TPDO freshness rule [cycles]; read every cycle (tests tighten it live)
         self._tpdo_timeout_cycles = config.tpdo_timeout_cycles
         self._half_cycle_ns = self.cycle_ns // 2
-        # transmit "frames": can.Message for bus.send, or raw 16-byte frames on SocketCAN
-        self.raw_io: SocketcanIO | None = None
-        self._bus_send = bus.send
-        self._frame_of: Callable[[can.Message], object] = lambda m: m
-        if type(bus).recv is can.BusABC.recv:
-            self._recv = bus._recv_internal
-        else:  # a bus that overrides recv() itself: go through it
-            self._recv = lambda timeout: (bus.recv(timeout), True)
+        # transmit "frames": can.Message, or can_frames on SocketCAN and the wire (cycle_io)
         lib = native.load()
-        self.wire: Wire | None = None
-        self.core: native.Core | None = None
-        core_mode, core_fd = 0, -1
-        if SocketcanIO.usable(bus):
-            self.raw_io = io = SocketcanIO(bus)
-            self._bus_send = io.send
-            self._recv = io.recv_internal
-            self._frame_of = io.build
-            core_mode, core_fd = native.MODE_RAW, io.sock.fileno()
-        elif lib is not None and wire_usable(bus):  # a simulated bus, for the native core
-            self.wire = Wire(bus, lib, config.cycle_s)
-            wio = WireIO(self.wire)
-            self._bus_send = wio.send
-            self._recv = wio.recv_internal
-            self._frame_of = wio.build
-            core_mode = native.MODE_WIRE
-        elif VirtualIO.usable(bus):  # the embedded default: no deepcopy per frame
-            vio = VirtualIO(bus)
-            self._bus_send = vio.send
-            self._recv = vio.recv_internal
+        self.io = io = cycle_io(bus, lib, config.cycle_s)
+        self._bus_send = io.send
+        self._poll = io.poll
+        self._frame_of = io.frame_of
+        core_mode, core_fd = io.core_mode, io.core_fd
         self._sync_tx = self._frame_of(self._sync_msg)
         self._hb_tx = self._frame_of(self._hb_msg)
-        if self.raw_io is not None or self.wire is not None:  # can_frames: patch the data
+        if io.frames:  # can_frames: patch the data
             self._rpdo_tx = [bytearray(self._frame_of(m)) for m in self._rpdo_msgs]  # (offset 8)
             self._rpdo_buf = [(f, 8) for f in self._rpdo_tx]
         else:
             self._rpdo_tx = list(self._rpdo_msgs)
             self._rpdo_buf = [(m.data, 0) for m in self._rpdo_msgs]
+        self.core: native.Core | None = None
         if lib is not None and core_mode:
             self.core = native.Core(
                 lib, core_mode, core_fd, len(self.axes), self.cycle_ns,
                 self._hb_limit_ns, self._hb_period_ns,
                 max(1, round(NATIVE_HANDBACK_S / config.cycle_s)),
                 bytes(self._sync_tx), bytes(self._hb_tx),
-                (self.wire.tx, self.wire.rx) if self.wire is not None else None,
-                self.wire.doorbell if self.wire is not None else -1)
+                (io.wire.tx, io.wire.rx) if io.wire is not None else None,
+                io.wire.doorbell if io.wire is not None else -1)
         self.native_reasons = {}
         self.error: BaseException | None = None
         self.published: tuple = ()
@@ -204,10 +180,7 @@ class Cycler(Monitors, NativeCycles):
             t.join(timeout)
             self._thread = None
         if t is None or not t.is_alive():
-            if self.wire is not None:
-                self.wire.close(timeout)
-            elif self.raw_io is not None:
-                self.raw_io.close()
+            self.io.close(timeout)
 
     @property
     def alive(self) -> bool:
@@ -443,11 +416,11 @@ class Cycler(Monitors, NativeCycles):
                                                   for a in self.axes]))
 
     def _drain(self) -> None:
-        recv = self._recv
+        poll = self._poll
         dispatch = self._dispatch
         s = self.sync_index
         for _ in range(MAX_RX_PER_CYCLE):
-            msg = recv(0.0)[0]
+            msg = poll()
             if msg is None:
                 return
             dispatch(msg, s)

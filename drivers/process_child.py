@@ -1,6 +1,6 @@
 """The motion process itself: what runs in the child that :class:`drivers.process.DriveProcess`
 spawns. It owns the bus, the :class:`~drivers.system.DriveSystem` (and its cycle thread) and,
-when simulated, the :class:`~drivers.sim.SimulatedDrives` on the same channel (python-can's
+when simulated, the :class:`~drivers.sim.SimulatedDrives` on the same channel (the in-process
 ``virtual`` bus only connects buses of one process).
 
 Threads in the child (the cycle thread aside):

@@ -24,6 +24,7 @@ from .errors import (CommissioningError, ConfigError, DriveError, DriveFault, Dr
                      FaultInfo, StreamRefused)
 from .sdo import SdoClient
 from .stream import DriveStatus, EventQueue, StreamHandle, StreamRun, StreamSnapshot
+from .virtual_io import open_can
 
 DEVICE_TYPE_402 = 0x0192
 CAN_FILTERS = [{"can_id": base, "can_mask": 0x780, "extended": False}
@@ -75,13 +76,14 @@ class LatenessHistogram:
 
 
 def open_bus(interface: str, channel: str, bitrate: int | None = None) -> can.BusABC:
-    """A python-can bus with interface and channel always explicit (no config files/env)."""
+    """The bus for ``interface``/``channel``, always explicit (no python-can config files/env):
+    ``virtual`` is the in-process bus (:mod:`drivers.virtual_io`), others python-can's."""
     kwargs: dict = {}
     if interface == "socketcan":
         kwargs["can_filters"] = CAN_FILTERS
     elif interface != "virtual" and bitrate:
         kwargs["bitrate"] = bitrate
-    return can.Bus(interface=interface, channel=channel, **kwargs)
+    return open_can(interface, channel, **kwargs)
 
 
 def interpolation_period(cycle_s: float) -> tuple[int, int]:

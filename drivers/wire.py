@@ -1,25 +1,25 @@
 """The wire between the cycle thread and a simulated bus, so the native cycle core
 (:mod:`drivers.native`) drives the embedded default and the benches too.
 
-On a real bus the core writes and reads the CAN_RAW socket itself. python-can's ``virtual``
-bus (the embedded default's simulated drives) and the benches' null bus are Python objects in
-the same process instead — no kernel between them and the cycle thread — and the wire keeps it
-that way: two in-memory :class:`~drivers.native.Ring` s.
+On a real bus the core writes and reads the CAN_RAW socket itself. The in-process bus
+(:class:`~drivers.virtual_io.InProcessBus`, the embedded default's simulated drives) and the
+benches' null bus are Python objects in the same process instead — no kernel between them and
+the cycle thread — and the wire keeps it that way: two in-memory :class:`~drivers.native.Ring` s.
 
 Both carry records of the 16-byte Linux ``can_frame`` and the time the frame went on the
 wire [s, ``time.time()`` clock, double] — what a bus stamps a frame with.
 
 * out (tx): written by the native core, which then rings the wire's doorbell (an eventfd: one
   write a cycle); the bridge thread ``drivers-wire`` wakes on it, takes what is there and sends
-  it on the bus with the time it was sent at (python-can virtual: through
-  :class:`~drivers.virtual_io.VirtualIO`), so a late bridge delays a frame but does not re-time
-  it. A Python cycle (the core handed back) delivers its frames itself, at once, after whatever
-  the core left in the ring — as without a wire;
-* in (rx): on python-can's virtual bus the cycle
-  thread's receive queue is replaced by one whose ``append`` writes the ring, so a simulated
-  drive's frame lands in the ring from the drive's own thread, stamped as python-can stamps it;
-  a bus that declares ``native_wire`` (frames only in answer to sends) is drained by the bridge
-  right after each send.
+  it on the bus with the time it was sent at (:meth:`~drivers.virtual_io.InProcessBus.send_stamped`),
+  so a late bridge delays a frame but does not re-time it. A Python cycle (the core handed back)
+  delivers its frames itself, at once, after whatever the core left in the ring — as without a
+  wire;
+* in (rx): the cycle thread's in-process endpoint is redirected
+  (:meth:`~drivers.virtual_io.InProcessBus.redirect`) into the ring, so a simulated drive's frame
+  lands in the ring from the drive's own thread, stamped as the bus stamps it; a bus that
+  declares ``native_wire`` (frames only in answer to sends) is drained by the bridge right after
+  each send.
 
 The bridge is part of the simulated world: its CPU is spent where the drives' CPU is, not in
 the cycle thread. :class:`WireIO` is the cycle thread's Python-side I/O on the rings (used
@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import ctypes
 import os
-import queue
 import select
 import struct
 import threading
@@ -39,7 +38,7 @@ import time
 import can
 
 from .native import Ring
-from .virtual_io import VirtualIO
+from .virtual_io import InProcessBus
 
 _FRAME = struct.Struct("=IB3x8s")  # struct can_frame (classic)
 _RECORD = struct.Struct("=IB3x8sd")  # the frame + its timestamp [s]
@@ -80,33 +79,8 @@ def parse_record(rec: bytes, is_rx: bool = True) -> can.Message:
 
 
 def wire_usable(bus: can.BusABC) -> bool:
-    """A bus the wire serves: python-can's virtual bus, or one that declares ``native_wire``."""
-    return VirtualIO.usable(bus) or bool(getattr(bus, "native_wire", False))
-
-
-class _RingAppender:
-    """Stands in for the deque inside the cycle thread's python-can receive queue."""
-
-    def __init__(self, wire: Wire):
-        self._wire = wire
-
-    def append(self, msg: can.Message) -> None:
-        self._wire.put_rx(msg)
-
-    def __len__(self) -> int:
-        return 0
-
-
-class _RingQueue(queue.Queue):
-    """The cycle thread's receive queue on a virtual channel: ``put`` (python-can) and
-    VirtualIO's ``queue.append`` both write the wire's rx ring. Nothing reads it as a queue."""
-
-    def __init__(self, wire: Wire):
-        self._wire = wire
-        super().__init__()
-
-    def _init(self, maxsize: int) -> None:
-        self.queue = _RingAppender(self._wire)
+    """A bus the wire serves: the in-process bus, or one that declares ``native_wire``."""
+    return type(bus) is InProcessBus or bool(getattr(bus, "native_wire", False))
 
 
 class Wire:
@@ -114,7 +88,8 @@ class Wire:
 
     Parameters
     ----------
-    bus : python-can virtual bus (the cycle thread's), or a bus with ``native_wire``
+    bus : the cycle thread's :class:`~drivers.virtual_io.InProcessBus`, or a bus with
+        ``native_wire``
     lib : the native core's library (:func:`drivers.native.load`)
     cycle_s : float — the cycle (the bridge also looks at the ring every 10 cycles unrung)
     """
@@ -128,25 +103,17 @@ class Wire:
         self.rx_dropped = 0
         self.doorbell = os.eventfd(0, os.EFD_CLOEXEC)
         self._poll_s = max(0.01, 10 * cycle_s)
-        self._vio: VirtualIO | None = None
-        if VirtualIO.usable(bus):
-            q = _RingQueue(self)
-            with bus.queue.mutex:  # frames already queued for the cycle thread go first
-                pending = list(bus.queue.queue)
-            for i, other in enumerate(bus.channel):
-                if other is bus.queue:
-                    bus.channel[i] = q
-            bus.queue = q
-            for m in pending:
-                self.put_rx(m)
-            self._vio = VirtualIO(bus)
+        self._in_process = type(bus) is InProcessBus
+        if self._in_process:  # frames already queued for the cycle thread go first
+            bus.redirect(self.put_rx)
         self._stop = threading.Event()
         self._closed = False
         self._thread = threading.Thread(target=self._bridge, name="drivers-wire", daemon=True)
         self._thread.start()
 
-    def put_rx(self, msg: can.Message) -> None:
-        rec = record_of(msg)
+    def put_rx(self, msg: can.Message, timestamp: float | None = None) -> None:
+        """``msg`` (stamped ``timestamp``, default its own) into the rx ring, or counted lost."""
+        rec = record_of(msg, timestamp)
         with self._rx_lock:
             if not self.rx.push(rec):
                 self.rx_dropped += 1  # like a receive overrun: the cycle thread's checks see it
@@ -158,21 +125,19 @@ class Wire:
     def _deliver(self, raw: bytes) -> None:
         """Put one tx record on the bus (caller holds ``_tx_lock``)."""
         msg = parse_record(raw, is_rx=False)
-        vio = self._vio
+        bus = self.bus
         try:
-            if vio is not None:
-                vio.send(msg, keep_timestamp=True)
-            else:
-                self.bus.send(msg)
+            if self._in_process:
+                bus.send_stamped(msg, msg.timestamp)
+                return
+            bus.send(msg)
         except can.CanError:
             return  # a frame lost on the wire: the cycle thread's checks see it
-        if vio is None:  # frames that exist only in answer to a send
-            bus = self.bus
-            while True:
-                got = bus._recv_internal(0.0)[0]
-                if got is None:
-                    break
-                self.put_rx(got)
+        while True:  # a native_wire bus: frames that exist only in answer to a send
+            got = bus.recv(0.0)
+            if got is None:
+                break
+            self.put_rx(got)
 
     def _flush(self) -> None:
         """Deliver everything in ``tx``, in order (caller holds ``_tx_lock``)."""
@@ -209,6 +174,8 @@ class Wire:
         if not self._thread.is_alive():
             self._closed = True
             os.close(self.doorbell)
+            if self._in_process:
+                self.bus.redirect(None)
 
 
 class WireIO:
@@ -224,6 +191,7 @@ class WireIO:
     def send(self, frame) -> None:
         self._send_now(bytes(frame) + _TS.pack(time.time()))
 
-    def recv_internal(self, timeout: float) -> tuple[can.Message | None, bool]:
+    def poll(self) -> can.Message | None:
+        """The next received frame or None (never waits)."""
         rec = self._rx_pop()
-        return (None if rec is None else parse_record(rec)), True
+        return None if rec is None else parse_record(rec)

@@ -11,7 +11,6 @@ import time
 import uuid
 from pathlib import Path
 
-import can
 import pytest
 
 from app.commission import (FAULT, MISMATCH, MISSING, OK, UNEXPECTED, check_drives, judge)
@@ -20,6 +19,7 @@ from drivers.config import AxisDriveConfig, BusConfig
 from drivers.scan import BusProbe, scan
 from drivers.sim import SimulatedDrives
 from drivers.system import DriveSystem
+from drivers.virtual_io import open_can
 
 SCRIPT = Path(sys.executable).parent / "moldclean"
 
@@ -56,7 +56,7 @@ def channel() -> str:
 
 
 def scan_judged(cfg: BusConfig, sim: SimulatedDrives, heard=()):
-    bus = can.Bus(interface="virtual", channel=cfg.channel)
+    bus = open_can("virtual", cfg.channel)
     try:
         with BusProbe(bus) as probe:
             deadline = time.monotonic() + 10

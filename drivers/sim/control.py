@@ -45,6 +45,7 @@ import can
 
 from .. import codec
 from ..cia402 import State
+from ..virtual_io import open_can
 from .node import SimNode
 
 DEFAULT_CONTROL_BASE = 0x1D5C0000
@@ -201,8 +202,7 @@ class SimControl:
         self.timeout_s = timeout_s
         if isinstance(bus, tuple):
             interface, channel = bus
-            self.bus = can.Bus(interface=interface, channel=channel,
-                               can_filters=reply_filters(base))
+            self.bus = open_can(interface, channel, can_filters=reply_filters(base))
             self._owned = True
         else:
             self.bus = bus

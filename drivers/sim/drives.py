@@ -1,4 +1,5 @@
-"""SimulatedDrives: several :class:`SimNode` drives as one node-set on any python-can bus.
+"""SimulatedDrives: several :class:`SimNode` drives as one node-set on any python-can bus
+(``("virtual", channel)``: the in-process bus of :mod:`drivers.virtual_io`).
 
 One thread receives every frame, feeds the nodes, sends their answers, and runs their
 time-driven behaviour. Every applied target is recorded per SYNC (:meth:`trace`).
@@ -14,7 +15,7 @@ from collections.abc import Callable, Iterable
 import can
 
 from .. import codec
-from ..virtual_io import VirtualIO
+from ..virtual_io import open_can
 from ..cia402 import State
 from . import control
 from .node import SimNode
@@ -46,7 +47,6 @@ class SimulatedDrives:
         else:
             self._spec = None
             self.bus = bus
-        self._bus_send = None  # set by start()
         self.node_ids = tuple(nodes)
         positions = positions or {}
         node_options = node_options or {}
@@ -74,10 +74,7 @@ class SimulatedDrives:
             return self
         if self.bus is None:
             interface, channel = self._spec  # type: ignore[misc]
-            self.bus = can.Bus(interface=interface, channel=channel)
-        # python-can's virtual bus deep-copies every frame; VirtualIO delivers the same frames
-        # without it (the sim thread holds the GIL the cycle thread needs for less time)
-        self._bus_send = VirtualIO(self.bus).send if VirtualIO.usable(self.bus) else self.bus.send
+            self.bus = open_can(interface, channel)
         self._stop.clear()
         self._thread = threading.Thread(target=self._run, name=SIM_THREAD, daemon=True)
         self._thread.start()
@@ -106,7 +103,7 @@ class SimulatedDrives:
             deadline = time.monotonic() + self.tx_retry_s
             while True:
                 try:
-                    (self._bus_send or self.bus.send)(msg)
+                    self.bus.send(msg)
                     self.frames_out += 1
                     break
                 except can.CanOperationError as exc:

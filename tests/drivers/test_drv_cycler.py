@@ -2,8 +2,10 @@
 statusword memo, pure-Python path scaling, GC/GIL guard restored after every kind of stream end."""
 from __future__ import annotations
 
+import errno
 import gc
 import math
+import socket
 import struct
 import sys
 import time
@@ -240,40 +242,46 @@ def test_cycle_thread_cpu_is_measurable_from_outside(config):
 class FakeSock:
     """Stands in for the raw CAN socket: records frames, raises what it is told to."""
 
-    def __init__(self, fail=()):
-        self.sent: list[bytes] = []
+    def __init__(self, fail=(), frames=()):
+        self.sent: list[tuple[bytes, int]] = []
         self.fail = list(fail)
-        self.blocking = True
+        self.frames = list(frames)
+        self.closed = False
 
-    def setblocking(self, flag):
-        self.blocking = flag
-
-    def getblocking(self):
-        return self.blocking
-
-    def send(self, frame):
+    def send(self, frame, flags=0):
         if self.fail:
             raise self.fail.pop(0)
-        self.sent.append(bytes(frame))
+        self.sent.append((bytes(frame), flags))
         return len(frame)
+
+    def recvmsg(self, bufsize, ancbufsize=0, flags=0):
+        assert flags & socket.MSG_DONTWAIT
+        if not self.frames:
+            raise BlockingIOError(errno.EAGAIN, "Resource temporarily unavailable")
+        return self.frames.pop(0)
+
+    def close(self):
+        self.closed = True
+
+
+def fake_socketcan_io(sock: FakeSock):
+    from drivers.socketcan_io import SocketcanIO
+    from drivers.wire import build_frame
+
+    io = SocketcanIO.__new__(SocketcanIO)  # no AF_CAN on this kernel: inject the socket
+    io.sock, io._send, io._recvmsg, io.build, io._channel = sock, sock.send, sock.recvmsg, build_frame, "can0"
+    return io
 
 
 def test_socketcan_io_frames_and_errors_map_like_python_can():
     import errno as e
 
-    from can.interfaces.socketcan.socketcan import build_can_frame
-
-    from drivers.socketcan_io import SocketcanIO
-
-    io = SocketcanIO.__new__(SocketcanIO)  # no AF_CAN on this kernel: inject the socket
-    io.sock = FakeSock([OSError(e.ENOBUFS, "No buffer space available"), BlockingIOError(e.EAGAIN, "x"),
-                        OSError(e.ENETDOWN, "Network is down")])
-    io._send, io.build, io._was_blocking = io.sock.send, build_can_frame, True
+    io = fake_socketcan_io(FakeSock([OSError(e.ENOBUFS, "No buffer space available"),
+                                     BlockingIOError(e.EAGAIN, "x"), OSError(e.ENETDOWN, "Network is down")]))
     msg = can.Message(arbitration_id=0x203, data=bytearray(6), is_extended_id=False)
-    frame = bytearray(build_can_frame(msg))
+    frame = bytearray(io.build(msg))
     struct.pack_into("<Hi", frame, 8, 0x000F, -123456)  # what the cycle thread patches
-    assert bytes(frame) == build_can_frame(can.Message(arbitration_id=0x203, is_extended_id=False,
-                                                       data=struct.pack("<Hi", 0x000F, -123456)))
+    assert bytes(frame) == struct.pack("=IB3x8s", 0x203, 6, struct.pack("<Hi", 0x000F, -123456))
     with pytest.raises(can.CanOperationError) as enobufs:
         io.send(frame)
     assert enobufs.value.error_code == e.ENOBUFS  # retried within the cycle, counted
@@ -284,6 +292,28 @@ def test_socketcan_io_frames_and_errors_map_like_python_can():
         io.send(frame)
     assert down.value.error_code == e.ENETDOWN
     io.send(frame)
-    assert io.sock.sent == [bytes(frame)]
+    assert io.sock.sent == [(bytes(frame), socket.MSG_DONTWAIT)]  # never waits, socket untouched
     io.close()
-    assert io.sock.blocking is True
+    assert io.sock.closed
+
+
+def test_socketcan_io_receives_what_python_can_recv_returns():
+    from drivers.socketcan_io import SO_TIMESTAMPNS
+
+    stamp = [(socket.SOL_SOCKET, SO_TIMESTAMPNS, struct.pack("@ll", 1_700_000_000, 250_000_000))]
+    tpdo = struct.pack("=IB3x8s", 0x181, 6, b"\x37\x12\x01\x02\x03\x04")
+    ext_rtr = struct.pack("=IB3x8s", 0x80000000 | 0x40000000 | 0x1ABCDE, 0, b"")
+    err = struct.pack("=IB3x8s", 0x20000000 | 0x004, 8, bytes(range(8)))
+    io = fake_socketcan_io(FakeSock(frames=[(tpdo, stamp, 0, ("can0",)),
+                                            (ext_rtr, stamp, socket.MSG_DONTROUTE, ("can0",)),
+                                            (err, [], 0, ("can0",))]))
+    m = io.poll()
+    assert (m.arbitration_id, m.is_extended_id, m.dlc, bytes(m.data), m.is_rx, m.channel) == \
+        (0x181, False, 6, b"\x37\x12\x01\x02\x03\x04", True, "can0")
+    assert m.timestamp == pytest.approx(1_700_000_000.25)
+    m = io.poll()
+    assert (m.arbitration_id, m.is_extended_id, m.is_remote_frame, m.is_rx) == (0x1ABCDE, True, True, False)
+    m = io.poll()
+    assert m.is_error_frame and m.arbitration_id == 0x004 and bytes(m.data) == bytes(range(8))
+    assert abs(m.timestamp - time.time()) < 5  # no kernel stamp: received now
+    assert io.poll() is None

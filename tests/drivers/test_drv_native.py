@@ -1,8 +1,8 @@
 """The native cycle core (drivers.native, drivers/_cyclecore.c): built with the package, the same
 frames as the Python cycle, and every reason to hand a cycle back honoured.
 
-These run on the test's bus (python-can virtual by default: the wire's rings, drivers.wire; on
-the HIL harness's SocketCAN: the raw socket)."""
+These run on the test's bus (the in-process virtual bus by default: the wire's rings,
+drivers.wire; on the HIL harness's SocketCAN: the raw socket)."""
 from __future__ import annotations
 
 import dataclasses

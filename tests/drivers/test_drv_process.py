@@ -1,5 +1,5 @@
 """DriveProcess: the drive layer in a spawned motion process, against the simulated drives that
-live in the same child (python-can's virtual bus is per process; with MOLDCLEAN_CAN_INTERFACE=
+live in the same child (the in-process virtual bus is per process; with MOLDCLEAN_CAN_INTERFACE=
 socketcan the child opens vcan0 the same way)."""
 from __future__ import annotations
 

@@ -2,7 +2,6 @@
 (in-process virtual by default; set MOLDCLEAN_CAN_INTERFACE/CHANNEL for vcan0)."""
 import dataclasses
 
-import can
 import numpy as np
 import pytest
 from drv_support import (SIM_SYNC_LOSS_PERIODS, START, applied_rows, axis, feedback_reaches, last_answered_sync,
@@ -15,6 +14,7 @@ from drivers.config import BusConfig
 from drivers.errors import (ConfigError, DriveFault, DriveTimeout, SdoAbort, StreamRefused)
 from drivers.sim import SimulatedDrives
 from drivers.system import DriveSystem
+from drivers.virtual_io import open_can
 
 
 def stream_rows(sim, handle, n):
@@ -241,7 +241,7 @@ def test_host_heartbeat_loss_quick_stops_drives(can_channel):
     cfg = make_config(*can_channel)
     sim_kw = {"sync_loss_periods": None, "rpdo_loss_syncs": None}
     with running(cfg, sim_kw=sim_kw) as (sim, ds):
-        listener = can.Bus(interface=cfg.interface, channel=cfg.channel)  # every frame, timed
+        listener = open_can(cfg.interface, cfg.channel)  # every frame, timed
         try:
             # cruise at 100 counts/cycle from row 200 to 600
             h = ds.start_stream(ramp(ds.actual_positions(), [100, 100, 100, 100], 800))

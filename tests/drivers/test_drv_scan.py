@@ -10,6 +10,7 @@ import pytest
 from drivers import codec
 from drivers.scan import BusProbe, mode_names, read_node, scan
 from drivers.sim import SimulatedDrives
+from drivers.virtual_io import open_can
 
 
 def wait_heard(probe: BusProbe, nodes, timeout: float = 10.0) -> None:
@@ -26,7 +27,7 @@ def wait_heard(probe: BusProbe, nodes, timeout: float = 10.0) -> None:
 @pytest.fixture
 def bus(can_channel):
     interface, channel = can_channel
-    b = can.Bus(interface=interface, channel=channel)
+    b = open_can(interface, channel)
     yield b
     b.shutdown()
 

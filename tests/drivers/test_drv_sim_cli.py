@@ -11,13 +11,14 @@ from drv_support import (SIM_SYNC_LOSS_PERIODS, EnobufsBus, applied_rows, make_c
 
 from drivers import codec
 from drivers.sim.cli import main
+from drivers.virtual_io import open_can
 
 
 def test_cli_runs_until_sigterm_and_writes_trace(tmp_path, can_channel):
     interface, channel = can_channel
     trace = tmp_path / "trace.csv"
     problems = []
-    bus = can.Bus(interface=interface, channel=channel)  # listening before the nodes boot
+    bus = open_can(interface, channel)  # listening before the nodes boot
 
     def wait_heartbeats(state: bytes) -> bool:
         seen = set()

@@ -14,6 +14,7 @@ from drivers.sim.cli import build_parser, parse_positions
 from drivers.sim.control import (DEFAULT_CONTROL_BASE, Cmd, SimControl, SimControlError,
                                  reply_filters)
 from drivers.system import DriveSystem
+from drivers.virtual_io import open_can
 
 
 def sync(bus, n=1):
@@ -22,7 +23,7 @@ def sync(bus, n=1):
 
 
 def test_report_and_injections_over_the_bus(can_channel):
-    host = can.Bus(interface=can_channel[0], channel=can_channel[1])
+    host = open_can(*can_channel)
     with SimulatedDrives(can_channel, (1, 2), positions={1: 77, 2: -5},
                          control_base=DEFAULT_CONTROL_BASE) as sim, \
             SimControl(can_channel, timeout_s=2) as ctl:
@@ -141,8 +142,8 @@ def test_cli_options():
 
 
 def test_simulator_retries_a_full_tx_queue(can_channel):
-    rx = can.Bus(interface=can_channel[0], channel=can_channel[1])
-    flaky = EnobufsBus(can.Bus(interface=can_channel[0], channel=can_channel[1]), fail=3)
+    rx = open_can(*can_channel)
+    flaky = EnobufsBus(open_can(*can_channel), fail=3)
     try:
         sim = SimulatedDrives(flaky, (1, 2), tx_retry_s=0.5)
         with sim:
@@ -184,7 +185,7 @@ def test_quick_stop_ramp_is_exact_constant_deceleration():
 def test_stop_handles_what_had_arrived(can_channel):
     """Frames received before stop() are still handled and recorded (the CLI writes the trace
     right after SIGTERM; a simulator lagging behind must not lose the last SYNCs)."""
-    host = can.Bus(interface=can_channel[0], channel=can_channel[1])
+    host = open_can(*can_channel)
     try:
         sim = SimulatedDrives(can_channel, (1,))
         with sim:
