@@ -14,7 +14,6 @@ failure).
 """
 from __future__ import annotations
 
-import os
 import socket
 import struct
 import time
@@ -51,12 +50,12 @@ def parse_frame(frame: bytes, ancillary: list, flags: int, channel) -> can.Messa
 
 class SocketcanIO:
     """Direct, non-blocking I/O on a python-can ``SocketcanBus`` (classic frames only), for the
-    cycle thread, on a handle of its own (``os.dup`` of ``bus.fileno()``) to the bus's socket;
+    cycle thread, on a handle of its own (a ``dup`` of ``bus.fileno()``) to the bus's socket;
     python-can's own send/recv keep working on the bus."""
 
     def __init__(self, bus: can.BusABC):
         self.bus = bus
-        self.sock = socket.socket(fileno=os.dup(bus.fileno()))
+        self.sock = socket.fromfd(bus.fileno(), socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
         self.sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)  # as python-can sets it
         self.build = build_frame
         self._send = self.sock.send
