@@ -187,3 +187,15 @@ def test_python_cans_own_virtual_bus_still_drives_the_simulated_drives():
     finally:
         host.shutdown()
         drives.shutdown()
+
+
+def test_the_host_cycle_and_the_simulator_both_open_the_in_process_bus():
+    from drivers import native
+
+    cfg = make_config("virtual", channel())
+    with SimulatedDrives((cfg.interface, cfg.channel), (1, 2, 3, 4),
+                         sync_loss_periods=SIM_SYNC_LOSS_PERIODS) as sim, DriveSystem(cfg) as ds:
+        assert type(sim.bus) is InProcessBus and type(ds.cycler.bus) is InProcessBus
+        assert ds.cycler.io.path == ("wire" if native.load() is not None else "in-process")
+        ds.commission(timeout_s=5.0)
+        assert sim.frames_in > 0
