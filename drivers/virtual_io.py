@@ -78,18 +78,18 @@ class InProcessBus(can.BusABC):
         self._sink: Sink | None = None
         self._sleeping = False
         self._closed = False
-        with _channels_lock:
-            chan = _channels.get(channel)
-            if chan is None:
-                chan = _channels[channel] = _Channel(channel)
-            with chan.lock:
-                chan.endpoints += (self,)
-        self._chan = chan
-        self._lock = chan.lock
-        self._ready = threading.Condition(chan.lock)
         super().__init__(channel=channel, can_filters=can_filters)
         self.channel = channel
         self.channel_info = f"in-process channel {channel!r}"
+        with _channels_lock:  # joins last: a frame sent from now on is this endpoint's too
+            chan = _channels.get(channel)
+            if chan is None:
+                chan = _channels[channel] = _Channel(channel)
+            self._chan = chan
+            self._lock = chan.lock
+            self._ready = threading.Condition(chan.lock)
+            with chan.lock:
+                chan.endpoints += (self,)
 
     # --- python-can's BusABC ------------------------------------------------------------
     def _apply_filters(self, filters) -> None:
