@@ -25,6 +25,7 @@ from .protocol import codec
 from .protocol.cia402 import Controlword, State
 from .protocol.sdo import SdoClient
 from .sequences import DriveSequences
+from .transport.virtual_io import open_can
 
 CAN_FILTERS = [{"can_id": base, "can_mask": 0x780, "extended": False}
                for base in (0x080, 0x180, 0x280, 0x580, 0x700)]
@@ -75,13 +76,14 @@ class LatenessHistogram:
 
 
 def open_bus(interface: str, channel: str, bitrate: int | None = None) -> can.BusABC:
-    """A python-can bus with interface and channel always explicit (no config files/env)."""
+    """The bus for ``interface``/``channel``, always explicit (no python-can config files/env):
+    ``virtual`` is the in-process bus (:mod:`drivers.transport.virtual_io`), others python-can's."""
     kwargs: dict = {}
     if interface == "socketcan":
         kwargs["can_filters"] = CAN_FILTERS
     elif interface != "virtual" and bitrate:
         kwargs["bitrate"] = bitrate
-    return can.Bus(interface=interface, channel=channel, **kwargs)
+    return open_can(interface, channel, **kwargs)
 
 
 class DriveSystem(DriveSequences):

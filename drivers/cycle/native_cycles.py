@@ -1,7 +1,7 @@
 """The cycle thread's side of the native core (:mod:`drivers.native`): when a stream may run
 natively, the state going in, the state coming back, and the finish of a handed-back cycle.
 
-Mixed into :class:`drivers.cycler.Cycler`; runs on the cycle thread only. The core repeats the
+Mixed into :class:`drivers.cycle.cycler.Cycler`; runs on the cycle thread only. The core repeats the
 Python cycle's steady case, so the rule here is: enter only when the Python cycle would do
 nothing but that steady case (a running stream at full rate on integral rows, every drive
 Operation Enabled with no alarm, nothing queued, no request, no diagnosis waiting, no miss
@@ -24,7 +24,7 @@ _C = native
 
 
 class NativeCycles:
-    """Mixin: the native-core glue of :class:`~drivers.cycler.Cycler`."""
+    """Mixin: the native-core glue of :class:`~drivers.cycle.cycler.Cycler`."""
 
     #: counters for the benches: cycles run in the core; with ``measure_work``, the core's own
     #: CPU, the calls, and the CPU of going in and out of it (Python, per call)

@@ -5,7 +5,7 @@ heartbeat, the drain of TPDO1/heartbeat frames, the stop checks — are the same
 in Python each one cost 90–160 µs of CPU on this project's VM, almost all of it bytecode run on
 caches the sleep had left cold, plus the wait for the GIL behind any other thread of the motion
 process. :class:`Core` runs up to ``max_cycles`` of them per call in C (ctypes releases the
-GIL), and hands a cycle back to :mod:`drivers.cycler` the moment anything else happens; the
+GIL), and hands a cycle back to :mod:`drivers.cycle.cycler` the moment anything else happens; the
 reason is :attr:`Core.reason` (``R_*``). The Python cycle remains the reference: every rule is
 implemented there, the core only repeats the steady case of it, and the HIL and host suites
 run both (``MOLDCLEAN_NATIVE=0`` selects the Python cycle everywhere).

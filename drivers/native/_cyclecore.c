@@ -1,7 +1,7 @@
 /* The cycle thread's steady-stream cycles without the Python interpreter (drivers/native/__init__.py).
  *
  * One call, mc_run(), runs up to st[S_MAX_CYCLES] cycles of a running stream exactly as
- * drivers/cycler.py does them in Python — absolute sleep, SYNC, one RPDO1 per drive with the
+ * drivers/cycle/cycler.py does them in Python — absolute sleep, SYNC, one RPDO1 per drive with the
  * next planned row, the host heartbeat when due, a non-blocking drain, the TPDO1/heartbeat
  * bookkeeping and the stop checks — and hands the cycle back to Python the moment anything
  * else happens (a missed deadline, a send that fails, a frame other than TPDO1 with an
