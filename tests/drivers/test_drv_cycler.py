@@ -266,7 +266,7 @@ class FakeSock:
 
 def fake_socketcan_io(sock: FakeSock):
     from drivers.transport.socketcan_io import SocketcanIO
-    from drivers.wire import build_frame
+    from drivers.transport.wire import build_frame
 
     io = SocketcanIO.__new__(SocketcanIO)  # no AF_CAN on this kernel: inject the socket
     io.sock, io._send, io._recvmsg, io.build, io._channel = sock, sock.send, sock.recvmsg, build_frame, "can0"

@@ -13,7 +13,9 @@ from pathlib import Path
 
 import pytest
 
-from drivers import live, native, wire
+from drivers import native
+from drivers.cycle import live
+from drivers.transport import wire
 from drivers.system import DriveSystem
 
 SOURCES = [native.HEADER.with_name(n) for n in ("_cyclecore.c", "_cyclecore_module.c")]
