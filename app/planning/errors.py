@@ -5,6 +5,8 @@ rule it broke, so the CLI and the REST layer can report it without re-parsing th
 """
 from __future__ import annotations
 
+from typing import Any
+
 
 class PicklesByState:
     """Exception mixin: pickle by state (args and attributes), not by constructor arguments.
@@ -13,11 +15,13 @@ class PicklesByState:
     with keyword-only arguments (VerificationFailed) would not unpickle by its constructor and
     would break the worker pool (→ 503). The job layer's tree uses it too."""
 
-    def __reduce__(self):
+    args: tuple[Any, ...]     # the Exception it is mixed into holds them
+
+    def __reduce__(self) -> tuple[Any, ...]:
         return _restore, (type(self), self.args, dict(self.__dict__))
 
 
-def _restore(cls, args, state):
+def _restore(cls: type[Exception], args: tuple[Any, ...], state: dict[str, Any]) -> Exception:
     """Rebuild an error of ``cls`` from its ``args`` and attributes (see ``__reduce__``)."""
     err = cls.__new__(cls)
     Exception.__init__(err, *args)

@@ -27,6 +27,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .errors import InvalidRequest
+from .path import FloatArray
 
 
 @dataclass(frozen=True)
@@ -50,7 +51,7 @@ PAPER_TABLE1: tuple[MDHRow, ...] = (
 _ROW_KEYS = ("alpha_deg", "a_mm", "d_mm", "theta_deg", "joint")
 
 
-def _link(alpha: np.ndarray, a: np.ndarray, theta: np.ndarray, d: np.ndarray) -> np.ndarray:
+def _link(alpha: FloatArray, a: FloatArray, theta: FloatArray, d: FloatArray) -> FloatArray:
     """Vectorized RotX(α)·TransX(a)·RotZ(θ)·TransZ(d), angles [rad]; inputs shape (n,) -> (n,4,4)."""
     ca, sa, ct, st = np.cos(alpha), np.sin(alpha), np.cos(theta), np.sin(theta)
     n = theta.shape[0]
@@ -69,12 +70,12 @@ class Kinematics:
     facing_offset_deg, facing_sign : facing = offset + sign·θ4."""
 
     rows: tuple[MDHRow, ...]
-    axes: np.ndarray
-    p0_mm: np.ndarray
+    axes: FloatArray
+    p0_mm: FloatArray
     facing_offset_deg: float
     facing_sign: float
 
-    def transforms(self, q: ArrayLike) -> np.ndarray:
+    def transforms(self, q: ArrayLike) -> FloatArray:
         """Base-frame transforms of frames 1..4 from the table, q shape (n, 4) -> (n, 4, 4, 4)."""
         q = np.atleast_2d(np.asarray(q, dtype=float))
         n = q.shape[0]
@@ -88,20 +89,20 @@ class Kinematics:
             out[:, i] = acc
         return out
 
-    def fk_chain(self, q: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+    def fk_chain(self, q: ArrayLike) -> tuple[FloatArray, FloatArray]:
         """FK evaluated through the matrix chain: (p (n,3) machine mm, facing (n,) deg in (−180, 180])."""
         t = self.transforms(q)[:, -1]
         p = t[:, :3, 3] @ self.axes.T
         x4 = t[:, :3, 0] @ self.axes.T
         return p, np.rad2deg(np.arctan2(x4[:, 1], x4[:, 0]))
 
-    def fk(self, q: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+    def fk(self, q: ArrayLike) -> tuple[FloatArray, FloatArray]:
         """q shape (n, 4) [mm, mm, mm, deg] -> (p shape (n, 3) machine [mm], facing (n,) [deg],
         unwrapped: facing = offset + sign·θ4)."""
         q = np.atleast_2d(np.asarray(q, dtype=float))
         return q[:, :3] + self.p0_mm, self.facing_offset_deg + self.facing_sign * q[:, 3]
 
-    def ik(self, p: ArrayLike, facing_deg: ArrayLike) -> np.ndarray:
+    def ik(self, p: ArrayLike, facing_deg: ArrayLike) -> FloatArray:
         """p shape (n, 3) machine [mm], facing (n,) [deg] -> q shape (n, 4) [mm, mm, mm, deg]
         (exact inverse of ``fk``; the facing angle is not wrapped)."""
         p = np.atleast_2d(np.asarray(p, dtype=float))

@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .errors import InvalidRequest
+from .path import FloatArray, IntArray
 
 DIRECTIONS = ("alternate", "ccw", "cw")
 _TOL = 1e-9
@@ -35,8 +36,8 @@ class Layers:
     """depths_mm : shape (m,), below the rim [mm], increasing; directions : shape (m,), int,
     +1 ccw / −1 cw; pitch_mm : spacing actually used (None for an explicit list or one layer)."""
 
-    depths_mm: np.ndarray
-    directions: np.ndarray
+    depths_mm: FloatArray
+    directions: IntArray
     pitch_mm: float | None
 
     def __len__(self) -> int:
@@ -47,7 +48,7 @@ class Layers:
 MAX_LAYERS = 10_000
 
 
-def _pitch_depths(height: float, brush: float, pitch: float) -> tuple[np.ndarray, float | None]:
+def _pitch_depths(height: float, brush: float, pitch: float) -> tuple[FloatArray, float | None]:
     if pitch <= 0:
         raise InvalidRequest(f"layer_pitch_mm must be > 0, got {pitch}", field="cleaning.layer_pitch_mm")
     if pitch > brush + _TOL:
@@ -65,7 +66,7 @@ def _pitch_depths(height: float, brush: float, pitch: float) -> tuple[np.ndarray
     return brush / 2.0 + span * np.arange(m + 1) / m, span / m
 
 
-def _explicit_depths(height: float, brush: float, depths: ArrayLike) -> np.ndarray:
+def _explicit_depths(height: float, brush: float, depths: ArrayLike) -> FloatArray:
     d = np.asarray(depths, dtype=float).ravel()
     if d.size == 0:
         raise InvalidRequest("depths_mm must not be empty", field="cleaning.depths_mm")

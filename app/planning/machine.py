@@ -10,6 +10,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .path import FloatArray
+
 if TYPE_CHECKING:  # pragma: no cover
     from .kinematics import Kinematics
 
@@ -26,11 +28,11 @@ class AxisLimits:
     q_min, q_max : joint range [mm, mm, mm, deg]
     """
 
-    v_max: np.ndarray
-    a_max: np.ndarray
-    j_max: np.ndarray
-    q_min: np.ndarray
-    q_max: np.ndarray
+    v_max: FloatArray
+    a_max: FloatArray
+    j_max: FloatArray
+    q_min: FloatArray
+    q_max: FloatArray
 
     @property
     def has_jerk(self) -> bool:
@@ -50,8 +52,8 @@ class Machine:
 
     cycle_s: float
     limits: AxisLimits
-    pulses_per_unit: np.ndarray
-    max_pulses_per_cycle: np.ndarray
+    pulses_per_unit: FloatArray
+    max_pulses_per_cycle: FloatArray
     kinematics: "Kinematics"
-    park_q: np.ndarray = field(default_factory=lambda: np.zeros(4))
+    park_q: FloatArray = field(default_factory=lambda: np.zeros(4))
     clearance_mm: float = 50.0

@@ -26,15 +26,22 @@ a concave wall there); κ = 1/r0 for a round mold. Outward normal = tangent rota
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TypeAlias, cast
 
 import numpy as np
 from numpy.typing import ArrayLike
 from scipy.optimize import minimize_scalar
 
 from .errors import InvalidRequest
+from .path import FloatArray
 
 SHAPES = ("plum_blossom", "round", "rounded_rectangle")
+
+#: one piece of a rounded rectangle: (kind, length, a, b); a line ("l") has a = start point,
+#: b = direction, an arc ("a") a = centre, b = start angle [rad]
+_Piece: TypeAlias = tuple[str, float, tuple[float, float], tuple[float, float] | float]
 
 
 class Section:
@@ -43,45 +50,48 @@ class Section:
     Subclasses implement ``_local(u, k)``: d^k p/du^k relative to the centre, shape (n, 2).
     """
 
-    center: np.ndarray   # shape (2,), [mm]
+    center: FloatArray   # shape (2,), [mm]
     period: float        # u period ([rad] or [mm])
 
-    def _local(self, u: np.ndarray, k: int) -> np.ndarray:  # pragma: no cover - abstract
+    def _local(self, u: FloatArray, k: int) -> FloatArray:  # pragma: no cover - abstract
         raise NotImplementedError
 
-    def derivative(self, u: ArrayLike, k: int) -> np.ndarray:
+    def derivative(self, u: ArrayLike, k: int) -> FloatArray:
         """d^k p / du^k, k = 0..3 ; u shape (n,) -> (n, 2) [mm / unit(u)^k]."""
         u = np.atleast_1d(np.asarray(u, dtype=float))
         out = self._local(u, k)
         return out + self.center if k == 0 else out
 
-    def jet(self, u: ArrayLike, k: int = 3) -> list[np.ndarray]:
+    def jet(self, u: ArrayLike, k: int = 3) -> list[FloatArray]:
         """[p, p', …, p^(k)] at u, each shape (n, 2) (shares the work where it can)."""
         return [self.derivative(u, j) for j in range(k + 1)]
 
-    def point(self, u: ArrayLike) -> np.ndarray:
+    def point(self, u: ArrayLike) -> FloatArray:
         """Wall point p(u), shape (n, 2), machine [mm]."""
         return self.derivative(u, 0)
 
-    def tangent(self, u: ArrayLike) -> np.ndarray:
+    def tangent(self, u: ArrayLike) -> FloatArray:
         """Unit tangent (direction of increasing u = ccw), shape (n, 2)."""
         d1 = self.derivative(u, 1)
-        return d1 / np.linalg.norm(d1, axis=1, keepdims=True)
+        t: FloatArray = d1 / np.linalg.norm(d1, axis=1, keepdims=True)
+        return t
 
-    def normal(self, u: ArrayLike) -> np.ndarray:
+    def normal(self, u: ArrayLike) -> FloatArray:
         """Unit OUTWARD normal (into the steel), shape (n, 2)."""
         t = self.tangent(u)
         return np.stack([t[:, 1], -t[:, 0]], axis=1)
 
-    def speed(self, u: ArrayLike) -> np.ndarray:
+    def speed(self, u: ArrayLike) -> FloatArray:
         """|dp/du|, shape (n,) [mm / unit(u)]."""
-        return np.linalg.norm(self.derivative(u, 1), axis=1)
+        speed: FloatArray = np.linalg.norm(self.derivative(u, 1), axis=1)
+        return speed
 
-    def curvature(self, u: ArrayLike) -> np.ndarray:
+    def curvature(self, u: ArrayLike) -> FloatArray:
         """Signed curvature κ(u), shape (n,) [1/mm]; > 0 where concave as seen from inside."""
         d1, d2 = self.derivative(u, 1), self.derivative(u, 2)
         cross = d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]
-        return cross / np.linalg.norm(d1, axis=1) ** 3
+        kappa: FloatArray = cross / np.linalg.norm(d1, axis=1) ** 3
+        return kappa
 
     def max_curvature(self) -> tuple[float, float]:
         """(κ_max [1/mm], u where it is reached): largest positive curvature of the section."""
@@ -128,25 +138,26 @@ class Section:
 class PolarSection(Section):
     """r(θ) = r0 + A·cos(n(θ − phase)); round mold: A = 0. u = θ [rad]."""
 
-    center: np.ndarray
+    center: FloatArray
     r0: float
     amplitude: float = 0.0
     petals: int = 0
     phase: float = 0.0   # [rad]
     period: float = 2 * np.pi
 
-    def radius(self, theta: np.ndarray, k: int = 0) -> np.ndarray:
+    def radius(self, theta: FloatArray, k: int = 0) -> FloatArray:
         """d^k r/dθ^k, shape like theta [mm]."""
         n, a = self.petals, self.amplitude
         ph = n * (theta - self.phase)
-        base = [np.cos, lambda x: -np.sin(x), lambda x: -np.cos(x), np.sin][k](ph)
-        r = a * n ** k * base
+        fns: list[Callable[[FloatArray], FloatArray]] = [np.cos, lambda x: -np.sin(x),
+                                                         lambda x: -np.cos(x), np.sin]
+        r: FloatArray = a * n ** k * fns[k](ph)
         return r + self.r0 if k == 0 else r
 
-    def _local(self, u: np.ndarray, k: int) -> np.ndarray:
+    def _local(self, u: FloatArray, k: int) -> FloatArray:
         return self._jet_local(u, k)[k]
 
-    def _jet_local(self, u: np.ndarray, k: int) -> list[np.ndarray]:
+    def _jet_local(self, u: FloatArray, k: int) -> list[FloatArray]:
         c, s = np.cos(u), np.sin(u)
         n, a = self.petals, self.amplitude
         ph = n * (u - self.phase)
@@ -166,7 +177,7 @@ class PolarSection(Section):
             out.append(v)
         return out
 
-    def jet(self, u: ArrayLike, k: int = 3) -> list[np.ndarray]:
+    def jet(self, u: ArrayLike, k: int = 3) -> list[FloatArray]:
         u = np.atleast_1d(np.asarray(u, dtype=float))
         out = self._jet_local(u, k)
         out[0] = out[0] + self.center
@@ -188,19 +199,19 @@ class RoundedRectSection(Section):
     """Rounded rectangle, half sizes hx (X), hy (Y), corner radius rc > 0; u = arc length [mm]
     from (cx + hx, cy), ccw. Pieces: ½ right side, 4 × (corner, side), ½ right side."""
 
-    center: np.ndarray
+    center: FloatArray
     hx: float
     hy: float
     rc: float
     period: float = field(init=False)
-    _starts: np.ndarray = field(init=False, repr=False)
-    _pieces: tuple = field(init=False, repr=False)
+    _starts: FloatArray = field(init=False, repr=False)
+    _pieces: tuple[_Piece, ...] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         hx, hy, rc = self.hx, self.hy, self.rc
         lx, ly, la = 2 * (hx - rc), 2 * (hy - rc), 0.5 * np.pi * rc
         # (kind, length, a, b): line a = start point, b = direction; arc a = centre, b = start angle
-        pieces = [
+        pieces: list[_Piece] = [
             ("l", ly / 2, (hx, 0.0), (0.0, 1.0)),
             ("a", la, (hx - rc, hy - rc), 0.0),
             ("l", lx, (hx - rc, hy), (-1.0, 0.0)),
@@ -216,7 +227,7 @@ class RoundedRectSection(Section):
         object.__setattr__(self, "_starts", np.concatenate([[0.0], np.cumsum(lengths)[:-1]]))
         object.__setattr__(self, "period", float(lengths.sum()))
 
-    def _local(self, u: np.ndarray, k: int) -> np.ndarray:
+    def _local(self, u: FloatArray, k: int) -> FloatArray:
         um = np.mod(u, self.period)
         idx = np.clip(np.searchsorted(self._starts, um, side="right") - 1, 0, 8)
         out = np.zeros((u.size, 2))
@@ -256,7 +267,7 @@ class RoundedRectSection(Section):
                           self._starts[6] + (self.hx - self.rc)][qi % 4])
         corner = int(a // (0.5 * np.pi))           # 0..3 -> pieces 1,3,5,7
         j = 2 * corner + 1
-        return float(self._starts[j] + (a - self._pieces[j][3]) * self.rc)
+        return float(self._starts[j] + (a - cast(float, self._pieces[j][3])) * self.rc)
 
 
 @dataclass(frozen=True)
@@ -268,9 +279,9 @@ class Mold:
     """
 
     shape: str
-    params: dict
+    params: dict[str, float]
     height_mm: float
-    center_mm: np.ndarray
+    center_mm: FloatArray
     rim_z_mm: float = 0.0
     taper_mm: float = 0.0
 
@@ -278,9 +289,10 @@ class Mold:
         """Reduction of every nominal half-size at ``depth_mm`` [mm]."""
         return self.taper_mm * depth_mm / self.height_mm
 
-    def z_at(self, depth_mm: ArrayLike) -> np.ndarray:
+    def z_at(self, depth_mm: ArrayLike) -> FloatArray:
         """Machine z of a depth below the rim [mm] (Z points down)."""
-        return self.rim_z_mm + np.asarray(depth_mm, dtype=float)
+        z: FloatArray = self.rim_z_mm + np.asarray(depth_mm, dtype=float)
+        return z
 
     def section(self, depth_mm: float) -> Section:
         """Cross-section of the wall at ``depth_mm`` below the rim."""

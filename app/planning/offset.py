@@ -17,6 +17,7 @@ from scipy.spatial import cKDTree
 
 from .errors import InfeasiblePlan, InvalidRequest
 from .mold import Mold, PolarSection, RoundedRectSection, Section
+from .path import FloatArray
 
 
 def brush_offset_mm(brush_diameter_mm: float, press_mm: float = 0.0) -> float:
@@ -80,13 +81,14 @@ class OffsetContour:
     def period(self) -> float:
         return self.section.period
 
-    def point(self, u: ArrayLike) -> np.ndarray:
+    def point(self, u: ArrayLike) -> FloatArray:
         """q(u), shape (n, 2) machine [mm]."""
         p, d1 = self.section.jet(u, 1)
         t = d1 / np.linalg.norm(d1, axis=1, keepdims=True)
-        return p - self.offset_mm * np.stack([t[:, 1], -t[:, 0]], axis=1)
+        q: FloatArray = p - self.offset_mm * np.stack([t[:, 1], -t[:, 0]], axis=1)
+        return q
 
-    def jet2(self, u: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def jet2(self, u: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
         """(q, q', q''), each shape (n, 2): q' = (1 − oκ)p', q'' = (1 − oκ)p'' − oκ'p'."""
         p, d1, d2, d3 = self.section.jet(u, 3)
         o = self.offset_mm
@@ -100,19 +102,19 @@ class OffsetContour:
         f = (1.0 - o * kap)[:, None]
         return q, f * d1, f * d2 - (o * dkap)[:, None] * d1
 
-    def derivative1(self, u: ArrayLike) -> np.ndarray:
+    def derivative1(self, u: ArrayLike) -> FloatArray:
         """dq/du = (1 − oκ)·p'(u), shape (n, 2)."""
         s = self.section
         return (1.0 - self.offset_mm * s.curvature(u))[:, None] * s.derivative(u, 1)
 
-    def normal(self, u: ArrayLike) -> np.ndarray:
+    def normal(self, u: ArrayLike) -> FloatArray:
         """Outward normal (same as the wall's), shape (n, 2)."""
         return self.section.normal(u)
 
-    def tangent(self, u: ArrayLike) -> np.ndarray:
+    def tangent(self, u: ArrayLike) -> FloatArray:
         return self.section.tangent(u)
 
-    def curvature(self, u: ArrayLike) -> np.ndarray:
+    def curvature(self, u: ArrayLike) -> FloatArray:
         """κ_q = κ/(1 − oκ), shape (n,) [1/mm]."""
         k = self.section.curvature(u)
         return k / (1.0 - self.offset_mm * k)
@@ -126,7 +128,7 @@ def make_offset_contour(mold: Mold, depth_mm: float, offset_mm: float) -> Offset
 
 # --------------------------------------------------------------------------- deviation
 
-def contour_deviation(contour: OffsetContour, xy: ArrayLike, *, exact: bool = True) -> np.ndarray:
+def contour_deviation(contour: OffsetContour, xy: ArrayLike, *, exact: bool = True) -> FloatArray:
     """Distance of each point to the true offset contour.
 
     xy : array_like, shape (n, 2), machine [mm] -> ndarray shape (n,) [mm], accurate to ≤ 1e-9 mm.
@@ -136,18 +138,20 @@ def contour_deviation(contour: OffsetContour, xy: ArrayLike, *, exact: bool = Tr
     xy = np.asarray(xy, dtype=float).reshape(-1, 2)
     s, o = contour.section, contour.offset_mm
     if exact and isinstance(s, PolarSection) and (s.amplitude == 0 or s.petals == 0):
-        return np.abs(np.linalg.norm(xy - s.center, axis=1) - (s.r0 - o))
+        dist: FloatArray = np.abs(np.linalg.norm(xy - s.center, axis=1) - (s.r0 - o))
+        return dist
     if exact and isinstance(s, RoundedRectSection):
         rel = np.abs(xy - s.center)
         rc = s.rc - o
         qv = rel - np.array([s.hx - o - rc, s.hy - o - rc])
         outside = np.linalg.norm(np.maximum(qv, 0.0), axis=1)
         inside = np.minimum(np.max(qv, axis=1), 0.0)
-        return np.abs(outside + inside - rc)
+        rect: FloatArray = np.abs(outside + inside - rc)
+        return rect
     return _newton_deviation(contour, xy)
 
 
-def _newton_deviation(contour: OffsetContour, xy: np.ndarray, iters: int = 8) -> np.ndarray:
+def _newton_deviation(contour: OffsetContour, xy: FloatArray, iters: int = 8) -> FloatArray:
     """Generic projection: nearest of ≥ 4096 samples (spacing ≤ ~0.25 mm), then Newton on
     g(u) = ½|q(u) − x|², steps clipped to one sample spacing, best value kept."""
     period = contour.period
@@ -179,4 +183,5 @@ def _newton_deviation(contour: OffsetContour, xy: np.ndarray, iters: int = 8) ->
             qd = contour.point(u[done]) - xy[done]
             best[done] = np.minimum(best[done], np.sqrt(np.einsum("ij,ij->i", qd, qd)))
         act = act[moving]
-    return best
+    out: FloatArray = best
+    return out

@@ -36,13 +36,20 @@ data.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any, TypeAlias
 
 import numpy as np
 from numpy.typing import ArrayLike
 from scipy.interpolate import BSpline, CubicSpline, PPoly
 
 from .errors import InvalidRequest
+from .path import FloatArray, IntArray
+
+#: a scipy piecewise polynomial (BSpline, PPoly): scipy ships no type information, so its
+#: curves are untyped here; each is called as curve(s) and differentiated by .derivative(k)
+ScipyCurve: TypeAlias = Any
 
 H_AUX = 1.0 / 6.0
 METHODS = ("improved_bspline", "bspline", "linear", "c2_spline")
@@ -52,10 +59,10 @@ class _Channels:
     """q(s) of ``base`` (a scipy curve, (n, dof)) with the columns in ``over`` replaced by 1-D
     curves of their own; ``derivative(k)`` differentiates every piece (scipy curve protocol)."""
 
-    def __init__(self, base, over: dict):
+    def __init__(self, base: ScipyCurve, over: dict[int, ScipyCurve]) -> None:
         self.base, self.over = base, over
 
-    def __call__(self, s):
+    def __call__(self, s: ArrayLike) -> FloatArray:
         out = np.array(self.base(s), dtype=float).reshape(np.size(s), -1)
         for k, curve in self.over.items():
             out[:, k] = np.asarray(curve(s)).reshape(-1)
@@ -77,23 +84,23 @@ class SplinePath:
 
     method: str
     s_end: float
-    breakpoints: np.ndarray
-    rest_points: np.ndarray
-    waypoint_s: np.ndarray
-    drift: np.ndarray
-    _curve: object = field(repr=False)
-    _derivs: dict = field(default_factory=dict, repr=False)
+    breakpoints: FloatArray
+    rest_points: FloatArray
+    waypoint_s: FloatArray
+    drift: FloatArray
+    _curve: ScipyCurve | _Channels = field(repr=False)
+    _derivs: dict[int, ScipyCurve | _Channels] = field(default_factory=dict, repr=False)
 
     @property
     def dof(self) -> int:
         return int(self.drift.size)
 
-    def _deriv(self, order: int):
+    def _deriv(self, order: int) -> ScipyCurve | _Channels:
         if order not in self._derivs:
             self._derivs[order] = self._curve if order == 0 else self._curve.derivative(order)
         return self._derivs[order]
 
-    def __call__(self, s: ArrayLike, order: int = 0) -> np.ndarray:
+    def __call__(self, s: ArrayLike, order: int = 0) -> FloatArray:
         """d^order q / ds^order at s, shape (n,) -> (n, dof). s in [0, s_end]; outside it the
         loop continues periodically, q(s + s_end) = q(s) + drift."""
         s = np.atleast_1d(np.asarray(s, dtype=float)).ravel()
@@ -110,14 +117,14 @@ class SplinePath:
         return out
 
 
-def _unrolled(q: np.ndarray, drift: np.ndarray, idx: np.ndarray) -> np.ndarray:
+def _unrolled(q: FloatArray, drift: FloatArray, idx: IntArray) -> FloatArray:
     """q_{idx} for any integer idx using q_{i+kN} = q_i + k·drift; shape (len(idx), dof)."""
     n = q.shape[0]
     k, i = np.divmod(idx, n)
     return q[i] + k[:, None] * drift
 
 
-def _uniform_bspline(ctrl_fn, m: int, dof: int) -> BSpline:
+def _uniform_bspline(ctrl_fn: Callable[[IntArray], FloatArray], m: int, dof: int) -> ScipyCurve:
     """Uniform cubic B-spline on [0, m] whose segment j ∈ [j, j+1] uses control points
     c_j … c_{j+3} (ctrl_fn(indices) -> (len, dof)); knots t_k = k − 3."""
     idx = np.arange(m + 3)
@@ -125,20 +132,21 @@ def _uniform_bspline(ctrl_fn, m: int, dof: int) -> BSpline:
     return BSpline(knots, ctrl_fn(idx), 3, extrapolate=True)
 
 
-def improved_control_points(q: np.ndarray, drift: np.ndarray, idx: np.ndarray) -> np.ndarray:
+def improved_control_points(q: FloatArray, drift: FloatArray, idx: IntArray) -> FloatArray:
     """Control point c_j of the improved B-spline for integer j: c_{3i} = P_ia,
     c_{3i+1} = P_i, c_{3i+2} = P_ib (eq. 3, h = 1/6), unrolled with the drift."""
     i, r = np.divmod(idx, 3)
     p = _unrolled(q, drift, i)
     chord = _unrolled(q, drift, i + 1) - _unrolled(q, drift, i - 1)
-    return p + ((r - 1) * H_AUX)[:, None] * chord
+    c: FloatArray = p + ((r - 1) * H_AUX)[:, None] * chord
+    return c
 
 
 #: a channel whose extremes are this close outside its bounds counts as inside (float noise)
 BOUND_TOL = 1e-9
 
 
-def bounded_handles(p: np.ndarray, drift: float, lo: float, hi: float) -> np.ndarray:
+def bounded_handles(p: FloatArray, drift: float, lo: float, hi: float) -> FloatArray:
     """Handle lengths m_i (N,) of a bounded channel (module doc) for waypoint values p (N,)
     in [lo, hi] continuing as p_{i+N} = p_i + drift (P_N = P_0 + drift shares m_0)."""
     ext = np.r_[p[-1] - drift, p, p[0] + drift]
@@ -146,10 +154,11 @@ def bounded_handles(p: np.ndarray, drift: float, lo: float, hi: float) -> np.nda
     room = np.maximum(np.minimum(p - lo, hi - p), 0.0)
     end = p[0] + drift
     room[0] = min(room[0], max(min(end - lo, hi - end), 0.0))
-    return np.clip(m, -room, room)
+    handles: FloatArray = np.clip(m, -room, room)
+    return handles
 
 
-def bounded_channel(p: ArrayLike, drift: float, step: float, lo: float, hi: float) -> BSpline:
+def bounded_channel(p: ArrayLike, drift: float, step: float, lo: float, hi: float) -> ScipyCurve:
     """1-D C2 curve through p_i at s = i·step (N,) (p_{i+N} = p_i + drift) that never leaves
     [lo, hi] on [0, N·step]: the improved B-spline with ``bounded_handles``, three uniform
     segments (knot spacing step/3) per waypoint interval."""
@@ -194,7 +203,8 @@ def channel_extremes(path: "SplinePath", axis: int) -> tuple[float, float]:
     return float(v.min()), float(v.max())
 
 
-def _bounded(path: SplinePath, q: np.ndarray, d: np.ndarray, bounds: dict) -> SplinePath:
+def _bounded(path: SplinePath, q: FloatArray, d: FloatArray,
+             bounds: dict[int, tuple[float, float]]) -> SplinePath:
     """``path`` with each channel of ``bounds`` ({axis: (lo, hi)}) kept if it stays inside its
     bounds, else rebuilt as a bounded channel (module doc)."""
     if path.method == "linear":
@@ -212,7 +222,7 @@ def _bounded(path: SplinePath, q: np.ndarray, d: np.ndarray, bounds: dict) -> Sp
                       _Channels(path._curve, over))
 
 
-def _check(q_waypoints: ArrayLike, drift: ArrayLike | None) -> tuple[np.ndarray, np.ndarray]:
+def _check(q_waypoints: ArrayLike, drift: ArrayLike | None) -> tuple[FloatArray, FloatArray]:
     q = np.asarray(q_waypoints, dtype=float)
     if q.ndim == 1:
         q = q[:, None]
@@ -227,7 +237,7 @@ def make_improved_bspline(q_waypoints: ArrayLike, drift: ArrayLike | None = None
     # segment 3i starts at (c_{3i} + 4c_{3i+1} + c_{3i+2})/6 = (P_ia + 4P_i + P_ib)/6 = P_i
     curve = _uniform_bspline(lambda j: improved_control_points(q, d, j), 3 * n, q.shape[1])
     return SplinePath("improved_bspline", float(3 * n), np.arange(3 * n + 1.0), np.empty(0),
-                      3.0 * np.arange(n), d, curve)
+                      3.0 * np.arange(n, dtype=float), d, curve)
 
 
 def make_uniform_bspline(q_waypoints: ArrayLike, drift: ArrayLike | None = None) -> SplinePath:
@@ -271,7 +281,7 @@ _FACTORIES = {"improved_bspline": make_improved_bspline, "bspline": make_uniform
 
 
 def make_path(method: str, q_waypoints: ArrayLike, drift: ArrayLike | None = None, *,
-              bounds: dict | None = None) -> SplinePath:
+              bounds: dict[int, tuple[float, float]] | None = None) -> SplinePath:
     """Dispatch on ``method`` (one of ``METHODS``). q_waypoints shape (N, dof), drift (dof,).
     bounds : {axis: (lo, hi)} a channel must stay within on [0, s_end] (module doc; a layer
     passes its C sweep); the waypoints of that axis must lie within them."""
@@ -297,14 +307,16 @@ def make_path(method: str, q_waypoints: ArrayLike, drift: ArrayLike | None = Non
 BASIS = np.array([[-1, 3, -3, 1], [3, -6, 3, 0], [-3, 0, 3, 0], [1, 4, 1, 0]], dtype=float) / 6.0
 
 
-def closed_form_matrices(h: float = H_AUX) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def closed_form_matrices(h: float = H_AUX) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Matrices M_k (k = 1, 2, 3) with r_{3i+k}(t) = [t³ t² t 1]·M_k·[P_{i−1}, P_i, P_{i+1}, P_{i+2}]ᵀ,
     derived from the construction (eq. 3 substituted into eq. 4–6). Includes the factor 1/6."""
-    aux = {"a": lambda j: np.eye(4)[j] - h * (np.eye(4)[j + 1] - np.eye(4)[j - 1]),
-           "p": lambda j: np.eye(4)[j],
-           "b": lambda j: np.eye(4)[j] + h * (np.eye(4)[j + 1] - np.eye(4)[j - 1])}
+    aux: dict[str, Callable[[int], FloatArray]] = {
+        "a": lambda j: np.eye(4)[j] - h * (np.eye(4)[j + 1] - np.eye(4)[j - 1]),
+        "p": lambda j: np.eye(4)[j],
+        "b": lambda j: np.eye(4)[j] + h * (np.eye(4)[j + 1] - np.eye(4)[j - 1])}
     # waypoint P_i is column 1 of [P_{i−1}, P_i, P_{i+1}, P_{i+2}]; P_{i+1} is column 2
     seqs = ([("a", 1), ("p", 1), ("b", 1), ("a", 2)],      # eq. 4: P_ia, P_i, P_ib, P_{i+1,a}
             [("p", 1), ("b", 1), ("a", 2), ("p", 2)],      # eq. 5
             [("b", 1), ("a", 2), ("p", 2), ("b", 2)])      # eq. 6
-    return tuple(BASIS @ np.stack([aux[k](j) for k, j in seq]) for seq in seqs)
+    m1, m2, m3 = (BASIS @ np.stack([aux[k](j) for k, j in seq]) for seq in seqs)
+    return m1, m2, m3

@@ -43,6 +43,7 @@ import numpy as np
 from .errors import InfeasiblePlan, InvalidRequest
 from .kinematics import Kinematics
 from .offset import OffsetContour, contour_deviation
+from .path import FloatArray
 from .spline import SplinePath, make_path
 from .verify import distinct
 
@@ -64,11 +65,11 @@ class LayerWaypoints:
     depth_mm: float
     z_mm: float
     direction: int
-    u: np.ndarray
-    p: np.ndarray
-    facing_deg: np.ndarray
-    q: np.ndarray
-    drift: np.ndarray
+    u: FloatArray
+    p: FloatArray
+    facing_deg: FloatArray
+    q: FloatArray
+    drift: FloatArray
     c_sweep: tuple[float, float] = (-180.0, 180.0)
 
     @property
@@ -86,7 +87,7 @@ C_AXIS = 3
 DENSE = 8192
 
 
-def _normal_deg(contour: OffsetContour, u: np.ndarray) -> np.ndarray:
+def _normal_deg(contour: OffsetContour, u: FloatArray) -> FloatArray:
     """Unwrapped outward-normal angle along increasing u, shape like u [deg]."""
     nd = contour.normal(u)
     return np.rad2deg(np.unwrap(np.arctan2(nd[:, 1], nd[:, 0])))
@@ -109,14 +110,14 @@ def start_parameter(contour: OffsetContour, kin: Kinematics, c_deg: float = -180
     return contour.section.support_parameter(np.deg2rad(facing))
 
 
-def _snap_ends(c: np.ndarray, a: float, b: float) -> np.ndarray:
+def _snap_ends(c: FloatArray, a: float, b: float) -> FloatArray:
     """Values within C_SNAP_DEG outside [min(a, b), max(a, b)] set onto that end."""
     lo, hi = min(a, b), max(a, b)
     c = np.where((c < lo) & (c > lo - C_SNAP_DEG), lo, c)
     return np.where((c > hi) & (c < hi + C_SNAP_DEG), hi, c)
 
 
-def place_c_sweep(c_rel: np.ndarray, c_start: float, c_range, depth_mm: float,
+def place_c_sweep(c_rel: FloatArray, c_start: float, c_range: tuple[float, float], depth_mm: float,
                   direction: int) -> float:
     """Whole-turn shift (k·360°) of a layer's C sweep: the start value ``c_start + k·360``
     whose sweep ``c_start + k·360 + [min c_rel, max c_rel]`` is most central in ``c_range``.
@@ -141,13 +142,13 @@ def place_c_sweep(c_rel: np.ndarray, c_start: float, c_range, depth_mm: float,
     return c0
 
 
-def c_start_deg(kin: Kinematics, direction: int, c_range) -> float:
+def c_start_deg(kin: Kinematics, direction: int, c_range: tuple[float, float]) -> float:
     """C where a layer in ``direction`` starts so that a one-loop sweep is centred in c_range."""
     return (float(c_range[0]) + float(c_range[1])) / 2.0 - 180.0 * kin.facing_sign * direction
 
 
 def make_layer_waypoints(contour: OffsetContour, kin: Kinematics, direction: int,
-                         n_points: int, c_range=(-180.0, 180.0),
+                         n_points: int, c_range: tuple[float, float] = (-180.0, 180.0),
                          u_start: float | None = None) -> LayerWaypoints:
     """N waypoints of one layer (see module doc). direction: +1 ccw, −1 cw; c_range : the C
     joint's (q_min, q_max) [deg]; u_start : the start point's contour parameter if already
@@ -203,7 +204,8 @@ def path_deviation(path: SplinePath, contour: OffsetContour, kin: Kinematics,
 
 def choose_waypoints(contour: OffsetContour, kin: Kinematics, direction: int, method: str,
                      tolerance_mm: float, n_max: int = N_MAX, samples_per_segment: int = 16,
-                     c_range=(-180.0, 180.0)) -> tuple[LayerWaypoints, SplinePath, float]:
+                     c_range: tuple[float, float] = (-180.0, 180.0)
+                     ) -> tuple[LayerWaypoints, SplinePath, float]:
     """Smallest N (≥ N_MIN) whose ``method`` path stays within ``tolerance_mm`` of the contour.
 
     Two probes (64, 128) fit the power law dev ≈ c·N^−α, the estimate is refined by expanding
@@ -214,7 +216,7 @@ def choose_waypoints(contour: OffsetContour, kin: Kinematics, direction: int, me
     cache: dict[int, tuple[bool, LayerWaypoints, SplinePath, float]] = {}
     u_start = start_parameter(contour, kin, c_start_deg(kin, direction, c_range))
 
-    def test(n: int):
+    def test(n: int) -> tuple[bool, LayerWaypoints, SplinePath, float]:
         if n not in cache:
             wp = make_layer_waypoints(contour, kin, direction, n, c_range, u_start)
             path = layer_path(method, wp)
@@ -222,7 +224,7 @@ def choose_waypoints(contour: OffsetContour, kin: Kinematics, direction: int, me
             cache[n] = (dev <= tolerance_mm, wp, path, dev)
         return cache[n]
 
-    def result(n: int):
+    def result(n: int) -> tuple[LayerWaypoints, SplinePath, float]:
         _, wp, path, dev = cache[n]
         return wp, path, dev
 
@@ -252,6 +254,7 @@ def choose_waypoints(contour: OffsetContour, kin: Kinematics, direction: int, me
                 hi = cand
             else:
                 lo = cand
+    assert lo is not None and hi is not None     # each walk ends with both set
     while hi - lo > 1:                           # lo fails, hi passes
         mid = (lo + hi) // 2
         if test(mid)[0]:
