@@ -30,13 +30,18 @@ starts and ends (and passes every rest point) at rest with zero acceleration.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
+from typing import TypeAlias, TypedDict
 
 import numpy as np
 
 from .errors import InfeasiblePlan
 from .machine import AXES, AxisLimits
-from .topp import MAX_DURATION_S, Profile, auto_per_segment, binding_shares, make_grid, solve_schedule
+from .path import FloatArray, IntArray, Path
+from .topp import (MAX_DURATION_S, GridInfo, JerkInfo, LineData, Profile, Schedule, ULines,
+                   auto_per_segment, binding_shares, make_grid, solve_schedule)
 from .sampling import filtered_schedule, sample_schedule
+from .verify import Peaks
 
 DEFAULT_ACC_SCALE = 0.9
 DEFAULT_WINDOW_FACTORS = (1.0, 1.25)    # W = factor · α · min(a_max / j_max) over jerk axes
@@ -44,7 +49,24 @@ DEFAULT_SPREAD = 0.5                   # half-width of the geometry window, in u
 DEFAULT_KAPPA = 1.0                    # |Δs̈| over one window, in units of the s̈ bound σ
 
 
-def range_max(v: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+#: one tried window: (K, s, q, stretch, peaks, filtered duration, base schedule, grid, lines, W)
+_Candidate: TypeAlias = tuple[int, FloatArray, FloatArray, float, Peaks, float, Schedule,
+                              GridInfo, LineData, float]
+
+
+class JerkOptions(TypedDict, total=False):
+    """Keyword options of :func:`make_jerk_profile` a caller may pass through
+    ``make_profile(..., jerk_options=...)``."""
+
+    intervals_per_segment: int | None
+    acc_scale: float
+    window_factors: Sequence[float]
+    spread: float
+    kappa: float
+    transition_lines: bool
+
+
+def range_max(v: FloatArray, lo: IntArray, hi: IntArray) -> FloatArray:
     """Maximum of v[lo_i : hi_i + 1] along axis 0 for every query i (inclusive bounds, clipped).
 
     v : (n,) or (n, m);  lo, hi : (q,) int → (q,) or (q, m). Sparse table, O(n log n + q).
@@ -66,17 +88,18 @@ def range_max(v: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return out
 
 
-def _interval_abs(path, s: np.ndarray, order: int) -> np.ndarray:
+def _interval_abs(path: Path, s: FloatArray, order: int) -> FloatArray:
     """(n, dof) max |d^order q / ds^order| over the start, middle and end of every interval."""
     n = len(s) - 1
     ds = np.diff(s)
     eps = 1e-9 * ds
     pts = np.concatenate([s[:-1] + eps, s[:-1] + 0.5 * ds, s[1:] - eps])
-    return np.abs(path(pts, order)).reshape(3, n, -1).max(axis=0)
+    peak: FloatArray = np.abs(path(pts, order)).reshape(3, n, -1).max(axis=0)
+    return peak
 
 
-def _envelope(x: np.ndarray, ds: np.ndarray, c1, c2, c3, j: np.ndarray, W: float,
-              kappa: float) -> np.ndarray:
+def _envelope(x: FloatArray, ds: FloatArray, c1: FloatArray, c2: FloatArray, c3: FloatArray,
+              j: FloatArray, W: float, kappa: float) -> FloatArray:
     """Slope-limit the cap x (n,) [ṡ²]: x_{i±1} ≤ x_i + 2 Δs σ(x_i) (see module doc).
     c1, c2, c3 : (n, m) windowed |q'|, |q''|, |q'''| of the m jerk axes;  j : (m,) j_max."""
     a1 = (kappa * c1 / W).tolist()
@@ -111,9 +134,10 @@ def _envelope(x: np.ndarray, ds: np.ndarray, c1, c2, c3, j: np.ndarray, W: float
     return np.array(xl)
 
 
-def jerk_cap(path, s: np.ndarray, limits: AxisLimits, W: float, *, feed_mm_s=None,
-             feed_axes=(0, 1, 2), spread: float = DEFAULT_SPREAD,
-             kappa: float = DEFAULT_KAPPA, acc_scale: float | None = None) -> np.ndarray:
+def jerk_cap(path: Path, s: FloatArray, limits: AxisLimits, W: float, *,
+             feed_mm_s: float | None = None, feed_axes: Sequence[int] = (0, 1, 2),
+             spread: float = DEFAULT_SPREAD, kappa: float = DEFAULT_KAPPA,
+             acc_scale: float | None = None) -> tuple[FloatArray, ULines]:
     """Jerk-consistent cap on ṡ² per interval of the grid ``s`` (n+1,) for a FIR of width ``W``
     [s] (module doc). Returns (cap (n,) [units²/s²], +inf where nothing caps;
     lines (p, r), each (n, m): the TOPP bounds |s̈| ≤ p + r·ṡ² of step 4)."""
@@ -152,12 +176,14 @@ def jerk_cap(path, s: np.ndarray, limits: AxisLimits, W: float, *, feed_mm_s=Non
     return cap, (p, r)
 
 
-def make_jerk_profile(path, limits: AxisLimits, cycle_s: float, *, feed_mm_s=None,
-                      feed_axes=(0, 1, 2), max_duration_s: float = MAX_DURATION_S,
+def make_jerk_profile(path: Path, limits: AxisLimits, cycle_s: float, *,
+                      feed_mm_s: float | None = None, feed_axes: Sequence[int] = (0, 1, 2),
+                      max_duration_s: float = MAX_DURATION_S,
                       intervals_per_segment: int | None = None,
                       acc_scale: float = DEFAULT_ACC_SCALE,
-                      window_factors=DEFAULT_WINDOW_FACTORS, spread: float = DEFAULT_SPREAD,
-                      kappa: float = DEFAULT_KAPPA, transition_lines: bool = True) -> Profile:
+                      window_factors: Sequence[float] = DEFAULT_WINDOW_FACTORS,
+                      spread: float = DEFAULT_SPREAD, kappa: float = DEFAULT_KAPPA,
+                      transition_lines: bool = True) -> Profile:
     """Jerk-limited :class:`Profile` (same fields as ``make_profile``).
 
     acc_scale : α, the TOPP acceleration budget α·a_max (the FIR averages accelerations, so it
@@ -172,7 +198,8 @@ def make_jerk_profile(path, limits: AxisLimits, cycle_s: float, *, feed_mm_s=Non
     tau = float(np.min(np.asarray(limits.a_max, float)[fin] / np.asarray(limits.j_max)[fin]))
     rests = np.asarray(path.rest_points, float)
     grid = make_grid(path, per)
-    best, tried = None, []
+    best: _Candidate | None = None
+    tried: list[tuple[float, float]] = []
     for wf in window_factors:
         W = max(wf * acc_scale * tau, 2.0 * cycle_s)
         cap, lines = jerk_cap(path, grid, limits, W, feed_mm_s=feed_mm_s, feed_axes=feed_axes,
@@ -191,17 +218,18 @@ def make_jerk_profile(path, limits: AxisLimits, cycle_s: float, *, feed_mm_s=Non
         tried.append((W, K * cycle_s))
         if best is None or K < best[0]:
             best = (K, s, q, lam, peaks, Tf, sched, info, L, W)
+    assert best is not None, "window_factors is empty"
     K, s, q, lam, peaks, Tf, sched, info, L, W = best
     shares = binding_shares(sched, L, limits, feed_mm_s, feed_axes)
-    ratios = {}
+    ratios: dict[str, float] = {}
     for name, attr in (("v", "v_max"), ("a", "a_max"), ("j", "j_max")):
         lim = np.asarray(getattr(limits, attr), float)
         for k in range(len(lim)):
             if math.isfinite(lim[k]):
                 ratios[f"{AXES[k]}.{name}"] = float(peaks[name][k] / lim[k])
-    top = max(ratios, key=ratios.get)
-    jerk = dict(acc_scale=acc_scale, window_s=W, base_s=sched.duration_s, filtered_s=Tf,
-                peak_ratios=ratios, candidates=tried)
+    top = max(ratios, key=ratios.__getitem__)
+    jerk = JerkInfo(acc_scale=acc_scale, window_s=W, base_s=sched.duration_s, filtered_s=Tf,
+                     peak_ratios=ratios, candidates=tried)
     return Profile(s, q, float(cycle_s), K * float(cycle_s), Tf, lam, shares, top, peaks,
                    info, jerk)
 

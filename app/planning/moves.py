@@ -13,19 +13,25 @@ to whole servo cycles by a uniform time stretch (λ ≥ 1 only lowers v, a and j
 from __future__ import annotations
 
 import math
+from typing import TypeAlias
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .errors import InfeasiblePlan, InvalidRequest
 from .machine import AXES, AxisLimits
+from .path import FloatArray
 from .verify import distinct
 
 DEFAULT_RAMP_S = 0.05   # [s] jerk ramp time used where j_max is not set
 _MARGIN = 1e-9
 TINY_MOVE = 1e-9        # [mm/deg] moves shorter than this are one cycle step
 
+#: an S-curve: its phases of constant jerk, (duration [s], jerk)
+Segments: TypeAlias = list[tuple[float, float]]
 
-def _phase(v: float, A: float, J: float):
+
+def _phase(v: float, A: float, J: float) -> tuple[float, float, float]:
     """Jerk ramp time, constant-acceleration time and distance to go from rest to speed v."""
     if v * J >= A * A:
         tj, tc = A / J, v / A - A / J
@@ -34,7 +40,7 @@ def _phase(v: float, A: float, J: float):
     return tj, tc, v * (2 * tj + tc) / 2.0
 
 
-def scurve_segments(D: float, V: float, A: float, J: float):
+def scurve_segments(D: float, V: float, A: float, J: float) -> Segments:
     """Rest-to-rest S-curve over distance D > 0: list of (duration [s], jerk) phases."""
     tj, tc, d = _phase(V, A, J)
     if 2 * d <= D:
@@ -48,7 +54,7 @@ def scurve_segments(D: float, V: float, A: float, J: float):
     return [(tj, J), (tc, 0.0), (tj, -J), (tv, 0.0), (tj, -J), (tc, 0.0), (tj, J)]
 
 
-def eval_segments(segs, t: np.ndarray) -> np.ndarray:
+def eval_segments(segs: Segments, t: FloatArray) -> FloatArray:
     """Position of the piecewise-constant-jerk motion from rest at 0 at times t (m,)."""
     dur = np.array([d for d, _ in segs])
     jer = np.array([j for _, j in segs])
@@ -60,12 +66,13 @@ def eval_segments(segs, t: np.ndarray) -> np.ndarray:
         a[i + 1] = a[i] + j * d
         v[i + 1] = v[i] + a[i] * d + j * d * d / 2
         p[i + 1] = p[i] + v[i] * d + a[i] * d * d / 2 + j * d ** 3 / 6
-    i = np.clip(np.searchsorted(t0, t, side="right") - 1, 0, len(segs) - 1)
-    tau = np.minimum(t - t0[i], dur[i])
-    return p[i] + v[i] * tau + a[i] * tau ** 2 / 2 + jer[i] * tau ** 3 / 6
+    k = np.clip(np.searchsorted(t0, t, side="right") - 1, 0, len(segs) - 1)
+    tau = np.minimum(t - t0[k], dur[k])
+    pos: FloatArray = p[k] + v[k] * tau + a[k] * tau ** 2 / 2 + jer[k] * tau ** 3 / 6
+    return pos
 
 
-def make_move(q0, q1, limits: AxisLimits, cycle_s: float) -> np.ndarray:
+def make_move(q0: ArrayLike, q1: ArrayLike, limits: AxisLimits, cycle_s: float) -> FloatArray:
     """Sampled straight-line move from rest at q0 to rest at q1.
 
     q0, q1 : (dof,) [mm, mm, mm, deg];  cycle_s : servo cycle [s]
@@ -108,8 +115,8 @@ def make_move(q0, q1, limits: AxisLimits, cycle_s: float) -> np.ndarray:
     segs = scurve_segments(1.0, V, A, J)
     T = sum(d for d, _ in segs)
     K = max(1, int(math.ceil(T / cycle_s * (1 - 1e-12))))
-    sig = np.clip(eval_segments(segs, np.arange(K + 1) * (T / K)), 0.0, 1.0)
+    sig = np.clip(eval_segments(segs, np.arange(K + 1, dtype=float) * (T / K)), 0.0, 1.0)
     sig[0], sig[-1] = 0.0, 1.0
-    q = q0[None, :] + sig[:, None] * dq[None, :]
-    q[0], q[-1] = q0, q1
-    return q
+    samples: FloatArray = q0[None, :] + sig[:, None] * dq[None, :]
+    samples[0], samples[-1] = q0, q1
+    return samples

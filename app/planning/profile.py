@@ -11,12 +11,14 @@ same solver against a jerk-consistent cap).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
 from .errors import InfeasiblePlan, InvalidRequest
-from .jerk import make_jerk_profile
+from .jerk import JerkOptions, make_jerk_profile
 from .machine import AXES, AxisLimits
+from .path import Path
 from .sampling import sample_schedule
 from .topp import (MAX_DURATION_S, GridInfo, Profile, Schedule, auto_per_segment,
                    binding_axis_at_zero, binding_shares, solve_schedule)
@@ -24,7 +26,8 @@ from .topp import (MAX_DURATION_S, GridInfo, Profile, Schedule, auto_per_segment
 __all__ = ["make_profile", "Profile", "Schedule", "GridInfo"]
 
 
-def _validate(path, limits: AxisLimits, cycle_s, feed_mm_s, per_segment) -> None:
+def _validate(path: Path, limits: AxisLimits, cycle_s: float, feed_mm_s: float | None,
+              per_segment: int | None) -> None:
     if not (isinstance(cycle_s, (int, float)) and math.isfinite(cycle_s) and cycle_s > 0):
         raise InvalidRequest(f"must be a positive finite number of seconds, got {cycle_s!r}",
                              field="machine.cycle_ms")
@@ -42,9 +45,11 @@ def _validate(path, limits: AxisLimits, cycle_s, feed_mm_s, per_segment) -> None
         raise InvalidRequest("intervals_per_segment must be ≥ 2", field="intervals_per_segment")
 
 
-def make_profile(path, limits: AxisLimits, cycle_s: float, *, feed_mm_s=None,
-                 feed_axes=(0, 1, 2), intervals_per_segment: int | None = None,
-                 max_duration_s: float = MAX_DURATION_S, jerk_options: dict | None = None) -> Profile:
+def make_profile(path: Path, limits: AxisLimits, cycle_s: float, *,
+                 feed_mm_s: float | None = None, feed_axes: Sequence[int] = (0, 1, 2),
+                 intervals_per_segment: int | None = None,
+                 max_duration_s: float = MAX_DURATION_S,
+                 jerk_options: JerkOptions | None = None) -> Profile:
     """Time-optimal profile of ``path`` (any Path protocol object) under ``limits``.
 
     cycle_s : servo cycle [s];  feed_mm_s : tangential speed cap on ``feed_axes`` [mm/s] or None
@@ -71,5 +76,5 @@ def make_profile(path, limits: AxisLimits, cycle_s: float, *, feed_mm_s=None,
     s, q, K, lam, peaks = sample_schedule(path, sched.at, T, cycle_s, limits, feed_mm_s,
                                           feed_axes)
     shares = binding_shares(sched, L, limits, feed_mm_s, feed_axes)
-    top = max(shares, key=shares.get) if shares else ""
+    top = max(shares, key=shares.__getitem__) if shares else ""
     return Profile(s, q, float(cycle_s), K * float(cycle_s), T, lam, shares, top, peaks, info)

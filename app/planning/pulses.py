@@ -6,15 +6,20 @@ bound (motion-planning.md §1d: 57 pulses per layer, 5.7 mm after 100 layers).
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .errors import InfeasiblePlan, InvalidRequest
 from .machine import AXES
+from .path import IntArray
 
 INT32_MIN, INT32_MAX = -(2 ** 31), 2 ** 31 - 1
 
 
-def to_pulses(q, pulses_per_unit, max_pulses_per_cycle, *, axes=AXES, t0_cycle: int = 0):
+def to_pulses(q: ArrayLike, pulses_per_unit: ArrayLike, max_pulses_per_cycle: ArrayLike, *,
+              axes: Sequence[str] = AXES, t0_cycle: int = 0) -> IntArray:
     """Integer pulse targets per cycle.
 
     q : (n, dof) joint positions [mm, mm, mm, deg], one row per servo cycle
@@ -43,7 +48,7 @@ def to_pulses(q, pulses_per_unit, max_pulses_per_cycle, *, axes=AXES, t0_cycle: 
         i, k = np.argwhere(out)[0]
         raise InfeasiblePlan(f"axis {axes[k]} at cycle {t0_cycle + i}: target {raw[i, k]:.0f} "
                              f"pulses ({q[i, k]:.6g}) is outside int32", field=f"axes.{axes[k]}")
-    p = raw.astype(np.int64)
+    p: IntArray = raw.astype(np.int64)
     if len(p) > 1:
         step = np.abs(np.diff(p, axis=0))
         bad = step > mpc

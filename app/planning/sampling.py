@@ -17,20 +17,29 @@ protocol (``path(s, order)``, ``s_end``) and on :class:`app.planning.topp.Schedu
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
+from typing import TypeAlias
 
 import numpy as np
 
 from .errors import InfeasiblePlan
 from .machine import AxisLimits
-from .verify import stream_peaks
+from .path import FloatArray, Path
+from .topp import Schedule
+from .verify import Peaks, stream_peaks
+
+#: a time law: times (m,) [s] → path parameters (m,) (module doc)
+TimeLaw: TypeAlias = Callable[[FloatArray], FloatArray]
 
 #: stretch attempts; retry k adds a safety factor 1 + STRETCH_PAD·(2^k − 1) on top of the
 #: measured excess (sampled peaks move with the sample phase, so an exact rescale can miss)
 STRETCH_TRIES, STRETCH_PAD = 12, 1e-4
 
 
-def sample_schedule(path, at, duration: float, cycle_s: float, limits: AxisLimits,
-                    feed_mm_s=None, feed_axes=(0, 1, 2)):
+def sample_schedule(path: Path, at: TimeLaw, duration: float, cycle_s: float,
+                    limits: AxisLimits, feed_mm_s: float | None = None,
+                    feed_axes: Sequence[int] = (0, 1, 2)
+                    ) -> tuple[FloatArray, FloatArray, int, float, Peaks]:
     """Sample ``at`` stretched to a whole number of cycles K ≥ ⌈duration / cycle_s⌉; grow the
     stretch until the sampled stream is within limits (and the chord speed on ``feed_axes``
     within ``feed_mm_s`` [mm/s]).
@@ -43,7 +52,7 @@ def sample_schedule(path, at, duration: float, cycle_s: float, limits: AxisLimit
     worst = math.inf
     for attempt in range(STRETCH_TRIES):
         lam = K * cycle_s / duration
-        tk = np.arange(K + 1) * (duration / K)
+        tk = np.arange(K + 1, dtype=float) * (duration / K)
         s = at(tk)
         s[0], s[-1] = 0.0, float(path.s_end)
         q = path(s, 0)
@@ -57,16 +66,18 @@ def sample_schedule(path, at, duration: float, cycle_s: float, limits: AxisLimit
     raise InfeasiblePlan(f"sampled stream still exceeds limits by {worst:.6g}×", field="profile")
 
 
-def _antiderivative(sched, c: float) -> np.ndarray:
+def _antiderivative(sched: Schedule, c: float) -> FloatArray:
     """(n+1,) gridpoint values of S̃(t) = ∫_0^t (s(τ) − c·τ) dτ (subtracting c·τ keeps S̃ small)."""
     dt = np.diff(sched.t)
     sd = np.sqrt(sched.x[:-1])
     inc = sched.s[:-1] * dt + sd * dt ** 2 / 2 + sched.u * dt ** 3 / 6 - c * (
         sched.t[1:] ** 2 - sched.t[:-1] ** 2) / 2
-    return np.r_[0.0, np.cumsum(inc)]
+    S: FloatArray = np.r_[0.0, np.cumsum(inc)]
+    return S
 
 
-def filtered_schedule(sched, W: float, rests: np.ndarray):
+def filtered_schedule(sched: Schedule, W: float,
+                      rests: FloatArray) -> tuple[TimeLaw, float, TimeLaw]:
     """Moving average of width ``W`` [s] over s(t) of ``sched`` (finite duration), split at the
     path parameters ``rests`` (r,) where the schedule is at rest.
 
@@ -79,18 +90,18 @@ def filtered_schedule(sched, W: float, rests: np.ndarray):
     S = _antiderivative(sched, c)
     rsd = np.sqrt(sched.x)
 
-    def S_of(t):      # t within [0, T]
+    def S_of(t: FloatArray) -> FloatArray:      # t within [0, T]
         i = np.clip(np.searchsorted(sched.t, t, side="right") - 1, 0, len(sched.u) - 1)
         tau = t - sched.t[i]
         return (S[i] + sched.s[i] * tau + rsd[i] * tau ** 2 / 2
                 + sched.u[i] * tau ** 3 / 6 - c * (t ** 2 - sched.t[i] ** 2) / 2)
 
     tr = np.interp(rests, sched.s, sched.t) if rests.size else np.zeros(0)
-    bounds = np.r_[0.0, tr, T]                                # piece boundaries in base time
+    bounds: FloatArray = np.r_[0.0, tr, T]                    # piece boundaries in base time
     s_bounds = np.interp(bounds, sched.t, sched.s)
     starts = np.r_[0.0, np.cumsum(np.diff(bounds) + W)][:-1]   # filtered piece start times
 
-    def at(t):
+    def at(t: FloatArray) -> FloatArray:
         t = np.asarray(t, float)
         p = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, len(bounds) - 2)
         tb = bounds[p] + (t - starts[p])          # base time of the window's right edge
@@ -100,9 +111,10 @@ def filtered_schedule(sched, W: float, rests: np.ndarray):
         inside = (S_of(hi) - S_of(lo)) + c * (hi ** 2 - lo ** 2) / 2
         before = s_lo * np.maximum(bounds[p] - (tb - W), 0.0)
         after = s_hi * np.maximum(tb - bounds[p + 1], 0.0)
-        return np.clip((inside + before + after) / W, s_lo, s_hi)
+        s: FloatArray = np.clip((inside + before + after) / W, s_lo, s_hi)
+        return s
 
-    def to_filtered(tb):
+    def to_filtered(tb: FloatArray) -> FloatArray:
         return tb + W * np.clip(np.searchsorted(bounds, tb, side="right") - 1, 0,
                                 len(bounds) - 2)
 

@@ -21,11 +21,15 @@ vectorized so the two scalar loops touch only the 1–3 lines that can bind.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import TypeAlias, TypedDict
 
 import numpy as np
 
 from .machine import AXES, AxisLimits
+from .path import BoolArray, FloatArray, IntArray, Path
+from .verify import Peaks
 
 #: limits are planned at (1 − MARGIN) of their value so float rounding never trips a check
 MARGIN = 1e-7
@@ -33,6 +37,11 @@ MARGIN = 1e-7
 BINDING_RTOL = 5e-3
 #: the longest one profile may take (``max_duration_s`` of the profile makers) [s]
 MAX_DURATION_S = 3600.0
+
+#: the raw constraint data of a grid (:func:`_lines`): lines, caps and path derivatives by name
+LineData: TypeAlias = dict[str, FloatArray]
+#: extra bounds |s̈| ≤ p + r·ṡ² per interval, (p, r) each (n, m)
+ULines: TypeAlias = tuple[FloatArray, FloatArray]
 
 
 @dataclass(frozen=True)
@@ -43,16 +52,16 @@ class Schedule:
     t : (n+1,) time at each gridpoint [s]
     """
 
-    s: np.ndarray
-    x: np.ndarray
-    u: np.ndarray
-    t: np.ndarray
+    s: FloatArray
+    x: FloatArray
+    u: FloatArray
+    t: FloatArray
 
     @property
     def duration_s(self) -> float:
         return float(self.t[-1])
 
-    def at(self, times: np.ndarray) -> np.ndarray:
+    def at(self, times: FloatArray) -> FloatArray:
         """s(t) for times in [0, duration] [s] → (m,) path parameter (exact piecewise quadratic)."""
         i = np.clip(np.searchsorted(self.t, times, side="right") - 1, 0, len(self.u) - 1)
         tau = times - self.t[i]
@@ -68,10 +77,22 @@ class GridInfo:
 
     n_intervals: int
     intervals_per_segment: int
-    s: np.ndarray
-    sdot: np.ndarray
-    x_max: np.ndarray
+    s: FloatArray
+    sdot: FloatArray
+    x_max: FloatArray
     lines_kept: int
+
+
+class JerkInfo(TypedDict, total=False):
+    """Parameters of the jerk stage (:func:`app.planning.jerk.make_jerk_profile`); empty
+    without a jerk limit. Times [s]; peak_ratios "x.v" … → peak / limit; candidates (W, duration_s)."""
+
+    acc_scale: float
+    window_s: float
+    base_s: float
+    filtered_s: float
+    peak_ratios: dict[str, float]
+    candidates: list[tuple[float, float]]
 
 
 @dataclass(frozen=True)
@@ -90,22 +111,22 @@ class Profile:
     grid : :class:`GridInfo`;  jerk : dict of jerk-stage parameters (empty without a jerk limit)
     """
 
-    s: np.ndarray
-    q: np.ndarray
+    s: FloatArray
+    q: FloatArray
     cycle_s: float
     duration_s: float
     optimal_s: float
     stretch: float
-    binding: dict
+    binding: dict[str, float]
     binding_axis: str
-    peaks: dict
+    peaks: Peaks
     grid: GridInfo
-    jerk: dict = field(default_factory=dict)
+    jerk: JerkInfo = field(default_factory=JerkInfo)
 
     @property
-    def t(self) -> np.ndarray:
+    def t(self) -> FloatArray:
         """(K+1,) sample times [s]."""
-        return np.arange(len(self.s)) * self.cycle_s
+        return np.arange(len(self.s), dtype=float) * self.cycle_s
 
 
 #: automatic grid: about this many intervals per path, at least AUTO_MIN per segment
@@ -113,26 +134,29 @@ AUTO_TARGET, AUTO_MIN, AUTO_MAX = 1440, 4, 64
 REFINE_SPLIT = 4
 
 
-def _segments(path) -> np.ndarray:
+def _segments(path: Path) -> FloatArray:
     b = np.unique(np.r_[0.0, np.asarray(path.breakpoints, float), float(path.s_end)])
     return b[(b >= 0.0) & (b <= path.s_end)]
 
 
-def auto_per_segment(path) -> int:
+def auto_per_segment(path: Path) -> int:
     """Intervals per segment for ≈ AUTO_TARGET intervals in all (clipped to [4, 64])."""
     m = max(len(_segments(path)) - 1, 1)
     return int(min(AUTO_MAX, max(AUTO_MIN, math.ceil(AUTO_TARGET / m))))
 
 
-def make_grid(path, per_segment: int) -> np.ndarray:
+def make_grid(path: Path, per_segment: int) -> FloatArray:
     """Gridpoints (n+1,): ``per_segment`` equal intervals inside every breakpoint segment."""
     b = _segments(path)
     frac = np.arange(per_segment) / per_segment
     g = (b[:-1, None] + np.diff(b)[:, None] * frac[None, :]).ravel()
-    return np.r_[g, b[-1]]
+    grid: FloatArray = np.r_[g, b[-1]]
+    return grid
 
 
-def _lines(path, s, limits, feed, feed_axes, x_cap_extra, acc_scale, u_lines=None):
+def _lines(path: Path, s: FloatArray, limits: AxisLimits, feed: float | None,
+           feed_axes: Sequence[int], x_cap_extra: FloatArray | None, acc_scale: float,
+           u_lines: ULines | None = None) -> LineData:
     """Per-interval constraint lines. Returns dict with forward lines (α, β): x_{i+1} ≤ α + β x_i,
     backward lines (c, d): x_i ≤ c x_{i+1} + d, the caps X (n+1,) and the raw derivatives."""
     n = len(s) - 1
@@ -191,7 +215,8 @@ def _lines(path, s, limits, feed, feed_axes, x_cap_extra, acc_scale, u_lines=Non
     return dict(fa=fa, fb=fb, bc=bc, bd=bd, X=X, d1=d1, d2=d2, A=A, cap=cap, xb=xb, mvc=mvc)
 
 
-def _add_u_lines(pu, ru, pl, rl, u_lines, ds):
+def _add_u_lines(pu: FloatArray, ru: FloatArray, pl: FloatArray, rl: FloatArray, u_lines: ULines,
+                 ds: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
     """Append |u| ≤ p + r·x (p, r : (n, m), r ≤ 0, x the local ṡ²) imposed at the start and
     the end of every interval (x_end = x_i + 2u·Δs), as lines in (x_i, u)."""
     p, r = u_lines
@@ -205,7 +230,8 @@ def _add_u_lines(pu, ru, pl, rl, u_lines, ds):
     return pu, ru, pl, rl
 
 
-def _prune(a, b, lo, hi, cap):
+def _prune(a: FloatArray, b: FloatArray, lo: FloatArray, hi: FloatArray,
+           cap: FloatArray) -> tuple[FloatArray, FloatArray, int]:
     """Keep lines y = a + b·x (n, m) that can be the minimum on [lo, hi] (n,); pad with +inf.
     A line is dropped when over the whole domain it lies above another line's maximum or above
     ``cap`` (n,), the bound the result is clipped to anyway."""
@@ -223,7 +249,8 @@ def _prune(a, b, lo, hi, cap):
     return ka, kb, m
 
 
-def _passes(X, fa, fb, bc, bd, rest_idx, ds):
+def _passes(X: FloatArray, fa: FloatArray, fb: FloatArray, bc: FloatArray, bd: FloatArray,
+            rest_idx: IntArray, ds: FloatArray) -> FloatArray:
     """Backward controllable-set pass then greedy forward pass; returns x (n+1,); ds (n,).
 
     The gridpoint next to a stop (s_end, a rest point) needs x > 0, else its interval takes
@@ -269,7 +296,8 @@ def _passes(X, fa, fb, bc, bd, rest_idx, ds):
 STOP_SEARCH, STOP_ROUNDS = 128, 3      # candidates per round, rounds of _pre_stop_cap's search
 
 
-def _pre_stop_cap(x_cap, y_max, neg, bc0, bd0, d0, d1) -> float:
+def _pre_stop_cap(x_cap: float, y_max: float, neg: list[tuple[float, float]], bc0: FloatArray,
+                  bd0: FloatArray, d0: float, d1: float) -> float:
     """Cap on x_i two gridpoints before a stop (x_{i+2} = 0), given x_{i+1} ≤ y_max.
 
     x_i = g(y) = min(x_cap, bc0·y + bd0 (braking), (a − y)/nb for the fb < 0 lines ``neg``
@@ -296,9 +324,11 @@ def _pre_stop_cap(x_cap, y_max, neg, bc0, bd0, d0, d1) -> float:
     return best_g
 
 
-def solve_schedule(path, limits: AxisLimits, *, per_segment: int = 16, feed_mm_s=None,
-                   feed_axes=(0, 1, 2), x_cap_extra=None, acc_scale: float = 1.0,
-                   u_lines=None, refine: int = 1):
+def solve_schedule(path: Path, limits: AxisLimits, *, per_segment: int = 16,
+                   feed_mm_s: float | None = None, feed_axes: Sequence[int] = (0, 1, 2),
+                   x_cap_extra: FloatArray | None = None, acc_scale: float = 1.0,
+                   u_lines: ULines | None = None,
+                   refine: int = 1) -> tuple[Schedule, GridInfo, LineData]:
     """TOPP core: the discrete time-optimal :class:`Schedule` plus (GridInfo, raw line data).
 
     x_cap_extra : optional (3, n) extra caps on ṡ² at the start/mid/end of each interval (the
@@ -337,15 +367,18 @@ def solve_schedule(path, limits: AxisLimits, *, per_segment: int = 16, feed_mm_s
     return out
 
 
-def _accel_active(sched, L, limits, acc_scale) -> np.ndarray:
+def _accel_active(sched: Schedule, L: LineData, limits: AxisLimits, acc_scale: float) -> BoolArray:
     """(n,) intervals where some axis is within BINDING_RTOL of its acceleration budget."""
     acc = L["A"] * sched.u[None, :, None] + L["d2"] * sched.x[None, :-1, None]
     ratio = np.abs(acc) / (np.asarray(limits.a_max, float) * acc_scale)
-    return (ratio >= 1.0 - BINDING_RTOL).any(axis=(0, 2))
+    active: BoolArray = (ratio >= 1.0 - BINDING_RTOL).any(axis=(0, 2))
+    return active
 
 
-def _solve(path, s, limits, per_segment, feed_mm_s, feed_axes, x_cap_extra, acc_scale,
-           u_lines=None):
+def _solve(path: Path, s: FloatArray, limits: AxisLimits, per_segment: int,
+           feed_mm_s: float | None, feed_axes: Sequence[int], x_cap_extra: FloatArray | None,
+           acc_scale: float,
+           u_lines: ULines | None = None) -> tuple[Schedule, GridInfo, LineData]:
     L = _lines(path, s, limits, feed_mm_s, feed_axes, x_cap_extra, acc_scale, u_lines)
     X = L["X"]
     z = np.zeros(len(s) - 1)
@@ -365,7 +398,8 @@ def _solve(path, s, limits, per_segment, feed_mm_s, feed_axes, x_cap_extra, acc_
     return Schedule(s, x, u, t), info, L
 
 
-def binding_shares(sched: Schedule, L: dict, limits: AxisLimits, feed_mm_s, feed_axes) -> dict:
+def binding_shares(sched: Schedule, L: LineData, limits: AxisLimits, feed_mm_s: float | None,
+                   feed_axes: Sequence[int]) -> dict[str, float]:
     """Share of motion time at each limit ("x.v", "x.a", …, "feed"), from the three check points
     of every interval; a limit binds when within BINDING_RTOL of its value."""
     dt = np.diff(sched.t)
@@ -391,7 +425,8 @@ def binding_shares(sched: Schedule, L: dict, limits: AxisLimits, feed_mm_s, feed
     return out
 
 
-def binding_axis_at_zero(L, limits, s, sched: Schedule | None = None) -> str:
+def binding_axis_at_zero(L: LineData, limits: AxisLimits, s: FloatArray,
+                         sched: Schedule | None = None) -> str:
     """Velocity limit behind the slowest interval of ``sched`` (else the smallest speed cap), for
     infeasibility messages: the axis with the smallest v cap at its three check points."""
     if sched is not None and len(sched.s) > 1:

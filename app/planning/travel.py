@@ -12,11 +12,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .errors import InfeasiblePlan
 from .kinematics import Kinematics
 from .machine import Machine
 from .moves import make_move
+from .path import FloatArray
 
 
 @dataclass(frozen=True)
@@ -27,24 +29,25 @@ class TravelFrame:
     safe_z_mm : machine z of the travel height (rim_z − clearance; Z points down) [mm]
     """
 
-    center_xy: np.ndarray
+    center_xy: FloatArray
     safe_z_mm: float
     kin: Kinematics
 
-    def machine_xyz(self, q: np.ndarray) -> np.ndarray:
-        return self.kin.fk(np.atleast_2d(q))[0][0]
+    def machine_xyz(self, q: FloatArray) -> FloatArray:
+        xyz: FloatArray = self.kin.fk(np.atleast_2d(q))[0][0]
+        return xyz
 
-    def joint(self, xyz: np.ndarray, c_deg: float) -> np.ndarray:
+    def joint(self, xyz: FloatArray, c_deg: float) -> FloatArray:
         facing = self.kin.facing_offset_deg + self.kin.facing_sign * c_deg
-        q = self.kin.ik(np.atleast_2d(xyz), np.array([facing]))[0]
+        q: FloatArray = self.kin.ik(np.atleast_2d(xyz), np.array([facing]))[0]
         q[3] = c_deg
         return q
 
-    def below_travel_height(self, q: np.ndarray) -> bool:
+    def below_travel_height(self, q: FloatArray) -> bool:
         return bool(self.machine_xyz(q)[2] > self.safe_z_mm + 1e-6)
 
 
-def make_travel_frame(machine: Machine, center_xy, rim_z_mm: float) -> TravelFrame:
+def make_travel_frame(machine: Machine, center_xy: ArrayLike, rim_z_mm: float) -> TravelFrame:
     frame = TravelFrame(np.asarray(center_xy, float), float(rim_z_mm) - machine.clearance_mm,
                         machine.kinematics)
     q_safe = frame.joint(np.array([*frame.center_xy, frame.safe_z_mm]), 0.0)
@@ -57,7 +60,7 @@ def make_travel_frame(machine: Machine, center_xy, rim_z_mm: float) -> TravelFra
     return frame
 
 
-def transfer_points(q_from: np.ndarray, q_to: np.ndarray, frame: TravelFrame) -> list[np.ndarray]:
+def transfer_points(q_from: FloatArray, q_to: FloatArray, frame: TravelFrame) -> list[FloatArray]:
     """Corner points of the safe chain from q_from to q_to (both included)."""
     pts = [np.asarray(q_from, float)]
     c_from, c_to = float(q_from[3]), float(q_to[3])
@@ -74,7 +77,7 @@ def transfer_points(q_from: np.ndarray, q_to: np.ndarray, frame: TravelFrame) ->
     return pts
 
 
-def chain_moves(points: list[np.ndarray], machine: Machine) -> np.ndarray:
+def chain_moves(points: list[FloatArray], machine: Machine) -> FloatArray:
     """Sampled chain of rest-to-rest legs through ``points``; shape (K, 4), joins not repeated."""
     rows = [np.asarray(points[0], float)[None, :]]
     for a, b in zip(points[:-1], points[1:]):
@@ -83,7 +86,8 @@ def chain_moves(points: list[np.ndarray], machine: Machine) -> np.ndarray:
     return np.concatenate(rows, axis=0)
 
 
-def make_transfer(q_from, q_to, machine: Machine, frame: TravelFrame) -> np.ndarray:
+def make_transfer(q_from: ArrayLike, q_to: ArrayLike, machine: Machine,
+                  frame: TravelFrame) -> FloatArray:
     """Safe, limit-checked move between any two joint positions; shape (K, 4), rows 0 and −1
     exactly q_from and q_to."""
     return chain_moves(transfer_points(np.asarray(q_from, float), np.asarray(q_to, float),

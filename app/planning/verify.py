@@ -11,12 +11,19 @@ Times in messages are at the centre of the difference stencil: t0 + (k + d/2) ·
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TypeAlias
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .errors import VerificationFailed
 from .machine import AXES, UNITS, AxisLimits
+from .path import FloatArray
+
+#: measured per-axis maxima of a sampled stream: "v", "a", "j" → (dof,)
+Peaks: TypeAlias = dict[str, FloatArray]
 
 _EPS = np.finfo(float).eps
 _QUANT = (("v", 1, "v_max"), ("a", 2, "a_max"), ("j", 3, "j_max"))
@@ -35,26 +42,27 @@ class StreamStats:
 
     n_samples: int
     duration_s: float
-    max_v: np.ndarray
-    max_a: np.ndarray
-    max_j: np.ndarray
-    t_max_v: np.ndarray
-    t_max_a: np.ndarray
-    t_max_j: np.ndarray
-    q_lo: np.ndarray
-    q_hi: np.ndarray
+    max_v: FloatArray
+    max_a: FloatArray
+    max_j: FloatArray
+    t_max_v: FloatArray
+    t_max_a: FloatArray
+    t_max_j: FloatArray
+    q_lo: FloatArray
+    q_hi: FloatArray
 
 
-def _tol(q: np.ndarray, cycle_s: float, d: int) -> float:
+def _tol(q: FloatArray, cycle_s: float, d: int) -> float:
     scale = float(np.max(np.abs(q))) if q.size else 0.0
     return (2.0 ** d) * 4.0 * _EPS * max(scale, 1.0) / cycle_s ** d
 
 
-def stream_peaks(q: np.ndarray, cycle_s: float, limits: AxisLimits):
+def stream_peaks(q: ArrayLike, cycle_s: float, limits: AxisLimits) -> tuple[Peaks, float]:
     """Per-axis peaks {"v","a","j"} → (dof,) and the uniform time stretch the stream would need
     to satisfy every finite limit (≤ 1: it already does; exact limits, rounding tolerance only)."""
     q = np.asarray(q, float)
-    peaks, need = {}, 0.0
+    peaks: Peaks = {}
+    need = 0.0
     dq = q
     for name, d, attr in _QUANT:
         dq = np.diff(dq, axis=0)
@@ -78,13 +86,14 @@ def distinct(value: float, limit: float) -> tuple[str, str]:
     return repr(float(value)), repr(float(limit))
 
 
-def _label(value: float, d: int, k: int, axes) -> str:
+def _label(value: float, d: int, k: int, axes: Sequence[str]) -> str:
     unit = UNITS[k] if k < len(UNITS) else "unit"
     return f"{value:.6g} {unit}/s" + ("" if d == 1 else ("²" if d == 2 else "³"))
 
 
-def verify_stream(q, cycle_s: float, limits: AxisLimits, *, layer=None, t0_s: float = 0.0,
-                  axes=AXES, rtol: float = 1e-9) -> StreamStats:
+def verify_stream(q: ArrayLike, cycle_s: float, limits: AxisLimits, *,
+                  layer: ArrayLike | None = None, t0_s: float = 0.0,
+                  axes: Sequence[str] = AXES, rtol: float = 1e-9) -> StreamStats:
     """Check every sample of ``q`` (n, dof) [mm, mm, mm, deg] taken every ``cycle_s`` [s].
 
     Checks q_min ≤ q ≤ q_max, |v| ≤ v_max, |a| ≤ a_max and |j| ≤ j_max where j_max is finite.
@@ -95,7 +104,8 @@ def verify_stream(q, cycle_s: float, limits: AxisLimits, *, layer=None, t0_s: fl
     q = np.asarray(q, float)
     n, dof = q.shape
     T = float(cycle_s)
-    hits = []          # (time, d, k, index, value, limit, quantity)
+    # (time, d, k, index, value, limit, quantity)
+    hits: list[tuple[float, int, int, int, float, float, str]] = []
     lo, hi = np.asarray(limits.q_min, float), np.asarray(limits.q_max, float)
     tolq = 4 * _EPS * max(float(np.max(np.abs(q))) if n else 1.0, 1.0)
     for side, bad in (("min", q < lo - tolq), ("max", q > hi + tolq)):
@@ -104,7 +114,8 @@ def verify_stream(q, cycle_s: float, limits: AxisLimits, *, layer=None, t0_s: fl
             k = int(np.argmax(bad[i]))
             lim = lo[k] if side == "min" else hi[k]
             hits.append((t0_s + i * T, 0, k, i, q[i, k], lim, f"q_{side}"))
-    maxes, tmax = {}, {}
+    maxes: Peaks = {}
+    tmax: Peaks = {}
     dq = q
     for name, d, attr in _QUANT:
         dq = np.diff(dq, axis=0)
