@@ -13,6 +13,7 @@ fitted; the real stream is longer (corners, acceleration, moves between layers),
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -21,6 +22,9 @@ from .layers import make_layers
 from .machine import Machine
 from .offset import brush_offset_mm, make_offset_contour
 from .topp import MAX_DURATION_S
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .plan import CleaningJob
 
 #: bytes of one cycle in a plan: q (4 float64) + pulses (4 int64) + phase (int8) + layer (int16)
 PLAN_BYTES_PER_CYCLE = 67
@@ -68,7 +72,8 @@ class WorkEstimate:
     axes_loop_s: float = 0.0
 
 
-def _loop_s(job, machine: Machine, depth: float, offset: float) -> tuple[float, bool, float]:
+def _loop_s(job: CleaningJob, machine: Machine, depth: float,
+            offset: float) -> tuple[float, bool, float]:
     contour = make_offset_contour(job.mold, depth, offset)
     u = np.linspace(0.0, contour.period, _SAMPLES)
     xy = contour.point(u)
@@ -83,7 +88,7 @@ def _loop_s(job, machine: Machine, depth: float, offset: float) -> tuple[float, 
     return t_axes, False, t_axes
 
 
-def estimate_work(job, machine: Machine) -> WorkEstimate:
+def estimate_work(job: CleaningJob, machine: Machine) -> WorkEstimate:
     """Lower bound of the stream of ``job`` on ``machine`` (see module doc). Raises the layer
     rules' InvalidRequest like :func:`make_plan` would."""
     layers = make_layers(job.mold.height_mm, job.brush_diameter_mm,
@@ -102,7 +107,7 @@ def estimate_work(job, machine: Machine) -> WorkEstimate:
                         feed_bound=feed_bound, axes_loop_s=axes_loop_s)
 
 
-def check_budget(job, est: WorkEstimate, limits: WorkLimits) -> None:
+def check_budget(job: CleaningJob, est: WorkEstimate, limits: WorkLimits) -> None:
     """Raise InvalidRequest (naming the request field and the service limit) when the lower
     bound ``est`` is already above one of ``limits``. The field is ``cleaning.feed_mm_s`` when
     the request would fit without its feed cap, else the layers (``layer_pitch_mm`` or
@@ -127,7 +132,8 @@ def check_budget(job, est: WorkEstimate, limits: WorkLimits) -> None:
                              field="cleaning.feed_mm_s")
 
 
-def _checks(est: WorkEstimate, limits: WorkLimits):
+def _checks(est: WorkEstimate, limits: WorkLimits
+            ) -> tuple[tuple[float | None, float, str, str], ...]:
     """(limit, value, what, key) per limit; memory and bytes scale like cycles (the uncapped
     ratio applies to each)."""
     return (

@@ -7,20 +7,23 @@ A plan that fails any check is refused, naming layer, time, axis and value.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from typing import Any, TypeAlias
 
 import numpy as np
 
 from .errors import InfeasiblePlan, VerificationFailed
-from .jerk import DEFAULT_WINDOW_FACTORS
-from .layers import make_layers
+from .jerk import DEFAULT_WINDOW_FACTORS, JerkOptions
+from .layers import Layers, make_layers
 from .machine import AXES, Machine
 from .mold import Mold
 from .offset import brush_offset_mm, check_reach, contour_deviation, make_offset_contour
+from .path import FloatArray, IntArray
 from .profile import make_profile
 from .pulses import to_pulses
 from .travel import TravelFrame, chain_moves, make_transfer, make_travel_frame
-from .verify import stream_peaks, verify_stream
+from .verify import StreamStats, stream_peaks, verify_stream
 from .waypoints import C_AXIS, choose_waypoints, layer_path, make_layer_waypoints
 
 PHASES = ("approach", "contour", "step", "retract")
@@ -32,6 +35,9 @@ WAYPOINT_HIT_MM = 1e-6
 #: a sampled position this close outside a joint limit is float noise of the evaluation (the
 #: paths never leave the range by construction) and is set onto the limit [mm, deg]
 RANGE_SNAP = 1e-9
+
+#: the JSON-ready summary of a plan: numbers, strings, lists and nested objects by key
+Summary: TypeAlias = dict[str, Any]
 
 
 @dataclass(frozen=True)
@@ -63,18 +69,18 @@ class Plan:
     """
 
     cycle_s: float
-    q: np.ndarray
-    pulses: np.ndarray
-    phase: np.ndarray
-    layer: np.ndarray
-    layer_cycles: np.ndarray
-    waypoints: list
+    q: FloatArray
+    pulses: IntArray
+    phase: IntArray
+    layer: IntArray
+    layer_cycles: IntArray
+    waypoints: list[FloatArray]
     travel: TravelFrame
-    summary: dict
+    summary: Summary
 
     @property
-    def t_s(self) -> np.ndarray:
-        return np.arange(len(self.q)) * self.cycle_s
+    def t_s(self) -> FloatArray:
+        return np.arange(len(self.q), dtype=float) * self.cycle_s
 
 
 @dataclass(frozen=True)
@@ -82,18 +88,27 @@ class _Layer:
     index: int
     depth_mm: float
     direction: int
-    p_waypoints: np.ndarray
-    q: np.ndarray            # (n, 4) contour samples, at rest at both ends
+    p_waypoints: FloatArray
+    q: FloatArray            # (n, 4) contour samples, at rest at both ends
     dev_max: float
     dev_rms: float
     t_dev_max: float
     binding_axis: str
-    binding: dict
+    binding: dict[str, float]
     n_waypoints: int
     waypoint_error_mm: float | None
 
 
-def _axis_dict(values) -> dict:
+@dataclass
+class _LayerCache:
+    """What later layers of a plan reuse: a planned layer per (direction, N) of an untapered
+    mold (same section, only z differs), and the jerk options the first profile settled on."""
+
+    layers: dict[tuple[int, int], _Layer] = field(default_factory=dict)
+    jerk_options: JerkOptions | None = None
+
+
+def _axis_dict(values: Iterable[float]) -> dict[str, float]:
     return {a: float(v) for a, v in zip(AXES, values)}
 
 
@@ -101,15 +116,15 @@ def _c_range(machine: Machine) -> tuple[float, float]:
     return float(machine.limits.q_min[C_AXIS]), float(machine.limits.q_max[C_AXIS])
 
 
-def _snap_to_range(q: np.ndarray, machine: Machine) -> np.ndarray:
+def _snap_to_range(q: FloatArray, machine: Machine) -> FloatArray:
     """Positions within RANGE_SNAP outside a joint limit set onto it; shape kept."""
     lo, hi = machine.limits.q_min, machine.limits.q_max
     q = np.where((q < lo) & (q > lo - RANGE_SNAP), lo, q)
     return np.where((q > hi) & (q < hi + RANGE_SNAP), hi, q)
 
 
-def _check_workspace(job: CleaningJob, machine: Machine, depths: np.ndarray,
-                     offset: float, directions) -> None:
+def _check_workspace(job: CleaningJob, machine: Machine, depths: FloatArray,
+                     offset: float, directions: IntArray) -> None:
     """Every brush-centre point of every layer must map inside the joint range, and the C sweep
     of the first and last layer must fit the C range (cheap, before any profile is computed;
     every layer's own waypoints check C again)."""
@@ -133,7 +148,7 @@ def _check_workspace(job: CleaningJob, machine: Machine, depths: np.ndarray,
 
 
 def _plan_layer(job: CleaningJob, machine: Machine, index: int, depth: float, direction: int,
-                offset: float, cache: dict) -> _Layer:
+                offset: float, cache: _LayerCache) -> _Layer:
     kin = machine.kinematics
     contour = make_offset_contour(job.mold, depth, offset)
     if job.tolerance_mm is not None:
@@ -144,21 +159,21 @@ def _plan_layer(job: CleaningJob, machine: Machine, index: int, depth: float, di
                                   _c_range(machine))
         path = layer_path(job.interpolation, wp)
     key = (direction, wp.n) if job.mold.taper_mm == 0 else None
-    if key is not None and key in cache:          # same section: reuse, only z differs
-        base: _Layer = cache[key]
+    if key is not None and key in cache.layers:   # same section: reuse, only z differs
+        base = cache.layers[key]
         q = base.q.copy()
         q[:, 2] = wp.q[0, 2]
         return _Layer(index, depth, direction, wp.p, q, base.dev_max, base.dev_rms,
                       base.t_dev_max, base.binding_axis, base.binding, wp.n,
                       base.waypoint_error_mm)
     prof = make_profile(path, machine.limits, machine.cycle_s, feed_mm_s=job.feed_mm_s,
-                        jerk_options=cache.get("jerk_options"))
-    if prof.jerk and "jerk_options" not in cache:
+                        jerk_options=cache.jerk_options)
+    if prof.jerk and cache.jerk_options is None:
         # neighbouring sections differ only by the taper: the filter window that won on the
         # first layer wins on the others too, so later layers try only that one
         windows = [w for w, _ in prof.jerk["candidates"]]
         won = DEFAULT_WINDOW_FACTORS[windows.index(prof.jerk["window_s"])]
-        cache["jerk_options"] = {"window_factors": (won,)}
+        cache.jerk_options = {"window_factors": (won,)}
     q_layer = _snap_to_range(prof.q, machine)
     p_xyz, _ = kin.fk(q_layer)
     dev = contour_deviation(contour, p_xyz[:, :2])
@@ -170,7 +185,7 @@ def _plan_layer(job: CleaningJob, machine: Machine, index: int, depth: float, di
                    float(np.sqrt(np.mean(dev ** 2))), k * machine.cycle_s, prof.binding_axis,
                    {kk: float(v) for kk, v in prof.binding.items()}, wp.n, hit)
     if key is not None:
-        cache[key] = layer
+        cache.layers[key] = layer
     return layer
 
 
@@ -208,11 +223,11 @@ def make_plan(job: CleaningJob, machine: Machine) -> Plan:
         raise InfeasiblePlan("machine.park is below the travel height above this mold's rim",
                              field="machine.park")
 
-    cache: dict = {}
+    cache = _LayerCache()
     planned = [_plan_layer(job, machine, i, float(d), int(s), offset, cache)
                for i, (d, s) in enumerate(zip(depths, layers.directions))]
 
-    pieces: list[tuple[np.ndarray, int, int]] = []     # (rows, phase, layer)
+    pieces: list[tuple[FloatArray, int, int]] = []     # (rows, phase, layer)
     pieces.append((make_transfer(machine.park_q, planned[0].q[0], machine, frame), APPROACH, -1))
     for i, lay in enumerate(planned):
         if i:
@@ -233,7 +248,8 @@ def make_plan(job: CleaningJob, machine: Machine) -> Plan:
                 [lay.p_waypoints for lay in planned], frame, summary)
 
 
-def _concatenate(pieces, n_layers: int):
+def _concatenate(pieces: list[tuple[FloatArray, int, int]], n_layers: int
+                 ) -> tuple[FloatArray, IntArray, IntArray, IntArray]:
     rows, phases, layers = [], [], []
     layer_cycles = np.zeros((n_layers, 2), dtype=np.int64)
     n = 0
@@ -248,12 +264,14 @@ def _concatenate(pieces, n_layers: int):
     return (np.concatenate(rows), np.concatenate(phases), np.concatenate(layers), layer_cycles)
 
 
-def _summary(job: CleaningJob, machine: Machine, planned: list[_Layer], q, phase, layer_cycles,
-             stats, frame: TravelFrame, layers) -> dict:
+def _summary(job: CleaningJob, machine: Machine, planned: list[_Layer], q: FloatArray,
+             phase: IntArray, layer_cycles: IntArray, stats: StreamStats, frame: TravelFrame,
+             layers: Layers) -> Summary:
     T = machine.cycle_s
     xyz = machine.kinematics.fk(q)[0]
     step_len = np.linalg.norm(np.diff(xyz, axis=0), axis=1)
-    per_layer, warnings = [], []
+    per_layer: list[Summary] = []
+    warnings: list[str] = []
     for lay, (a, b) in zip(planned, layer_cycles):
         peaks, _ = stream_peaks(q[a:b], T, machine.limits)
         per_layer.append({
