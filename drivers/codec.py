@@ -196,7 +196,8 @@ def unpack_value(data: bytes, type_: str) -> int:
     size = struct.calcsize(fmt)
     if len(data) < size:
         raise ValueError(f"{type_} needs {size} bytes, got {len(data)}")
-    return struct.unpack(fmt, data[:size])[0]
+    value: int = struct.unpack(fmt, data[:size])[0]
+    return value
 
 
 def _mux(index: int, subindex: int) -> bytes:

@@ -16,7 +16,7 @@ class DriveError(Exception):
 class DriveTimeout(DriveError, TimeoutError):
     """A step did not complete in time; ``observed`` names what the bus showed (e.g. statusword)."""
 
-    def __init__(self, message: str, *, node_id: int | None = None, observed: str | None = None):
+    def __init__(self, message: str, *, node_id: int | None = None, observed: str | None = None) -> None:
         super().__init__(message)
         self.node_id = node_id
         self.observed = observed
@@ -61,7 +61,7 @@ class FaultInfo:
 class DriveFault(DriveError):
     """A drive is in Fault (or reported an EMCY); ``fault`` carries the decoded information."""
 
-    def __init__(self, fault: FaultInfo, message: str | None = None):
+    def __init__(self, fault: FaultInfo, message: str | None = None) -> None:
         super().__init__(message or fault.describe())
         self.fault = fault
 
@@ -69,7 +69,7 @@ class DriveFault(DriveError):
 class ConfigError(DriveError, ValueError):
     """Configuration refused; ``key`` is the exact config key (e.g. ``axes[2].node_id``)."""
 
-    def __init__(self, key: str, message: str):
+    def __init__(self, key: str, message: str) -> None:
         super().__init__(f"{key}: {message}")
         self.key = key
 
@@ -81,7 +81,7 @@ class BusError(DriveError):
 class StreamRefused(DriveError, ValueError):
     """A target stream was refused before any frame was sent; ``axis``/``index`` locate the cause."""
 
-    def __init__(self, message: str, *, axis: str | None = None, index: int | None = None):
+    def __init__(self, message: str, *, axis: str | None = None, index: int | None = None) -> None:
         super().__init__(message)
         self.axis = axis
         self.index = index
@@ -90,7 +90,7 @@ class StreamRefused(DriveError, ValueError):
 class SdoAbort(DriveError):
     """The drive answered an SDO request with an abort code."""
 
-    def __init__(self, node_id: int, index: int, subindex: int, code: int, meaning: str):
+    def __init__(self, node_id: int, index: int, subindex: int, code: int, meaning: str) -> None:
         super().__init__(
             f"node {node_id}: SDO 0x{index:04X}:{subindex:02X} aborted 0x{code:08X} ({meaning})"
         )

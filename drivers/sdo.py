@@ -20,7 +20,7 @@ from .errors import DriveError, DriveTimeout, SdoAbort
 
 class SdoClient:
     def __init__(self, send: Callable[[can.Message], None],
-                 responses: Mapping[int, "queue.Queue[bytes]"], timeout_s: float):
+                 responses: Mapping[int, "queue.Queue[bytes]"], timeout_s: float) -> None:
         self._send = send
         self._responses = responses
         self.timeout_s = timeout_s
