@@ -43,7 +43,7 @@ import numpy as np
 from .errors import InfeasiblePlan, InvalidRequest
 from .kinematics import Kinematics
 from .offset import OffsetContour, contour_deviation
-from .path import FloatArray
+from .path import FloatArray, Path
 from .spline import SplinePath, make_path
 from .verify import distinct
 
@@ -191,7 +191,7 @@ def layer_path(method: str, wp: LayerWaypoints) -> SplinePath:
     return make_path(method, wp.q, wp.drift, bounds={C_AXIS: wp.c_sweep})
 
 
-def path_deviation(path: SplinePath, contour: OffsetContour, kin: Kinematics,
+def path_deviation(path: Path, contour: OffsetContour, kin: Kinematics,
                    samples_per_segment: int = 16) -> tuple[float, float]:
     """(max, rms) distance [mm] of the path's brush centre (x, y) from the true offset contour,
     sampled uniformly in s with ``samples_per_segment`` points per polynomial segment."""
