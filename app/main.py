@@ -12,8 +12,8 @@ import contextlib
 import logging
 import os
 import sys
+from collections.abc import AsyncIterator
 from pathlib import Path
-from typing import AsyncIterator
 
 from fastapi import FastAPI
 
@@ -44,8 +44,8 @@ def create_app(settings=None, data_dir: str | os.PathLike | None = None,
     from .api import console, drives, health, jobs, machine, plans, session, views
     from .api.errors import install_error_handlers
     from .api.limits import BodySizeLimit
-    from .service.composition import open_service
     from .config.settings import load_settings
+    from .service.composition import open_service
 
     if settings is None:
         settings = load_settings(None)

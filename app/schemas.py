@@ -6,14 +6,14 @@ Unknown fields are rejected (``extra="forbid"``): a misspelt key must not be sil
 """
 from __future__ import annotations
 
-from typing import Annotated, Literal, Union
+from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, Strict, model_validator
 
+from .config.validation import DISCRIMINATOR_TAGS
 from .planning.layers import DIRECTIONS
 from .planning.mold import SHAPES
 from .planning.spline import METHODS as INTERPOLATIONS
-from .config.validation import DISCRIMINATOR_TAGS
 
 #: waypoints per layer when neither waypoints_per_layer nor tolerance_mm is given
 DEFAULT_WAYPOINTS = 120
@@ -50,7 +50,7 @@ class PlumBlossomMold(_MoldCommon):
     phase_deg: Num = Field(0.0, ge=-360, le=360)
 
     @model_validator(mode="after")
-    def _check(self) -> "PlumBlossomMold":
+    def _check(self) -> PlumBlossomMold:
         if self.amplitude_mm >= self.r0_mm:
             raise ValueError(f"amplitude_mm: {self.amplitude_mm} must be < r0_mm {self.r0_mm}")
         if self.r0_mm - self.taper_mm <= self.amplitude_mm:
@@ -64,7 +64,7 @@ class RoundMold(_MoldCommon):
     r0_mm: Num = Field(gt=0, le=5000)
 
     @model_validator(mode="after")
-    def _check(self) -> "RoundMold":
+    def _check(self) -> RoundMold:
         if self.taper_mm >= self.r0_mm:
             raise ValueError(f"taper_mm: {self.taper_mm} must be < r0_mm {self.r0_mm}")
         return self
@@ -77,7 +77,7 @@ class RoundedRectangleMold(_MoldCommon):
     corner_radius_mm: Num = Field(ge=0, le=5000)
 
     @model_validator(mode="after")
-    def _check(self) -> "RoundedRectangleMold":
+    def _check(self) -> RoundedRectangleMold:
         half = min(self.width_mm, self.depth_mm) / 2
         if self.corner_radius_mm > half:
             raise ValueError(f"corner_radius_mm: {self.corner_radius_mm} must be ≤ half the "
@@ -90,7 +90,7 @@ class RoundedRectangleMold(_MoldCommon):
 
 DISCRIMINATOR_TAGS.update(SHAPES)
 
-Mold = Annotated[Union[PlumBlossomMold, RoundMold, RoundedRectangleMold],
+Mold = Annotated[PlumBlossomMold | RoundMold | RoundedRectangleMold,
                  Field(discriminator="shape")]
 
 
@@ -109,7 +109,7 @@ class Cleaning(_Strict):
     direction: Literal[DIRECTIONS] = "alternate"
 
     @model_validator(mode="after")
-    def _check(self) -> "Cleaning":
+    def _check(self) -> Cleaning:
         if self.press_mm >= self.brush_diameter_mm / 2:
             raise ValueError(f"press_mm: {self.press_mm} must be < half the brush diameter "
                              f"{self.brush_diameter_mm / 2}")

@@ -51,10 +51,10 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from drivers.protocol import codec  # noqa: E402
-from drivers.cycle import rt  # noqa: E402
 from drivers.config import AxisDriveConfig, BusConfig  # noqa: E402
+from drivers.cycle import rt  # noqa: E402
 from drivers.errors import DriveError, StreamRefused  # noqa: E402
+from drivers.protocol import codec  # noqa: E402
 from drivers.system import DriveSystem  # noqa: E402
 from drivers.transport.virtual_io import open_can  # noqa: E402
 

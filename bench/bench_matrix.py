@@ -19,8 +19,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from tests.e2e.request_matrix import (GANTRY, base_matrix, ci_subset,  # noqa: E402
-                                      report, run_matrix, variant_matrix)
+from tests.e2e.request_matrix import GANTRY, base_matrix, ci_subset, report, run_matrix, variant_matrix  # noqa: E402
 
 
 def main() -> int:
@@ -46,7 +45,7 @@ def main() -> int:
         print(report(out, time.perf_counter() - t0))
         print()
         failed += sum(1 for o in out if o.problems)
-    print(f"### all\n")
+    print("### all\n")
     print(report(everything, time.perf_counter() - t_all))
     print(f"\nCPU time: {time.process_time() - cpu_all:.1f} s")
     return 1 if failed else 0

@@ -71,9 +71,9 @@ def post(url: str, body: dict, timeout: float = 600) -> tuple[int, dict]:
 
 def feed_for(fraction: float) -> tuple[float, float]:
     """The feed [mm/s] at which the plum's estimated duration is ``fraction`` of the limit."""
+    from app.config.settings import load_settings
     from app.planning.budget import estimate_work
     from app.schemas import PlanRequest
-    from app.config.settings import load_settings
 
     settings = load_settings(None)
     limit = settings.service.max_job_duration_s

@@ -21,10 +21,10 @@ import numpy as np
 
 sys.path.insert(0, str(FsPath(__file__).resolve().parents[1]))
 
-from app.planning.machine import AxisLimits               # noqa: E402
-from app.planning.profile import make_profile              # noqa: E402
-from app.planning.spline import make_path                  # noqa: E402
-from app.planning.verify import verify_stream              # noqa: E402
+from app.planning.machine import AxisLimits  # noqa: E402
+from app.planning.profile import make_profile  # noqa: E402
+from app.planning.spline import make_path  # noqa: E402
+from app.planning.verify import verify_stream  # noqa: E402
 
 T = 1e-3
 N = 120
@@ -183,7 +183,7 @@ def main():
         pa = "–" if q is None else f"{peak_a(q):.4f}"
         print(f"| {name} | {dur:.4f} | {dur / ref_T:.5f} | {viol} | {pa} | "
               f"{'–' if ms is None else f'{ms:.1f}'} | {'–' if n is None else n} |")
-    print(f"\nbinding shares (make_profile): "
+    print("\nbinding shares (make_profile): "
           + ", ".join(f"{k} {v:.1%}" for k, v in sorted(pr.binding.items())))
 
     print("\n## with j_max = 10 000 mm/s³ on X and Y (stays on the path)\n")
@@ -191,7 +191,7 @@ def main():
           "max \\|j\\| x, y [mm/s³] | contour deviation [mm] | planning [ms] | chosen α, W |")
     print("|---|---|---|---|---|---|---|---|")
     for name, path in (("c2_spline", c2), ("improved_bspline", imp)):
-        pj, elj = timed(lambda: make_profile(path, LIM_J, T), reps=3)
+        pj, elj = timed(lambda path=path: make_profile(path, LIM_J, T), reps=3)
         st = verify_stream(pj.q, T, LIM_J)
         dev = deviation(pj.q)
         print(f"| {name} | {pj.duration_s:.3f} | {pj.duration_s / ref_T:.4f} | "

@@ -254,8 +254,8 @@ def v_process(a, exe):
 
 
 def v_embedded(a, exe):
-    from app.hardware.motion import Hardware
     from app.config.settings import load_settings
+    from app.hardware.motion import Hardware
 
     s = load_settings(None)
     s = s.model_copy(update={"bus": s.bus.model_copy(update={"sched_fifo": a.sched_fifo})})
@@ -297,6 +297,7 @@ def cycle_thread_cpu_ns(root_pid: int) -> int | None:
 
 def service_section(a, exe, fifo: bool) -> list[tuple]:
     from bench_service_load import ready, run_job
+
     from tests.api.support import OP, Service, service_settings, small_request
 
     rows = []

@@ -24,8 +24,8 @@ from dataclasses import dataclass
 
 import can
 
-from .protocol import codec
 from .errors import DriveError, DriveTimeout, SdoAbort
+from .protocol import codec
 from .protocol.sdo import SdoClient
 
 DEVICE_PROFILE_402 = 0x0192

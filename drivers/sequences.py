@@ -12,11 +12,19 @@ from collections.abc import Iterable
 
 from .config import MODES
 from .cycle.live import AxisLive
-from .errors import (CommissioningError, ConfigError, DriveError, DriveFault, DriveTimeout,
-                     FaultInfo)
+from .errors import CommissioningError, ConfigError, DriveError, DriveFault, DriveTimeout, FaultInfo
 from .protocol import codec
-from .protocol.cia402 import (ENABLE_NEXT, ENABLE_PATH, SW_OMS12, SW_OMS13, SW_TARGET_REACHED,
-                              Controlword, State, decode_statusword, describe_statusword)
+from .protocol.cia402 import (
+    ENABLE_NEXT,
+    ENABLE_PATH,
+    SW_OMS12,
+    SW_OMS13,
+    SW_TARGET_REACHED,
+    Controlword,
+    State,
+    decode_statusword,
+    describe_statusword,
+)
 
 DEVICE_TYPE_402 = 0x0192
 
@@ -260,7 +268,7 @@ class DriveSequences:
                 ax.controlword = Controlword.ENABLE_OPERATION
                 cy.wait_syncs(2, 1.0)
                 ax.controlword = Controlword.ENABLE_OPERATION | 0x10  # bit 4: homing start
-                def attained() -> bool:
+                def attained(ax: AxisLive = ax) -> bool:
                     sw = ax.statusword or 0
                     return bool(sw & SW_OMS13) or (sw & SW_OMS12 and sw & SW_TARGET_REACHED) or ax.alarm
                 if not cy.wait_for(attained, timeout_s):
@@ -275,7 +283,7 @@ class DriveSequences:
                 cy.wait_syncs(2, 1.0)
                 self._set_mode(ax.node_id, MODES[ac.mode])
                 start = cy.sync_index
-                cy.wait_for(lambda: ax.tpdo_sync > start + 1, 1.0)
+                cy.wait_for(lambda ax=ax, start=start: ax.tpdo_sync > start + 1, 1.0)
                 ax.hold_target = ax.actual
                 ax.referenced = True
             finally:

@@ -288,8 +288,8 @@ class DriveSystem(DriveSequences):
                         f"axis {ac.name!r}: step {int(steps[k])} counts at cycle "
                         f"{first_cycle + k}->{first_cycle + k + 1} exceeds max_step {ac.max_step}",
                         axis=ac.name, index=first_cycle + k)
-            for bound, bad in ((ac.min_counts, lambda b: tt[:, i] < b),
-                               (ac.max_counts, lambda b: tt[:, i] > b)):
+            for bound, bad in ((ac.min_counts, lambda b, i=i: tt[:, i] < b),
+                               (ac.max_counts, lambda b, i=i: tt[:, i] > b)):
                 if bound is not None and bad(bound).any():
                     k = int(np.argmax(bad(bound)))
                     raise StreamRefused(

@@ -10,9 +10,8 @@ import numpy as np
 import pytest
 
 from app.cli import Exit, main
-from app.storage.planfiles import TRAJECTORY_COLUMNS, WAYPOINT_COLUMNS, load_plan
 from app.config.settings import load_settings
-
+from app.storage.planfiles import TRAJECTORY_COLUMNS, WAYPOINT_COLUMNS, load_plan
 from tests.planning.plan_fixtures import request_body
 
 

@@ -13,8 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from app.hardware.commission import (FAULT, MISMATCH, MISSING, OK, UNEXPECTED, check_drives, judge)
-from drivers.protocol import codec
+from app.hardware.commission import FAULT, MISMATCH, MISSING, OK, UNEXPECTED, check_drives, judge
 from drivers.config import AxisDriveConfig, BusConfig
 from drivers.scan import BusProbe, scan
 from drivers.sim import SimulatedDrives

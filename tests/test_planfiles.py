@@ -6,10 +6,9 @@ import numpy as np
 import pytest
 
 from app.jobs.motion import build_segment
-from app.storage.planfiles import PlanFileError, load_plan, save_plan
 from app.planning.plan import Plan, make_plan
 from app.schemas import PlanRequest
-
+from app.storage.planfiles import PlanFileError, load_plan, save_plan
 from tests.planning.plan_fixtures import machine_settings, request_body
 
 

@@ -2,16 +2,17 @@
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable, TypeVar
+from typing import Any, TypeVar
 
 from fastapi import Depends, Request
 from fastapi.security import HTTPBearer
 
-from ..auth.tokens import Principal, Role, TokenStore
-from ..service.composition import Service
 from ..auth.sessions import COOKIE, CSRF_HEADER, SessionStore
 from ..auth.sessions import FILE as SESSIONS_FILE
+from ..auth.tokens import Principal, Role, TokenStore
+from ..service.composition import Service
 from .errors import http_for
 
 T = TypeVar("T")

@@ -38,10 +38,10 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from drivers.errors import BusError, DriveError, DriveFault, DriveTimeout, StreamRefused
 
 from ..auth.tokens import AuthError
+from ..config.validation import problems
 from ..hardware.motion import fault_json
 from ..jobs.errors import Busy, JobError, MotionFailed, NotFound
 from ..planning.errors import InfeasiblePlan, InvalidRequest, PlanningError, VerificationFailed
-from ..config.validation import problems
 from .responses import ErrorBody
 
 log = logging.getLogger("moldclean.api")

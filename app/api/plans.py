@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import asyncio
 import threading
+from collections.abc import Iterator
 from concurrent.futures import CancelledError
-from typing import Iterator
 
 import numpy as np
 from fastapi import APIRouter, Depends, Query, Request, Response
@@ -13,10 +13,10 @@ from fastapi.responses import StreamingResponse
 
 from ..auth.tokens import Principal
 from ..jobs.errors import JobError
-from ..storage.planfiles import TRAJECTORY_COLUMNS, WAYPOINT_COLUMNS, trajectory_csv
 from ..planning.errors import InvalidRequest
 from ..planning.mold import make_mold
 from ..schemas import PlanRequest
+from ..storage.planfiles import TRAJECTORY_COLUMNS, WAYPOINT_COLUMNS, trajectory_csv
 from . import preview
 from .deps import Context, audited, get_ctx, operator, viewer
 from .errors import error_responses

@@ -8,7 +8,7 @@ maximum over its bin, so a peak is never hidden by the decimation).
 from __future__ import annotations
 
 import html
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 

@@ -7,8 +7,8 @@ from __future__ import annotations
 from fastapi import APIRouter, Depends, Request, Response
 from pydantic import BaseModel, ConfigDict, Field
 
-from ..auth.tokens import Principal
 from ..auth.sessions import COOKIE, SESSION_TTL_S, Session
+from ..auth.tokens import Principal
 from .deps import sessions_of, viewer
 from .errors import error_responses
 from .responses import SessionInfo

@@ -15,10 +15,10 @@ import hmac
 import logging
 import os
 import secrets
+from collections.abc import Mapping
 from dataclasses import dataclass
 from enum import IntEnum
 from pathlib import Path
-from typing import Mapping
 
 log = logging.getLogger("moldclean.auth")
 

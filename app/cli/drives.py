@@ -63,8 +63,8 @@ def _hex(v: int | None, width: int = 8) -> str:
 def cmd_scan(args: argparse.Namespace) -> int:
     from drivers.errors import DriveError
 
-    from ..hardware.commission import run_scan
     from ..config.settings import SettingsError
+    from ..hardware.commission import run_scan
 
     try:
         settings = _settings(args.machine)
@@ -142,8 +142,8 @@ def print_scan(result, machine: str) -> None:
 def cmd_check(args: argparse.Namespace) -> int:
     from drivers.errors import DriveError
 
-    from ..hardware.commission import run_check
     from ..config.settings import SettingsError
+    from ..hardware.commission import run_check
 
     try:
         settings = _settings(args.machine)

@@ -32,13 +32,13 @@ def add_parser(sub) -> None:
 def run(args: argparse.Namespace) -> int:
     from pydantic import ValidationError
 
-    from ..storage.planfiles import PlanFileError, check_out, save_plan
+    from ..config.settings import SettingsError, load_settings
+    from ..config.validation import first_problem
     from ..planning.budget import check_budget, estimate_work
     from ..planning.errors import InfeasiblePlan, InvalidRequest
     from ..planning.plan import make_plan
     from ..schemas import PlanRequest
-    from ..config.settings import SettingsError, load_settings
-    from ..config.validation import first_problem
+    from ..storage.planfiles import PlanFileError, check_out, save_plan
 
     try:
         settings = load_settings(args.machine)

@@ -61,11 +61,11 @@ class ProgressBar:
 def run(args: argparse.Namespace) -> int:
     from drivers.errors import DriveError
 
+    from ..config.settings import SettingsError, load_settings
     from ..jobs.errors import JobError
-    from ..storage.planfiles import PlanFileError
     from ..planning.errors import PlanningError
     from ..service.composition import open_service
-    from ..config.settings import SettingsError, load_settings
+    from ..storage.planfiles import PlanFileError
 
     try:
         settings = load_settings(args.machine)

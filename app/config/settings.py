@@ -74,7 +74,7 @@ class AxisSection(_Strict):
     quick_stop_decel: float | None = Field(None, gt=0, description="units/s²; default 2·a_max")
 
     @model_validator(mode="after")
-    def _range(self) -> "AxisSection":
+    def _range(self) -> AxisSection:
         if not self.min < self.max:
             raise ValueError(f"min: {self.min} must be < max {self.max}")
         return self
@@ -124,7 +124,7 @@ class BusSection(_Strict):
     simulated: bool = False
 
     @model_validator(mode="after")
-    def _bitrate(self) -> "BusSection":
+    def _bitrate(self) -> BusSection:
         if self.bitrate not in CAN_BITRATES:
             raise ValueError(f"bitrate: {self.bitrate} is not a CANopen bit rate "
                              f"{CAN_BITRATES}")
@@ -172,7 +172,7 @@ class MachineSettings(_Strict):
     service: ServiceSection = ServiceSection()
 
     @model_validator(mode="after")
-    def _cross_checks(self) -> "MachineSettings":
+    def _cross_checks(self) -> MachineSettings:
         ids: dict[int, str] = {}
         for name in AXIS_NAMES:
             ax: AxisSection = getattr(self.axes, name)

@@ -6,9 +6,10 @@ and the rule it broke.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
 import re
-from typing import Any, Iterable
+from collections.abc import Iterable
+from dataclasses import dataclass
+from typing import Any
 
 from pydantic import ValidationError
 

@@ -18,9 +18,9 @@ import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 
-from drivers.protocol import codec
 from drivers.config import MODES, BusConfig
 from drivers.errors import DriveError
+from drivers.protocol import codec
 from drivers.scan import DEVICE_PROFILE_402, MODE_BIT_OF, NodeReport, mode_names
 
 OK, MISSING, MISMATCH, FAULT, UNEXPECTED = "ok", "missing", "mismatch", "fault", "unexpected"

@@ -35,7 +35,7 @@ class Hardware:
         self.last_error: str = ""
 
     # ---- life cycle ----------------------------------------------------------------------
-    def open(self) -> "Hardware":
+    def open(self) -> Hardware:
         with self._lock:
             self._start_process()
         self.ensure_commissioned(raise_=False)

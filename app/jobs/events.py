@@ -14,8 +14,9 @@ import contextlib
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 
 @dataclass(frozen=True)
@@ -121,7 +122,7 @@ class EventBroker:
                     return
                 try:
                     await asyncio.wait_for(flag.wait(), remaining)
-                except asyncio.TimeoutError:
+                except TimeoutError:
                     return
                 flag.clear()
         finally:

@@ -15,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..storage.planfiles import PlanFileError, load_plan, save_plan
 from ..planning.plan import Plan
 from ..storage.database import Storage, new_id
+from ..storage.planfiles import PlanFileError, load_plan, save_plan
 from .errors import NotFound, PlanMismatch, quoted_id
 
 

@@ -29,8 +29,16 @@ from .errors import Busy, InvalidTransition, NotFound, NotReady, PlanMismatch, q
 from .events import EventBroker
 from .library import PlanLibrary
 from .motion import Segment, acked_row, build_segment, layer_at, layers_done
-from .states import (ACTIVE, CAUSE_DRIVE, CAUSE_INFEASIBLE, CAUSE_INTERNAL, CAUSE_INVALID,
-                     RESUMABLE, JobState, check_transition)
+from .states import (
+    ACTIVE,
+    CAUSE_DRIVE,
+    CAUSE_INFEASIBLE,
+    CAUSE_INTERNAL,
+    CAUSE_INVALID,
+    RESUMABLE,
+    JobState,
+    check_transition,
+)
 
 log = logging.getLogger("moldclean.jobs")
 S = JobState

@@ -38,9 +38,20 @@ import numpy as np
 from .errors import InfeasiblePlan
 from .machine import AXES, AxisLimits
 from .path import FloatArray, IntArray, Path
-from .topp import (MAX_DURATION_S, GridInfo, JerkInfo, LineData, Profile, Schedule, ULines,
-                   auto_per_segment, binding_shares, make_grid, solve_schedule)
 from .sampling import filtered_schedule, sample_schedule
+from .topp import (
+    MAX_DURATION_S,
+    GridInfo,
+    JerkInfo,
+    LineData,
+    Profile,
+    Schedule,
+    ULines,
+    auto_per_segment,
+    binding_shares,
+    make_grid,
+    solve_schedule,
+)
 from .verify import Peaks
 
 DEFAULT_ACC_SCALE = 0.9

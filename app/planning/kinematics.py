@@ -20,8 +20,9 @@ facing = θ4). ``fk``/``ik`` use this map unwrapped (no modulo), so C stays cont
 """
 from __future__ import annotations
 
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
-from typing import Any, Iterable, Mapping
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike

@@ -54,6 +54,6 @@ class Machine:
     limits: AxisLimits
     pulses_per_unit: FloatArray
     max_pulses_per_cycle: FloatArray
-    kinematics: "Kinematics"
+    kinematics: Kinematics
     park_q: FloatArray = field(default_factory=lambda: np.zeros(4))
     clearance_mm: float = 50.0

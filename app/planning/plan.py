@@ -288,7 +288,7 @@ def _summary(job: CleaningJob, machine: Machine, planned: list[_Layer], q: Float
         })
     if job.interpolation == "bspline":
         warnings.append("traditional B-spline: the path does not pass through the waypoints "
-                        f"(max deviation {max(l.dev_max for l in planned):.3f} mm)")
+                        f"(max deviation {max(lay.dev_max for lay in planned):.3f} mm)")
     if layers.pitch_mm is not None and job.layer_pitch_mm and layers.pitch_mm < job.layer_pitch_mm - 1e-9:
         warnings.append(f"layer pitch {layers.pitch_mm:.3f} mm (requested ≤ "
                         f"{job.layer_pitch_mm:g} mm) so the first and last layers sit flush "
@@ -302,7 +302,7 @@ def _summary(job: CleaningJob, machine: Machine, planned: list[_Layer], q: Float
         "brush_offset_mm": brush_offset_mm(job.brush_diameter_mm, job.press_mm),
         "layer_pitch_mm": layers.pitch_mm,
         "path_length_mm": float(step_len.sum()),
-        "contour_length_mm": float(sum(l["path_length_mm"] for l in per_layer)),
+        "contour_length_mm": float(sum(lay["path_length_mm"] for lay in per_layer)),
         "max_v": _axis_dict(stats.max_v), "max_a": _axis_dict(stats.max_a),
         "max_j": _axis_dict(stats.max_j),
         "limits": {"v_max": _axis_dict(machine.limits.v_max),
@@ -310,7 +310,7 @@ def _summary(job: CleaningJob, machine: Machine, planned: list[_Layer], q: Float
                    "j_max": {a: (float(v) if np.isfinite(v) else None)
                              for a, v in zip(AXES, machine.limits.j_max)}},
         "q_min": _axis_dict(stats.q_lo), "q_max": _axis_dict(stats.q_hi),
-        "max_deviation_mm": max(l.dev_max for l in planned),
+        "max_deviation_mm": max(lay.dev_max for lay in planned),
         "travel": {"center_mm": [float(v) for v in frame.center_xy],
                    "safe_z_mm": frame.safe_z_mm},
         "pulses_per_unit": _axis_dict(machine.pulses_per_unit),

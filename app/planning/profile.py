@@ -20,8 +20,16 @@ from .jerk import JerkOptions, make_jerk_profile
 from .machine import AXES, AxisLimits
 from .path import Path
 from .sampling import sample_schedule
-from .topp import (MAX_DURATION_S, GridInfo, Profile, Schedule, auto_per_segment,
-                   binding_axis_at_zero, binding_shares, solve_schedule)
+from .topp import (
+    MAX_DURATION_S,
+    GridInfo,
+    Profile,
+    Schedule,
+    auto_per_segment,
+    binding_axis_at_zero,
+    binding_shares,
+    solve_schedule,
+)
 
 __all__ = ["make_profile", "Profile", "Schedule", "GridInfo"]
 

@@ -68,7 +68,7 @@ class _Channels:
             out[:, k] = np.asarray(curve(s)).reshape(-1)
         return out
 
-    def derivative(self, order: int) -> "_Channels":
+    def derivative(self, order: int) -> _Channels:
         return _Channels(self.base.derivative(order),
                          {k: c.derivative(order) for k, c in self.over.items()})
 
@@ -173,7 +173,7 @@ def bounded_channel(p: ArrayLike, drift: float, step: float, lo: float, hi: floa
     return BSpline(knots, ctrl, 3, extrapolate=True)
 
 
-def channel_extremes(path: "SplinePath", axis: int) -> tuple[float, float]:
+def channel_extremes(path: SplinePath, axis: int) -> tuple[float, float]:
     """Exact (min, max) of one channel of ``path`` over [0, s_end] (piecewise cubic: the ends of
     every piece and the roots of q' inside it)."""
     curve = path._curve

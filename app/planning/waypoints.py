@@ -128,8 +128,8 @@ def place_c_sweep(c_rel: FloatArray, c_start: float, c_range: tuple[float, float
     c0 = c_start + 360.0 * float(k)
     if c0 + a < lo - C_SNAP_DEG or c0 + b > hi + C_SNAP_DEG:
         span, have = b - a, hi - lo
-        why = (f"less than one loop (360 deg): a closed wall cannot be cleaned facing its "
-               f"normal" if have < 360.0 else
+        why = ("less than one loop (360 deg): a closed wall cannot be cleaned facing its "
+               "normal" if have < 360.0 else
                "the sweep is wider than the range" if span > have + C_SNAP_DEG else
                "the sweep cannot be placed inside the range by whole turns")
         need_s, have_s = distinct(span, have)

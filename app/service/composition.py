@@ -19,11 +19,11 @@ from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..auth.tokens import TokenStore
+    from ..config.settings import MachineSettings
     from ..hardware.motion import Hardware
     from ..jobs.events import EventBroker
     from ..jobs.library import PlanLibrary
     from ..jobs.runner import JobRunner
-    from ..config.settings import MachineSettings
     from ..storage.database import Storage
 
 log = logging.getLogger("moldclean")
@@ -39,20 +39,20 @@ class Service:
     ``planner``)
     """
 
-    settings: "MachineSettings"
+    settings: MachineSettings
     machine: Any
     data_dir: Path | None
-    storage: "Storage"
-    tokens: "TokenStore | None"
-    broker: "EventBroker"
-    hardware: "Hardware"
-    library: "PlanLibrary"
-    runner: "JobRunner"
+    storage: Storage
+    tokens: TokenStore | None
+    broker: EventBroker
+    hardware: Hardware
+    library: PlanLibrary
+    runner: JobRunner
     started_at: float
     planner: Any = None
 
 
-def open_service(settings: "MachineSettings", stack: contextlib.ExitStack, *,
+def open_service(settings: MachineSettings, stack: contextlib.ExitStack, *,
                  data_dir: Path | None, plans_dir: Path | None = None,
                  planner: bool = True, auto_home: bool = False,
                  fresh_start: bool = False) -> Service:

@@ -165,7 +165,7 @@ class PlannerPool:
                 except TimeoutError:
                     if cancel is not None and cancel.is_set():
                         self._stop(pool, workers)
-                        raise CancelledError("the client went away; planning was stopped")
+                        raise CancelledError("the client went away; planning was stopped") from None
         except _WarmupFailed as exc:
             raise BrokenProcessPool(f"the planner worker did not start ({exc}); a new one is "
                                     "started, retry the request") from None

@@ -18,8 +18,9 @@ import sqlite3
 import threading
 import time
 import uuid
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 from .datadir import DB_NAME, FILE_MODE, StorageError, check_data_dir, corrupt_message, move_aside
 
@@ -137,7 +138,7 @@ class Storage:
             raise
 
     @classmethod
-    def in_dir(cls, data_dir: str | Path, fresh_start: bool = False) -> "Storage":
+    def in_dir(cls, data_dir: str | Path, fresh_start: bool = False) -> Storage:
         """Open the database of ``data_dir`` after :func:`check_data_dir` (which refuses to
         start over a missing, empty or corrupt database while plans or jobs exist)."""
         data_dir = check_data_dir(data_dir, fresh_start)

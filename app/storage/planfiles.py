@@ -183,7 +183,7 @@ def _swap_into_place(tmp: Path, out: Path) -> None:
             os.unlink(old)
 
 
-def load_plan(path: str | Path, machine) -> "Plan":
+def load_plan(path: str | Path, machine) -> Plan:
     """Read a plan directory back as the planner's :class:`~app.planning.plan.Plan`, ready to
     stream, preview or resume on ``machine`` (an :class:`app.planning.machine.Machine`): the
     travel frame comes from the summary and the machine's kinematics, the waypoints from
@@ -199,7 +199,7 @@ def load_plan(path: str | Path, machine) -> "Plan":
     try:
         phases, cycle_s = summary["phases"], float(summary["cycle_s"])
         layers = summary["layers"]
-        layer_cycles = np.array([[l["first_cycle"], l["end_cycle"]] for l in layers],
+        layer_cycles = np.array([[lay["first_cycle"], lay["end_cycle"]] for lay in layers],
                                 dtype=np.int64).reshape(-1, 2)
         travel = summary["travel"]
         frame = TravelFrame(np.asarray(travel["center_mm"], dtype=float).reshape(2),

@@ -31,16 +31,16 @@ from collections.abc import Callable
 
 import can
 
-from ..protocol import codec
 from .. import native
-from . import rt
+from ..config import BusConfig
+from ..protocol import codec
 from ..protocol.cia402 import CW_OMS4, State, decode_statusword
 from ..protocol.codec import PDO1_LAYOUT as _CW_POS
-from ..config import BusConfig
+from ..transport.cycle_io import cycle_io
+from . import rt
 from .diagnosis import FaultDiagnosis
 from .live import RING, AxisLive
 from .monitor import EMCY, HB, SDO, TPDO, Monitors
-from ..transport.cycle_io import cycle_io
 from .native_cycles import NativeCycles
 from .stream import EventQueue, StreamEvent, StreamRun
 
@@ -215,7 +215,7 @@ class Cycler(Monitors, NativeCycles):
                 self._waiting += 1
                 try:
                     seen = self.cycles
-                    self._cond.wait_for(lambda: self.cycles != seen or not self.alive,
+                    self._cond.wait_for(lambda seen=seen: self.cycles != seen or not self.alive,
                                         min(left, 0.05))
                 finally:
                     self._waiting -= 1

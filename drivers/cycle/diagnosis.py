@@ -24,8 +24,8 @@ import queue
 import threading
 
 from ..errors import DriveError, FaultInfo
-from .live import AxisLive
 from ..protocol.sdo import SdoClient
+from .live import AxisLive
 
 log = logging.getLogger("drivers.diagnosis")
 ERROR_CODE = (0x603F, 0x00)

@@ -14,12 +14,12 @@ from dataclasses import replace
 
 import can
 
+from ..errors import FaultInfo
 from ..protocol import codec
 from ..protocol.cia402 import STATE_MEMO as _STATE_OF
 from ..protocol.cia402 import State, state_of
 from ..protocol.codec import PDO1_LAYOUT as _CW_POS
 from .diagnosis import FaultDiagnosis
-from ..errors import FaultInfo
 from .live import RING, AxisLive
 from .stream import StreamEvent
 

@@ -45,9 +45,9 @@ from dataclasses import replace
 import numpy as np
 
 from ..config import BusConfig
+from ..cycle.stream import EventQueue, StreamEvent, StreamResult, StreamSnapshot
 from ..errors import BusError, DriveError, DriveTimeout, FaultInfo
 from .server import child_main, unpack_error
-from ..cycle.stream import EventQueue, StreamEvent, StreamResult, StreamSnapshot
 
 log = logging.getLogger("drivers.process")
 START_TIMEOUT_S = 30.0

@@ -31,7 +31,6 @@ from pathlib import Path
 
 import numpy as np
 
-
 log = logging.getLogger(__name__)
 
 #: the one source of the core's slots, sizes and constants (both sides read it)

@@ -14,13 +14,13 @@ from collections.abc import Callable, Mapping
 
 import can
 
-from . import codec
 from ..errors import DriveError, DriveTimeout, SdoAbort
+from . import codec
 
 
 class SdoClient:
     def __init__(self, send: Callable[[can.Message], None],
-                 responses: Mapping[int, "queue.Queue[bytes]"], timeout_s: float) -> None:
+                 responses: Mapping[int, queue.Queue[bytes]], timeout_s: float) -> None:
         self._send = send
         self._responses = responses
         self.timeout_s = timeout_s

@@ -37,9 +37,9 @@ from __future__ import annotations
 
 import struct
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
 from enum import IntEnum
-from collections.abc import Mapping
 
 import can
 

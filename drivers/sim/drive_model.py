@@ -7,9 +7,19 @@ from __future__ import annotations
 import math
 
 from ..protocol import codec
-from ..protocol.cia402 import (CW_OMS4, SW_INTERNAL_LIMIT, SW_OMS12, SW_OMS13, SW_REMOTE,
-                               SW_TARGET_REACHED, STATE_CODE, TRANSITIONS, Command, State,
-                               decode_controlword)
+from ..protocol.cia402 import (
+    CW_OMS4,
+    STATE_CODE,
+    SW_INTERNAL_LIMIT,
+    SW_OMS12,
+    SW_OMS13,
+    SW_REMOTE,
+    SW_TARGET_REACHED,
+    TRANSITIONS,
+    Command,
+    State,
+    decode_controlword,
+)
 
 HOMING_METHODS = set(range(1, 36)) | {37}
 

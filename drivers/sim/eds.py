@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .objects import (OBJECTS, PDOS, PRODUCT_CODE, REVISION, VENDOR_ID, Entry)
+from .objects import OBJECTS, PDOS, PRODUCT_CODE, REVISION, VENDOR_ID, Entry
 
 EDS_PATH = Path(__file__).with_name("moldclean-sim.eds")
 DATA_TYPES = {"i8": 0x0002, "i16": 0x0003, "i32": 0x0004, "u8": 0x0005, "u16": 0x0006,

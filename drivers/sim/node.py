@@ -14,7 +14,7 @@ from ..protocol.cia402 import State
 from . import pdo
 from .cyclic import CyclicBehaviour
 from .drive_model import DriveModel
-from .objects import RO, RW, RPDO_MAPPABLE, SUPPORTED_MODES, TPDO_MAPPABLE, default_od
+from .objects import RO, RPDO_MAPPABLE, RW, SUPPORTED_MODES, TPDO_MAPPABLE, default_od
 from .transfer import ObjectTransfer
 
 __all__ = ["SimNode", "Injection", "error_register_for", "SUPPORTED_MODES", "RPDO_MAPPABLE",

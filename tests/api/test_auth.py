@@ -75,9 +75,9 @@ def test_healthz_is_public_and_metrics_need_a_viewer(client):
     assert r.status_code == 200
     assert "moldclean_bus_load_ratio" in r.text and 'moldclean_jobs{state="running"} 0' in r.text
     # a real Prometheus histogram of the cycle lateness: monotone buckets ending in +Inf = count
-    lines = [l for l in r.text.splitlines() if l.startswith("moldclean_cycle_lateness_seconds")]
-    buckets = [int(float(l.rsplit(" ", 1)[1])) for l in lines if "_bucket{" in l]
-    count = int(float(next(l for l in lines if l.startswith(
+    lines = [ln for ln in r.text.splitlines() if ln.startswith("moldclean_cycle_lateness_seconds")]
+    buckets = [int(float(ln.rsplit(" ", 1)[1])) for ln in lines if "_bucket{" in ln]
+    count = int(float(next(ln for ln in lines if ln.startswith(
         "moldclean_cycle_lateness_seconds_count")).rsplit(" ", 1)[1]))
     assert buckets == sorted(buckets) and buckets[-1] == count > 0
     assert 'le="+Inf"' in lines[len(buckets) - 1]

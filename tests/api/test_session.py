@@ -7,8 +7,8 @@ import tomllib
 from fnmatch import fnmatch
 from pathlib import Path
 
-from app.auth.tokens import TokenStore
 from app.auth.sessions import COOKIE, SessionStore
+from app.auth.tokens import TokenStore
 
 from .support import OP, OPERATOR, VIEWER
 

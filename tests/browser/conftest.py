@@ -8,9 +8,9 @@ by the fixtures, also when a test fails.
 """
 from __future__ import annotations
 
-import pytest
-
 from pathlib import Path
+
+import pytest
 
 from .harness import CHROMEDRIVER, CHROMIUM, SHOTS, Serve, launch, moldclean_script
 

@@ -115,7 +115,7 @@ class Page:
                 lambda _d: cond())
         except TimeoutException:
             self.shot("timeout")
-            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+            raise AssertionError(f"timed out after {timeout} s waiting for {what}") from None
 
     def el(self, css: str):
         return self.d.find_element("css selector", css)
@@ -158,7 +158,7 @@ class Page:
         return [e["message"] for e in self.d.get_log("browser") if e["level"] == "SEVERE"
                 and "/api/v1/session" not in e["message"]]
 
-    def open(self, url: str) -> "Page":
+    def open(self, url: str) -> Page:
         self.d.get(url)
         self.wait_for(lambda: self.js("return document.readyState") == "complete", "page load")
         return self

@@ -85,7 +85,7 @@ def _alert(page) -> bool:
     from selenium.common.exceptions import NoAlertPresentException
 
     try:
-        page.d.switch_to.alert
+        _ = page.d.switch_to.alert
         return True
     except NoAlertPresentException:
         return False

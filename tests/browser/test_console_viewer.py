@@ -34,7 +34,7 @@ def test_viewer_sees_no_operator_control_and_forged_calls_are_refused(serve, bro
                 "#compare-go"]
     for screen in ("plan", "job", "drives"):
         page.click(f'nav button[data-screen="{screen}"]')
-        page.wait_for(lambda: page.visible(f"#{screen}"), f"the {screen} screen")
+        page.wait_for(lambda screen=screen: page.visible(f"#{screen}"), f"the {screen} screen")
         shown = [c for c in controls if page.visible(c)]
         assert shown == [], (screen, shown)
     page.wait_for(lambda: len(page.els("#drives-tiles .tile")) == 4, "the four drive tiles")

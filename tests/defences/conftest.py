@@ -32,9 +32,10 @@ def start_service(tmp_path):
 
 def embedded_default():
     """configs/simulator.toml as shipped (4 ms, its limits), on a fresh channel, test tokens."""
+    import uuid
+
     from app.config.settings import load_settings, parse_settings
     from tests.api.support import OPERATOR, VIEWER
-    import uuid
 
     data = load_settings(None).model_dump(mode="python")
     data["bus"]["channel"] = f"moldclean-test-{uuid.uuid4().hex[:10]}"

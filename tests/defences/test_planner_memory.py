@@ -2,9 +2,9 @@
 (here: a tiny cap, the estimate check switched off) is a 422 naming the key, the worker lives."""
 from __future__ import annotations
 
-from app.service.planner_pool import PlannerPool
 from app.planning.errors import InfeasiblePlan
 from app.schemas import PlanRequest
+from app.service.planner_pool import PlannerPool
 from tests.api.support import service_settings, small_request
 
 

@@ -3,7 +3,6 @@ checked through the installed ``moldclean serve`` script: one line naming the pa
 from __future__ import annotations
 
 import os
-import shutil
 import stat
 import subprocess
 import sys
@@ -50,7 +49,7 @@ def test_an_empty_database_beside_plans_is_refused(data_with_a_plan):
     db.write_bytes(b"")
     for extra in ("-wal", "-shm"):
         db.with_name(DB_NAME + extra).unlink(missing_ok=True)
-    line = _refused(_serve(data), str(db), "empty", "--fresh-start", "restore")
+    _refused(_serve(data), str(db), "empty", "--fresh-start", "restore")
     assert (data / "plans").is_dir() and db.stat().st_size == 0  # nothing touched
 
 

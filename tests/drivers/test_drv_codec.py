@@ -2,8 +2,17 @@
 import pytest
 
 from drivers.protocol import codec
-from drivers.protocol.cia402 import (ENABLE_NEXT, ENABLE_PATH, TRANSITIONS, Command, Controlword,
-                                     State, decode_controlword, decode_statusword, STATE_CODE)
+from drivers.protocol.cia402 import (
+    ENABLE_NEXT,
+    ENABLE_PATH,
+    STATE_CODE,
+    TRANSITIONS,
+    Command,
+    Controlword,
+    State,
+    decode_controlword,
+    decode_statusword,
+)
 
 
 @pytest.mark.parametrize("sw, state", [

@@ -4,9 +4,9 @@ import dataclasses
 import pytest
 from drv_support import axis, make_config
 
-from drivers.protocol import busload
 from drivers.config import BusConfig, make_bus_config
 from drivers.errors import ConfigError
+from drivers.protocol import busload
 
 
 @pytest.mark.parametrize("dlc, nominal, worst", [(0, 47, 55), (1, 55, 65), (4, 79, 95),

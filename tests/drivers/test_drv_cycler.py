@@ -16,9 +16,8 @@ import pytest
 from drv_support import SIM_SYNC_LOSS_PERIODS, WrappedBus, make_config, ramp, running
 
 from drivers.cycle import rt
-from drivers.protocol.cia402 import decode_statusword
-from drivers.protocol.cia402 import state_of
 from drivers.cycle.scaling import MIN_BUDGET, PathScaler
+from drivers.protocol.cia402 import decode_statusword, state_of
 from drivers.system import DriveSystem, open_bus
 
 

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 from drv_support import ramp, running, strict_tpdo_timeout
 
-from drivers.protocol.cia402 import State
 from drivers.errors import DriveFault
+from drivers.protocol.cia402 import State
 from drivers.sim.node import SimNode
 
 HEALTHY_STOPPED = State.READY_TO_SWITCH_ON  # Shutdown at standstill after a fault stop

@@ -2,7 +2,8 @@
 brute-force count of the recorded samples."""
 from __future__ import annotations
 
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from drivers.cycle.rt import Histogram
 from drivers.system import LATENESS_BOUNDS_US

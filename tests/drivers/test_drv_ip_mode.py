@@ -1,12 +1,11 @@
 """Interpolated Position mode (0x6060 = 7, the fallback for drives without CSP) against the
 simulated drives: commissioning, controlword bit 4 "enable interpolation", exact streaming and
 homing of an IP axis next to CSP axes."""
-import numpy as np
 import pytest
 from drv_support import applied_rows, axis, feedback_reaches, make_config, ramp, running
 
-from drivers.protocol.cia402 import CW_OMS4, SW_OMS12, Controlword, State
 from drivers.protocol import codec
+from drivers.protocol.cia402 import CW_OMS4, SW_OMS12, Controlword, State
 from drivers.sim.node import SimNode
 
 IP_NODE = 2

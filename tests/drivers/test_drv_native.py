@@ -9,8 +9,16 @@ import dataclasses
 import threading
 
 import numpy as np
-from drv_support import (NODES, START, applied_rows, make_config, ramp, running, strict_tpdo_timeout,
-                         wait_state)
+from drv_support import (
+    NODES,
+    START,
+    applied_rows,
+    make_config,
+    ramp,
+    running,
+    strict_tpdo_timeout,
+    wait_state,
+)
 
 from drivers import native
 from drivers.system import DriveSystem

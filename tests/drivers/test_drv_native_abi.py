@@ -15,8 +15,8 @@ import pytest
 
 from drivers import native
 from drivers.cycle import live
-from drivers.transport import wire
 from drivers.system import DriveSystem
+from drivers.transport import wire
 
 SOURCES = [native.HEADER.with_name(n) for n in ("_cyclecore.c", "_cyclecore_module.c")]
 

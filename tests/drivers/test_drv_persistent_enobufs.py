@@ -20,7 +20,8 @@ def test_persistent_enobufs_stops_the_stream(can_channel):
             assert ds.cycler.wait_for(lambda: h.snapshot().cycle_sent >= 20, 5)
             bus.fail = 10**9  # from now on every send is refused with ENOBUFS
             # "stopped" at once; the stream is abandoned after max_consecutive_misses cycles
-            res = h.wait(5 + 2 * cfg.max_consecutive_misses * cfg.cycle_s)  # DriveTimeout "stream still stopping" = the bug
+            # DriveTimeout "stream still stopping" would be the failure
+            res = h.wait(5 + 2 * cfg.max_consecutive_misses * cfg.cycle_s)
             assert res.reason == "stopped" and "ENOBUFS" in res.message, res
             assert h.snapshot().enobufs_retries > 0
             bus.fail = 0  # let close() talk to the drives again

@@ -15,11 +15,18 @@ import numpy as np
 import pytest
 from drv_support import SIM_SYNC_LOSS_PERIODS, START, applied_rows, make_config, ramp, wait_state
 
-from drivers.protocol.cia402 import State
-from drivers.errors import (ConfigError, DriveError, DriveFault, DriveTimeout, FaultInfo,
-                            SdoAbort, StreamRefused)
+from drivers.errors import (
+    ConfigError,
+    DriveError,
+    DriveFault,
+    DriveTimeout,
+    FaultInfo,
+    SdoAbort,
+    StreamRefused,
+)
 from drivers.motion_process.client import DriveProcess, MotionProcessDied
 from drivers.motion_process.server import RemoteTraceback, pack_error, unpack_error
+from drivers.protocol.cia402 import State
 
 ROOT = Path(__file__).resolve().parents[2]
 SIM = {"positions": START, "sync_loss_periods": SIM_SYNC_LOSS_PERIODS}

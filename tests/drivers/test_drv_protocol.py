@@ -4,14 +4,24 @@ import dataclasses
 
 import numpy as np
 import pytest
-from drv_support import (SIM_SYNC_LOSS_PERIODS, START, applied_rows, axis, feedback_reaches, last_answered_sync,
-                         make_config, ramp, running,
-                         strict_tpdo_timeout, wait_state)
+from drv_support import (
+    SIM_SYNC_LOSS_PERIODS,
+    START,
+    applied_rows,
+    axis,
+    feedback_reaches,
+    last_answered_sync,
+    make_config,
+    ramp,
+    running,
+    strict_tpdo_timeout,
+    wait_state,
+)
 
+from drivers.config import BusConfig
+from drivers.errors import ConfigError, DriveError, DriveFault, DriveTimeout, SdoAbort, StreamRefused
 from drivers.protocol import codec
 from drivers.protocol.cia402 import State
-from drivers.config import BusConfig
-from drivers.errors import (ConfigError, DriveFault, DriveTimeout, SdoAbort, StreamRefused)
 from drivers.sim import SimulatedDrives
 from drivers.system import DriveSystem
 from drivers.transport.virtual_io import open_can
@@ -351,5 +361,5 @@ def test_close_disables_and_preoperational(config):
 
 def test_stream_needs_open_system(config):
     ds = DriveSystem(dataclasses.replace(config))
-    with pytest.raises(Exception):
+    with pytest.raises(DriveError, match="not open"):
         ds.start_stream(np.zeros((3, 4), dtype=np.int64))

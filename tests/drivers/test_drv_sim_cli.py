@@ -5,9 +5,7 @@ import signal
 import threading
 
 import can
-import numpy as np
-from drv_support import (SIM_SYNC_LOSS_PERIODS, EnobufsBus, applied_rows, make_config, ramp,
-                         running)
+from drv_support import SIM_SYNC_LOSS_PERIODS, EnobufsBus, applied_rows, make_config, ramp
 
 from drivers.protocol import codec
 from drivers.sim.cli import main

@@ -4,15 +4,21 @@ import struct
 
 import can
 import pytest
-from drv_support import (SIM_SYNC_LOSS_PERIODS, START, STRICT_CYCLE_S, EnobufsBus, last_answered_sync,
-                         make_config, strict_tpdo_timeout)
+from drv_support import (
+    SIM_SYNC_LOSS_PERIODS,
+    START,
+    STRICT_CYCLE_S,
+    EnobufsBus,
+    last_answered_sync,
+    make_config,
+    strict_tpdo_timeout,
+)
 
 from drivers.protocol import codec
 from drivers.protocol.cia402 import State
 from drivers.sim import SimulatedDrives
 from drivers.sim.cli import build_parser, parse_positions
-from drivers.sim.control import (DEFAULT_CONTROL_BASE, Cmd, SimControl, SimControlError,
-                                 reply_filters)
+from drivers.sim.control import DEFAULT_CONTROL_BASE, Cmd, SimControl, SimControlError, reply_filters
 from drivers.system import DriveSystem
 from drivers.transport.virtual_io import open_can
 

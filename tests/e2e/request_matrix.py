@@ -33,7 +33,8 @@ import json
 import math
 import time
 import tomllib
-from dataclasses import dataclass, field as dc_field
+from dataclasses import dataclass
+from dataclasses import field as dc_field
 from pathlib import Path
 
 import numpy as np
@@ -280,10 +281,10 @@ class Outcome:
 def plan_case(name: str, req: dict, machine, out: Path, config: Path = GANTRY) -> Outcome:
     """Plan ``req`` on ``machine`` (the app's Machine from ``config``), write it to ``out``
     (npz) and check it against ``config`` read directly."""
-    from app.storage.planfiles import save_plan
     from app.planning.errors import InfeasiblePlan
     from app.planning.plan import make_plan
     from app.schemas import PlanRequest
+    from app.storage.planfiles import save_plan
 
     t0 = time.perf_counter()
     try:

@@ -19,11 +19,23 @@ import os
 import re
 
 import pytest
-from hypothesis import HealthCheck, assume, given, note, settings, strategies as st
+from hypothesis import HealthCheck, assume, given, note, settings
+from hypothesis import strategies as st
 
-from .request_matrix import (GANTRY, GEOMETRIC_FIELDS, METHODS, SHAPES, SIMULATOR, Machine,
-                             base_matrix, body, check_written, ci_subset, plan_case,
-                             variant_matrix)
+from .request_matrix import (
+    GANTRY,
+    GEOMETRIC_FIELDS,
+    METHODS,
+    SHAPES,
+    SIMULATOR,
+    Machine,
+    base_matrix,
+    body,
+    check_written,
+    ci_subset,
+    plan_case,
+    variant_matrix,
+)
 
 CASES = base_matrix() + variant_matrix()
 FAST = {name for name, _ in ci_subset(base_matrix()) + ci_subset(variant_matrix())}

@@ -140,7 +140,7 @@ def test_boot_up_nmt_states_and_heartbeat(bench):
     nmt(node, beats, "STOPPED", "STOPPED")
     node.sdo.RESPONSE_TIMEOUT = 0.3
     with pytest.raises(canopen.SdoCommunicationError):  # no SDO server while stopped
-        node.sdo["Device type"].raw
+        _ = node.sdo["Device type"].raw
     node.sdo.RESPONSE_TIMEOUT = 2.0
     nmt(node, beats, "PRE-OPERATIONAL", "PRE-OPERATIONAL")
     nmt(node, beats, "RESET", "BOOT-UP")  # reset node: every object to its default

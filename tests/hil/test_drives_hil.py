@@ -17,14 +17,26 @@ import time
 import numpy as np
 import pytest
 
+from drivers.errors import DriveFault, StreamRefused
 from drivers.protocol import codec
 from drivers.protocol.cia402 import State
-from drivers.errors import DriveFault, StreamRefused
 from drivers.sim.control import SimControl, reply_filters
 from drivers.system import DriveSystem
 
-from .drives_hil import (A_MAX, CYCLE_S, NODES, QUICK_STOP_DECEL, START, STRICT_CYCLE_S, Recorder,
-                         SimProcess, hil_config, move, output_of, polyline_distance)
+from .drives_hil import (
+    A_MAX,
+    CYCLE_S,
+    NODES,
+    QUICK_STOP_DECEL,
+    START,
+    STRICT_CYCLE_S,
+    Recorder,
+    SimProcess,
+    hil_config,
+    move,
+    output_of,
+    polyline_distance,
+)
 from .guest import MAX_CYCLE_S, TIMING
 
 START_ROW = np.array([START[n] for n in NODES], dtype=np.int64)
@@ -346,7 +358,7 @@ def test_host_stall_over_three_cycles_faults_the_drives(bench, snippet, recorder
         print(f"HIL stall: node {n} EMCY 0x8100 {1e3 * (emcy.timestamp - last_sync):.0f} ms "
               "after the last SYNC")
         assert "communication" in codec.decode_emcy(bytes(emcy.data)).register_bits
-        assert ctl.wait_for(lambda: ctl.report(n).state == State.FAULT, 5), ctl.report(n)
+        assert ctl.wait_for(lambda n=n: ctl.report(n).state == State.FAULT, 5), ctl.report(n)
     result = _line(proc, "RESULT ")  # the host resumes, sees the faults and ends the stream
     assert result["reason"] in ("faulted", "stopped"), result
     assert result["faults"] == [["emcy", 0x8100]] * 4 or \
@@ -374,7 +386,7 @@ def test_kill9_of_the_streaming_host_quick_stops_the_drives(bench, snippet, reco
     assert rec.wait_for(_emcy_from_all(0x8130, after=killed_at), 5), \
         "no heartbeat-loss EMCY from every drive"
     for n in NODES:
-        assert ctl.wait_for(lambda: ctl.report(n).state == State.SWITCH_ON_DISABLED, 5), \
+        assert ctl.wait_for(lambda n=n: ctl.report(n).state == State.SWITCH_ON_DISABLED, 5), \
             ctl.report(n)
         assert ctl.fault_report(n).last_emcy == 0x8130  # quick stop, no other fault after
     frames = rec.snapshot()
@@ -488,7 +500,7 @@ def test_persistent_enobufs_stops_the_job(bench, host, netctl):
     assert snap.enobufs_retries > 0
     # the drives, cut off from their host, faulted on their own (SYNC loss)
     for n in NODES:
-        assert ctl.wait_for(lambda: ctl.report(n).state == State.FAULT, 5), ctl.report(n)
+        assert ctl.wait_for(lambda n=n: ctl.report(n).state == State.FAULT, 5), ctl.report(n)
     ds.close()
     sim.stop()
 

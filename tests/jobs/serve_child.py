@@ -5,8 +5,8 @@ shutdown, exit 0) with test settings given as JSON. Usage: serve_child.py SETTIN
 import json
 import sys
 
-from app.main import create_app, run_server
 from app.config.settings import parse_settings
+from app.main import create_app, run_server
 
 if __name__ == "__main__":  # the planner's spawned worker re-imports this file
     settings = parse_settings(json.loads(open(sys.argv[1]).read()))

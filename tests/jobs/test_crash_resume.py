@@ -12,11 +12,9 @@ layers. On real drives the drives' own heartbeat consumers quick-stop them when 
 from __future__ import annotations
 
 import json
-
 import time
 
-from tests.api.support import (OP, VW, Service, alive, children, is_state, service_settings,
-                               small_request)
+from tests.api.support import OP, VW, Service, alive, children, is_state, service_settings, small_request
 
 
 def test_kill9_mid_job_then_resume_runs_exactly_the_remaining_layers(tmp_path):

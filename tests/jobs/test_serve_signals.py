@@ -16,8 +16,17 @@ from pathlib import Path
 import httpx
 import pytest
 
-from tests.api.support import (OP, OPERATOR, ROOT, VW, Service, free_port, parse_sse,
-                               service_settings, small_request)
+from tests.api.support import (
+    OP,
+    OPERATOR,
+    ROOT,
+    VW,
+    Service,
+    free_port,
+    parse_sse,
+    service_settings,
+    small_request,
+)
 from tests.planning.plan_fixtures import request_body
 
 DB = "moldclean.sqlite3"

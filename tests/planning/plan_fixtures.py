@@ -5,8 +5,8 @@ from __future__ import annotations
 import copy
 import tomllib
 
-from app.schemas import PlanRequest
 from app.config.settings import CONFIG_DIR, parse_settings
+from app.schemas import PlanRequest
 
 BASE_TOML = tomllib.loads((CONFIG_DIR / "simulator.toml").read_text())
 

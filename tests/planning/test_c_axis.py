@@ -2,25 +2,33 @@
 
 Checked against the construction (docs/planning-geometry.md, "The C axis"): the bounded C
 channel never leaves its bounds and is the method's own curve where that fits, a layer's C sweep
-is placed by whole turns in the joint range, the start point is one the normal sweeps exactly one loop from, and a sweep that
-does not fit is refused naming the axis, what it needs and what it has.
+is placed by whole turns in the joint range, the start point is one the normal sweeps exactly one
+loop from, and a sweep that does not fit is refused naming the axis, what it needs and what it has.
 """
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
+from app.config.settings import CONFIG_DIR, load_settings
 from app.planning.errors import InfeasiblePlan
 from app.planning.kinematics import make_kinematics
 from app.planning.mold import make_mold
 from app.planning.offset import make_offset_contour
 from app.planning.plan import make_plan
-from app.planning.spline import (H_AUX, METHODS, bounded_channel, bounded_handles,
-                                 channel_extremes, make_improved_bspline, make_path)
+from app.planning.spline import (
+    H_AUX,
+    METHODS,
+    bounded_channel,
+    bounded_handles,
+    channel_extremes,
+    make_improved_bspline,
+    make_path,
+)
 from app.planning.verify import distinct, verify_stream
 from app.planning.waypoints import layer_path, make_layer_waypoints, start_parameter, swing_excess
-from app.config.settings import CONFIG_DIR, load_settings
 
 from .plan_fixtures import job, machine_settings
 

@@ -1,6 +1,7 @@
 """Jerk-limited profiles: on the path, v/a/j within limits on the sampled stream, rest ends."""
 import numpy as np
-from hypothesis import HealthCheck, given, settings, strategies as st
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from app.planning.machine import AxisLimits
 from app.planning.profile import make_profile

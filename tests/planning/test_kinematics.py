@@ -1,7 +1,8 @@
 """MD-H kinematics: Table 1 verified through the matrix chain, FK/IK round trips, refusals."""
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from app.planning.errors import InvalidRequest

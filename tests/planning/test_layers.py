@@ -1,7 +1,8 @@
 """Layer placement rules and directions."""
 import numpy as np
 import pytest
-from hypothesis import assume, given, settings, strategies as st
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 
 from app.planning.errors import InvalidRequest
 from app.planning.layers import make_layers

@@ -1,7 +1,8 @@
 """Mold geometry: analytic point/tangent/normal/curvature against independent checks."""
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from app.planning.errors import InvalidRequest
 from app.planning.mold import make_mold

@@ -1,7 +1,8 @@
 """Point-to-point moves: exact end points, synchronized axes, v/a/j within limits."""
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from app.planning.errors import InfeasiblePlan
 from app.planning.machine import AxisLimits

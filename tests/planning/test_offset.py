@@ -1,12 +1,12 @@
 """Brush-centre offset contour, deviation measure and brush-reach refusal."""
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from app.planning.errors import InfeasiblePlan, InvalidRequest
 from app.planning.mold import make_mold
-from app.planning.offset import (brush_offset_mm, check_reach, contour_deviation,
-                                 make_offset_contour)
+from app.planning.offset import brush_offset_mm, check_reach, contour_deviation, make_offset_contour
 
 FAST = settings(max_examples=25, deadline=None)
 

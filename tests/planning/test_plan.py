@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings, strategies as st
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from app.planning.errors import InfeasiblePlan, InvalidRequest, VerificationFailed
 from app.planning.offset import contour_deviation, make_offset_contour
@@ -37,8 +38,8 @@ def test_stream_starts_and_ends_at_park_and_phases_are_in_order(plum_plan, machi
 def test_layers_follow_the_request(plum_plan, machine):
     # height 200, brush 80, pitch ≤ 60: first at 40, last at 160 → 3 layers at 40, 100, 160
     s = plum_plan.summary
-    assert [l["depth_mm"] for l in s["layers"]] == pytest.approx([40, 100, 160])
-    assert [l["direction"] for l in s["layers"]] == ["ccw", "cw", "ccw"]
+    assert [lay["depth_mm"] for lay in s["layers"]] == pytest.approx([40, 100, 160])
+    assert [lay["direction"] for lay in s["layers"]] == ["ccw", "cw", "ccw"]
     z = machine.kinematics.fk(plum_plan.q)[0][:, 2]
     for lay, (a, b) in zip(s["layers"], plum_plan.layer_cycles):
         assert np.allclose(z[a:b], 500 + lay["depth_mm"], atol=1e-9)

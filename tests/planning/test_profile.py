@@ -1,7 +1,8 @@
 """Time-optimal profile: limits hold on the sampled stream, ends at rest, optimality checks."""
 import numpy as np
 import pytest
-from hypothesis import example, given, settings, strategies as st, HealthCheck
+from hypothesis import HealthCheck, example, given, settings
+from hypothesis import strategies as st
 
 from app.planning.errors import InfeasiblePlan, InvalidRequest
 from app.planning.machine import AxisLimits
@@ -9,8 +10,7 @@ from app.planning.profile import make_profile
 from app.planning.topp import _passes, solve_schedule
 from app.planning.verify import verify_stream
 
-from .conftest import (make_circle, make_improved_like, make_polyline, make_random_smooth,
-                      plum_waypoints)
+from .conftest import make_circle, make_improved_like, make_polyline, make_random_smooth, plum_waypoints
 
 INF = np.inf
 

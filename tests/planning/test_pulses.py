@@ -1,7 +1,8 @@
 """Absolute rounding to pulses: ≤ ½ pulse error, no drift, int32 and per-cycle step checks."""
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from app.planning.errors import InfeasiblePlan
 from app.planning.pulses import to_pulses

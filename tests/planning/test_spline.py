@@ -2,13 +2,13 @@
 closed forms (eq. 7–9, 11) tested against the construction (eq. 2 + 3)."""
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.interpolate import BSpline, PPoly
 
 from app.planning.errors import InvalidRequest
 from app.planning.path import Path
-from app.planning.spline import (BASIS, METHODS, closed_form_matrices, improved_control_points,
-                                 make_path)
+from app.planning.spline import BASIS, METHODS, closed_form_matrices, improved_control_points, make_path
 
 FAST = settings(max_examples=30, deadline=None)
 

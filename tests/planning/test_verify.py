@@ -1,7 +1,8 @@
 """verify_stream: catches planted violations with the right layer, axis, time and quantity."""
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from app.planning.errors import VerificationFailed
 from app.planning.machine import AxisLimits

@@ -1,16 +1,22 @@
 """Per-layer joint waypoints: start point, unwrapped C, constant Z, tolerance-driven N."""
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from app.planning.errors import InfeasiblePlan, InvalidRequest
 from app.planning.kinematics import PAPER_TABLE1, MDHRow, make_kinematics
 from app.planning.mold import make_mold
 from app.planning.offset import contour_deviation, make_offset_contour
 from app.planning.spline import make_path
-from app.planning.waypoints import (C_SNAP_DEG, choose_waypoints, layer_path,
-                                    make_layer_waypoints, path_deviation, start_parameter,
-                                    swing_excess)
+from app.planning.waypoints import (
+    C_SNAP_DEG,
+    choose_waypoints,
+    make_layer_waypoints,
+    path_deviation,
+    start_parameter,
+    swing_excess,
+)
 
 FAST = settings(max_examples=25, deadline=None)
 KIN = make_kinematics()
