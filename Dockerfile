@@ -7,9 +7,13 @@
 # --- build stage: install the project and its dependencies into a self-contained venv ---------
 FROM python:3.11-slim AS build
 ENV PIP_NO_CACHE_DIR=1 PIP_DISABLE_PIP_VERSION_CHECK=1
-# a C compiler for the one compiled part, the native cycle core (drivers/native/_cyclecore.c: plain C,
-# loaded with ctypes); it stays in this stage: the run stage gets only the built library
+# a C compiler and Python's C headers for the one compiled part, the native cycle core
+# (drivers/native: plain C loaded with ctypes, plus a small extension module that makes it
+# importable); python:3.11-slim ships the headers, a base built from Debian's python3 gets them
+# from libpython3.X-dev. All of it stays in this stage: the run stage gets only the built library
 RUN apt-get update -q && apt-get install -y -q --no-install-recommends gcc libc6-dev \
+ && { python3 -c "import os, sys, sysconfig; sys.exit(not os.path.exists(os.path.join(sysconfig.get_paths()['include'], 'Python.h')))" \
+      || apt-get install -y -q --no-install-recommends "libpython$(python3 -c 'import sys; print("%d.%d" % sys.version_info[:2])')-dev"; } \
  && rm -rf /var/lib/apt/lists/*
 # the dependencies' wheels change far less often than the code: resolve them in their own layer
 # from pyproject.toml alone (a stub package), so a code change reuses this layer from the cache
