@@ -331,14 +331,19 @@ def test_host_stall_skips_never_bursts_and_stops(can_channel):
         # a loaded machine may stall the cycle thread on its own first (the production rule of
         # 2 misses is in force): then that stall is the one whose handling is checked
         assert cy.wait_for(lambda: h.snapshot().cycle_sent >= 20 or h.done, 5)
-        if not h.done:
+        attempts = 0
+        while not h.done and attempts < 20:
             # stall the cycle thread for ~5 cycles: it blocks on the lock it notifies under
-            # (the native core takes it when it hands back: kicked, within one cycle)
+            # (the native core takes it when it hands back: kicked, within one cycle). A kick
+            # that lands before the core is armed for its next run is not seen, and the core
+            # runs through the stall without the lock: then the stall is made again.
             with cy._cond:
                 cy.kick()
                 t_end = time.monotonic() + 6.5 * cfg.cycle_s
                 while time.monotonic() < t_end:
                     pass
+            attempts += 1
+            cy.wait_for(lambda: h.done, 20 * cfg.cycle_s)
         res = h.wait(5)
         assert res.reason == "stopped" and "consecutive deadline misses" in res.message
         assert cy.deadline_misses >= before + 3
