@@ -16,6 +16,7 @@ from collections.abc import AsyncIterator
 from pathlib import Path
 
 from fastapi import FastAPI
+from fastapi.middleware.gzip import GZipMiddleware
 
 from . import __version__
 
@@ -41,7 +42,7 @@ def create_app(settings=None, data_dir: str | os.PathLike | None = None,
     ``fresh_start``: a missing/empty/corrupt database beside existing plans is moved aside
     (``<data>/aside-<time>/``) instead of refusing to start
     (``app.storage.datadir.check_data_dir``)."""
-    from .api import console, drives, health, jobs, machine, plans, session, views
+    from .api import alarms, console, drives, health, jobs, machine, plans, session, views
     from .api.errors import install_error_handlers
     from .api.limits import BodySizeLimit
     from .config.settings import load_settings
@@ -68,9 +69,12 @@ def create_app(settings=None, data_dir: str | os.PathLike | None = None,
                     "(GET) and operator (everything).")
     install_error_handlers(app)
     app.add_middleware(BodySizeLimit, max_bytes=settings.service.max_body_bytes)
+    # JSON, SVG, the console's assets: compressed for a client that accepts it; the event
+    # stream is never buffered (Starlette excludes text/event-stream)
+    app.add_middleware(GZipMiddleware, minimum_size=1024, compresslevel=6)
     app.include_router(health.router)
     for r in (plans.router, jobs.router, drives.router, machine.router, session.router,
-              views.router):
+              views.router, alarms.router):
         app.include_router(r, prefix=API_PREFIX)
     app.include_router(console.router)  # the operator console at / (app/console/static)
     return app

@@ -19,7 +19,7 @@ from .responses import EventStreamResponse, JobList, JobStatus
 router = APIRouter(tags=["jobs"])
 #: a job status answer: the keys of the runner's dict, the ones of an active job only then
 STATUS = {"response_model": JobStatus, "response_model_exclude_unset": True}
-KEEPALIVE_S = 10.0
+HEARTBEAT_S = 1.0  #: an idle stream still carries an event this often: a client sees a frozen service
 
 
 class JobCreate(BaseModel):
@@ -93,20 +93,27 @@ def _sse(event_id: int | None, event: str, data: dict) -> str:
         "content": {"text/event-stream": {"schema": {"type": "string"}}},
         "description": "server-sent events: `snapshot` (the job status, first, without id), "
                        "then `state`, `progress`, `layer_done`, `fault` and `gap`; each `data` "
-                       "is one JSON object"}},
+                       "is one JSON object; `heartbeat` (without id, `data` = {\"at\": epoch s}) "
+                       "after a second without another event"}},
     summary="server-sent events: state, layer_done, fault, progress (≥ 5 Hz)")
 async def job_events(request: Request, job_id: str,
                      last_event_id: str | None = Header(None, alias="Last-Event-ID"),
+                     after_id: int | None = Query(None, alias="last_event_id", ge=0, description=(
+                         "a new subscriber's start: the `last_event_id` of the job status it "
+                         "just read (a browser cannot set the header on a new stream); the "
+                         "header, sent on a reconnect, takes precedence")),
                      ctx: Context = Depends(get_ctx),
                      _: Principal = Depends(viewer)) -> StreamingResponse:
     """Each event carries its sequence number as ``id``; reconnect with ``Last-Event-ID`` to
-    get what you missed. The first event (without id) is a ``snapshot`` of the job. The
-    stream ends after the job settles (completed, aborted, faulted, interrupted)."""
+    get what you missed, or pass ``?last_event_id=`` from a status just read to get only what
+    came after it. The first event (without id) is a ``snapshot`` of the job; a ``heartbeat``
+    follows every second without another event. The stream ends after the job settles
+    (completed, aborted, faulted, interrupted)."""
     first = ctx.runner.status(job_id)  # 404 before the stream starts
     try:
-        after = max(0, int(last_event_id)) if last_event_id else 0
+        after = max(0, int(last_event_id)) if last_event_id else (after_id or 0)
     except ValueError:
-        after = 0
+        after = after_id or 0
     broker = ctx.broker
 
     async def stream() -> AsyncIterator[str]:
@@ -129,9 +136,9 @@ async def job_events(request: Request, job_id: str,
             if await request.is_disconnected():
                 return
             await broker.wait(job_id, after, 1.0)
-            if time.monotonic() - last_sent >= KEEPALIVE_S:
+            if time.monotonic() - last_sent >= HEARTBEAT_S:
                 last_sent = time.monotonic()
-                yield ": keep-alive\n\n"
+                yield _sse(None, "heartbeat", {"at": round(time.time(), 3)})
 
     return StreamingResponse(stream(), media_type="text/event-stream",
                              headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"})

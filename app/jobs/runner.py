@@ -58,6 +58,7 @@ class _Active:
     segment: Segment | None = None
     run: int = -1
     abort_requested: bool = False
+    abort_reason: str = ""       # who stopped it and how, for the job's final reason
     shutdown: bool = False
     next_layer: int = 0          # first layer not yet checkpointed
     plan_cycle: int = -1         # last plan cycle acknowledged (lower bound)
@@ -144,7 +145,7 @@ class JobRunner:
             self._check_ready()
             layer = int(row["last_completed_layer"]) + 1
             self._launch(job_id, row["plan_id"], plan, layer, S(row["state"]),
-                         f"resumed by {who} from layer {layer}")
+                         f"resumed by {who} from layer {layer + 1}")
             return self.status(job_id)
 
     def abort(self, job_id: str, who: str, why: str = "abort") -> dict:
@@ -153,6 +154,7 @@ class JobRunner:
             if a is not None and a.job_id == job_id:
                 check_transition(a.state, S.ABORTING, why)
                 a.abort_requested = True
+                a.abort_reason = f"{why} by {who}"
                 if a.handle is not None:
                     a.handle.abort()
                 self._transition(a, S.ABORTING, f"{why} by {who}")
@@ -182,6 +184,7 @@ class JobRunner:
         with self._lock:
             self._refuse_if_busy()
             self.hardware.reset()
+            self.storage.clear_faults(["drive_fault"])  # the drives' alarms have cleared
         return {"drives": self.hardware.drives()}
 
     # ---- queries ---------------------------------------------------------------------------
@@ -269,8 +272,11 @@ class JobRunner:
                 a.run = self.storage.start_run(a.job_id, a.start_layer, seg.first_cycle,
                                                seg.prefix)
                 a.handle = self.hardware.start_stream(seg.targets)
-                self._transition(a, S.RUNNING, f"streaming {len(seg.targets)} cycles "
-                                               f"({seg.prefix} to reach layer {a.start_layer})")
+                # for the operator: layers counted from 1, times in seconds
+                cyc = self.machine.cycle_s
+                self._transition(a, S.RUNNING, f"cleaning from layer {a.start_layer + 1}: "
+                                               f"approach {seg.prefix * cyc:.1f} s, "
+                                               f"{len(seg.targets) * cyc:.0f} s in all")
             result = self._monitor(a)
             self._finish(a, result)
         except DriveError as exc:
@@ -322,7 +328,14 @@ class JobRunner:
             "n_cycles": total, "percent": round(100.0 * (a.plan_cycle + 1) / total, 2),
             "eta_s": round(max(0, total - 1 - a.plan_cycle) * self.machine.cycle_s, 3),
             "layer": layer_at(a.plan, max(a.plan_cycle, 0)), "rate": round(snap.rate, 4),
-            "timing": _timing(snap)})
+            "position": self._position(snap), "timing": _timing(snap)})
+
+    def _position(self, snap) -> list[float | None]:
+        """The drives' actual positions, shape (4,), [mm, mm, mm, deg]; None for a drive whose
+        position has not been seen."""
+        ppu = self.machine.pulses_per_unit
+        return [None if d.actual is None else round(d.actual / float(k), 3)
+                for d, k in zip(snap.drives, ppu)]
 
     def _stream_event(self, a: _Active, ev) -> None:
         if ev.kind == "state" and ev.state == "held":
@@ -354,7 +367,8 @@ class JobRunner:
         elif a.shutdown:
             self._end(a, S.INTERRUPTED, f"service shut down during the job ({result.message})")
         elif reason == "aborted":
-            self._end(a, S.ABORTED, result.message or "aborted")
+            why = a.abort_reason or result.message or "aborted"
+            self._end(a, S.ABORTED, f"{why}: stopped along the path")
         else:  # faulted / stopped: a drive, bus or timing stop condition
             self._fault(a, result.message or reason, result.fault)
 
@@ -365,8 +379,10 @@ class JobRunner:
         reason = f"drive fault: {fault.describe()}" if fault is not None else message
         if fault is not None and message and message not in reason:
             reason = f"{reason} ({message})"
+        # a drive fault stays active until the drives are reset; a job stopped by the service
+        # itself was a moment, cleared when recorded (both wait for an acknowledgement)
         self.storage.add_fault("drive_fault" if fault is not None else "job_fault", reason,
-                               a.job_id, detail)
+                               a.job_id, detail, active=fault is not None)
         self.broker.publish(a.job_id, "fault", {"message": reason, "fault": detail})
         with self._lock:
             if a.shutdown and fault is None:
