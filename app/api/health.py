@@ -24,6 +24,7 @@ def healthz(ctx: Context = Depends(get_ctx)) -> dict:
     active = ctx.runner.active_job()
     return {"status": "ok" if ready else "degraded", "drives_ready": ready,
             "reason": reason, "active_job": active,
+            "alarms_unacknowledged": ctx.storage.alarm_counts()["unacknowledged"],
             "uptime_s": round(time.time() - ctx.started_at, 3)}
 
 

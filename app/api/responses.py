@@ -84,6 +84,7 @@ class Health(Answer):
     drives_ready: bool
     reason: str
     active_job: ActiveJob | None
+    alarms_unacknowledged: int = Field(description="alarms no operator has acknowledged yet")
     uptime_s: Number
 
 
@@ -357,17 +358,39 @@ class SessionInfo(Answer):
     expires_at: Number
 
 
+AlarmState = Literal["active_unacknowledged", "active_acknowledged", "cleared_unacknowledged",
+                     "normal"]
+
+
 class FaultEntry(Answer):
+    """One alarm: a drive fault stays active until the drives are reset; a job the service
+    stopped (``job_fault``) is cleared when recorded. Both wait for an acknowledgement."""
     id: int
     at: Number
     job_id: str | None
     code: str
     message: str
     detail: dict[str, Any]
+    state: AlarmState = Field(description="ISA-18.2: active or cleared, acknowledged or not")
+    cleared_at: Number | None
+    acked_at: Number | None
+    acked_by: str | None
+
+
+class AlarmCounts(Answer):
+    unacknowledged: int
+    active: int
+    total: int
 
 
 class FaultLog(Answer):
     items: list[FaultEntry]
+    counts: AlarmCounts
+
+
+class Acknowledged(Answer):
+    acknowledged: list[int] = Field(description="the alarms acknowledged by this request")
+    counts: AlarmCounts
 
 
 class AuditEntry(Answer):

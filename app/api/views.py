@@ -1,5 +1,5 @@
-"""Read-only views the console draws from: a plan's brush path in the machine frame, the
-fault log and the audit log (viewer role)."""
+"""Read-only views the console draws from: a plan's brush path in the machine frame and the
+audit log (viewer role)."""
 from __future__ import annotations
 
 import json
@@ -10,7 +10,7 @@ from fastapi import APIRouter, Depends, Query, Response
 from ..auth.tokens import Principal
 from .deps import Context, get_ctx, viewer
 from .errors import error_responses
-from .responses import AuditLog, BrushPath, FaultLog
+from .responses import AuditLog, BrushPath
 
 router = APIRouter(tags=["views"])
 PATH_POINTS = 6000  #: a path longer than this is decimated (every N-th cycle)
@@ -40,13 +40,6 @@ def get_path(plan_id: str, every: int | None = Query(None, ge=1, le=1_000_000,
             "columns": ["cycle", "layer", "x_mm", "y_mm", "z_mm"], "rows": rows}
     return Response(json.dumps(body, separators=(",", ":")).encode(),
                     media_type="application/json")
-
-
-@router.get("/faults", response_model=FaultLog, response_model_exclude_unset=True,
-            responses=error_responses(401, 403, 422), summary="fault log (newest first)")
-def faults(limit: int = Query(100, ge=1, le=1000), ctx: Context = Depends(get_ctx),
-           _: Principal = Depends(viewer)) -> dict:
-    return {"items": ctx.storage.list_faults(limit)}
 
 
 @router.get("/audit", response_model=AuditLog, response_model_exclude_unset=True,

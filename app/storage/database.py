@@ -23,80 +23,9 @@ from pathlib import Path
 from typing import Any
 
 from .datadir import DB_NAME, FILE_MODE, StorageError, check_data_dir, corrupt_message, move_aside
+from .schema import ALARM_STATES, SCHEMA, add_missing_columns
 
-__all__ = ["DB_NAME", "Storage", "StorageError", "new_id"]
-
-_SCHEMA = """
-CREATE TABLE IF NOT EXISTS plans (
-    id TEXT PRIMARY KEY,
-    created_at REAL NOT NULL,
-    request_json TEXT NOT NULL,
-    machine_hash TEXT NOT NULL,
-    summary_json TEXT NOT NULL,
-    files_dir TEXT NOT NULL,
-    deleted_at REAL
-);
-CREATE TABLE IF NOT EXISTS jobs (
-    id TEXT PRIMARY KEY,
-    plan_id TEXT NOT NULL REFERENCES plans(id),
-    created_at REAL NOT NULL,
-    updated_at REAL NOT NULL,
-    created_by TEXT NOT NULL,
-    state TEXT NOT NULL,
-    reason TEXT NOT NULL DEFAULT '',
-    start_layer INTEGER NOT NULL DEFAULT 0,
-    last_completed_layer INTEGER NOT NULL DEFAULT -1,
-    last_cycle_acked INTEGER NOT NULL DEFAULT -1,
-    stats_json TEXT NOT NULL DEFAULT '{}'
-);
-CREATE TABLE IF NOT EXISTS job_states (
-    id INTEGER PRIMARY KEY AUTOINCREMENT,
-    job_id TEXT NOT NULL REFERENCES jobs(id),
-    at REAL NOT NULL,
-    state TEXT NOT NULL,
-    reason TEXT NOT NULL DEFAULT ''
-);
-CREATE TABLE IF NOT EXISTS checkpoints (
-    job_id TEXT NOT NULL REFERENCES jobs(id),
-    layer INTEGER NOT NULL,
-    cycle INTEGER NOT NULL,
-    at REAL NOT NULL,
-    PRIMARY KEY (job_id, layer)
-);
-CREATE TABLE IF NOT EXISTS job_runs (
-    job_id TEXT NOT NULL REFERENCES jobs(id),
-    run INTEGER NOT NULL,
-    start_layer INTEGER NOT NULL,
-    plan_first_cycle INTEGER NOT NULL,
-    prefix_cycles INTEGER NOT NULL,
-    started_at REAL NOT NULL,
-    ended_at REAL,
-    result TEXT NOT NULL DEFAULT '',
-    cycles_acked INTEGER NOT NULL DEFAULT -1,
-    PRIMARY KEY (job_id, run)
-);
-CREATE TABLE IF NOT EXISTS faults (
-    id INTEGER PRIMARY KEY AUTOINCREMENT,
-    at REAL NOT NULL,
-    job_id TEXT,
-    code TEXT NOT NULL,
-    message TEXT NOT NULL,
-    detail_json TEXT NOT NULL DEFAULT '{}'
-);
-CREATE TABLE IF NOT EXISTS audit (
-    id INTEGER PRIMARY KEY AUTOINCREMENT,
-    at REAL NOT NULL,
-    who TEXT NOT NULL,
-    role TEXT NOT NULL,
-    action TEXT NOT NULL,
-    target TEXT NOT NULL DEFAULT '',
-    params_json TEXT NOT NULL DEFAULT '{}',
-    result TEXT NOT NULL,
-    detail TEXT NOT NULL DEFAULT ''
-);
-CREATE INDEX IF NOT EXISTS job_states_job ON job_states(job_id, id);
-"""
-
+__all__ = ["ALARM_STATES", "DB_NAME", "Storage", "StorageError", "new_id"]
 
 def new_id(prefix: str) -> str:
     """Short random id, e.g. ``p-3f9c0a1b2d4e``."""
@@ -124,10 +53,8 @@ class Storage:
                 if bad != ["ok"]:
                     raise sqlite3.DatabaseError(f"integrity check: {bad[0]}")
             self._db.execute("PRAGMA foreign_keys=ON")
-            self._db.executescript(_SCHEMA)
-            cols = {r[1] for r in self._db.execute("PRAGMA table_info(plans)")}
-            if "deleted_at" not in cols:  # databases made before DELETE /plans existed
-                self._db.execute("ALTER TABLE plans ADD COLUMN deleted_at REAL")
+            self._db.executescript(SCHEMA)
+            add_missing_columns(self._db)
             if self.path is not None:
                 for extra in ("-wal", "-shm"):
                     f = self.path.with_name(self.path.name + extra)
@@ -317,17 +244,72 @@ class Storage:
         return {r["state"]: r["n"] for r in
                 self._all("SELECT state, COUNT(*) AS n FROM jobs GROUP BY state")}
 
-    # -- faults and audit ---------------------------------------------------------------------
+    # -- faults (the alarms) and audit -------------------------------------------------------
     def add_fault(self, code: str, message: str, job_id: str | None = None,
-                  detail: dict | None = None) -> None:
-        self._tx([("INSERT INTO faults (at, job_id, code, message, detail_json) VALUES (?,?,?,?,?)",
-                   (time.time(), job_id, code, message, json.dumps(detail or {}, default=str)))])
+                  detail: dict | None = None, *, active: bool = True) -> None:
+        """Record an alarm. ``active``: its condition persists until :meth:`clear_faults`;
+        otherwise it was momentary and is cleared (still unacknowledged) when recorded."""
+        now = time.time()
+        self._tx([("INSERT INTO faults (at, job_id, code, message, detail_json, cleared_at)"
+                   " VALUES (?,?,?,?,?,?)", (now, job_id, code, message,
+                                             json.dumps(detail or {}, default=str),
+                                             None if active else now))])
 
-    def list_faults(self, limit: int = 100) -> list[dict[str, Any]]:
-        rows = self._all("SELECT * FROM faults ORDER BY id DESC LIMIT ?", (limit,))
+    def clear_faults(self, codes: Iterable[str]) -> int:
+        """The condition of every active alarm with one of ``codes`` is gone (the drives were
+        reset): they become cleared. Returns how many."""
+        codes = list(codes)
+        marks = ",".join("?" * len(codes))
+        with self._lock:
+            cur = self._db.execute(f"UPDATE faults SET cleared_at=? WHERE cleared_at IS NULL"
+                                   f" AND code IN ({marks})", (time.time(), *codes))
+            return cur.rowcount
+
+    def acknowledge_faults(self, who: str, ids: Iterable[int] | None = None) -> list[int]:
+        """Acknowledge the unacknowledged alarms ``ids`` (None: all of them) as ``who``;
+        returns the ids acknowledged now (an alarm already acknowledged is left as it was)."""
+        with self._lock:
+            self._db.execute("BEGIN IMMEDIATE")
+            try:
+                if ids is None:
+                    rows = self._db.execute("SELECT id FROM faults WHERE acked_at IS NULL").fetchall()
+                else:
+                    want = [int(i) for i in ids]
+                    marks = ",".join("?" * len(want)) or "NULL"
+                    rows = self._db.execute(f"SELECT id FROM faults WHERE acked_at IS NULL"
+                                            f" AND id IN ({marks})", want).fetchall()
+                done = [r[0] for r in rows]
+                self._db.executemany("UPDATE faults SET acked_at=?, acked_by=? WHERE id=?",
+                                     [(time.time(), who, i) for i in done])
+            except BaseException:
+                self._db.execute("ROLLBACK")
+                raise
+            self._db.execute("COMMIT")
+        return done
+
+    def list_faults(self, limit: int = 100, offset: int = 0,
+                    states: Iterable[str] | None = None) -> list[dict[str, Any]]:
+        """Alarms newest first, each with its ISA-18.2 ``state``; ``states`` filters."""
+        where, args = "", ()
+        if states is not None:
+            conds = {"active_unacknowledged": "(cleared_at IS NULL AND acked_at IS NULL)",
+                     "active_acknowledged": "(cleared_at IS NULL AND acked_at IS NOT NULL)",
+                     "cleared_unacknowledged": "(cleared_at IS NOT NULL AND acked_at IS NULL)",
+                     "normal": "(cleared_at IS NOT NULL AND acked_at IS NOT NULL)"}
+            where = " WHERE " + (" OR ".join(conds[s] for s in states) or "0")
+        rows = self._all(f"SELECT * FROM faults{where} ORDER BY id DESC LIMIT ? OFFSET ?",
+                         (*args, limit, offset))
         for r in rows:
             r["detail"] = json.loads(r.pop("detail_json"))
+            r["state"] = ALARM_STATES[(r["cleared_at"] is None, r["acked_at"] is not None)]
         return rows
+
+    def alarm_counts(self) -> dict[str, int]:
+        """``unacknowledged`` and ``active`` alarms, and the ``total`` recorded."""
+        row = self._one("SELECT COUNT(*) AS total, SUM(acked_at IS NULL) AS unack,"
+                        " SUM(cleared_at IS NULL) AS active FROM faults") or {}
+        return {"unacknowledged": int(row.get("unack") or 0), "active": int(row.get("active") or 0),
+                "total": int(row.get("total") or 0)}
 
     def audit(self, who: str, role: str, action: str, target: str, params: dict | None,
               result: str, detail: str = "") -> None:

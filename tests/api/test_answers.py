@@ -58,7 +58,8 @@ def test_answers_are_what_the_producers_built(homed):
         "/api/v1/jobs": {"items": ctx.storage.list_jobs(50, 0)},
         f"/api/v1/plans/{plan_id}": record,
         "/api/v1/drives": {"ready": ready, "reason": reason, "drives": ctx.hardware.drives()},
-        "/api/v1/faults": {"items": ctx.storage.list_faults(100)},
+        "/api/v1/faults": {"items": ctx.storage.list_faults(100),
+                           "counts": ctx.storage.alarm_counts()},
         "/api/v1/audit": {"items": ctx.storage.list_audit(100)},
     }
     for path, raw in expected.items():
@@ -71,7 +72,8 @@ def test_answers_are_what_the_producers_built(homed):
     assert _same(brief["summary"], _plain({k: s[k] for k in (
         "n_layers", "n_cycles", "duration_s", "cycle_s", "interpolation")})) == []
     health = client.get("/healthz").json()
-    assert set(health) == {"status", "drives_ready", "reason", "active_job", "uptime_s"}
+    assert set(health) == {"status", "drives_ready", "reason", "active_job",
+                           "alarms_unacknowledged", "uptime_s"}
     assert health["active_job"] is None and isinstance(health["uptime_s"], float)
     machine = client.get("/api/v1/machine", headers=VW).json()
     assert set(machine["service"]) == set(ctx.settings.service.model_dump()) | {"host", "port",
