@@ -14,11 +14,18 @@ import numpy as np
 
 from ..planning.machine import AXES, UNITS
 
-PALETTE = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#17becf", "#8c564b",
-           "#e377c2")
+#: the console's ISA-101 palette: normal data in greys (the layers from dark to light, in the
+#: order they run), the axis limits in a darker dashed grey; no alarm colour on normal data
+PALETTE = ("#1e1e1e", "#4a4a4a", "#6a6a6a", "#858585", "#9d9d9d", "#b0b0b0")
+LIMIT = "#3d3d3d"
+WALL = "#7a7a7a"
+INK = "#1e1e1e"
+#: text in SVG units: the console shows the 1180-wide drawing about 760 px wide, so 17 units
+#: read as 11 px on the panel
+TEXT, SMALL = 18, 16
 W, H = 1180, 640
 TOP = (20, 50, 560, 560)          # x, y, width, height of the top view
-PLOTS = (620, 50, 260, 110, 20)   # x, y, width, height, gap of the small plots
+PLOTS = (620, 60, 260, 104, 26)   # x, y, width, height, gap of the small plots
 
 
 def _poly(points: np.ndarray, color: str, width: float = 1.2, dash: str | None = None,
@@ -66,19 +73,19 @@ def top_view(xy_paths: Sequence[np.ndarray], walls: Sequence[np.ndarray],
         return np.column_stack([x0 + w / 2 + q[:, 0], y0 + h / 2 - q[:, 1]])
 
     out = [f'<rect x="{x0}" y="{y0}" width="{w}" height="{h}" fill="#fafafa" stroke="#ccc"/>',
-           _text(x0, y0 - 8, "top view: brush path per layer over the wall contour (mm)", 13)]
+           _text(x0, y0 - 8, "top view: brush path per layer over the wall (mm)", TEXT)]
     for wall in walls:
-        out.append(_poly(tr(wall), "#999", 1.0, closed=True))
+        out.append(_poly(tr(wall), WALL, 1.2, closed=True))
     for i, path in enumerate(xy_paths):
         color = PALETTE[i % len(PALETTE)]
         out.append(_poly(tr(path), color, 1.4))
         if i < len(waypoints) and len(waypoints[i]):
             for x, y in tr(waypoints[i]):
                 out.append(f'<circle cx="{x:.1f}" cy="{y:.1f}" r="1.6" fill="{color}"/>')
-    for i, label in enumerate(labels[:16]):
-        out.append(_text(x0 + 6, y0 + 16 + 14 * i, label, 11, color=PALETTE[i % len(PALETTE)]))
-    out.append(_text(x0 + w, y0 + h + 16,
-                     f"x {lo[0]:.0f}…{hi[0]:.0f} mm, y {lo[1]:.0f}…{hi[1]:.0f} mm", 11, "end"))
+    for i, label in enumerate(labels[:12]):
+        out.append(_text(x0 + 8, y0 + 22 + 21 * i, label, SMALL, color=INK))
+    out.append(_text(x0 + w, y0 + h + 20,
+                     f"x {lo[0]:.0f}…{hi[0]:.0f} mm, y {lo[1]:.0f}…{hi[1]:.0f} mm", SMALL, "end"))
     return "\n".join(out)
 
 
@@ -89,12 +96,12 @@ def _plot(x: float, y: float, w: float, h: float, t: np.ndarray, v: np.ndarray, 
     t_end = float(t[-1]) if len(t) and t[-1] > 0 else 1.0
     pts = np.column_stack([x + t / t_end * w, y + h - v / top * h]) if len(t) else np.zeros((0, 2))
     out = [f'<rect x="{x}" y="{y}" width="{w}" height="{h}" fill="#fff" stroke="#ccc"/>',
-           _text(x, y - 4, title, 11), _poly(pts, "#1f77b4", 1.0)]
+           _text(x, y - 5, title, SMALL), _poly(pts, INK, 1.3)]
     if np.isfinite(limit):
         ly = y + h - limit / top * h
-        out.append(_poly(np.array([[x, ly], [x + w, ly]]), "#d62728", 1.0, dash="4,3"))
-        out.append(_text(x + w - 2, ly - 2, f"limit {limit:g}", 10, "end", "#d62728"))
-    out.append(_text(x + w, y + h + 12, f"{t_end:.1f} s", 10, "end"))
+        out.append(_poly(np.array([[x, ly], [x + w, ly]]), LIMIT, 1.2, dash="6,4"))
+        out.append(_text(x + w - 3, ly - 3, f"limit {limit:g}", SMALL, "end", LIMIT))
+    out.append(_text(x + w, y + h + 16, f"{t_end:.1f} s", SMALL, "end"))
     return "\n".join(out)
 
 
@@ -131,12 +138,12 @@ def kinematic_plots(q: np.ndarray, cycle_s: float, v_max: np.ndarray, a_max: np.
         out.append(_plot(x0 + w + 30, yy, w, h, ta, ea, float(a_max[i]), f"|a| {ax} [{unit}/s²]"))
     if k > 1:
         out.append(_text(x0, H - 8, f"v and a over every {k}th cycle (plan of "
-                                    f"{n_cycles} cycles); the stream is verified per cycle", 10))
+                                    f"{n_cycles} cycles); the stream is verified per cycle", SMALL))
     return "\n".join(out)
 
 
 def render(title: str, top: str, plots: str) -> str:
     return (f'<svg xmlns="http://www.w3.org/2000/svg" width="{W}" height="{H}" '
             f'viewBox="0 0 {W} {H}">\n<title>{html.escape(title)}</title>\n'
-            f'<rect width="{W}" height="{H}" fill="#fff"/>\n{_text(20, 24, title, 15)}\n'
+            f'<rect width="{W}" height="{H}" fill="#fff"/>\n{_text(20, 26, title, TEXT)}\n'
             f'{top}\n{plots}\n</svg>\n')

@@ -130,6 +130,10 @@ class Page:
     def text(self, css: str) -> str:
         return self.el(css).text
 
+    def job_state(self) -> str:
+        """The Job screen's state as the API names it (the screen shows it in words)."""
+        return self.el("#job-state").get_attribute("data-state") or ""
+
     def js(self, script: str, *args):
         return self.d.execute_script(script, *args)
 

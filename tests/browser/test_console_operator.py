@@ -51,7 +51,7 @@ def test_sign_in_plan_the_readme_request_and_see_the_preview(serve, browser_fact
     assert plan_id.startswith("p-")
     summary = page.text("#result-summary")
     assert "5" in summary and "103" in summary and " s" in summary and "mm" in summary
-    assert "x.j" in summary  # the binding limit
+    assert "X jerk" in summary  # the binding limit, in words
     assert len(page.els("#result-layers tbody tr")) == 5
     # the server's preview (top view over the wall contour, v/a against limits) has loaded
     page.wait_for(lambda: page.js("const i = document.getElementById('result-preview');"
@@ -127,7 +127,7 @@ def test_home_start_watch_hold_resume_abort(serve, browser_factory):
     page.wait_for(lambda: page.el("#job-drives").get_attribute("data-referenced") == "all",
                   "every axis referenced")
     page.click("#job-start")
-    page.wait_for(lambda: page.text("#job-state") == "running", "state running")
+    page.wait_for(lambda: page.job_state() == "running", "state running")
 
     def percent() -> float:
         text = page.text("#job-percent").replace("%", "").replace(",", "").strip()
@@ -141,7 +141,7 @@ def test_home_start_watch_hold_resume_abort(serve, browser_factory):
     page.wait_for(lambda: percent() > first_pct, "the progress to move")
     first_dot = dot()
     page.wait_for(lambda: dot() != first_dot, "the live dot to move")
-    page.wait_for(lambda: page.text("#job-layer").startswith("Layer 1 of 5"), "layer 1 of 5")
+    page.wait_for(lambda: page.text("#job-layer").startswith("1 of 5"), "layer 1 of 5")
     page.wait_for(lambda: page.js("return window.__console.stats.progress") >= 10,
                   "ten progress events")
     page.wait_for(lambda: page.js("return document.querySelector('#job-top path.done')"
@@ -150,13 +150,13 @@ def test_home_start_watch_hold_resume_abort(serve, browser_factory):
     page.shot("running")
 
     page.click("#job-hold")
-    page.wait_for(lambda: page.text("#job-state") == "held", "state held")
+    page.wait_for(lambda: page.job_state() == "held", "state held")
     held_pct = percent()
     assert page.el("#job-resume").is_enabled() and not page.el("#job-hold").is_enabled()
     page.shot("held")
 
     page.click("#job-resume")
-    page.wait_for(lambda: page.text("#job-state") == "running", "running again")
+    page.wait_for(lambda: page.job_state() == "running", "running again")
     page.wait_for(lambda: percent() > held_pct, "the progress to move after resume")
 
     page.click("#job-abort")  # asks first; cancel keeps the job running
@@ -164,9 +164,9 @@ def test_home_start_watch_hold_resume_abort(serve, browser_factory):
     page.shot("abort-confirm")
     page.click("#abort-no")
     page.wait_for(lambda: not page.visible("#abort-dialog"), "the dialog to close")
-    assert page.text("#job-state") == "running"
+    assert page.job_state() == "running"
     page.click("#job-abort")
     page.click("#abort-yes")
-    page.wait_for(lambda: page.text("#job-state") == "aborted", "state aborted")
+    page.wait_for(lambda: page.job_state() == "aborted", "state aborted")
     page.shot("aborted")
     assert page.errors() == []

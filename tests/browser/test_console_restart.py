@@ -39,7 +39,7 @@ def test_the_page_recovers_after_the_service_restarts(own_serve, browser_factory
     page = browser_factory().open(own_serve.url + "/")
     page.sign_in(OPERATOR)
     page.click('nav button[data-screen="job"]')
-    page.wait_for(lambda: page.text("#job-state") == "running", "the running job on screen")
+    page.wait_for(lambda: page.job_state() == "running", "the running job on screen")
     page.wait_for(lambda: page.js("return window.__console.stats.progress") >= 5, "live progress")
     page.shot("before-restart")
 
@@ -51,7 +51,7 @@ def test_the_page_recovers_after_the_service_restarts(own_serve, browser_factory
 
     own_serve.start()  # same port, same data directory
     page.wait_for(lambda: page.text("#conn") == "Connected", "the connection back")
-    page.wait_for(lambda: page.text("#job-state") == "interrupted", "the interrupted job")
+    page.wait_for(lambda: page.job_state() == "interrupted", "the interrupted job")
     assert not page.visible("#signin")  # the session survived the restart
     page.wait_for(lambda: page.visible("#job-steps"), "the resume steps")
     assert "home" in page.text("#job-steps") and "resume" in page.text("#job-steps")
@@ -61,7 +61,7 @@ def test_the_page_recovers_after_the_service_restarts(own_serve, browser_factory
     page.wait_for(lambda: page.el("#job-drives").get_attribute("data-referenced") == "all",
                   "every axis referenced again")
     page.click("#job-resume")
-    page.wait_for(lambda: page.text("#job-state") == "running", "the resumed job running")
+    page.wait_for(lambda: page.job_state() == "running", "the resumed job running")
     page.shot("resumed")
     assert page.errors() == [] or all("Failed to load resource" in e or "ERR_CONNECTION" in e
                                       for e in page.errors())

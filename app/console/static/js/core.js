@@ -2,8 +2,14 @@
 // and the connection state shown in the header.
 import { LABELS } from "./labels.js";
 
+// what the interlocks read (controls.js): the session, the connection, the drives, the job on
+// screen and the plan chosen for the next job
 export const state = { lang: localStorage.getItem("moldclean.lang") || "en", role: null,
-  csrf: null, online: true, lastContact: 0 };
+  csrf: null, online: true, lastContact: 0, drives: null, job: null, currentPlan: null };
+
+// how long a request may take before the console stops waiting: a read is quick; a command
+// (home, reset) answers when the drives have done it; planning takes seconds on a busy machine
+const TIMEOUT_MS = { read: 4000, command: 60000, plan: 120000 };
 
 export function t(key, vars = {}) {
   const table = LABELS[state.lang] || LABELS.en;
@@ -80,16 +86,19 @@ export function setOnline(on) {
 }
 
 export async function api(method, path, body) {
+  const kind = method === "GET" ? "read" : path === "/plans" ? "plan" : "command";
   const headers = { Accept: "application/json" };
   if (body !== undefined) headers["Content-Type"] = "application/json";
   if (method !== "GET" && state.csrf) headers["X-CSRF-Token"] = state.csrf;
   let r;
   try {
     r = await fetch(`/api/v1${path}`, { method, headers, credentials: "same-origin",
-      body: body === undefined ? undefined : JSON.stringify(body) });
+      body: body === undefined ? undefined : JSON.stringify(body),
+      signal: AbortSignal.timeout(TIMEOUT_MS[kind]) });
   } catch (e) {
-    setOnline(false);
-    throw new ApiError(0, { error: "network", detail: t("err.network") });
+    // a refused connection or a request that timed out: the health poll decides what the
+    // header shows; the caller gets words
+    throw new ApiError(0, { error: "network", detail: t(e.name === "TimeoutError" ? "err.timeout" : "err.network") });
   }
   setOnline(true);
   const text = await r.text();
@@ -100,11 +109,30 @@ export async function api(method, path, body) {
   return data;
 }
 
+// the message bar under the navigation; the operator dismisses it (×)
 export function flash(msg, kind = "info") {
   const box = $("#flash");
-  box.textContent = msg;
+  $("#flash-text").textContent = msg;
   box.className = `flash ${kind}`;
   box.hidden = !msg;
+}
+
+// a state of the job or of a drive in words ("st.<name>"), never the enum name
+export function stateWord(name) {
+  if (!name) return "—";
+  const key = `st.${name}`;
+  const word = t(key);
+  return word === key ? name.replaceAll("_", " ") : word;
+}
+
+// a server refusal in the operator's words: its stable code translated when the console knows
+// it ("code.<error>"), the server's text as the detail
+export function refusal(e) {
+  const code = e.body?.error;
+  const key = `code.${code}`;
+  const word = code ? t(key) : key;
+  if (e.status === 403) return `${t("err.forbidden")} (${e.message})`;
+  return word !== key ? `${word} (${e.message})` : e.message;
 }
 
 export function isOperator() { return state.role === "operator"; }

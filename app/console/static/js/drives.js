@@ -1,5 +1,6 @@
 // Drives screen: one tile per axis; the statusword decoded bit by bit on demand; home, reset.
-import { $, api, flash, h, isOperator, num, t } from "./core.js";
+import { $, api, flash, h, isOperator, num, refusal, state, stateWord, t } from "./core.js";
+import { updateControls } from "./controls.js";
 
 const BITS = ["ready to switch on", "switched on", "operation enabled", "fault", "voltage enabled",
   "quick stop (active low)", "switch on disabled", "warning", "manufacturer", "remote",
@@ -15,7 +16,7 @@ export function initDrives() {
 }
 
 async function cmd(path, body) {
-  try { await api("POST", path, body); flash(""); } catch (e) { flash(e.message, "alarm"); }
+  try { await api("POST", path, body); flash(""); } catch (e) { flash(refusal(e), "alarm"); }
   refreshDrives();
 }
 
@@ -26,11 +27,20 @@ export async function refreshDrives() {
   }
   let d;
   try { d = await api("GET", "/drives"); } catch { return; }
+  const unref = d.drives.filter((x) => !x.referenced).map((x) => x.axis.toUpperCase());
+  state.drives = { ready: d.ready, reason: d.reason, unref,
+    faulted: d.drives.some((x) => x.state === "fault" || x.alarm || !!((x.statusword ?? 0) & 8)) };
+  // the actual positions, [mm, mm, mm, deg] in X Y Z C order, for the Job screen's readout
+  const pos = ["x", "y", "z", "c"].map((a) => {
+    const dr = d.drives.find((x) => x.axis === a);
+    return dr && dr.position !== null ? dr.position / (ppu?.[a] || 1) : null;
+  });
+  document.dispatchEvent(new CustomEvent("positions", { detail: { position: pos, source: "drives" } }));
+  updateControls();
   const ready = $("#drives-ready");
   ready.textContent = d.ready ? t("drives.ready") : t("drives.notready", { reason: d.reason });
   ready.className = d.ready ? "status" : "status abnormal";
   $("#drives-tiles").replaceChildren(...d.drives.map(tile));
-  const unref = d.drives.filter((x) => !x.referenced).map((x) => x.axis.toUpperCase());
   const jd = $("#job-drives");
   jd.textContent = !d.ready ? t("drives.notready", { reason: d.reason })
     : unref.length ? t("drives.unreferenced", { axes: unref.join(" ") }) : t("drives.ready");
@@ -46,8 +56,8 @@ function tile(dr) {
   const bits = BITS.map((name, i) => h("li", { class: sw & (1 << i) ? "on" : "" }, `${i}: ${name} = ${(sw >> i) & 1}`));
   const lf = dr.last_fault;
   return h("section.tile", { class: fault ? "tile abnormal" : "tile", dataset: { axis: dr.axis } },
-    h("h3", {}, `${dr.axis.toUpperCase()} · node ${dr.node_id}`),
-    kv("drives.state", dr.state),
+    h("h3", {}, `${dr.axis.toUpperCase()} · ${t("drives.node", { id: dr.node_id })}`),
+    kv("drives.state", stateWord(dr.state), fault),
     kv("drives.position", dr.position === null ? "—" :
       `${num(dr.position / (ppu?.[dr.axis] || 1), 3, UNIT[dr.axis])} (${dr.position} ${t("drives.counts")})`),
     kv("drives.ferr", `${dr.following_error ?? "—"} ${t("drives.counts")}`),

@@ -3,7 +3,8 @@
 // and the finished layers; hold, resume, abort (confirmed), and the steps an interrupted job
 // needs. The live channel is an EventSource (the session cookie authenticates it); the browser
 // resumes it with Last-Event-ID after a drop, and a snapshot re-syncs after a service restart.
-import { $, api, dur, flash, h, isOperator, num, state, t } from "./core.js";
+import { $, api, dur, flash, h, num, refusal, state, stateWord, t } from "./core.js";
+import { updateControls } from "./controls.js";
 import { sideView, topView } from "./views.js";
 
 const SETTLED = new Set(["completed", "aborted", "faulted", "interrupted"]);
@@ -19,6 +20,8 @@ let topLayer = null;
 let es = null;
 let dirty = false;
 let lastProgress = null;  // {cycle, rate, at}: the dot moves between events at display rate
+let chosen = null;        // the plan the operator chose for the next job (Plan screen, selector)
+const STALE_S = 2;        // no event (the stream sends a heartbeat every second) for this long: stale
 const EXTRAPOLATE_S = 0.2; // at most two event periods ahead of the last acknowledged cycle
 
 export function initJob() {
@@ -33,19 +36,41 @@ export function initJob() {
     command("POST", `/jobs/${job.id}/abort`);
   });
   $("#abort-no").addEventListener("click", () => $("#abort-dialog").close());
-  setInterval(tickClock, 500);
+  $("#job-plan").addEventListener("change", (e) => { chosen = e.target.value || null; updateControls(); });
+  document.addEventListener("positions", (e) => {
+    // while a job streams, its progress events (10 Hz) carry the positions; the drives' 1-Hz
+    // answer fills in otherwise
+    if (e.detail.source === "drives" && job?.state === "running" && lastProgress
+        && performance.now() - lastProgress.at < 1000) return;
+    showPositions(e.detail.position);
+  });
+  document.addEventListener("language-changed", () => { if (state.role) refreshPlans().catch(() => {}); render(); });
+  setInterval(tickClock, 250);
+}
+
+const AXES = [["x", "mm", 1], ["y", "mm", 1], ["z", "mm", 1], ["c", "°", 1]];
+function showPositions(pos) {
+  AXES.forEach(([a, unit], i) => {
+    $(`#pos-${a}`).textContent = pos?.[i] === null || pos?.[i] === undefined ? "—" : num(pos[i], 1, unit);
+  });
+  stats.positions = (stats.positions || 0) + 1;
 }
 
 export function currentJobId() { return job?.id ?? null; }
 export function currentJobSettled() { return !!job && SETTLED.has(job.state); }
 
+// The selector offers every plan but preselects none by itself: it holds the plan the operator
+// chose (Start a job with this plan, or the selector) or else the plan of the job on screen.
 export async function refreshPlans(selected) {
+  if (selected) chosen = selected;
   const sel = $("#job-plan");
   const { items } = await api("GET", "/plans?limit=100");
-  const keep = selected || sel.value;
-  sel.replaceChildren(...items.map((p) => h("option", { value: p.id },
-    `${p.id} · ${p.shape || "?"} · ${p.summary.n_layers} · ${num(p.summary.duration_s, 0, "s")}`)));
-  if (keep) sel.value = keep;
+  sel.replaceChildren(h("option", { value: "" }, t("job.choose_plan")), ...items.map((p) => h("option", { value: p.id },
+    `${p.id} · ${t(`shape.${p.shape}`)} · ${t("job.n_layers", { n: p.summary.n_layers })} · ` +
+    `${num(p.summary.duration_s, 0, "s")} · ${t(`method.${p.summary.interpolation}`)}`)));
+  const want = chosen || job?.plan_id || "";
+  sel.value = items.some((p) => p.id === want) ? want : "";
+  updateControls();
 }
 
 export async function attachLatest() {
@@ -66,7 +91,7 @@ async function command(method, path, body) {
     flash("");
     return out;
   } catch (e) {
-    flash(e.status === 403 ? `${t("err.forbidden")} (${e.message})` : e.message, "alarm");
+    flash(refusal(e), "alarm");
   } finally {
     refreshDrives();
   }
@@ -75,14 +100,23 @@ async function command(method, path, body) {
 async function start() {
   const plan_id = $("#job-plan").value;
   if (!plan_id) { flash(t("job.noplan"), "warn"); return; }
+  // layers are counted from 1 on every screen; the API counts from 0
   const layer = $("#job-layer-start").value.trim();
   const body = { plan_id };
-  if (layer !== "") body.start_layer = Number(layer);
-  await command("POST", "/jobs", body);
+  if (layer !== "") {
+    const n = Number(layer);
+    if (!Number.isInteger(n) || n < 1) { flash(t("job.bad_layer"), "warn"); return; }
+    body.start_layer = n - 1;
+  }
+  const out = await command("POST", "/jobs", body);
+  if (out) chosen = null; // the next job's plan is chosen again
 }
 
 export async function attach(id, status) {
+  const other = job?.id !== id;
   job = status || await api("GET", `/jobs/${id}`);
+  state.job = job;
+  if (other && !chosen) { const sel = $("#job-plan"); if ([...sel.options].some((o) => o.value === job.plan_id)) sel.value = job.plan_id; }
   if (!plan || plan.id !== job.plan_id) {
     plan = await api("GET", `/plans/${job.plan_id}`);
     pathData = await api("GET", `/plans/${job.plan_id}/path`);
@@ -96,7 +130,10 @@ function listen() {
   if (es && es.jobId === job.id && es.readyState !== EventSource.CLOSED) return;
   if (es) es.close();
   if (SETTLED.has(job.state)) { es = null; return; }
-  es = new EventSource(`/api/v1/jobs/${encodeURIComponent(job.id)}/events`);
+  // from the status just read: only what came after it (a new EventSource sends no
+  // Last-Event-ID; the browser's own reconnects do)
+  const from = job.last_event_id ?? 0;
+  es = new EventSource(`/api/v1/jobs/${encodeURIComponent(job.id)}/events?last_event_id=${from}`);
   es.jobId = job.id;
   const on = (type, fn) => es.addEventListener(type, (m) => {
     stats.events++; stats.lastEventAt = Date.now(); state.lastContact = Date.now();
@@ -104,12 +141,14 @@ function listen() {
     dirty = true;
     requestAnimationFrame(paint);
   });
-  on("snapshot", (d) => { job = d; });
+  on("snapshot", (d) => { job = d; state.job = job; });
+  on("heartbeat", () => {});
   on("progress", (d) => {
     stats.progress++;
     lastProgress = { cycle: d.cycle, rate: d.rate ?? 0, at: performance.now() };
     Object.assign(job, { state: d.state, cycle: d.cycle, percent: d.percent, eta_s: d.eta_s,
       layer: d.layer, timing: d.timing });
+    if (d.position) showPositions(d.position);
   });
   on("state", (d) => {
     job.state = d.state; job.reason = d.reason;
@@ -117,9 +156,9 @@ function listen() {
     if (SETTLED.has(d.state)) { es.close(); refreshStatus(); }
   });
   on("layer_done", (d) => { job.last_completed_layer = Math.max(job.last_completed_layer ?? -1, d.layer); });
-  on("fault", (d) => { job.fault = d; flash(`${d.message}`, "alarm"); });
+  on("fault", (d) => { job.fault = d; flash(`${t("job.fault")} ${d.message}`, "alarm"); });
   on("gap", () => refreshStatus());
-  es.addEventListener("open", () => { stats.reconnects++; });
+  es.addEventListener("open", () => { stats.reconnects++; stats.lastEventAt = Date.now(); });
   es.addEventListener("error", () => {
     // CONNECTING: the browser retries by itself with Last-Event-ID. CLOSED: it gave up (an
     // HTTP error, e.g. during a restart): re-sync from a fresh status and open a new stream.
@@ -129,7 +168,7 @@ function listen() {
 
 async function refreshStatus() {
   if (!job) return;
-  try { job = await api("GET", `/jobs/${job.id}`); } catch { setTimeout(refreshStatus, 1000); return; }
+  try { job = await api("GET", `/jobs/${job.id}`); state.job = job; } catch { setTimeout(refreshStatus, 1000); return; }
   listen();
   render();
 }
@@ -167,19 +206,15 @@ function layerPoints(layer, upTo = Infinity) {
 }
 
 function render() {
-  const op = isOperator();
-  for (const el of document.querySelectorAll(".op-only")) el.hidden = !op;
+  state.job = job;
+  updateControls();
   const has = !!job;
   $("#job-none").hidden = has;
   $("#job-live").hidden = !has;
   const st = job?.state;
-  $("#job-hold").disabled = !(st === "running");
-  $("#job-resume").disabled = !(st === "held" || st === "interrupted" || st === "faulted");
-  $("#job-abort").disabled = !(st && (ACTIVE.has(st) || st === "interrupted" || st === "faulted")) || st === "aborting";
-  $("#job-start").disabled = !!(st && ACTIVE.has(st));
   if (!has) return;
   const stateEl = $("#job-state");
-  stateEl.textContent = st;
+  stateEl.textContent = stateWord(st);
   stateEl.dataset.state = st;
   $("#job-id").textContent = job.id;
   const nL = job.n_layers || plan?.summary?.n_layers || 0;
@@ -190,6 +225,7 @@ function render() {
   $("#job-bar").value = job.percent || 0;
   $("#job-eta").textContent = ACTIVE.has(st) ? dur(job.eta_s) : "—";
   $("#job-reason").textContent = job.reason || "";
+  $("#job-plan-id").textContent = job.plan_id || "—";
   const steps = $("#job-steps");
   steps.hidden = !(st === "interrupted" || st === "faulted");
   if (!steps.hidden) {
@@ -218,10 +254,13 @@ function tickClock() {
   const started = runs.length ? runs[0].started_at : job.created_at;
   const end = SETTLED.has(job.state) ? (job.updated_at || Date.now() / 1000) : Date.now() / 1000;
   $("#job-elapsed").textContent = started ? dur(end - started) : "—";
+  // an open stream carries an event at least every second; longer silence: the data are stale
   const stale = $("#job-stale");
   const age = (Date.now() - stats.lastEventAt) / 1000;
-  stale.hidden = !(job.state === "running" && stats.lastEventAt && age > 2);
+  const isStale = !!(es && ACTIVE.has(job.state) && stats.lastEventAt && age > STALE_S);
+  stale.hidden = !isStale;
   stale.textContent = t("conn.stale", { age: Math.round(age) });
+  if (isStale !== !!state.stale) { state.stale = isStale; updateControls(); }
 }
 
 async function refreshDrives() {

@@ -1,10 +1,11 @@
 // Bootstrap: the session (sign-in, reload, sign-out), navigation, language, the connection
 // indicator, the quick-stop button and the periodic refresh of the visible screen.
-import { $, $$, api, applyLabels, flash, isOperator, onConnection, setOnline, state, t } from "./core.js";
+import { $, $$, api, applyLabels, flash, isOperator, onConnection, refusal, setOnline, state, t } from "./core.js";
+import { updateControls } from "./controls.js";
 import { initPlan, showResult, fill } from "./plan.js";
 import { attach, attachLatest, currentJobId, currentJobSettled, initJob, refreshPlans } from "./job.js";
 import { initDrives, refreshDrives } from "./drives.js";
-import { initPlans, refreshAlarms, refreshPlansList } from "./history.js";
+import { initAlarms, initPlans, refreshAlarms, refreshPlansList } from "./history.js";
 import { refreshMachine } from "./machine.js";
 
 const SCREENS = ["plan", "plans", "job", "drives", "alarms", "machine"];
@@ -13,7 +14,7 @@ let screen = "plan";
 function show(name) {
   screen = name;
   for (const s of SCREENS) $(`#${s}`).hidden = s !== name;
-  for (const b of $$("nav button")) b.setAttribute("aria-current", b.dataset.screen === name ? "page" : "false");
+  for (const b of $$("nav button[data-screen]")) b.setAttribute("aria-current", b.dataset.screen === name ? "page" : "false");
   refreshScreen();
 }
 
@@ -41,6 +42,7 @@ function signedIn(session) {
   $("#signin").hidden = true;
   $("#who").textContent = t(`role.${session.role}`);
   for (const el of $$(".op-only")) el.hidden = !isOperator();
+  updateControls();
   refreshPlans().catch(() => {});
   attachLatest().catch(() => {});
   refreshScreen();
@@ -65,17 +67,39 @@ async function signIn(e) {
   }
 }
 
+// The service's health every POLL_MS, each request given HEALTH_TIMEOUT_MS: a frozen, unreachable
+// or restarting service shows as "no connection" within POLL_MS + HEALTH_TIMEOUT_MS (< 2 s),
+// every command is disabled meanwhile, and the page recovers by itself when it answers again.
+const POLL_MS = 500, HEALTH_TIMEOUT_MS = 1200;
+
 async function poll() {
+  try { await pollOnce(); } finally { setTimeout(poll, POLL_MS); }
+}
+
+async function pollOnce() {
   let health = null;
   try {
-    const r = await fetch("/healthz", { cache: "no-store" });
-    setOnline(r.ok);
+    const r = await fetch("/healthz", { cache: "no-store", signal: AbortSignal.timeout(HEALTH_TIMEOUT_MS) });
     health = await r.json();
+    setOnline(r.ok);
   } catch { setOnline(false); return; }
+  showAlarmCount(health?.alarms_unacknowledged ?? 0);
   // a job started elsewhere (another panel, the API) comes on screen by itself
   const active = health?.active_job?.id;
   if (state.role && active && (active !== currentJobId() || currentJobSettled()))
     attach(active).catch(() => {}); // also a settled job resumed elsewhere
+}
+
+// the count of unacknowledged alarms, always in the header; a tap opens the alarms
+let alarmCount = 0;
+function showAlarmCount(n) {
+  const el = $("#alarm-count");
+  if (n !== alarmCount && screen === "alarms") refreshScreen();
+  alarmCount = n;
+  el.dataset.count = String(n);
+  el.textContent = n ? t("alarms.unack_count", { n }) : t("alarms.none_unack");
+  el.classList.toggle("abnormal", n > 0);
+  el.hidden = !state.role;
 }
 
 function showConnection(on) {
@@ -83,26 +107,36 @@ function showConnection(on) {
   el.textContent = on ? t("conn.online") : t("conn.offline");
   el.className = on ? "conn" : "conn abnormal";
   document.body.classList.toggle("offline", !on);
+  updateControls();
   if (on && state.role) { attachLatest().catch(() => {}); refreshScreen(); }
 }
 
 function setLang(lang) {
   state.lang = lang;
+  // the Chinese glyphs are fetched as soon as 中文 is chosen, before the labels need them
+  if (lang === "zh" && !$("#font-zh")) document.head.append(Object.assign(document.createElement("link"),
+    { id: "font-zh", rel: "preload", as: "font", type: "font/woff", crossOrigin: "anonymous",
+      href: "/console/fonts/NotoSansSC-console.woff" }));
   localStorage.setItem("moldclean.lang", lang);
   applyLabels();
   showConnection(state.online);
   if (state.role) $("#who").textContent = t(`role.${state.role}`);
+  document.dispatchEvent(new Event("language-changed"));
+  showAlarmCount(alarmCount);
 }
 
+// the screen stays where it is; the message says what was stopped
 async function quickStop() {
   try {
     const out = await api("POST", "/quick-stop");
-    flash(t("qs.done", { detail: out.detail }), "alarm");
-  } catch (e) { flash(e.message, "alarm"); }
+    flash(out.stopped_job ? t("qs.done_job", { id: out.stopped_job }) : t("qs.done_idle"), "alarm");
+  } catch (e) { flash(`${t("qs.failed")} ${refusal(e)}`, "alarm"); }
+  document.dispatchEvent(new Event("drives-changed"));
 }
 
 function init() {
-  for (const b of $$("nav button")) b.addEventListener("click", () => show(b.dataset.screen));
+  for (const b of $$("nav button[data-screen]")) b.addEventListener("click", () => show(b.dataset.screen));
+  $("#flash-close").addEventListener("click", () => flash(""));
   $("#signin-form").addEventListener("submit", signIn);
   $("#signout").addEventListener("click", async () => {
     try { await api("DELETE", "/session"); } catch {}
@@ -118,9 +152,12 @@ function init() {
   initJob();
   initDrives();
   initPlans(openPlan);
+  initAlarms();
+  $("#alarm-count").addEventListener("click", () => show("alarms"));
+  document.addEventListener("alarms-changed", () => pollOnce().catch(() => {}));
   setLang(state.lang);
   show("plan");
-  setInterval(poll, 2000);
+  poll();
   setInterval(() => { if (screen === "drives" || screen === "job") refreshDrives().catch(() => {}); }, 1000);
   api("GET", "/session").then(signedIn, signedOut);
 }

@@ -43,6 +43,9 @@ export const PRESETS = {
 };
 
 const id = (path) => "f-" + path.replace(".", "-");
+// the words of a choice: shape.*, method.* or opt.*
+const optionKey = (path, v) => path === "mold.shape" ? `shape.${v}`
+  : path === "cleaning.interpolation" ? `method.${v}` : `opt.${v}`;
 let onPlanned = () => {};
 
 export function initPlan(planned) {
@@ -57,7 +60,7 @@ export function initPlan(planned) {
     const key = path.split(".")[1];
     let input;
     if (Array.isArray(kind)) {
-      input = h("select", { id: id(path), name: path }, kind.map((v) => h("option", { value: v }, v)));
+      input = h("select", { id: id(path), name: path }, kind.map((v) => h("option", { value: v, "data-t": optionKey(path, v) }, t(optionKey(path, v)))));
     } else if (kind === "pair") {
       input = h("span.pair", {}, h("input", { id: id(path) + "-0", inputmode: "decimal", "aria-label": `${key} x` }),
         h("input", { id: id(path) + "-1", inputmode: "decimal", "aria-label": `${key} y` }));
@@ -65,8 +68,10 @@ export function initPlan(planned) {
       input = h("input", { id: id(path), name: path, inputmode: kind === "list" ? "text" : "decimal" });
     }
     const field = h("div.field", { dataset: { field: path, shapes: shapes ? shapes.join(" ") : "" } },
-      h("label", { for: id(path) }, key), input, h("span.unit", {}, unit),
-      h("small.rule", { "data-t": `rule.${path}` }, t(`rule.${path}`)), h("p.err", { role: "alert" }));
+      h("label", { for: id(path), "data-t": `field.${path}` }, t(`field.${path}`)), input, h("span.unit", {}, unit),
+      // the rule, and the request's field name for the engineer who reads the API
+      h("small.rule", {}, h("span", { "data-t": `rule.${path}` }, t(`rule.${path}`)), " · ", h("code", {}, key)),
+      h("p.err", { role: "alert" }));
     groups[path.split(".")[0]].append(field);
   }
   $("#" + id("mold.shape")).addEventListener("change", showShapeFields);
@@ -167,9 +172,15 @@ function peakJerk(sm) {
   const j = sm.max_j || {};
   return ["x", "y", "z"].map((a) => j[a] ?? 0).reduce((m, v) => Math.max(m, v), 0);
 }
+// a binding limit in words: "x.j" → "X jerk", "feed" → "Feed"
+export function limitWords(key) {
+  if (!key) return "—";
+  const [axis, q] = key.split(".");
+  return q ? `${axis.toUpperCase()} ${t(`qty.${q}`)}` : t(`qty.${axis}`);
+}
 function binding(sm) {
   const b = [...new Set((sm.layers || []).map((l) => l.binding).filter(Boolean))];
-  return b.length ? b.join(", ") : t("sum.none");
+  return b.length ? b.map(limitWords).join(", ") : t("sum.none");
 }
 
 export function summaryRows(sm) {
@@ -177,7 +188,7 @@ export function summaryRows(sm) {
     ["sum.layers", String(sm.n_layers)], ["sum.duration", num(sm.duration_s, 1, "s")],
     ["sum.path", num(sm.path_length_mm / 1000, 2, "m")],
     ["sum.deviation", num(sm.max_deviation_mm, 3, "mm")], ["sum.binding", binding(sm)],
-    ["sum.peak_jerk", num(peakJerk(sm), 0, "mm/s³")], ["sum.method", sm.interpolation],
+    ["sum.peak_jerk", num(peakJerk(sm), 0, "mm/s³")], ["sum.method", t(`method.${sm.interpolation}`)],
   ];
 }
 
@@ -195,16 +206,18 @@ export function showResult(plan) {
   $("#result-layers").replaceChildren(
     h("thead", {}, h("tr", {}, cols.map((c) => h("th", { "data-t": c }, t(c))))),
     h("tbody", {}, (sm.layers || []).map((l) => h("tr", {},
-      h("td", {}, String(l.index)), h("td", {}, num(l.depth_mm, 1, "mm")), h("td", {}, num(l.z_mm, 1, "mm")),
-      h("td", {}, l.direction), h("td", {}, String(l.waypoints)), h("td", {}, num(l.duration_s, 2, "s")),
+      h("td", {}, String(l.index + 1)), h("td", {}, num(l.depth_mm, 1, "mm")), h("td", {}, num(l.z_mm, 1, "mm")),
+      h("td", {}, t(`opt.${l.direction}`)), h("td", {}, String(l.waypoints)), h("td", {}, num(l.duration_s, 2, "s")),
       h("td", {}, num(l.path_length_mm, 0, "mm")), h("td", {}, num(l.max_deviation_mm, 3, "mm")),
-      h("td", {}, l.binding || "—")))));
+      h("td", {}, limitWords(l.binding))))));
   const img = $("#result-preview");
   img.src = `/api/v1/plans/${encodeURIComponent(plan.id)}/preview.svg`;
   $("#result-side").replaceChildren(sideView(plan.request.mold, sm.layers || [], -1, null));
   $("#compare-table").replaceChildren();
   $("#plan-startjob").hidden = !isOperator();
   state.currentPlan = plan;
+  // the result replaces the form on screen: its summary and Start are visible without scrolling
+  box.scrollIntoView({ block: "start" });
 }
 
 async function compare() {
@@ -220,7 +233,7 @@ async function compare() {
     let other;
     try { other = (await api("POST", "/plans", req)); other = await api("GET", `/plans/${other.id}`); }
     catch (e) { other = { error: e.message }; }
-    const col = (p) => p.error ? [p.error, "", "", ""] : [p.summary.interpolation,
+    const col = (p) => p.error ? [p.error, "", "", ""] : [t(`method.${p.summary.interpolation}`),
       num(p.summary.duration_s, 1, "s"), num(p.summary.max_deviation_mm, 3, "mm"), num(peakJerk(p.summary), 0, "mm/s³")];
     const a = col(base), b = col(other);
     const rows = ["sum.method", "sum.duration", "sum.deviation", "sum.peak_jerk"];

@@ -44,35 +44,65 @@ export function bounds(pointSets) {
 
 const path = (pts, tr) => pts.length ? "M" + pts.map((p) => tr(p).map((v) => v.toFixed(1)).join(",")).join("L") : "";
 
-// the top view: returns {svg, update(done points, dot)} for the live job screen
+// a round length for a scale bar about a fifth of `span` mm: 1, 2 or 5 × 10^k
+function niceLength(span) {
+  const raw = span / 5, p = 10 ** Math.floor(Math.log10(raw));
+  return [5, 2, 1].map((m) => m * p).find((v) => v <= raw) || p;
+}
+
+// the top view, X to the right and Y up, one scale for both: the wall, the planned path with
+// an arrow for the direction of travel, the done part, the dot (kept inside the view: a
+// position outside it is drawn at the edge, hollow), the centre and a scale bar.
+// Returns {svg, update(done points, dot)} for the live job screen.
 export function topView(mold, depth, planned, size = 500) {
   const W = wall(mold, depth);
   const b = bounds([W, planned]);
-  const span = Math.max(b.x1 - b.x0, b.y1 - b.y0) * 1.1 || 1;
+  const span = Math.max(b.x1 - b.x0, b.y1 - b.y0) * 1.15 || 1;
   const mx = (b.x0 + b.x1) / 2, my = (b.y0 + b.y1) / 2, sc = size / span;
   const tr = ([x, y]) => [size / 2 + (x - mx) * sc, size / 2 - (y - my) * sc];
   const svg = s("svg", { viewBox: `0 0 ${size} ${size}`, class: "topview", role: "img" });
   svg.append(s("path", { d: path(W, tr), class: "wall" }), s("path", { d: path(planned, tr), class: "planned" }));
+  if (planned.length > 8) { // the direction of travel: an arrow along the path near its start
+    const [x0, y0] = tr(planned[2]), [x1, y1] = tr(planned[8]);
+    const a = Math.atan2(y1 - y0, x1 - x0), L = 16;
+    const tip = [x1, y1], l = [x1 - L * Math.cos(a - 0.45), y1 - L * Math.sin(a - 0.45)],
+      r = [x1 - L * Math.cos(a + 0.45), y1 - L * Math.sin(a + 0.45)];
+    svg.append(s("path", { class: "arrow", d: `M${l.join(",")}L${tip.join(",")}L${r.join(",")}` }));
+  }
+  const [cx, cy] = tr(mold.center_mm);
+  svg.append(s("path", { class: "centre", d: `M${cx - 8},${cy}H${cx + 8}M${cx},${cy - 8}V${cy + 8}` }));
+  const bar = niceLength(span), bx = 16, by = size - 16, bw = bar * sc;
+  svg.append(s("path", { class: "scalebar", d: `M${bx},${by - 5}V${by}H${bx + bw}V${by - 5}` }));
+  const lbl = s("text", { x: bx + bw / 2, y: by - 8, "text-anchor": "middle", class: "lbl scale" });
+  lbl.textContent = `${bar} mm`;
+  svg.append(lbl);
   const done = s("path", { d: "", class: "done" });
-  const dot = s("circle", { r: 7, cx: -20, cy: -20, class: "dot" });
+  const dot = s("circle", { r: 9, cx: -20, cy: -20, class: "dot" });
   svg.append(done, dot);
+  const m = 10;
   return {
     svg,
     update(donePts, at) {
       done.setAttribute("d", path(donePts, tr));
-      if (at) { const [x, y] = tr(at); dot.setAttribute("cx", x.toFixed(1)); dot.setAttribute("cy", y.toFixed(1)); }
+      if (at) {
+        const [x, y] = tr(at);
+        const X = Math.min(Math.max(x, m), size - m), Y = Math.min(Math.max(y, m), size - m);
+        dot.setAttribute("cx", X.toFixed(1)); dot.setAttribute("cy", Y.toFixed(1));
+        dot.classList.toggle("outside", X !== x || Y !== y);
+      }
     },
   };
 }
 
-// side view: the mold's half-profile, every layer depth, finished layers filled, the brush's Z
+// side view to scale (one mm/px for width and depth): the mold's half-profile, every layer
+// depth (counted from 1), finished layers solid, the brush's Z
 export function sideView(mold, layers, finished = -1, zNow = null, w = 300, hgt = 220) {
   const svg = s("svg", { viewBox: `0 0 ${w} ${hgt}`, class: "sideview", role: "img" });
-  const top = 20, H = hgt - 40, scale = H / mold.height_mm;
   const half = mold.shape === "rounded_rectangle" ? mold.width_mm / 2 : mold.r0_mm + (mold.amplitude_mm || 0);
-  const ws = (w - 110) / 2 / half;  // the mold on the left, the layer labels on the right
-  const cx = 10 + (w - 110) / 2, tp = (mold.taper_mm || 0) * ws;
-  const rw = half * ws;
+  const scale = Math.min((hgt - 40) / mold.height_mm, (w - 110) / (2 * half));
+  const H = mold.height_mm * scale, top = 20;
+  const cx = 10 + (w - 110) / 2, tp = (mold.taper_mm || 0) * scale;
+  const rw = half * scale;
   svg.append(s("path", { class: "wall", d: `M${cx - rw},${top}L${cx - rw + tp},${top + H}L${cx + rw - tp},${top + H}L${cx + rw},${top}` }));
   const gap = layers.length > 1 ? (layers[1].depth_mm - layers[0].depth_mm) * scale : H;
   const every = Math.max(1, Math.ceil(12 / Math.max(gap, 1e-6))); // labels ≥ 12 px apart
@@ -82,7 +112,7 @@ export function sideView(mold, layers, finished = -1, zNow = null, w = 300, hgt 
       class: l.index <= finished ? "layer finished" : "layer" }));
     if (l.index % every && l.index !== layers.length - 1) continue;
     const label = s("text", { x: w - 4, y: y + 4, "text-anchor": "end", class: "lbl" });
-    label.textContent = `${l.index}: ${Math.round(l.depth_mm)} mm`;
+    label.textContent = `${l.index + 1}: ${Math.round(l.depth_mm)} mm`;
     svg.append(label);
   }
   if (zNow !== null) {
