@@ -31,7 +31,7 @@ return [...document.querySelectorAll(arguments[0])].filter((e) => e.offsetParent
 
 OVERFLOW = """
 const wide = document.documentElement.scrollWidth > window.innerWidth;
-const clipped = [...document.querySelectorAll('button, label, .kv b, th, nav, header')]
+const clipped = [...document.querySelectorAll('button, label, .kv b, th, nav, header, input')]
   .filter((e) => e.offsetParent && e.scrollWidth > e.clientWidth + 1)
   .map((e) => e.id || e.textContent.trim().slice(0, 30));
 return [wide, clipped];
@@ -70,6 +70,32 @@ def test_every_screen_in_both_languages_at_both_sizes(serve, browser_factory):
     labels = [e.text for e in page.els("#plan-form label") if e.is_displayed()]
     assert not [x for x in labels if "_" in x], labels
     assert _font_requests(page) == []  # English: no Chinese glyphs fetched
+    # the live sketch follows the typing, with no request: the wall grows, the brush is drawn
+    # at its diameter (both to the same scale)
+    assert page.el("#plan-sketch").get_attribute("data-drawn") == "yes"
+    posts = ("return performance.getEntriesByType('resource')"
+             ".filter(e => e.name.endsWith('/api/v1/plans')).length")
+    calls = page.js(posts)
+    wall0 = page.el("#plan-sketch path.wall").get_attribute("d")
+    r0 = page.el("#f-mold-r0_mm")
+    r0.clear()
+    r0.send_keys("650")
+    page.wait_for(lambda: page.el("#plan-sketch path.wall").get_attribute("d") != wall0,
+                  "the sketch redrawn")
+    brush = page.el("#f-cleaning-brush_diameter_mm")
+    brush.clear()
+    brush.send_keys("200")
+    page.wait_for(lambda: page.els("#plan-sketch circle.brush") and page.js(
+        "const c = document.querySelector('#plan-sketch circle.brush');"
+        "const w = document.querySelector('#plan-sketch path.wall').getBBox();"
+        "return Math.abs(c.r.baseVal.value / w.width - 100 / (2 * 700)) < 0.02"),
+        "the 200-mm brush to scale against the 1400-mm-wide plum blossom")
+    assert page.js(posts) == calls  # no plan was requested
+    r0.clear()
+    page.wait_for(lambda: page.el("#plan-sketch").get_attribute("data-drawn") == "no",
+                  "no sketch without the radius")
+    page.shot("sketch-empty")
+    page.js("document.getElementById('preset').dispatchEvent(new Event('change'))")
 
     for lang in ("en", "zh"):
         _lang(page, lang)

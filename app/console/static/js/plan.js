@@ -1,7 +1,7 @@
 // Plan screen: the request form (every field, its unit and its rule in docs/request.md), presets for the
 // three shapes, the server's 422 next to the field it names, the result and a comparison.
 import { $, api, flash, h, isOperator, num, state, t } from "./core.js";
-import { sideView } from "./views.js";
+import { sectionSketch, sideView } from "./views.js";
 
 // [path, kind, unit, rule, shapes (null = all)]
 export const FIELDS = [
@@ -76,6 +76,8 @@ export function initPlan(planned) {
   }
   $("#" + id("mold.shape")).addEventListener("change", showShapeFields);
   form.addEventListener("submit", (e) => { e.preventDefault(); submit(); });
+  form.addEventListener("input", sketch);
+  form.addEventListener("change", sketch);
   $("#compare-go").addEventListener("click", compare);
   fill(PRESETS.plum_blossom);
 }
@@ -86,6 +88,15 @@ function showShapeFields() {
     const shapes = el.dataset.shapes;
     el.hidden = !!shapes && !shapes.split(" ").includes(shape);
   }
+}
+
+// the section as typed, redrawn on every change (no round trip)
+function sketch() {
+  const req = readForm();
+  const svg = sectionSketch(req.mold, req.cleaning);
+  const box = $("#plan-sketch");
+  box.dataset.drawn = svg ? "yes" : "no";
+  box.replaceChildren(svg || h("p.mute", {}, t("plan.sketch_wait")));
 }
 
 export function fill(req) {
@@ -99,6 +110,7 @@ export function fill(req) {
   }
   showShapeFields();
   clearErrors();
+  sketch();
 }
 
 function numberOrText(text) {

@@ -122,3 +122,44 @@ export function sideView(mold, layers, finished = -1, zNow = null, w = 300, hgt 
   }
   return svg;
 }
+
+// The Plan form's live sketch of the section at the rim, to scale, drawn on every change
+// without a round trip: the wall, the brush at its diameter against the wall (pressed in by
+// `press_mm`) at the contour's start, the mold's centre, its rotation (plum blossom: the first
+// petal's direction) and a scale bar. Returns null while a needed value is not a number.
+export function sectionSketch(mold, cleaning, size = 260) {
+  const need = { plum_blossom: ["r0_mm", "amplitude_mm", "petals"], round: ["r0_mm"],
+    rounded_rectangle: ["width_mm", "depth_mm", "corner_radius_mm"] }[mold.shape] || [];
+  const finite = (v) => typeof v === "number" && Number.isFinite(v);
+  const c = mold.center_mm || [];
+  if (![...need.map((k) => mold[k]), c[0], c[1], cleaning.brush_diameter_mm].every(finite)) return null;
+  const m = { ...mold, taper_mm: 0, phase_deg: finite(mold.phase_deg) ? mold.phase_deg : 0 };
+  const W = wall(m, 0, 360);
+  const d = cleaning.brush_diameter_mm, press = finite(cleaning.press_mm) ? cleaning.press_mm : 0;
+  // the brush against the wall at the contour's start: inward along the wall's normal there
+  const [p, q] = [W[0], W[1]];
+  const tx = q[0] - p[0], ty = q[1] - p[1], tl = Math.hypot(tx, ty) || 1;
+  let nx = -ty / tl, ny = tx / tl;                          // left of the travel direction
+  if ((c[0] - p[0]) * nx + (c[1] - p[1]) * ny < 0) { nx = -nx; ny = -ny; } // towards the centre
+  const bc = [p[0] + nx * (d / 2 - press), p[1] + ny * (d / 2 - press)];
+  const b = bounds([W, [[bc[0] - d / 2, bc[1] - d / 2], [bc[0] + d / 2, bc[1] + d / 2]]]);
+  const span = Math.max(b.x1 - b.x0, b.y1 - b.y0) * 1.12 || 1;
+  const mx = (b.x0 + b.x1) / 2, my = (b.y0 + b.y1) / 2, sc = size / span;
+  const tr = ([x, y]) => [size / 2 + (x - mx) * sc, size / 2 - (y - my) * sc];
+  const svg = s("svg", { viewBox: `0 0 ${size} ${size}`, class: "sketch", role: "img" });
+  svg.append(s("path", { d: path(W, tr), class: "wall" }));
+  const [bx, by] = tr(bc);
+  svg.append(s("circle", { cx: bx.toFixed(1), cy: by.toFixed(1), r: (d / 2 * sc).toFixed(1), class: "brush" }));
+  const [cx, cy] = tr(c);
+  svg.append(s("path", { class: "centre", d: `M${cx - 8},${cy}H${cx + 8}M${cx},${cy - 8}V${cy + 8}` }));
+  if (mold.shape === "plum_blossom") { // the first petal's direction: the rotation
+    const a = (m.phase_deg * Math.PI) / 180, r = (m.r0_mm + m.amplitude_mm) * sc * 0.9;
+    svg.append(s("path", { class: "rotation", d: `M${cx},${cy}L${cx + r * Math.cos(a)},${cy - r * Math.sin(a)}` }));
+  }
+  const bar = niceLength(span), x0 = 10, y0 = size - 10, bw = bar * sc;
+  svg.append(s("path", { class: "scalebar", d: `M${x0},${y0 - 5}V${y0}H${x0 + bw}V${y0 - 5}` }));
+  const lbl = s("text", { x: x0 + bw / 2, y: y0 - 8, "text-anchor": "middle", class: "lbl scale" });
+  lbl.textContent = `${bar} mm`;
+  svg.append(lbl);
+  return svg;
+}
