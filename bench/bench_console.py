@@ -113,7 +113,7 @@ def job_run(svc: Serve, minutes: float, sample_s: float, shot: Path | None) -> d
         page.click('nav button[data-screen="job"]')
         job = httpx.post(f"{api}/jobs", headers=OP, json={"plan_id": plan["id"]}, timeout=30)
         job.raise_for_status()
-        page.wait_for(lambda: page.text("#job-state") == "running" and
+        page.wait_for(lambda: page.job_state() == "running" and
                       page.js("return window.__console.job && window.__console.job.id") ==
                       job.json()["id"], "the job running on screen", timeout=120)
         start = page.js("return Object.assign({}, window.__console.stats)")
@@ -126,7 +126,7 @@ def job_run(svc: Serve, minutes: float, sample_s: float, shot: Path | None) -> d
         while True:
             # sleep between samples: no WebDriver traffic in the page while it runs alone
             time.sleep(sample_s)
-            st = page.text("#job-state")
+            st = page.job_state()
             if st in ("faulted", "interrupted") and len(faults) < 20:
                 # a loaded host's simulator can miss its deadlines: continue the job from the
                 # page's point of view exactly as an operator would (reset, home, resume)
@@ -136,7 +136,7 @@ def job_run(svc: Serve, minutes: float, sample_s: float, shot: Path | None) -> d
                 httpx.post(f"{api}/drives/home", headers=OP, json={}, timeout=120)
                 r = httpx.post(f"{api}/jobs/{job.json()['id']}/resume", headers=OP, timeout=60)
                 if r.status_code == 202:
-                    page.wait_for(lambda: page.text("#job-state") not in end_states,
+                    page.wait_for(lambda: page.job_state() not in end_states,
                                   "the resumed job on screen", timeout=60)
                     continue
             if st in end_states:
@@ -153,7 +153,7 @@ def job_run(svc: Serve, minutes: float, sample_s: float, shot: Path | None) -> d
         elapsed = time.monotonic() - t0
         samples.append((elapsed, heap(page)))
         span, end = last_running
-        return {"state": page.text("#job-state"), "reason": page.text("#job-reason"),
+        return {"state": page.job_state(), "reason": page.text("#job-reason"),
                 "faults": faults,
                 "duration_s": elapsed,
                 "planned_s": plan["summary"]["duration_s"],

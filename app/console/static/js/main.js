@@ -113,10 +113,8 @@ function showConnection(on) {
 
 function setLang(lang) {
   state.lang = lang;
-  // the Chinese glyphs are fetched as soon as 中文 is chosen, before the labels need them
-  if (lang === "zh" && !$("#font-zh")) document.head.append(Object.assign(document.createElement("link"),
-    { id: "font-zh", rel: "preload", as: "font", type: "font/woff", crossOrigin: "anonymous",
-      href: "/console/fonts/NotoSansSC-console.woff" }));
+  // the Chinese glyphs are fetched as soon as 中文 is chosen (the page's own @font-face, once)
+  if (lang === "zh") document.fonts.load('16px "MoldcleanSC"', "模具").catch(() => {});
   localStorage.setItem("moldclean.lang", lang);
   applyLabels();
   showConnection(state.online);

@@ -104,13 +104,15 @@ export function sideView(mold, layers, finished = -1, zNow = null, w = 300, hgt 
   const cx = 10 + (w - 110) / 2, tp = (mold.taper_mm || 0) * scale;
   const rw = half * scale;
   svg.append(s("path", { class: "wall", d: `M${cx - rw},${top}L${cx - rw + tp},${top + H}L${cx + rw - tp},${top + H}L${cx + rw},${top}` }));
-  const gap = layers.length > 1 ? (layers[1].depth_mm - layers[0].depth_mm) * scale : H;
-  const every = Math.max(1, Math.ceil(12 / Math.max(gap, 1e-6))); // labels ≥ 12 px apart
+  let lastLabel = -Infinity; // labels at least 13 px apart; the last layer always labelled
+  const lastY = layers.length ? top + layers[layers.length - 1].depth_mm * scale : 0;
   for (const l of layers) {
     const y = top + l.depth_mm * scale;
     svg.append(s("line", { x1: cx - rw + 4, x2: cx + rw - 4, y1: y, y2: y,
       class: l.index <= finished ? "layer finished" : "layer" }));
-    if (l.index % every && l.index !== layers.length - 1) continue;
+    const isLast = l.index === layers.length - 1;
+    if (!isLast && (y - lastLabel < 13 || lastY - y < 13)) continue;
+    lastLabel = y;
     const label = s("text", { x: w - 4, y: y + 4, "text-anchor": "end", class: "lbl" });
     label.textContent = `${l.index + 1}: ${Math.round(l.depth_mm)} mm`;
     svg.append(label);
