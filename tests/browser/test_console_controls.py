@@ -75,8 +75,9 @@ def test_guide_interlocks_selector_layers_positions_and_quick_stop(own_serve, br
     page.click("#plan-submit")
     page.wait_for(lambda: page.visible("#plan-result") and page.text("#result-id"), "the plan")
     planned = page.text("#result-id")
-    assert page.js("const r = document.getElementById('plan-startjob').getBoundingClientRect();"
-                   "return r.bottom <= window.innerHeight && r.top >= 0"), "Start below the fold"
+    where = page.js("const r = document.getElementById('plan-startjob').getBoundingClientRect();"
+                    "return [r.top, r.bottom, window.innerHeight, window.scrollY]")
+    assert where[0] >= 0 and where[1] <= where[2], ("Start a job not on screen", where)
     page.js("document.getElementById('compare-method').value = 'linear'")
     page.click("#compare-go")
     page.wait_for(lambda: len(page.els("#compare-table tr")) == 4, "the comparison")
