@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
-import threading
+import time
 
 from ..cycle.rt import thread_fifo
 from .control import DEFAULT_CONTROL_BASE, validate_base
@@ -102,8 +102,12 @@ def _is_bus_error(exc: BaseException) -> bool:
 
 
 def _run(args, nodes, positions) -> int:
-    stop = threading.Event()
-    previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGTERM, signal.SIGINT)}
+    # The handler runs in the main thread between two bytecodes, possibly while that thread
+    # holds a lock (an Event's, inside its wait): it must take none. It appends to a list and
+    # the loop below looks every 0.2 s.
+    stopping: list[int] = []
+    previous = {s: signal.signal(s, lambda signum, _frame: stopping.append(signum))
+                for s in (signal.SIGTERM, signal.SIGINT)}
     try:
         try:  # opening the bus: one line naming it, not a traceback
             sim = SimulatedDrives((args.interface, args.channel), nodes, positions=positions,
@@ -126,7 +130,8 @@ def _run(args, nodes, positions) -> int:
                 sched = f", scheduling {thread_fifo(SIM_THREAD, args.sched_fifo)}"
             print(f"drives-sim: nodes {list(nodes)} on {args.interface}:{args.channel}"
                   f"{control}{sched}", file=sys.stderr, flush=True)
-            while not stop.wait(0.2):
+            while not stopping:
+                time.sleep(0.2)
                 if sim.error is not None:
                     print(f"drives-sim: {sim.error!r}", file=sys.stderr)
                     return 1
