@@ -268,37 +268,25 @@ class Storage:
     def acknowledge_faults(self, who: str, ids: Iterable[int] | None = None) -> list[int]:
         """Acknowledge the unacknowledged alarms ``ids`` (None: all of them) as ``who``;
         returns the ids acknowledged now (an alarm already acknowledged is left as it was)."""
-        with self._lock:
-            self._db.execute("BEGIN IMMEDIATE")
-            try:
-                if ids is None:
-                    rows = self._db.execute("SELECT id FROM faults WHERE acked_at IS NULL").fetchall()
-                else:
-                    want = [int(i) for i in ids]
-                    marks = ",".join("?" * len(want)) or "NULL"
-                    rows = self._db.execute(f"SELECT id FROM faults WHERE acked_at IS NULL"
-                                            f" AND id IN ({marks})", want).fetchall()
-                done = [r[0] for r in rows]
-                self._db.executemany("UPDATE faults SET acked_at=?, acked_by=? WHERE id=?",
-                                     [(time.time(), who, i) for i in done])
-            except BaseException:
-                self._db.execute("ROLLBACK")
-                raise
-            self._db.execute("COMMIT")
-        return done
+        sql, args = "UPDATE faults SET acked_at=?, acked_by=? WHERE acked_at IS NULL", (time.time(), who)
+        if ids is not None:
+            want = [int(i) for i in ids]
+            sql += f" AND id IN ({','.join('?' * len(want)) or 'NULL'})"
+            args += tuple(want)
+        with self._lock:  # one statement: atomic on its own
+            return sorted(r[0] for r in self._db.execute(sql + " RETURNING id", args).fetchall())
 
     def list_faults(self, limit: int = 100, offset: int = 0,
                     states: Iterable[str] | None = None) -> list[dict[str, Any]]:
         """Alarms newest first, each with its ISA-18.2 ``state``; ``states`` filters."""
-        where, args = "", ()
+        where = ""
         if states is not None:
-            conds = {"active_unacknowledged": "(cleared_at IS NULL AND acked_at IS NULL)",
-                     "active_acknowledged": "(cleared_at IS NULL AND acked_at IS NOT NULL)",
-                     "cleared_unacknowledged": "(cleared_at IS NOT NULL AND acked_at IS NULL)",
-                     "normal": "(cleared_at IS NOT NULL AND acked_at IS NOT NULL)"}
-            where = " WHERE " + (" OR ".join(conds[s] for s in states) or "0")
+            wanted = set(states)
+            where = " WHERE " + (" OR ".join(
+                f"(cleared_at IS {'' if active else 'NOT '}NULL AND acked_at IS {'NOT ' if acked else ''}NULL)"
+                for (active, acked), name in ALARM_STATES.items() if name in wanted) or "0")
         rows = self._all(f"SELECT * FROM faults{where} ORDER BY id DESC LIMIT ? OFFSET ?",
-                         (*args, limit, offset))
+                         (limit, offset))
         for r in rows:
             r["detail"] = json.loads(r.pop("detail_json"))
             r["state"] = ALARM_STATES[(r["cleared_at"] is None, r["acked_at"] is not None)]

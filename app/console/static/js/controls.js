@@ -5,10 +5,7 @@
 // the Job screen's guide shows the next step (plan → home → start).
 //
 // QUICK STOP is never interlocked: a stop must always be tried.
-import { $, $$, state, t } from "./core.js";
-
-const ACTIVE = new Set(["queued", "starting", "running", "holding", "held", "completing", "aborting"]);
-const RESUMABLE = new Set(["held", "interrupted", "faulted"]);
+import { $, $$, ACTIVE, RESUMABLE, isOperator, state, t } from "./core.js";
 
 // the conditions, each a reason key or null
 const offline = () => (!state.online ? "why.offline" : state.stale ? "why.stale" : null);
@@ -47,6 +44,8 @@ export function why(command) {
   return null;
 }
 
+const words = (reason) => t(reason, { axes: (state.drives?.unref || []).join(" ") });
+
 export function updateControls() {
   for (const [command] of Object.entries(RULES)) {
     const el = document.getElementById(command);
@@ -54,7 +53,7 @@ export function updateControls() {
     const reason = why(command);
     el.disabled = !!reason;
     el.dataset.why = reason || "";
-    el.title = reason ? t(reason, { axes: (state.drives?.unref || []).join(" ") }) : "";
+    el.title = reason ? words(reason) : "";
   }
   guide();
   // the reason the main command of the Job screen cannot run, next to it
@@ -62,10 +61,9 @@ export function updateControls() {
   if (line) {
     const reason = why("job-start");
     const st = jobState();
-    line.textContent = reason && !(reason === "why.job_active" && st)
-      ? t(reason, { axes: (state.drives?.unref || []).join(" ") }) : "";
+    line.textContent = reason && !(reason === "why.job_active" && st) ? words(reason) : "";
   }
-  for (const el of $$(".op-only")) el.hidden = state.role !== "operator";
+  for (const el of $$(".op-only")) el.hidden = !isOperator(); // the one place that shows them
 }
 
 // plan → home → start: each step done, next or waiting

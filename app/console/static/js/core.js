@@ -11,6 +11,12 @@ export const state = { lang: localStorage.getItem("moldclean.lang") || "en", rol
 // (home, reset) answers when the drives have done it; planning takes seconds on a busy machine
 const TIMEOUT_MS = { read: 4000, command: 60000, plan: 120000 };
 
+// the job states the console tells apart (the API's JobState): still moving or about to,
+// finished one way or another, and those a resume accepts
+export const ACTIVE = new Set(["queued", "starting", "running", "holding", "held", "completing", "aborting"]);
+export const SETTLED = new Set(["completed", "aborted", "faulted", "interrupted"]);
+export const RESUMABLE = new Set(["held", "interrupted", "faulted"]);
+
 export function t(key, vars = {}) {
   const table = LABELS[state.lang] || LABELS.en;
   let s = table[key] ?? LABELS.en[key] ?? key;

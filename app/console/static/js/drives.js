@@ -1,5 +1,5 @@
 // Drives screen: one tile per axis; the statusword decoded bit by bit on demand; home, reset.
-import { $, api, flash, h, isOperator, num, refusal, state, stateWord, t } from "./core.js";
+import { $, api, flash, h, num, refusal, state, stateWord, t } from "./core.js";
 import { updateControls } from "./controls.js";
 
 const BITS = ["ready to switch on", "switched on", "operation enabled", "fault", "voltage enabled",
@@ -20,6 +20,9 @@ async function cmd(path, body) {
   refreshDrives();
 }
 
+// in fault by its CiA 402 state, by the service's alarm, or by statusword bit 3
+const isFaulted = (dr) => dr.state === "fault" || !!dr.alarm || !!((dr.statusword ?? 0) & 8);
+
 export async function refreshDrives() {
   if (!ppu) {
     try { const m = await api("GET", "/machine"); ppu = Object.fromEntries(Object.entries(m.axes).map(([a, v]) => [a, v.pulses_per_unit])); }
@@ -29,7 +32,7 @@ export async function refreshDrives() {
   try { d = await api("GET", "/drives"); } catch { return; }
   const unref = d.drives.filter((x) => !x.referenced).map((x) => x.axis.toUpperCase());
   state.drives = { ready: d.ready, reason: d.reason, unref,
-    faulted: d.drives.some((x) => x.state === "fault" || x.alarm || !!((x.statusword ?? 0) & 8)) };
+    faulted: d.drives.some(isFaulted) };
   // the actual positions, [mm, mm, mm, deg] in X Y Z C order, for the Job screen's readout
   const pos = ["x", "y", "z", "c"].map((a) => {
     const dr = d.drives.find((x) => x.axis === a);
@@ -46,13 +49,12 @@ export async function refreshDrives() {
     : unref.length ? t("drives.unreferenced", { axes: unref.join(" ") }) : t("drives.ready");
   jd.className = !d.ready || unref.length ? "status abnormal" : "status";
   jd.dataset.referenced = unref.length ? "no" : "all";
-  for (const el of document.querySelectorAll("#drives .op-only")) el.hidden = !isOperator();
   return d;
 }
 
 function tile(dr) {
   const sw = dr.statusword ?? 0;
-  const fault = dr.state === "fault" || dr.alarm || !!(sw & 8);
+  const fault = isFaulted(dr);
   const bits = BITS.map((name, i) => h("li", { class: sw & (1 << i) ? "on" : "" }, `${i}: ${name} = ${(sw >> i) & 1}`));
   const lf = dr.last_fault;
   return h("section.tile", { class: fault ? "tile abnormal" : "tile", dataset: { axis: dr.axis } },

@@ -3,12 +3,10 @@
 // and the finished layers; hold, resume, abort (confirmed), and the steps an interrupted job
 // needs. The live channel is an EventSource (the session cookie authenticates it); the browser
 // resumes it with Last-Event-ID after a drop, and a snapshot re-syncs after a service restart.
-import { $, api, dur, flash, h, num, refusal, state, stateWord, t } from "./core.js";
+import { $, ACTIVE, SETTLED, api, dur, flash, h, num, refusal, state, stateWord, t } from "./core.js";
 import { updateControls } from "./controls.js";
 import { sideView, topView } from "./views.js";
 
-const SETTLED = new Set(["completed", "aborted", "faulted", "interrupted"]);
-const ACTIVE = new Set(["queued", "starting", "running", "holding", "held", "completing", "aborting"]);
 export const stats = { events: 0, progress: 0, frames: 0, lastEventAt: 0, reconnects: 0 };
 window.__console = { stats, get job() { return job; } };
 

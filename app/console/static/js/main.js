@@ -1,6 +1,6 @@
 // Bootstrap: the session (sign-in, reload, sign-out), navigation, language, the connection
 // indicator, the quick-stop button and the periodic refresh of the visible screen.
-import { $, $$, api, applyLabels, flash, isOperator, onConnection, refusal, setOnline, state, t } from "./core.js";
+import { $, $$, api, applyLabels, flash, onConnection, refusal, setOnline, state, t } from "./core.js";
 import { updateControls } from "./controls.js";
 import { initPlan, showResult, fill } from "./plan.js";
 import { attach, attachLatest, currentJobId, currentJobSettled, initJob, refreshPlans } from "./job.js";
@@ -41,8 +41,7 @@ function signedIn(session) {
   $("#signin").close?.();
   $("#signin").hidden = true;
   $("#who").textContent = t(`role.${session.role}`);
-  for (const el of $$(".op-only")) el.hidden = !isOperator();
-  updateControls();
+  updateControls(); // also shows the operator's controls
   refreshPlans().catch(() => {});
   attachLatest().catch(() => {});
   refreshScreen();
