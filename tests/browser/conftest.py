@@ -30,6 +30,15 @@ def serve(tmp_path_factory):
 
 
 @pytest.fixture
+def own_serve(tmp_path):
+    """A service of the test's own (a test that restarts, freezes or faults it)."""
+    _need(moldclean_script(), "the project (pip install -e '.[dev]')")
+    svc = Serve(tmp_path / "data")
+    yield svc
+    svc.stop()
+
+
+@pytest.fixture
 def browser_factory(request):
     """Factory of Chrome sessions (fresh profile each); all quit after the test."""
     _need(CHROMIUM, "chromium")

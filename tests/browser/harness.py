@@ -26,6 +26,14 @@ FLAGS = ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-u
          "--no-first-run", "--disable-background-networking", "--disable-component-update",
          "--disable-sync", "--disable-quic", "--disable-extensions",
          f"--window-size={PANEL[0]},{PANEL[1]}")
+#: the README's quick-tour request (the console's plum-blossom preset)
+README_REQUEST = {
+    "mold": {"shape": "plum_blossom", "petals": 6, "r0_mm": 500, "amplitude_mm": 50,
+             "height_mm": 300, "taper_mm": 0, "center_mm": [1000, 900], "rim_z_mm": 500},
+    "cleaning": {"brush_diameter_mm": 80, "press_mm": 0, "layer_pitch_mm": 60,
+                 "depths_mm": None, "interpolation": "improved_bspline",
+                 "waypoints_per_layer": 120, "tolerance_mm": None, "feed_mm_s": 200,
+                 "direction": "alternate"}}
 WAIT_S = 45.0  #: a loaded 2-vCPU machine: planning the README request took up to ~10 s
 
 

@@ -12,37 +12,22 @@ from pathlib import Path
 import httpx
 import pytest
 
-from tests.api.support import OP, OPERATOR
+from tests.api.support import OP, OPERATOR, children
 
-from .harness import Serve
+from .harness import README_REQUEST, Serve
 
 pytestmark = pytest.mark.browser
 
-README_REQUEST = {"mold": {"shape": "plum_blossom", "petals": 6, "r0_mm": 500, "amplitude_mm": 50,
-                           "height_mm": 300, "taper_mm": 0, "center_mm": [1000, 900],
-                           "rim_z_mm": 500},
-                  "cleaning": {"brush_diameter_mm": 80, "press_mm": 0, "layer_pitch_mm": 60,
-                               "depths_mm": None, "interpolation": "improved_bspline",
-                               "waypoints_per_layer": 120, "tolerance_mm": None,
-                               "feed_mm_s": 200, "direction": "alternate"}}
-
-
-@pytest.fixture
-def own_serve(tmp_path):
-    svc = Serve(tmp_path / "data")
-    yield svc
-    svc.stop()
 
 
 def motion_process(serve: Serve) -> int:
     """The service's motion process: the child that loaded the native cycle core."""
-    for task in Path(f"/proc/{serve.proc.pid}/task").iterdir():
-        for pid in (task / "children").read_text().split():
-            try:
-                if "_cyclecore" in Path(f"/proc/{pid}/maps").read_text():
-                    return int(pid)
-            except OSError:
-                continue
+    for pid in children(serve.proc.pid):
+        try:
+            if "_cyclecore" in Path(f"/proc/{pid}/maps").read_text():
+                return pid
+        except OSError:
+            continue
     raise AssertionError("no motion process among the service's children")
 
 

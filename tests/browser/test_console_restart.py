@@ -8,24 +8,10 @@ import pytest
 
 from tests.api.support import OP, OPERATOR
 
-from .harness import Serve
+from .harness import README_REQUEST
 
 pytestmark = pytest.mark.browser
 
-README_REQUEST = {
-    "mold": {"shape": "plum_blossom", "petals": 6, "r0_mm": 500, "amplitude_mm": 50,
-             "height_mm": 300, "taper_mm": 0, "center_mm": [1000, 900], "rim_z_mm": 500},
-    "cleaning": {"brush_diameter_mm": 80, "press_mm": 0, "layer_pitch_mm": 60,
-                 "depths_mm": None, "interpolation": "improved_bspline",
-                 "waypoints_per_layer": 120, "tolerance_mm": None, "feed_mm_s": 200,
-                 "direction": "alternate"}}
-
-
-@pytest.fixture
-def own_serve(tmp_path):
-    svc = Serve(tmp_path / "data")
-    yield svc
-    svc.stop()
 
 
 def test_the_page_recovers_after_the_service_restarts(own_serve, browser_factory):

@@ -11,7 +11,7 @@ import pytest
 
 from tests.api.support import OP, OPERATOR
 
-from .test_console_controls import README_REQUEST
+from .harness import README_REQUEST
 
 pytestmark = pytest.mark.browser
 
