@@ -50,16 +50,33 @@ function niceLength(span) {
   return [5, 2, 1].map((m) => m * p).find((v) => v <= raw) || p;
 }
 
+// a square view of `size` px over the point sets, X to the right and Y up, one scale for both,
+// `margin` × the larger extent: {tr([x, y]) → [px, py], sc px/mm, span mm}
+function frame(pointSets, size, margin) {
+  const b = bounds(pointSets);
+  const span = Math.max(b.x1 - b.x0, b.y1 - b.y0) * margin || 1;
+  const mx = (b.x0 + b.x1) / 2, my = (b.y0 + b.y1) / 2, sc = size / span;
+  return { span, sc, tr: ([x, y]) => [size / 2 + (x - mx) * sc, size / 2 - (y - my) * sc] };
+}
+
+const centreMark = ([cx, cy]) => s("path", { class: "centre", d: `M${cx - 8},${cy}H${cx + 8}M${cx},${cy - 8}V${cy + 8}` });
+
+// a scale bar of a round length, `inset` px from the view's bottom-left corner
+function scaleBar(svg, f, size, inset) {
+  const bar = niceLength(f.span), x0 = inset, y0 = size - inset, bw = bar * f.sc;
+  svg.append(s("path", { class: "scalebar", d: `M${x0},${y0 - 5}V${y0}H${x0 + bw}V${y0 - 5}` }));
+  const lbl = s("text", { x: x0 + bw / 2, y: y0 - 8, "text-anchor": "middle", class: "lbl scale" });
+  lbl.textContent = `${bar} mm`;
+  svg.append(lbl);
+}
+
 // the top view, X to the right and Y up, one scale for both: the wall, the planned path with
 // an arrow for the direction of travel, the done part, the dot (kept inside the view: a
 // position outside it is drawn at the edge, hollow), the centre and a scale bar.
 // Returns {svg, update(done points, dot)} for the live job screen.
 export function topView(mold, depth, planned, size = 500) {
   const W = wall(mold, depth);
-  const b = bounds([W, planned]);
-  const span = Math.max(b.x1 - b.x0, b.y1 - b.y0) * 1.15 || 1;
-  const mx = (b.x0 + b.x1) / 2, my = (b.y0 + b.y1) / 2, sc = size / span;
-  const tr = ([x, y]) => [size / 2 + (x - mx) * sc, size / 2 - (y - my) * sc];
+  const f = frame([W, planned], size, 1.15), tr = f.tr;
   const svg = s("svg", { viewBox: `0 0 ${size} ${size}`, class: "topview", role: "img" });
   svg.append(s("path", { d: path(W, tr), class: "wall" }), s("path", { d: path(planned, tr), class: "planned" }));
   if (planned.length > 8) { // the direction of travel: an arrow along the path near its start
@@ -69,13 +86,8 @@ export function topView(mold, depth, planned, size = 500) {
       r = [x1 - L * Math.cos(a + 0.45), y1 - L * Math.sin(a + 0.45)];
     svg.append(s("path", { class: "arrow", d: `M${l.join(",")}L${tip.join(",")}L${r.join(",")}` }));
   }
-  const [cx, cy] = tr(mold.center_mm);
-  svg.append(s("path", { class: "centre", d: `M${cx - 8},${cy}H${cx + 8}M${cx},${cy - 8}V${cy + 8}` }));
-  const bar = niceLength(span), bx = 16, by = size - 16, bw = bar * sc;
-  svg.append(s("path", { class: "scalebar", d: `M${bx},${by - 5}V${by}H${bx + bw}V${by - 5}` }));
-  const lbl = s("text", { x: bx + bw / 2, y: by - 8, "text-anchor": "middle", class: "lbl scale" });
-  lbl.textContent = `${bar} mm`;
-  svg.append(lbl);
+  svg.append(centreMark(tr(mold.center_mm)));
+  scaleBar(svg, f, size, 16);
   const done = s("path", { d: "", class: "done" });
   const dot = s("circle", { r: 9, cx: -20, cy: -20, class: "dot" });
   svg.append(done, dot);
@@ -144,24 +156,18 @@ export function sectionSketch(mold, cleaning, size = 260) {
   let nx = -ty / tl, ny = tx / tl;                          // left of the travel direction
   if ((c[0] - p[0]) * nx + (c[1] - p[1]) * ny < 0) { nx = -nx; ny = -ny; } // towards the centre
   const bc = [p[0] + nx * (d / 2 - press), p[1] + ny * (d / 2 - press)];
-  const b = bounds([W, [[bc[0] - d / 2, bc[1] - d / 2], [bc[0] + d / 2, bc[1] + d / 2]]]);
-  const span = Math.max(b.x1 - b.x0, b.y1 - b.y0) * 1.12 || 1;
-  const mx = (b.x0 + b.x1) / 2, my = (b.y0 + b.y1) / 2, sc = size / span;
-  const tr = ([x, y]) => [size / 2 + (x - mx) * sc, size / 2 - (y - my) * sc];
+  const f = frame([W, [[bc[0] - d / 2, bc[1] - d / 2], [bc[0] + d / 2, bc[1] + d / 2]]], size, 1.12);
+  const { tr, sc } = f;
   const svg = s("svg", { viewBox: `0 0 ${size} ${size}`, class: "sketch", role: "img" });
   svg.append(s("path", { d: path(W, tr), class: "wall" }));
   const [bx, by] = tr(bc);
   svg.append(s("circle", { cx: bx.toFixed(1), cy: by.toFixed(1), r: (d / 2 * sc).toFixed(1), class: "brush" }));
   const [cx, cy] = tr(c);
-  svg.append(s("path", { class: "centre", d: `M${cx - 8},${cy}H${cx + 8}M${cx},${cy - 8}V${cy + 8}` }));
+  svg.append(centreMark([cx, cy]));
   if (mold.shape === "plum_blossom") { // the first petal's direction: the rotation
     const a = (m.phase_deg * Math.PI) / 180, r = (m.r0_mm + m.amplitude_mm) * sc * 0.9;
     svg.append(s("path", { class: "rotation", d: `M${cx},${cy}L${cx + r * Math.cos(a)},${cy - r * Math.sin(a)}` }));
   }
-  const bar = niceLength(span), x0 = 10, y0 = size - 10, bw = bar * sc;
-  svg.append(s("path", { class: "scalebar", d: `M${x0},${y0 - 5}V${y0}H${x0 + bw}V${y0 - 5}` }));
-  const lbl = s("text", { x: x0 + bw / 2, y: y0 - 8, "text-anchor": "middle", class: "lbl scale" });
-  lbl.textContent = `${bar} mm`;
-  svg.append(lbl);
+  scaleBar(svg, f, size, 10);
   return svg;
 }
