@@ -213,7 +213,7 @@ LAYERS = {
                 {"drivers.transport"},
                 {"drivers.cycle"}, {"drivers.sequences"}, {"drivers.system", "drivers.sim"},
                 {"drivers.scan"}, {"drivers.motion_process"}],
-    "app": [{"app.planning"},
+    "app": [{"app.planning", "app.reasons"},
             {"app.config", "app.storage", "app.auth", "app.console", "app.schemas"},
             {"app.hardware"}, {"app.jobs"}, {"app.service"}, {"app.api"}, {"app.main", "app.cli"}],
 }

@@ -7,6 +7,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from ..auth.tokens import Principal
 from ..planning.machine import AXES
+from ..reasons import said
 from .deps import Context, audited, get_ctx, operator, viewer
 from .errors import error_responses
 from .responses import DriveList, DriveOverview, QuickStop
@@ -28,8 +29,8 @@ class HomeRequest(BaseModel):
             responses=error_responses(401, 403),
             summary="per drive: state, statusword, position, following error, last fault")
 def get_drives(ctx: Context = Depends(get_ctx), _: Principal = Depends(viewer)) -> dict:
-    ready, reason = ctx.hardware.readiness()
-    return {"ready": ready, "reason": reason, "drives": ctx.hardware.drives()}
+    ready, why = ctx.hardware.readiness()
+    return {"ready": ready, **said(why), "drives": ctx.hardware.drives()}
 
 
 @router.post("/drives/home", status_code=200, response_model=DriveList,

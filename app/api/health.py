@@ -10,6 +10,7 @@ from fastapi.responses import PlainTextResponse
 
 from ..auth.tokens import Principal
 from ..jobs.states import JobState
+from ..reasons import said
 from .deps import Context, get_ctx, viewer
 from .errors import error_responses
 from .responses import Health
@@ -20,10 +21,10 @@ router = APIRouter(tags=["health"])
 @router.get("/healthz", response_model=Health, response_model_exclude_unset=True,
             responses=error_responses(), summary="liveness and readiness (no token needed)")
 def healthz(ctx: Context = Depends(get_ctx)) -> dict:
-    ready, reason = ctx.hardware.readiness()
+    ready, why = ctx.hardware.readiness()
     active = ctx.runner.active_job()
     return {"status": "ok" if ready else "degraded", "drives_ready": ready,
-            "reason": reason, "active_job": active,
+            **said(why), "active_job": active,
             "alarms_unacknowledged": ctx.storage.alarm_counts()["unacknowledged"],
             "uptime_s": round(time.time() - ctx.started_at, 3)}
 

@@ -73,16 +73,26 @@ class ErrorBody(Answer):
     node_id: int | None = Field(None, description="drive_timeout: the drive")
 
 
+# ---- reasons -------------------------------------------------------------------------------
+_CODE = ("a key of the reason table (app/reasons.py, listed in docs/service.md): the console "
+         "says it in the operator's language; empty for a text recorded without one")
+
+
+class Reasoned(Answer):
+    reason: str = Field(description="why, in English")
+    reason_code: str = Field(description=_CODE)
+    reason_args: dict[str, Any] = Field(description="the values the reason's text names")
+
+
 # ---- health --------------------------------------------------------------------------------
 class ActiveJob(Answer):
     id: str
     state: JobState
 
 
-class Health(Answer):
+class Health(Reasoned):
     status: Literal["ok", "degraded"]
     drives_ready: bool
-    reason: str
     active_job: ActiveJob | None
     alarms_unacknowledged: int = Field(description="alarms no operator has acknowledged yet")
     uptime_s: Number
@@ -106,9 +116,8 @@ class Drive(Answer):
     heartbeat_age_ms: Number | None
 
 
-class DriveOverview(Answer):
+class DriveOverview(Reasoned):
     ready: bool
-    reason: str
     drives: list[Drive]
 
 
@@ -122,10 +131,9 @@ class QuickStop(Answer):
 
 
 # ---- jobs ----------------------------------------------------------------------------------
-class StateChange(Answer):
+class StateChange(Reasoned):
     at: Number = Field(description="unix time [s]")
     state: JobState
-    reason: str
 
 
 class Checkpoint(Answer):
@@ -171,14 +179,13 @@ class StreamDrive(Answer):
     tpdo_age_cycles: int | None
 
 
-class JobRecord(Answer):
+class JobRecord(Reasoned):
     id: str
     plan_id: str
     created_at: Number
     updated_at: Number
     created_by: str
     state: JobState
-    reason: str
     start_layer: int
     last_completed_layer: int
     last_cycle_acked: int
@@ -369,7 +376,9 @@ class FaultEntry(Answer):
     at: Number
     job_id: str | None
     code: str
-    message: str
+    message: str = Field(description="what happened, in English")
+    message_code: str = Field(description=_CODE)
+    message_args: dict[str, Any] = Field(description="the values the message's text names")
     detail: dict[str, Any]
     state: AlarmState = Field(description="ISA-18.2: active or cleared, acknowledged or not")
     cleared_at: Number | None

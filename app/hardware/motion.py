@@ -19,6 +19,8 @@ import numpy as np
 
 from drivers.errors import DriveError, FaultInfo
 
+from ..reasons import Reason, reason
+
 log = logging.getLogger("moldclean.hardware")
 FAULT_STATES = ("fault", "fault_reaction_active")
 
@@ -87,28 +89,27 @@ class Hardware:
     def drive_snapshots(self) -> tuple:
         return () if self.system is None else self.system.snapshot().drives
 
-    def readiness(self, for_motion: bool = False) -> tuple[bool, str]:
+    def readiness(self, for_motion: bool = False) -> tuple[bool, Reason]:
         """(ready, reason). Not ready: not commissioned, a drive in fault or alarm, and — for
         motion — an axis that is not referenced."""
         if self.system is None:
-            return False, "drive system not open"
+            return False, reason("drives.not_open")
         if self.system.failure:
-            return False, f"{self.system.failure}; POST /api/v1/drives/reset restarts it"
+            return False, reason("drives.failed", detail=self.system.failure)
         if not self.system.commissioned:
-            return False, self.last_error or "drives not commissioned: POST /api/v1/drives/reset"
+            return False, (reason("drives.commission_failed", detail=self.last_error)
+                           if self.last_error else reason("drives.not_commissioned"))
         drives = self.drive_snapshots()
         bad = [d for d in drives if d.state in FAULT_STATES or d.alarm]
         if bad:
             d = bad[0]
             why = d.last_fault.describe() if d.last_fault else d.state
-            return False, (f"axis {d.name} (node {d.node_id}) in fault: {why}; "
-                           "POST /api/v1/drives/reset")
+            return False, reason("drives.axis_fault", axis=d.name, node=d.node_id, fault=why)
         if for_motion:
             unref = [d.name for d in drives if not d.referenced]
             if unref:
-                return False, (f"axes {', '.join(unref)} not referenced: "
-                               "POST /api/v1/drives/home first")
-        return True, "ready"
+                return False, reason("drives.unreferenced", axes=", ".join(unref))
+        return True, reason("drives.ready")
 
     def drives(self) -> list[dict]:
         out = []

@@ -24,6 +24,7 @@ from drivers.errors import DriveError, DriveTimeout
 from ..hardware.motion import fault_json
 from ..planning.errors import InvalidRequest, PlanningError
 from ..planning.plan import Plan
+from ..reasons import Reason, reason, said
 from ..storage.database import Storage, new_id
 from .errors import Busy, InvalidTransition, NotFound, NotReady, PlanMismatch, quoted_id
 from .events import EventBroker
@@ -58,7 +59,7 @@ class _Active:
     segment: Segment | None = None
     run: int = -1
     abort_requested: bool = False
-    abort_reason: str = ""       # who stopped it and how, for the job's final reason
+    stopped_by: dict | None = None  # {action, who} of an abort or quick stop, for the end
     shutdown: bool = False
     next_layer: int = 0          # first layer not yet checkpointed
     plan_cycle: int = -1         # last plan cycle acknowledged (lower bound)
@@ -84,8 +85,7 @@ class JobRunner:
         """Mark jobs left active by a previous process as interrupted; returns their ids."""
         found = self.storage.list_jobs(limit=10_000, states=[s.value for s in ACTIVE])
         for row in found:
-            self._transition_row(row, S.INTERRUPTED,
-                                 f"the service (re)started while the job was {row['state']}")
+            self._transition_row(row, S.INTERRUPTED, reason("job.restarted", state=row["state"]))
         self.storage.close_open_runs(S.INTERRUPTED.value)  # runs[] of a killed process
         return [r["id"] for r in found]
 
@@ -115,10 +115,11 @@ class JobRunner:
                                      f"got {layer}", field="start_layer")
             self._check_ready()
             job_id = new_id("j")
-            self.storage.add_job(job_id, plan_id, who, S.QUEUED.value, layer, f"by {who}")
+            queued = reason("job.queued", who=who)
+            self.storage.add_job(job_id, plan_id, who, S.QUEUED.value, layer, queued)
             self.broker.publish(job_id, "state", {"state": S.QUEUED.value, "previous": None,
-                                                  "reason": f"by {who}"})
-            self._launch(job_id, plan_id, plan, layer, S.QUEUED, f"started by {who}")
+                                                  **said(queued)})
+            self._launch(job_id, plan_id, plan, layer, S.QUEUED, reason("job.started", who=who))
             return self.status(job_id)
 
     def hold(self, job_id: str, who: str) -> dict:
@@ -126,7 +127,7 @@ class JobRunner:
             a = self._require_active(job_id, "hold")
             check_transition(a.state, S.HOLDING, "hold")
             a.handle.hold()
-            self._transition(a, S.HOLDING, f"hold by {who}")
+            self._transition(a, S.HOLDING, reason("job.hold", who=who))
             return self.status(job_id)
 
     def resume(self, job_id: str, who: str) -> dict:
@@ -135,7 +136,7 @@ class JobRunner:
             if a is not None and a.job_id == job_id:
                 check_transition(a.state, S.RUNNING, "resume")
                 a.handle.resume()
-                self._transition(a, S.RUNNING, f"resumed by {who}")
+                self._transition(a, S.RUNNING, reason("job.resumed", who=who))
                 return self.status(job_id)
             row = self._row(job_id)
             if S(row["state"]) not in RESUMABLE:
@@ -145,7 +146,7 @@ class JobRunner:
             self._check_ready()
             layer = int(row["last_completed_layer"]) + 1
             self._launch(job_id, row["plan_id"], plan, layer, S(row["state"]),
-                         f"resumed by {who} from layer {layer + 1}")
+                         reason("job.resumed_from", who=who, layer=layer + 1))
             return self.status(job_id)
 
     def abort(self, job_id: str, who: str, why: str = "abort") -> dict:
@@ -154,14 +155,14 @@ class JobRunner:
             if a is not None and a.job_id == job_id:
                 check_transition(a.state, S.ABORTING, why)
                 a.abort_requested = True
-                a.abort_reason = f"{why} by {who}"
+                a.stopped_by = {"action": why, "who": who}
                 if a.handle is not None:
                     a.handle.abort()
-                self._transition(a, S.ABORTING, f"{why} by {who}")
+                self._transition(a, S.ABORTING, reason("job.stopping", action=why, who=who))
                 return self.status(job_id)
             row = self._row(job_id)
             check_transition(row["state"], S.ABORTED, why)  # interrupted/faulted: no motion
-            self._transition_row(row, S.ABORTED, f"{why} by {who} (no motion)")
+            self._transition_row(row, S.ABORTED, reason("job.stopped_idle", action=why, who=who))
             return self.status(job_id)
 
     def quick_stop(self, who: str) -> dict:
@@ -250,10 +251,10 @@ class JobRunner:
 
     # ---- the job thread --------------------------------------------------------------------
     def _launch(self, job_id: str, plan_id: str, plan, layer: int, state: JobState,
-                reason: str) -> None:
+                why: Reason) -> None:
         a = _Active(job_id, plan_id, plan, layer, state, next_layer=layer)
         self._active = a
-        self._transition(a, S.STARTING, reason)
+        self._transition(a, S.STARTING, why)
         a.thread = threading.Thread(target=self._run, args=(a,), name=f"moldclean-{job_id}",
                                     daemon=True)
         a.thread.start()
@@ -266,7 +267,7 @@ class JobRunner:
             with self._lock:
                 if a.abort_requested:
                     self._end(a, S.INTERRUPTED if a.shutdown else S.ABORTED,
-                              "stopped before motion")
+                              reason("job.stopped_before_motion"))
                     return
                 a.segment = seg
                 a.run = self.storage.start_run(a.job_id, a.start_layer, seg.first_cycle,
@@ -274,9 +275,9 @@ class JobRunner:
                 a.handle = self.hardware.start_stream(seg.targets)
                 # for the operator: layers counted from 1, times in seconds
                 cyc = self.machine.cycle_s
-                self._transition(a, S.RUNNING, f"cleaning from layer {a.start_layer + 1}: "
-                                               f"approach {seg.prefix * cyc:.1f} s, "
-                                               f"{len(seg.targets) * cyc:.0f} s in all")
+                self._transition(a, S.RUNNING, reason(
+                    "job.cleaning", layer=a.start_layer + 1,
+                    approach_s=f"{seg.prefix * cyc:.1f}", total_s=f"{len(seg.targets) * cyc:.0f}"))
             result = self._monitor(a)
             self._finish(a, result)
         except DriveError as exc:
@@ -287,8 +288,7 @@ class JobRunner:
             self._fault(a, f"{type(exc).__name__}: {exc}", None, cause=CAUSE_INVALID)
         except Exception as exc:  # keep the service alive, the job record tells why
             log.exception("job %s failed", a.job_id)
-            self._fault(a, f"internal error: {type(exc).__name__}: {exc}", None,
-                        cause=CAUSE_INTERNAL)
+            self._fault(a, f"{type(exc).__name__}: {exc}", None, cause=CAUSE_INTERNAL)
         finally:
             with self._lock:
                 if self._active is a:
@@ -341,7 +341,7 @@ class JobRunner:
         if ev.kind == "state" and ev.state == "held":
             with self._lock:
                 if a.state == S.HOLDING:
-                    self._transition(a, S.HELD, "at standstill on the path")
+                    self._transition(a, S.HELD, reason("job.held"))
         elif ev.kind in ("fault", "bus"):
             detail = fault_json(ev.fault)
             self.broker.publish(a.job_id, "fault", {"message": ev.message, "node_id": ev.node_id,
@@ -352,10 +352,10 @@ class JobRunner:
         self._totals["misses"] += a.snap.deadline_misses
         self._totals["cycles"] += max(0, a.snap.cycle_acked + 1)
         self._last_timing = _timing(a.snap)
-        reason = result.reason
-        if reason == "completed":
+        ended = result.reason
+        if ended == "completed":
             with self._lock:
-                self._transition(a, S.COMPLETING, "last cycle acknowledged")
+                self._transition(a, S.COMPLETING, reason("job.completing"))
             lc = a.plan.layer_cycles
             last = len(a.plan.q) - 1
             for layer in range(max(a.next_layer, a.start_layer), len(lc)):
@@ -363,34 +363,38 @@ class JobRunner:
                 self.broker.publish(a.job_id, "layer_done", {"layer": layer, "cycle": last})
             a.plan_cycle = last
             self.storage.set_last_cycle(a.job_id, last)
-            self._end(a, S.COMPLETED, "all layers done")
+            self._end(a, S.COMPLETED, reason("job.completed"))
         elif a.shutdown:
-            self._end(a, S.INTERRUPTED, f"service shut down during the job ({result.message})")
-        elif reason == "aborted":
-            why = a.abort_reason or result.message or "aborted"
-            self._end(a, S.ABORTED, f"{why}: stopped along the path")
+            self._end(a, S.INTERRUPTED, reason("job.shutdown", detail=result.message))
+        elif ended == "aborted":
+            self._end(a, S.ABORTED, reason("job.stopped", **a.stopped_by) if a.stopped_by
+                      else reason("job.stopped_by_stream", detail=result.message or "aborted"))
         else:  # faulted / stopped: a drive, bus or timing stop condition
-            self._fault(a, result.message or reason, result.fault)
+            self._fault(a, result.message or ended, result.fault)
 
     def _fault(self, a: _Active, message: str, fault, cause: str = CAUSE_DRIVE) -> None:
         """End the job as faulted. ``cause`` (stored in the job's stats) tells a drive or bus
         stop from a refused move, a plan that does not fit, or an internal error."""
         detail = fault_json(fault)
-        reason = f"drive fault: {fault.describe()}" if fault is not None else message
-        if fault is not None and message and message not in reason:
-            reason = f"{reason} ({message})"
+        if fault is None:
+            why = reason("fault.internal" if cause == CAUSE_INTERNAL else "fault.stream",
+                         detail=message)
+        elif message and message not in fault.describe():
+            why = reason("fault.drive_detail", fault=fault.describe(), detail=message)
+        else:
+            why = reason("fault.drive", fault=fault.describe())
         # a drive fault stays active until the drives are reset; a job stopped by the service
         # itself was a moment, cleared when recorded (both wait for an acknowledgement)
-        self.storage.add_fault("drive_fault" if fault is not None else "job_fault", reason,
+        self.storage.add_fault("drive_fault" if fault is not None else "job_fault", why,
                                a.job_id, detail, active=fault is not None)
-        self.broker.publish(a.job_id, "fault", {"message": reason, "fault": detail})
+        self.broker.publish(a.job_id, "fault", {**said(why, "message"), "fault": detail})
         with self._lock:
             if a.shutdown and fault is None:
-                self._end(a, S.INTERRUPTED, f"service shut down: {message}")
+                self._end(a, S.INTERRUPTED, reason("job.shutdown_fault", detail=message))
             else:
-                self._end(a, S.FAULTED, reason, cause)
+                self._end(a, S.FAULTED, why, cause)
 
-    def _end(self, a: _Active, state: JobState, reason: str, cause: str | None = None) -> None:
+    def _end(self, a: _Active, state: JobState, why: Reason, cause: str | None = None) -> None:
         with self._lock:
             if a.run >= 0:
                 self.storage.end_run(a.job_id, a.run, state.value, a.plan_cycle)
@@ -399,24 +403,24 @@ class JobRunner:
             stats = {"timing": _timing(a.snap)}
             if cause is not None:
                 stats["cause"] = cause
-            self._transition(a, state, reason, stats=stats)
+            self._transition(a, state, why, stats=stats)
             if self._active is a:
                 self._active = None
 
     # ---- helpers ---------------------------------------------------------------------------
-    def _transition(self, a: _Active, new: JobState, reason: str, stats: dict | None = None):
+    def _transition(self, a: _Active, new: JobState, why: Reason, stats: dict | None = None):
         with self._lock:
             check_transition(a.state, new)
-            self.storage.set_job_state(a.job_id, new.value, reason, stats)
+            self.storage.set_job_state(a.job_id, new.value, why, stats)
             self.broker.publish(a.job_id, "state", {"state": new.value,
-                                                    "previous": a.state.value, "reason": reason})
+                                                    "previous": a.state.value, **said(why)})
             a.state = new
 
-    def _transition_row(self, row: dict, new: JobState, reason: str) -> None:
+    def _transition_row(self, row: dict, new: JobState, why: Reason) -> None:
         check_transition(row["state"], new)
-        self.storage.set_job_state(row["id"], new.value, reason)
+        self.storage.set_job_state(row["id"], new.value, why)
         self.broker.publish(row["id"], "state", {"state": new.value, "previous": row["state"],
-                                                 "reason": reason})
+                                                 **said(why)})
 
     def _row(self, job_id: str) -> dict:
         row = self.storage.get_job(job_id)
@@ -450,9 +454,9 @@ class JobRunner:
         return self.library.load(plan_id)
 
     def _check_ready(self) -> None:
-        ok, reason = self.hardware.readiness(for_motion=not self.auto_home)
+        ok, why = self.hardware.readiness(for_motion=not self.auto_home)
         if not ok:
-            raise NotReady(reason)
+            raise NotReady(why.text)
 
 
 def _timing(snap) -> dict:

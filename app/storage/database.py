@@ -22,6 +22,7 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
+from ..reasons import Reason
 from .datadir import DB_NAME, FILE_MODE, StorageError, check_data_dir, corrupt_message, move_aside
 from .schema import ALARM_STATES, SCHEMA, add_missing_columns
 
@@ -142,25 +143,27 @@ class Storage:
 
     # -- jobs ---------------------------------------------------------------------------------
     def add_job(self, job_id: str, plan_id: str, created_by: str, state: str,
-                start_layer: int, reason: str = "") -> None:
+                start_layer: int, reason: Reason | str = "") -> None:
         now = time.time()
+        r = _reason_columns(reason)
         self._tx([
             ("INSERT INTO jobs (id, plan_id, created_at, updated_at, created_by, state, reason,"
-             " start_layer, last_completed_layer) VALUES (?,?,?,?,?,?,?,?,?)",
-             (job_id, plan_id, now, now, created_by, state, reason, start_layer,
-              start_layer - 1)),
-            ("INSERT INTO job_states (job_id, at, state, reason) VALUES (?,?,?,?)",
-             (job_id, now, state, reason)),
+             " reason_code, reason_args, start_layer, last_completed_layer)"
+             " VALUES (?,?,?,?,?,?,?,?,?,?,?)",
+             (job_id, plan_id, now, now, created_by, state, *r, start_layer, start_layer - 1)),
+            ("INSERT INTO job_states (job_id, at, state, reason, reason_code, reason_args)"
+             " VALUES (?,?,?,?,?,?)", (job_id, now, state, *r)),
         ])
 
-    def set_job_state(self, job_id: str, state: str, reason: str = "",
+    def set_job_state(self, job_id: str, state: str, reason: Reason | str = "",
                       stats: dict | None = None) -> float:
         """Record a state change (and optionally the final timing stats); returns its time."""
         now = time.time()
-        stmts = [("UPDATE jobs SET state=?, reason=?, updated_at=? WHERE id=?",
-                  (state, reason, now, job_id)),
-                 ("INSERT INTO job_states (job_id, at, state, reason) VALUES (?,?,?,?)",
-                  (job_id, now, state, reason))]
+        r = _reason_columns(reason)
+        stmts = [("UPDATE jobs SET state=?, reason=?, reason_code=?, reason_args=?, updated_at=?"
+                  " WHERE id=?", (state, *r, now, job_id)),
+                 ("INSERT INTO job_states (job_id, at, state, reason, reason_code, reason_args)"
+                  " VALUES (?,?,?,?,?,?)", (job_id, now, state, *r))]
         if stats is not None:
             stmts.append(("UPDATE jobs SET stats_json=? WHERE id=?",
                           (json.dumps(stats), job_id)))
@@ -233,8 +236,11 @@ class Storage:
         return [_job_row(r) for r in rows]
 
     def job_history(self, job_id: str) -> list[dict[str, Any]]:
-        return self._all("SELECT at, state, reason FROM job_states WHERE job_id=? ORDER BY id",
-                         (job_id,))
+        rows = self._all("SELECT at, state, reason, reason_code, reason_args FROM job_states"
+                         " WHERE job_id=? ORDER BY id", (job_id,))
+        for r in rows:
+            r["reason_args"] = json.loads(r["reason_args"] or "{}")
+        return rows
 
     def job_checkpoints(self, job_id: str) -> list[dict[str, Any]]:
         return self._all("SELECT layer, cycle, at FROM checkpoints WHERE job_id=? ORDER BY layer",
@@ -245,15 +251,15 @@ class Storage:
                 self._all("SELECT state, COUNT(*) AS n FROM jobs GROUP BY state")}
 
     # -- faults (the alarms) and audit -------------------------------------------------------
-    def add_fault(self, code: str, message: str, job_id: str | None = None,
+    def add_fault(self, code: str, message: Reason | str, job_id: str | None = None,
                   detail: dict | None = None, *, active: bool = True) -> None:
         """Record an alarm. ``active``: its condition persists until :meth:`clear_faults`;
         otherwise it was momentary and is cleared (still unacknowledged) when recorded."""
         now = time.time()
-        self._tx([("INSERT INTO faults (at, job_id, code, message, detail_json, cleared_at)"
-                   " VALUES (?,?,?,?,?,?)", (now, job_id, code, message,
-                                             json.dumps(detail or {}, default=str),
-                                             None if active else now))])
+        self._tx([("INSERT INTO faults (at, job_id, code, message, message_code, message_args,"
+                   " detail_json, cleared_at) VALUES (?,?,?,?,?,?,?,?)",
+                   (now, job_id, code, *_reason_columns(message),
+                    json.dumps(detail or {}, default=str), None if active else now))])
 
     def clear_faults(self, codes: Iterable[str]) -> int:
         """The condition of every active alarm with one of ``codes`` is gone (the drives were
@@ -289,6 +295,7 @@ class Storage:
                          (limit, offset))
         for r in rows:
             r["detail"] = json.loads(r.pop("detail_json"))
+            r["message_args"] = json.loads(r["message_args"] or "{}")
             r["state"] = ALARM_STATES[(r["cleared_at"] is None, r["acked_at"] is not None)]
         return rows
 
@@ -322,4 +329,12 @@ def _plan_row(row: dict) -> dict:
 
 def _job_row(row: dict) -> dict:
     row["stats"] = json.loads(row.pop("stats_json"))
+    row["reason_args"] = json.loads(row["reason_args"] or "{}")
     return row
+
+
+def _reason_columns(reason: Reason | str) -> tuple[str, str, str]:
+    """(text, code, args as JSON) of a reason; a plain text has no code."""
+    if isinstance(reason, Reason):
+        return reason.text, reason.code, json.dumps(reason.args, default=str)
+    return str(reason), "", "{}"

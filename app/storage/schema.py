@@ -22,6 +22,8 @@ CREATE TABLE IF NOT EXISTS jobs (
     created_by TEXT NOT NULL,
     state TEXT NOT NULL,
     reason TEXT NOT NULL DEFAULT '',
+    reason_code TEXT NOT NULL DEFAULT '',
+    reason_args TEXT NOT NULL DEFAULT '{}',
     start_layer INTEGER NOT NULL DEFAULT 0,
     last_completed_layer INTEGER NOT NULL DEFAULT -1,
     last_cycle_acked INTEGER NOT NULL DEFAULT -1,
@@ -32,7 +34,9 @@ CREATE TABLE IF NOT EXISTS job_states (
     job_id TEXT NOT NULL REFERENCES jobs(id),
     at REAL NOT NULL,
     state TEXT NOT NULL,
-    reason TEXT NOT NULL DEFAULT ''
+    reason TEXT NOT NULL DEFAULT '',
+    reason_code TEXT NOT NULL DEFAULT '',
+    reason_args TEXT NOT NULL DEFAULT '{}'
 );
 CREATE TABLE IF NOT EXISTS checkpoints (
     job_id TEXT NOT NULL REFERENCES jobs(id),
@@ -59,6 +63,8 @@ CREATE TABLE IF NOT EXISTS faults (
     job_id TEXT,
     code TEXT NOT NULL,
     message TEXT NOT NULL,
+    message_code TEXT NOT NULL DEFAULT '',
+    message_args TEXT NOT NULL DEFAULT '{}',
     detail_json TEXT NOT NULL DEFAULT '{}',
     cleared_at REAL,
     acked_at REAL,
@@ -82,7 +88,13 @@ CREATE INDEX IF NOT EXISTS job_states_job ON job_states(job_id, id);
 #: columns added after a table's first release: (table, column, type); a database made before
 #: gets them on open
 _LATER_COLUMNS = (("plans", "deleted_at", "REAL"), ("faults", "cleared_at", "REAL"),
-                  ("faults", "acked_at", "REAL"), ("faults", "acked_by", "TEXT"))
+                  ("faults", "acked_at", "REAL"), ("faults", "acked_by", "TEXT"),
+                  ("jobs", "reason_code", "TEXT NOT NULL DEFAULT ''"),
+                  ("jobs", "reason_args", "TEXT NOT NULL DEFAULT '{}'"),
+                  ("job_states", "reason_code", "TEXT NOT NULL DEFAULT ''"),
+                  ("job_states", "reason_args", "TEXT NOT NULL DEFAULT '{}'"),
+                  ("faults", "message_code", "TEXT NOT NULL DEFAULT ''"),
+                  ("faults", "message_args", "TEXT NOT NULL DEFAULT '{}'"))
 
 #: the alarm states of ISA-18.2, from the fault's two facts: is its condition still present
 #: (not cleared), has an operator acknowledged it

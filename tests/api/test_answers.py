@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import json
 
+from app.reasons import said
+
 from .support import OP, VW, events_until, is_state, small_request
 
 
@@ -57,7 +59,7 @@ def test_answers_are_what_the_producers_built(homed):
         f"/api/v1/jobs/{job_id}": ctx.runner.status(job_id),
         "/api/v1/jobs": {"items": ctx.storage.list_jobs(50, 0)},
         f"/api/v1/plans/{plan_id}": record,
-        "/api/v1/drives": {"ready": ready, "reason": reason, "drives": ctx.hardware.drives()},
+        "/api/v1/drives": {"ready": ready, **said(reason), "drives": ctx.hardware.drives()},
         "/api/v1/faults": {"items": ctx.storage.list_faults(100),
                            "counts": ctx.storage.alarm_counts()},
         "/api/v1/audit": {"items": ctx.storage.list_audit(100)},
@@ -72,7 +74,8 @@ def test_answers_are_what_the_producers_built(homed):
     assert _same(brief["summary"], _plain({k: s[k] for k in (
         "n_layers", "n_cycles", "duration_s", "cycle_s", "interpolation")})) == []
     health = client.get("/healthz").json()
-    assert set(health) == {"status", "drives_ready", "reason", "active_job",
+    assert set(health) == {"status", "drives_ready", "reason", "reason_code", "reason_args",
+                           "active_job",
                            "alarms_unacknowledged", "uptime_s"}
     assert health["active_job"] is None and isinstance(health["uptime_s"], float)
     machine = client.get("/api/v1/machine", headers=VW).json()

@@ -112,7 +112,7 @@ def test_guide_interlocks_selector_layers_positions_and_quick_stop(own_serve, br
                   "the quick-stop message")
     assert page.visible("#job") and page.visible("#job-live")
     page.wait_for(lambda: page.job_state() == "aborted", "the job aborted")
-    assert "quick-stop by operator" in page.text("#job-reason")
+    assert page.text("#job-reason") == "Quick stop by operator: stopped along the path"
     page.shot("quick-stopped")
     page.click("#flash-close")
     page.wait_for(lambda: not page.visible("#flash"), "the message dismissed")
@@ -142,8 +142,23 @@ def test_fault_reset_home_resume_then_hold_and_the_alarms(own_serve, browser_fac
                   "the unacknowledged alarm counted in the header")
     page.wait_for(lambda: why(page, "#job-start") == "why.drives_fault", "Start: reset first")
     page.shot("faulted")
+    # the service's reasons in the operator's words, in both languages (the API's sentence,
+    # with its endpoints, stays the API's)
+    reason = httpx.get(f"{api}/drives", headers=OP).json()
+    assert "POST /api/v1" in reason["reason"] and reason["reason_code"]
+    page.wait_for(lambda: "Reset faults" in page.text("#job-drives"), "the drives' reason in words")
+    assert "POST" not in page.text("#job-drives") and page.text("#job-reason")
+    page.js("const s = document.getElementById('lang'); s.value = 'zh';"
+            "s.dispatchEvent(new Event('change'))")
+    page.wait_for(lambda: "故障复位" in page.text("#job-drives"), "the drives' reason in 中文")
+    assert page.text("#job-reason").startswith(("驱动器故障", "被服务停止")), page.text("#job-reason")
+    page.shot("faulted-zh")
+    page.js("const s = document.getElementById('lang'); s.value = 'en';"
+            "s.dispatchEvent(new Event('change'))")
     page.click("#alarm-count")
     page.wait_for(lambda: page.els("#alarms-faults tr.active_unacknowledged"), "the active alarm")
+    assert page.text("#alarms-faults tr.active_unacknowledged td:nth-child(5)").startswith(
+        ("Drive fault", "Stopped by the service"))
     page.shot("alarm-active")
     job_screen(page)
     page.click("#job-reset")

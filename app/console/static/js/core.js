@@ -124,6 +124,19 @@ export function flash(msg, kind = "info") {
 }
 
 // a state of the job or of a drive in words ("st.<name>"), never the enum name
+// a reason the server gave (a job's state, an alarm, the drives' readiness) in the operator's
+// language: its code's label with the values filled in; the server's own text when the code is
+// unknown (a record older than the codes)
+export function said(o, key = "reason") {
+  const code = o?.[`${key}_code`];
+  const label = `reason.${code}`;
+  if (!code || t(label) === label) return o?.[key] || "";
+  const args = { ...(o[`${key}_args`] || {}) };
+  if (args.action) args.action = t(`act.${args.action}`);
+  if (args.state) args.state = stateWord(args.state);
+  return t(label, args);
+}
+
 export function stateWord(name) {
   if (!name) return "—";
   const key = `st.${name}`;

@@ -1,5 +1,5 @@
 // Drives screen: one tile per axis; the statusword decoded bit by bit on demand; home, reset.
-import { $, api, flash, h, num, refusal, state, stateWord, t } from "./core.js";
+import { $, api, flash, h, num, refusal, said, state, stateWord, t } from "./core.js";
 import { updateControls } from "./controls.js";
 
 const BITS = ["ready to switch on", "switched on", "operation enabled", "fault", "voltage enabled",
@@ -31,7 +31,7 @@ export async function refreshDrives() {
   let d;
   try { d = await api("GET", "/drives"); } catch { return; }
   const unref = d.drives.filter((x) => !x.referenced).map((x) => x.axis.toUpperCase());
-  state.drives = { ready: d.ready, reason: d.reason, unref,
+  state.drives = { ready: d.ready, reason: said(d), unref,
     faulted: d.drives.some(isFaulted) };
   // the actual positions, [mm, mm, mm, deg] in X Y Z C order, for the Job screen's readout
   const pos = ["x", "y", "z", "c"].map((a) => {
@@ -41,11 +41,11 @@ export async function refreshDrives() {
   document.dispatchEvent(new CustomEvent("positions", { detail: { position: pos, source: "drives" } }));
   updateControls();
   const ready = $("#drives-ready");
-  ready.textContent = d.ready ? t("drives.ready") : t("drives.notready", { reason: d.reason });
+  ready.textContent = d.ready ? t("drives.ready") : t("drives.notready", { reason: said(d) });
   ready.className = d.ready ? "status" : "status abnormal";
   $("#drives-tiles").replaceChildren(...d.drives.map(tile));
   const jd = $("#job-drives");
-  jd.textContent = !d.ready ? t("drives.notready", { reason: d.reason })
+  jd.textContent = !d.ready ? t("drives.notready", { reason: said(d) })
     : unref.length ? t("drives.unreferenced", { axes: unref.join(" ") }) : t("drives.ready");
   jd.className = !d.ready || unref.length ? "status abnormal" : "status";
   jd.dataset.referenced = unref.length ? "no" : "all";

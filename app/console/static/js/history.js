@@ -1,7 +1,7 @@
 // Plans list (search by date and shape, open) and the alarms & history screen: the alarms in
 // their ISA-18.2 states (active / cleared, acknowledged or not) with acknowledge, in pages; job
 // state changes; the audit log.
-import { $, api, flash, h, isOperator, num, refusal, stateWord, t, when } from "./core.js";
+import { $, api, flash, h, isOperator, num, refusal, said, stateWord, t, when } from "./core.js";
 
 export function initPlans(open) {
   $("#plans-date").addEventListener("change", () => refreshPlansList(open));
@@ -62,7 +62,7 @@ function alarmRow(f) {
   return h("tr", { class: `alarm ${f.state}`, dataset: { id: f.id, state: f.state } },
     h("td", {}, when(f.at)), h("td", {}, t(`alarm.${f.state}`)),
     h("td", {}, t(PRIORITY[f.code] || "prio.high")), h("td", {}, t(`alarmcode.${f.code}`)),
-    h("td", {}, f.message), h("td", {}, f.job_id || "—"),
+    h("td", {}, said(f, "message")), h("td", {}, f.job_id || "—"),
     h("td", {}, unacked && isOperator() ? h("button.ack", { type: "button", onclick: () => acknowledge([f.id]) },
       t("alarms.ack")) : f.acked_by ? t("alarms.acked_by", { who: f.acked_by }) : ""));
 }
@@ -81,7 +81,7 @@ export async function refreshAlarms() {
   const changes = [];
   for (const j of jobs.items.slice(0, 10)) {
     const full = await api("GET", `/jobs/${j.id}`);
-    for (const c of full.history || []) changes.push([c.at, j.id, c.state, c.reason]);
+    for (const c of full.history || []) changes.push([c.at, j.id, c.state, said(c)]);
   }
   changes.sort((a, b) => b[0] - a[0]);
   table("#alarms-jobs", changes.map(([at, id, st, reason]) => h("tr", { class: ["faulted", "interrupted"].includes(st) ? "abnormal" : "" },

@@ -3,7 +3,7 @@
 // and the finished layers; hold, resume, abort (confirmed), and the steps an interrupted job
 // needs. The live channel is an EventSource (the session cookie authenticates it); the browser
 // resumes it with Last-Event-ID after a drop, and a snapshot re-syncs after a service restart.
-import { $, ACTIVE, SETTLED, api, dur, flash, h, num, refusal, state, stateWord, t } from "./core.js";
+import { $, ACTIVE, SETTLED, api, dur, flash, h, num, refusal, said, state, stateWord, t } from "./core.js";
 import { updateControls } from "./controls.js";
 import { sideView, topView } from "./views.js";
 
@@ -149,12 +149,14 @@ function listen() {
     if (d.position) showPositions(d.position);
   });
   on("state", (d) => {
-    job.state = d.state; job.reason = d.reason;
-    (job.history ||= []).push({ at: d.at, state: d.state, reason: d.reason });
+    Object.assign(job, { state: d.state, reason: d.reason, reason_code: d.reason_code,
+      reason_args: d.reason_args });
+    (job.history ||= []).push({ at: d.at, state: d.state, reason: d.reason,
+      reason_code: d.reason_code, reason_args: d.reason_args });
     if (SETTLED.has(d.state)) { es.close(); refreshStatus(); }
   });
   on("layer_done", (d) => { job.last_completed_layer = Math.max(job.last_completed_layer ?? -1, d.layer); });
-  on("fault", (d) => { job.fault = d; flash(`${t("job.fault")} ${d.message}`, "alarm"); });
+  on("fault", (d) => { job.fault = d; flash(`${t("job.fault")} ${said(d, "message")}`, "alarm"); });
   on("gap", () => refreshStatus());
   es.addEventListener("open", () => { stats.reconnects++; stats.lastEventAt = Date.now(); });
   es.addEventListener("error", () => {
@@ -222,7 +224,7 @@ function render() {
   $("#job-percent").textContent = num(job.percent, 1, "%");
   $("#job-bar").value = job.percent || 0;
   $("#job-eta").textContent = ACTIVE.has(st) ? dur(job.eta_s) : "—";
-  $("#job-reason").textContent = job.reason || "";
+  $("#job-reason").textContent = said(job);
   $("#job-plan-id").textContent = job.plan_id || "—";
   const steps = $("#job-steps");
   steps.hidden = !(st === "interrupted" || st === "faulted");
