@@ -14,6 +14,8 @@ import string
 from dataclasses import dataclass, field
 from typing import Any
 
+from .planning.plan import WARNINGS
+
 #: code → English template; the placeholders are the keys of ``Reason.args``
 REASONS: dict[str, str] = {
     # a job's state changes
@@ -47,6 +49,8 @@ REASONS: dict[str, str] = {
     "drives.commission_failed": "{detail}",
     "drives.axis_fault": "axis {axis} (node {node}) in fault: {fault}; POST /api/v1/drives/reset",
     "drives.unreferenced": "axes {axes} not referenced: POST /api/v1/drives/home first",
+    # what a plan warns about (the planner's own table)
+    **WARNINGS,
 }
 
 #: the words a reason's ``action`` value can be (the console translates them too)

@@ -77,7 +77,9 @@ def first_load(url: str) -> dict:
         page.wait_for(lambda: page.visible("#token"), "the sign-in form")
         wall_form = time.perf_counter() - t0
         nav = page.js("const n = performance.getEntriesByType('navigation')[0];"
-                      "return [n.domContentLoadedEventEnd, n.loadEventEnd]")
+                      "const p = performance.getEntriesByType('paint')"
+                      ".find((e) => e.name === 'first-contentful-paint');"
+                      "return [n.domContentLoadedEventEnd, n.loadEventEnd, p ? p.startTime : null]")
         en_bytes, en_files = weight(page)
         page.sign_in(OPERATOR)
         page.wait_for(lambda: page.js("return document.getElementById('f-mold-r0_mm').value")
@@ -88,7 +90,7 @@ def first_load(url: str) -> dict:
         page.wait_for(lambda: page.js("return [...document.fonts].some(f => f.family.includes("
                                       "'MoldcleanSC') && f.status === 'loaded')"), "the font")
         zh_bytes, zh_files = weight(page)
-        return {"dcl_ms": nav[0], "load_ms": nav[1], "form_s": wall_form,
+        return {"dcl_ms": nav[0], "load_ms": nav[1], "fcp_ms": nav[2], "form_s": wall_form,
                 "signed_in_s": wall_signed, "en_bytes": en_bytes, "en_files": en_files,
                 "zh_bytes": zh_bytes, "zh_files": zh_files}
     finally:
@@ -188,7 +190,8 @@ def main() -> int:
         try:
             loads = [first_load(svc.url) for _ in range(args.loads)]
             print("first load (fresh profile, loopback), median of", len(loads))
-            for key, label in (("dcl_ms", "DOMContentLoaded [ms]"), ("load_ms", "load event [ms]"),
+            for key, label in (("fcp_ms", "first contentful paint [ms]"),
+                               ("dcl_ms", "DOMContentLoaded [ms]"), ("load_ms", "load event [ms]"),
                                ("form_s", "sign-in form on screen [s]"),
                                ("signed_in_s", "signed in, plan form filled [s]")):
                 values = [x[key] for x in loads]

@@ -3,8 +3,9 @@
 
 The panel PC in the cell may have no CJK font, and the plant network has no internet, so the
 console ships the glyphs its Chinese labels use: every non-ASCII character of
-app/console/static/js/labels.js and index.html, cut from Noto Sans CJK SC (SIL Open Font
-Licence 1.1, Debian package fonts-noto-cjk) with fontTools (a dependency of the dev tools).
+app/console/static/js/labels.js, index.html and the preview's words (app/api/preview.py), cut
+from Noto Sans CJK SC (SIL Open Font Licence 1.1, Debian package fonts-noto-cjk) with fontTools
+(a dependency of the dev tools).
 
     python3 scripts/console_font.py [--source /usr/share/fonts/opentype/noto/NotoSansCJK-Regular.ttc]
 
@@ -24,7 +25,8 @@ SC_INDEX = 2  # the collection's faces: JP, KR, SC, TC, HK
 
 
 def wanted_text() -> str:
-    text = (STATIC / "js" / "labels.js").read_text() + (STATIC / "index.html").read_text()
+    text = ((STATIC / "js" / "labels.js").read_text() + (STATIC / "index.html").read_text()
+            + (ROOT / "app" / "api" / "preview.py").read_text())
     return "".join(sorted({c for c in text if ord(c) > 0x2E7F}))
 
 

@@ -178,14 +178,18 @@ def get_waypoints(request: Request, plan_id: str, ctx: Context = Depends(get_ctx
                        200: {"content": {"image/svg+xml": {"schema": {"type": "string"}}},
                              "description": "SVG image"}})
 def get_preview(plan_id: str, layer: int | None = Query(None, ge=-1),
+                lang: preview.Lang = Query("en", description="the drawing's words: English or "
+                                                             "Simplified Chinese"),
                 ctx: Context = Depends(get_ctx), _: Principal = Depends(viewer)) -> Response:
     row = ctx.library.record(plan_id)
     plan = ctx.library.load(plan_id)
-    svg = _render_preview(ctx, row, plan, ctx.library.waypoints(plan_id), layer)
+    svg = _render_preview(ctx, row, plan, ctx.library.waypoints(plan_id), layer,
+                          preview.WORDS[lang])
     return Response(svg, media_type="image/svg+xml")
 
 
-def _render_preview(ctx: Context, row: dict, plan, waypoints, only: int | None) -> str:
+def _render_preview(ctx: Context, row: dict, plan, waypoints, only: int | None,
+                    words: dict[str, str]) -> str:
     lc = np.asarray(plan.layer_cycles, dtype=np.int64).reshape(-1, 2)
     if only is not None and not 0 <= only < len(lc):
         raise InvalidRequest(f"must be within 0..{len(lc) - 1}, got {only}", field="layer")
@@ -196,7 +200,7 @@ def _render_preview(ctx: Context, row: dict, plan, waypoints, only: int | None) 
     wall_pts = 361 if n <= 16 else 121
     kin = ctx.machine.kinematics
     wall_of = _wall_sections(row.get("request") or {}, wall_pts)
-    paths, walls, wps, labels = [], [], [], []
+    paths, walls, wps, shown = [], [], [], []
     for li in layers:
         a, b = int(lc[li, 0]), int(lc[li, 1])
         p, _ = kin.fk(plan.q[_spread(a, b, per_path)])
@@ -205,15 +209,16 @@ def _render_preview(ctx: Context, row: dict, plan, waypoints, only: int | None) 
         wps.append(w[_spread(0, len(w), per_wps), :2])
         depth = None if wall_of is None or not len(w) else float(np.mean(w[:, 2]))
         walls.append(wall_of(depth) if depth is not None else np.zeros((0, 2)))
-        z = f"{float(np.mean(p[:, 2])):.0f}" if len(p) else "?"
-        labels.append(f"layer {li}: z {z} mm, {(b - a) * plan.cycle_s:.1f} s")
-    if len(layers) < len(lc) and only is None:
-        labels.insert(0, f"{len(layers)} of {len(lc)} layers shown (evenly spread)")
+        shown.append((li + 1, float(np.mean(p[:, 2])) if len(p) else float("nan"),
+                      (b - a) * plan.cycle_s))
+    note = (words["shown"].format(k=len(layers), n=len(lc))
+            if len(layers) < len(lc) and only is None else "")
     q = plan.q if only is None else plan.q[int(lc[only, 0]):int(lc[only, 1])]
     lim = ctx.machine.limits
-    title = f"plan {row['id']}: {len(lc)} layers, {len(plan.q) * plan.cycle_s:.1f} s"
-    return preview.render(title, preview.top_view(paths, walls, wps, labels),
-                          preview.kinematic_plots(q, plan.cycle_s, lim.v_max, lim.a_max))
+    title = words["title"].format(id=row["id"], n=len(lc), s=f"{len(plan.q) * plan.cycle_s:.1f}")
+    return preview.render(title, preview.top_view(paths, walls, wps, shown, note, words),
+                          preview.kinematic_plots(q, plan.cycle_s, lim.v_max, lim.a_max,
+                                                  words=words))
 
 
 #: the preview's size bounds, whatever the plan (a 4 M-cycle plan was a 46 MB, 8.5 s SVG):

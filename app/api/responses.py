@@ -78,6 +78,11 @@ _CODE = ("a key of the reason table (app/reasons.py, listed in docs/service.md):
          "says it in the operator's language; empty for a text recorded without one")
 
 
+class Coded(Answer):
+    code: str = Field(description=_CODE)
+    args: dict[str, Any]
+
+
 class Reasoned(Answer):
     reason: str = Field(description="why, in English")
     reason_code: str = Field(description=_CODE)
@@ -273,6 +278,8 @@ class PlanSummary(Answer):
     pulses_per_unit: AxisValues = None
     layers: list[LayerSummary] = None
     warnings: list[str] = None
+    warning_codes: list[Coded] = Field(None, description="each warning as a code of the reason "
+                                                          "table and its values")
 
 
 class PlanBrief(Answer):

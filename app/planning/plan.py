@@ -31,6 +31,14 @@ APPROACH, CONTOUR, STEP, RETRACT = range(4)
 INTERPOLATING = ("improved_bspline", "linear", "c2_spline")
 #: without tolerance_mm, a path farther than this from the true contour is refused [mm]
 DEFAULT_DEVIATION_LIMIT_MM = 1.0
+#: what a valid plan warns about: code → English template (the summary's ``warnings`` text and
+#: ``warning_codes``; part of the service's reason table, app/reasons.py)
+WARNINGS = {
+    "plan.off_waypoints": "traditional B-spline: the path does not pass through the waypoints "
+                          "(max deviation {deviation_mm} mm)",
+    "plan.pitch_fitted": "layer pitch {pitch_mm} mm (requested ≤ {requested_mm} mm) so the "
+                         "first and last layers sit flush with rim and bottom",
+}
 WAYPOINT_HIT_MM = 1e-6
 #: a sampled position this close outside a joint limit is float noise of the evaluation (the
 #: paths never leave the range by construction) and is set onto the limit [mm, deg]
@@ -271,7 +279,7 @@ def _summary(job: CleaningJob, machine: Machine, planned: list[_Layer], q: Float
     xyz = machine.kinematics.fk(q)[0]
     step_len = np.linalg.norm(np.diff(xyz, axis=0), axis=1)
     per_layer: list[Summary] = []
-    warnings: list[str] = []
+    notes: list[tuple[str, dict[str, str]]] = []  # (code of WARNINGS, its values)
     for lay, (a, b) in zip(planned, layer_cycles):
         peaks, _ = stream_peaks(q[a:b], T, machine.limits)
         per_layer.append({
@@ -287,12 +295,11 @@ def _summary(job: CleaningJob, machine: Machine, planned: list[_Layer], q: Float
             "binding": lay.binding_axis, "binding_shares": lay.binding,
         })
     if job.interpolation == "bspline":
-        warnings.append("traditional B-spline: the path does not pass through the waypoints "
-                        f"(max deviation {max(lay.dev_max for lay in planned):.3f} mm)")
+        notes.append(("plan.off_waypoints",
+                      {"deviation_mm": f"{max(lay.dev_max for lay in planned):.3f}"}))
     if layers.pitch_mm is not None and job.layer_pitch_mm and layers.pitch_mm < job.layer_pitch_mm - 1e-9:
-        warnings.append(f"layer pitch {layers.pitch_mm:.3f} mm (requested ≤ "
-                        f"{job.layer_pitch_mm:g} mm) so the first and last layers sit flush "
-                        "with rim and bottom")
+        notes.append(("plan.pitch_fitted", {"pitch_mm": f"{layers.pitch_mm:.3f}",
+                                            "requested_mm": f"{job.layer_pitch_mm:g}"}))
     by_phase = {name: float(np.count_nonzero(phase == k) * T) for k, name in enumerate(PHASES)}
     return {
         "n_layers": len(planned), "n_cycles": int(len(q)), "cycle_s": T,
@@ -314,5 +321,6 @@ def _summary(job: CleaningJob, machine: Machine, planned: list[_Layer], q: Float
         "travel": {"center_mm": [float(v) for v in frame.center_xy],
                    "safe_z_mm": frame.safe_z_mm},
         "pulses_per_unit": _axis_dict(machine.pulses_per_unit),
-        "layers": per_layer, "warnings": warnings,
+        "layers": per_layer, "warnings": [WARNINGS[c].format(**a) for c, a in notes],
+        "warning_codes": [{"code": c, "args": a} for c, a in notes],
     }

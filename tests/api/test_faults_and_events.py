@@ -112,8 +112,14 @@ def test_plan_views_trajectory_waypoints_preview(client):
     assert [len(layer["points"]) for layer in wp["layers"]] == [12, 12]
     svg = client.get(f"/api/v1/plans/{pid}/preview.svg", headers=VW)
     assert svg.headers["content-type"].startswith("image/svg+xml")
-    assert svg.text.startswith("<svg") and svg.text.count("<polyline") >= 2 + 8
+    # a straight mold: the second layer runs on the first one's path, named and not drawn again
+    assert svg.text.startswith("<svg") and svg.text.count("<polyline") == 1 + 8 + 8
+    assert "layer 2: " in svg.text and "path of layer 1" in svg.text and "layer 0" not in svg.text
     assert "limit 400" in svg.text and "<polygon" in svg.text  # limits and the wall contour
+    zh = client.get(f"/api/v1/plans/{pid}/preview.svg?lang=zh-CN", headers=VW).text
+    assert "限值 400" in zh and "第 2 层" in zh and "MoldcleanSC" in zh
+    bad = client.get(f"/api/v1/plans/{pid}/preview.svg?lang=fr", headers=VW)
+    assert bad.status_code == 422 and bad.json()["field"] == "lang"
     m = client.get("/api/v1/machine", headers=VW).json()
     assert m["cycle_ms"] == client.app.state.ctx.settings.machine.cycle_ms and 0 < m["bus_load_percent"] < 50
 

@@ -146,9 +146,27 @@ class Page:
         return self.d.execute_script(script, *args)
 
     def click(self, css: str) -> None:
-        self.wait_for(lambda: self.visible(css) and self.el(css).is_enabled(),
-                      f"{css} to be clickable")
-        self.el(css).click()
+        """A real click once the element is shown and enabled. A control the page disables
+        between that check and the click (stale data on a loaded machine disables every
+        command for a moment) receives no click event: then it is clicked again once enabled,
+        as an operator taps again, and only then."""
+        from selenium.common.exceptions import UnexpectedAlertPresentException
+
+        self.js("if (!window.__clicks) { window.__clicks = [];"
+                " document.addEventListener('click', (e) => window.__clicks.push(e.target), true); }"
+                "window.__clicks.length = 0;")
+        for _ in range(5):
+            self.wait_for(lambda: self.visible(css) and self.el(css).is_enabled(),
+                          f"{css} to be clickable")
+            self.el(css).click()
+            try:  # a page that navigated away, or a confirmation it opened: the click arrived
+                if self.js("const el = document.querySelector(arguments[0]);"
+                           "return !window.__clicks || window.__clicks.some("
+                           "(t) => !el || el.contains(t))", css):
+                    return
+            except UnexpectedAlertPresentException:
+                return
+        raise AssertionError(f"{css}: five clicks, none reached the page")
 
     def shot(self, step: str, full: bool = False) -> Path:
         SHOTS.mkdir(parents=True, exist_ok=True)
@@ -203,3 +221,44 @@ def launch(name: str = "console"):
     drv.execute_cdp_cmd("Emulation.setDeviceMetricsOverride", {
         "width": PANEL[0], "height": PANEL[1], "deviceScaleFactor": 1, "mobile": False})
     return Page(drv, name, profile)
+
+
+CJK = "[\\u2e80-\\u9fff\\uf900-\\ufaff\\ufe30-\\ufe4f\\uff00-\\uffef]"
+MARK_CJK = f"""
+let i = 0; const out = [];
+for (const e of document.querySelectorAll('[data-cjk]')) e.removeAttribute('data-cjk');
+for (const e of document.body.querySelectorAll('*')) {{
+  if (!e.offsetParent && getComputedStyle(e).position !== 'fixed') continue;
+  const own = [...e.childNodes].filter((n) => n.nodeType === 3).map((n) => n.data).join('');
+  const n = (own.match(/{CJK}/g) || []).length;
+  if (n) {{ e.dataset.cjk = i++; out.push([n, own.trim().slice(0, 30)]); }}
+}}
+return out;
+"""
+
+
+def boxes(page) -> list[tuple[str, int, int]]:
+    """Elements whose Chinese characters are not all drawn by a font that has them: the
+    shipped subset (or an installed CJK font). The browser reports the fonts it drew each
+    element's text with and how many glyphs each drew (DevTools CSS.getPlatformFontsForNode);
+    a character drawn by a font without it is a box (tofu)."""
+    marked = page.js(MARK_CJK)
+    cdp = page.d.execute_cdp_cmd
+    cdp("DOM.enable", {})
+    cdp("CSS.enable", {})
+    # the page's scripts paused while the fonts are read, so no poll re-renders what is marked
+    cdp("Emulation.setScriptExecutionDisabled", {"value": True})
+    try:
+        root = cdp("DOM.getDocument", {"depth": -1})["root"]["nodeId"]
+        nodes = cdp("DOM.querySelectorAll", {"nodeId": root, "selector": "[data-cjk]"})["nodeIds"]
+        fonts = [cdp("CSS.getPlatformFontsForNode", {"nodeId": nid})["fonts"] for nid in nodes]
+    finally:
+        cdp("Emulation.setScriptExecutionDisabled", {"value": False})
+    if len(nodes) != len(marked):  # re-rendered between the marking and the pause: look again
+        return [("re-rendered while marked", len(marked), len(nodes))]
+    bad = []
+    for (n, text), used in zip(marked, fonts):
+        cjk = sum(f["glyphCount"] for f in used if f["isCustomFont"] or "CJK" in f["familyName"])
+        if cjk < n:
+            bad.append((text, n, cjk))
+    return bad

@@ -9,6 +9,8 @@ import pytest
 
 from tests.api.support import OPERATOR
 
+from .harness import boxes
+
 pytestmark = pytest.mark.browser
 
 README_MOLD = {"shape": "plum_blossom", "petals": 6, "r0_mm": 500, "amplitude_mm": 50,
@@ -54,10 +56,21 @@ def test_sign_in_plan_the_readme_request_and_see_the_preview(serve, browser_fact
     assert "X jerk" in summary  # the binding limit, in words
     assert len(page.els("#result-layers tbody tr")) == 5
     # the server's preview (top view over the wall contour, v/a against limits) has loaded
-    page.wait_for(lambda: page.js("const i = document.getElementById('result-preview');"
-                                  "return i.complete && i.naturalWidth > 0"), "the preview image")
+    page.wait_for(lambda: page.el("#result-preview").get_attribute("data-drawn") == f"{plan_id}:en",
+                  "the preview drawn")
+    assert "layer 2: " in page.text("#result-preview") and page.els("#result-preview svg polygon")
     assert len(page.els("#result-side svg line.layer")) == 5
     page.shot("planned", full=True)
+    # in 中文 the drawing is fetched again in Chinese and drawn with the console's font
+    page.js("const s = document.getElementById('lang'); s.value = 'zh';"
+            "s.dispatchEvent(new Event('change'))")
+    page.wait_for(lambda: page.el("#result-preview").get_attribute("data-drawn")
+                  == f"{plan_id}:zh-CN", "the preview in 中文")
+    assert "第 2 层" in page.text("#result-preview")
+    page.wait_for(lambda: boxes(page) == [], "the preview's Chinese without boxes")
+    page.shot("planned-zh", full=True)
+    page.js("const s = document.getElementById('lang'); s.value = 'en';"
+            "s.dispatchEvent(new Event('change'))")
     # offline-capable: every resource came from the service itself, and the page is small
     entries = page.js("return performance.getEntriesByType('resource').map(e => "
                       "[e.name, e.initiatorType, e.transferSize, e.decodedBodySize])")

@@ -11,7 +11,7 @@ import pytest
 
 from tests.api.support import OP, OPERATOR
 
-from .harness import README_REQUEST
+from .harness import README_REQUEST, boxes
 
 pytestmark = pytest.mark.browser
 
@@ -36,47 +36,6 @@ const clipped = [...document.querySelectorAll('button, label, .kv b, th, nav, he
   .map((e) => e.id || e.textContent.trim().slice(0, 30));
 return [wide, clipped];
 """
-
-
-CJK = "[\\u2e80-\\u9fff\\uf900-\\ufaff\\ufe30-\\ufe4f\\uff00-\\uffef]"
-MARK_CJK = f"""
-let i = 0; const out = [];
-for (const e of document.querySelectorAll('[data-cjk]')) e.removeAttribute('data-cjk');
-for (const e of document.body.querySelectorAll('*')) {{
-  if (!e.offsetParent && getComputedStyle(e).position !== 'fixed') continue;
-  const own = [...e.childNodes].filter((n) => n.nodeType === 3).map((n) => n.data).join('');
-  const n = (own.match(/{CJK}/g) || []).length;
-  if (n) {{ e.dataset.cjk = i++; out.push([n, own.trim().slice(0, 30)]); }}
-}}
-return out;
-"""
-
-
-def _boxes(page) -> list[tuple[str, int, int]]:
-    """Elements whose Chinese characters are not all drawn by a font that has them: the
-    shipped subset (or an installed CJK font). The browser reports the fonts it drew each
-    element's text with and how many glyphs each drew (DevTools CSS.getPlatformFontsForNode);
-    a character drawn by a font without it is a box (tofu)."""
-    marked = page.js(MARK_CJK)
-    cdp = page.d.execute_cdp_cmd
-    cdp("DOM.enable", {})
-    cdp("CSS.enable", {})
-    # the page's scripts paused while the fonts are read, so no poll re-renders what is marked
-    cdp("Emulation.setScriptExecutionDisabled", {"value": True})
-    try:
-        root = cdp("DOM.getDocument", {"depth": -1})["root"]["nodeId"]
-        nodes = cdp("DOM.querySelectorAll", {"nodeId": root, "selector": "[data-cjk]"})["nodeIds"]
-        fonts = [cdp("CSS.getPlatformFontsForNode", {"nodeId": nid})["fonts"] for nid in nodes]
-    finally:
-        cdp("Emulation.setScriptExecutionDisabled", {"value": False})
-    if len(nodes) != len(marked):  # re-rendered between the marking and the pause: look again
-        return [("re-rendered while marked", len(marked), len(nodes))]
-    bad = []
-    for (n, text), used in zip(marked, fonts):
-        cjk = sum(f["glyphCount"] for f in used if f["isCustomFont"] or "CJK" in f["familyName"])
-        if cjk < n:
-            bad.append((text, n, cjk))
-    return bad
 
 
 def _size(page, w: int, h: int) -> None:
@@ -153,7 +112,7 @@ def test_every_screen_in_both_languages_at_both_sizes(serve, browser_factory):
                 assert not wide, (lang, w, screen, "horizontal scroll")
                 assert clipped == [], (lang, w, screen, clipped)
                 if lang == "zh":  # the font arrives once; then no character is a box
-                    page.wait_for(lambda: _boxes(page) == [], f"{screen}: Chinese without boxes")
+                    page.wait_for(lambda: boxes(page) == [], f"{screen}: Chinese without boxes")
                 page.shot(f"{lang}-{w}x{h}-{screen}")
     assert page.js("return document.querySelector('label[for=\"f-mold-r0_mm\"]').textContent") == "基圆半径"
     page.wait_for(lambda: page.js("return document.fonts.check('16px MoldcleanSC', '模具清理')"

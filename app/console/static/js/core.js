@@ -91,9 +91,10 @@ export function setOnline(on) {
   for (const fn of listeners) fn(on);
 }
 
-export async function api(method, path, body) {
+// a JSON answer parsed; with { text: true } the answer's text (an SVG drawing)
+export async function api(method, path, body, { text: asText = false } = {}) {
   const kind = method === "GET" ? "read" : path === "/plans" ? "plan" : "command";
-  const headers = { Accept: "application/json" };
+  const headers = { Accept: asText ? "*/*" : "application/json" };
   if (body !== undefined) headers["Content-Type"] = "application/json";
   if (method !== "GET" && state.csrf) headers["X-CSRF-Token"] = state.csrf;
   let r;
@@ -108,6 +109,7 @@ export async function api(method, path, body) {
   }
   setOnline(true);
   const text = await r.text();
+  if (asText && r.ok) return text;
   let data = null;
   try { data = text ? JSON.parse(text) : null; } catch { data = { detail: text }; }
   if (r.status === 401 && path !== "/session") document.dispatchEvent(new Event("signed-out"));

@@ -1,6 +1,6 @@
 // Plan screen: the request form (every field, its unit and its rule in docs/request.md), presets for the
 // three shapes, the server's 422 next to the field it names, the result and a comparison.
-import { $, api, flash, h, isOperator, num, state, t } from "./core.js";
+import { $, api, flash, h, isOperator, num, refusal, said, state, t } from "./core.js";
 import { sectionSketch, sideView } from "./views.js";
 
 // [path, kind, unit, rule, shapes (null = all)]
@@ -50,6 +50,9 @@ let onPlanned = () => {};
 
 export function initPlan(planned) {
   onPlanned = planned;
+  document.addEventListener("language-changed", () => {
+    if (state.currentPlan) showResult(state.currentPlan, { scroll: false });
+  });
   const form = $("#plan-form");
   const preset = $("#preset");
   for (const k of Object.keys(PRESETS))
@@ -204,14 +207,17 @@ export function summaryRows(sm) {
   ];
 }
 
-export function showResult(plan) {
+export function showResult(plan, { scroll = true } = {}) {
   const sm = plan.summary;
   const box = $("#plan-result");
   box.hidden = false;
   $("#result-id").textContent = plan.id;
   $("#result-summary").replaceChildren(...summaryRows(sm).map(([k, v]) =>
     h("div.kv", {}, h("span", { "data-t": k }, t(k)), h("b", {}, v))));
-  const warn = sm.warnings || [];
+  const warn = (sm.warnings || []).map((w, i) => {
+    const c = sm.warning_codes?.[i];
+    return c ? said({ reason: w, reason_code: c.code, reason_args: c.args }) : w;
+  });
   $("#result-warnings").replaceChildren(...(warn.length ? warn : [t("sum.none")]).map((w) => h("li", {}, w)));
   const cols = ["layer.index", "layer.depth", "layer.z", "layer.dir", "layer.wps", "layer.duration",
     "layer.length", "layer.dev", "layer.binding"];
@@ -222,14 +228,38 @@ export function showResult(plan) {
       h("td", {}, t(`opt.${l.direction}`)), h("td", {}, String(l.waypoints)), h("td", {}, num(l.duration_s, 2, "s")),
       h("td", {}, num(l.path_length_mm, 0, "mm")), h("td", {}, num(l.max_deviation_mm, 3, "mm")),
       h("td", {}, limitWords(l.binding))))));
-  const img = $("#result-preview");
-  img.src = `/api/v1/plans/${encodeURIComponent(plan.id)}/preview.svg`;
+  showPreview(plan);
   $("#result-side").replaceChildren(sideView(plan.request.mold, sm.layers || [], -1, null));
-  $("#compare-table").replaceChildren();
+  if (scroll) $("#compare-table").replaceChildren();
   $("#plan-startjob").hidden = !isOperator();
   state.currentPlan = plan;
   // the result replaces the form on screen: its summary and Start are visible without scrolling
-  box.scrollIntoView({ block: "start" });
+  if (scroll) box.scrollIntoView({ block: "start" });
+}
+
+// the service's drawing, in the page (not an <img>): its words in the operator's language are
+// drawn with the console's own Chinese font, which an image could not use
+export async function showPreview(plan) {
+  const box = $("#result-preview");
+  box.dataset.drawn = "";
+  const lang = state.lang === "zh" ? "zh-CN" : "en";
+  let text;
+  try {
+    text = await api("GET", `/plans/${encodeURIComponent(plan.id)}/preview.svg?lang=${lang}`,
+      undefined, { text: true });
+  } catch (e) {
+    box.replaceChildren(h("p.why", {}, refusal(e)));
+    return;
+  }
+  if (state.currentPlan?.id !== plan.id) return;  // another plan was shown meanwhile
+  const svg = new DOMParser().parseFromString(text, "image/svg+xml").documentElement;
+  if (svg.nodeName !== "svg") return;
+  svg.removeAttribute("width");
+  svg.removeAttribute("height");
+  svg.setAttribute("role", "img");
+  svg.setAttribute("aria-label", t("view.preview"));
+  box.replaceChildren(document.importNode(svg, true));
+  box.dataset.drawn = `${plan.id}:${lang}`;
 }
 
 async function compare() {
