@@ -146,11 +146,11 @@ def test_fault_reset_home_resume_then_hold_and_the_alarms(own_serve, browser_fac
     # with its endpoints, stays the API's)
     reason = httpx.get(f"{api}/drives", headers=OP).json()
     assert "POST /api/v1" in reason["reason"] and reason["reason_code"]
-    page.wait_for(lambda: "Reset faults" in page.text("#job-drives"), "the drives' reason in words")
+    page.wait_for(lambda: "Reset drives" in page.text("#job-drives"), "the drives' reason in words")
     assert "POST" not in page.text("#job-drives") and page.text("#job-reason")
     page.js("const s = document.getElementById('lang'); s.value = 'zh';"
             "s.dispatchEvent(new Event('change'))")
-    page.wait_for(lambda: "故障复位" in page.text("#job-drives"), "the drives' reason in 中文")
+    page.wait_for(lambda: "复位驱动器" in page.text("#job-drives"), "the drives' reason in 中文")
     assert page.text("#job-reason").startswith(("驱动器故障", "被服务停止")), page.text("#job-reason")
     page.shot("faulted-zh")
     page.js("const s = document.getElementById('lang'); s.value = 'en';"
