@@ -67,6 +67,7 @@ def test_sign_in_plan_the_readme_request_and_see_the_preview(serve, browser_fact
     page.wait_for(lambda: page.el("#result-preview").get_attribute("data-drawn")
                   == f"{plan_id}:zh-CN", "the preview in 中文")
     assert "第 2 层" in page.text("#result-preview")
+    assert page.text("#result-warnings").startswith("层距取 55.000 mm")  # a warning by its code
     page.wait_for(lambda: boxes(page) == [], "the preview's Chinese without boxes")
     page.shot("planned-zh", full=True)
     page.js("const s = document.getElementById('lang'); s.value = 'en';"

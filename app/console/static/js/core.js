@@ -130,10 +130,14 @@ export function flash(msg, kind = "info") {
 // language: its code's label with the values filled in; the server's own text when the code is
 // unknown (a record older than the codes)
 export function said(o, key = "reason") {
-  const code = o?.[`${key}_code`];
+  return sayCode(o?.[key], o?.[`${key}_code`], o?.[`${key}_args`]);
+}
+
+// the same for a text, its code and the code's values given apart (a plan's warnings)
+export function sayCode(text, code, values) {
   const label = `reason.${code}`;
-  if (!code || t(label) === label) return o?.[key] || "";
-  const args = { ...(o[`${key}_args`] || {}) };
+  if (!code || t(label) === label) return text || "";
+  const args = { ...(values || {}) };
   if (args.action) args.action = t(`act.${args.action}`);
   if (args.state) args.state = stateWord(args.state);
   return t(label, args);

@@ -149,10 +149,10 @@ function listen() {
     if (d.position) showPositions(d.position);
   });
   on("state", (d) => {
-    Object.assign(job, { state: d.state, reason: d.reason, reason_code: d.reason_code,
-      reason_args: d.reason_args });
-    (job.history ||= []).push({ at: d.at, state: d.state, reason: d.reason,
-      reason_code: d.reason_code, reason_args: d.reason_args });
+    const change = { state: d.state, reason: d.reason, reason_code: d.reason_code,
+      reason_args: d.reason_args };
+    Object.assign(job, change);
+    (job.history ||= []).push({ at: d.at, ...change });
     if (SETTLED.has(d.state)) { es.close(); refreshStatus(); }
   });
   on("layer_done", (d) => { job.last_completed_layer = Math.max(job.last_completed_layer ?? -1, d.layer); });

@@ -1,6 +1,6 @@
 // Plan screen: the request form (every field, its unit and its rule in docs/request.md), presets for the
 // three shapes, the server's 422 next to the field it names, the result and a comparison.
-import { $, api, flash, h, isOperator, num, refusal, said, state, t } from "./core.js";
+import { $, api, flash, h, isOperator, num, refusal, sayCode, state, t } from "./core.js";
 import { sectionSketch, sideView } from "./views.js";
 
 // [path, kind, unit, rule, shapes (null = all)]
@@ -214,10 +214,8 @@ export function showResult(plan, { scroll = true } = {}) {
   $("#result-id").textContent = plan.id;
   $("#result-summary").replaceChildren(...summaryRows(sm).map(([k, v]) =>
     h("div.kv", {}, h("span", { "data-t": k }, t(k)), h("b", {}, v))));
-  const warn = (sm.warnings || []).map((w, i) => {
-    const c = sm.warning_codes?.[i];
-    return c ? said({ reason: w, reason_code: c.code, reason_args: c.args }) : w;
-  });
+  const warn = (sm.warnings || []).map((w, i) =>
+    sayCode(w, sm.warning_codes?.[i]?.code, sm.warning_codes?.[i]?.args));
   $("#result-warnings").replaceChildren(...(warn.length ? warn : [t("sum.none")]).map((w) => h("li", {}, w)));
   const cols = ["layer.index", "layer.depth", "layer.z", "layer.dir", "layer.wps", "layer.duration",
     "layer.length", "layer.dev", "layer.binding"];
