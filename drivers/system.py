@@ -143,7 +143,7 @@ class DriveSystem(DriveSequences):
                     cy.monitoring = False
                     cy.sync_enabled = False
                     cy.enqueue(self._nmt(codec.NmtCommand.ENTER_PRE_OPERATIONAL, 0))
-                    cy.wait_for(lambda: not cy._queue, timeout_s)
+                    cy.wait_for(lambda: not cy.tx_queue, timeout_s)
         finally:
             if self._diagnosis is not None:
                 self._diagnosis.close()

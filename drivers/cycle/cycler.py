@@ -40,7 +40,7 @@ from ..transport.cycle_io import cycle_io
 from . import rt
 from .diagnosis import FaultDiagnosis
 from .live import RING, AxisLive
-from .monitor import EMCY, HB, SDO, TPDO, Monitors
+from .monitor import Monitor
 from .native_cycles import NativeCycles
 from .stream import EventQueue, StreamEvent, StreamRun
 
@@ -54,7 +54,11 @@ IDLE_DUTY_REST = 3
 NATIVE_HANDBACK_S = 0.064
 
 
-class Cycler(Monitors, NativeCycles):
+class Cycler:
+    """The cycle thread of one bus, its state, and the control-thread calls into it. Receive
+    dispatch and stop checks are its :attr:`monitor`; the native core's cycles its :attr:`in_core`
+    (None without a core)."""
+
     def __init__(self, bus: can.BusABC, config: BusConfig, events: EventQueue):
         self.bus = bus
         self.cfg = config
@@ -72,7 +76,6 @@ class Cycler(Monitors, NativeCycles):
         self.consecutive_misses = 0
         self.enobufs_retries = 0
         self.send_failures = 0
-        self.bus_condition = codec.BusCondition(False, False, False)
         self.sched = "other"
         self.timer_slack = False
         self.hist = rt.Histogram()
@@ -80,15 +83,17 @@ class Cycler(Monitors, NativeCycles):
         self.measure_work = False
         self.work_ns_total = 0
         self.work_cycles = 0
-        self._queue: collections.deque[can.Message] = collections.deque()
-        self._sync_wall = [0.0] * RING
+        #: frames from the control thread (NMT, SDO), sent a few per cycle
+        self.tx_queue: collections.deque[can.Message] = collections.deque()
+        #: wall time each SYNC went out, by SYNC index % RING (TPDO1 -> SYNC matching)
+        self.sync_wall = [0.0] * RING
         self._cond = threading.Condition()
         self._waiting = 0  # threads inside wait_for (guarded by _cond)
         self.sync_fail_streak = 0  # consecutive cycles whose SYNC could not be sent
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._hb_period_ns = config.host_heartbeat_ms * 1_000_000
-        self._next_hb = 0
+        self.next_hb = 0
         self._sync_msg = can.Message(arbitration_id=codec.SYNC_ID, data=b"", is_extended_id=False)
         self._hb_msg = can.Message(arbitration_id=codec.HEARTBEAT_BASE + config.host_node_id,
                                    data=codec.encode_heartbeat(codec.NmtState.OPERATIONAL),
@@ -97,18 +102,9 @@ class Cycler(Monitors, NativeCycles):
         # reused every cycle, data rewritten in place (see the module docstring)
         self._rpdo_msgs = [can.Message(arbitration_id=cob, data=bytearray(6), is_extended_id=False)
                            for cob in self._rpdo_ids]
-        self._rx_map: dict[int, tuple[int, AxisLive]] = {}
-        for a in self.axes:
-            n = a.node_id
-            self._rx_map[codec.TPDO1_BASE + n] = (TPDO, a)
-            self._rx_map[codec.EMCY_BASE + n] = (EMCY, a)
-            self._rx_map[codec.HEARTBEAT_BASE + n] = (HB, a)
-            self._rx_map[codec.SDO_TX_BASE + n] = (SDO, a)
-        self._fe_windows = [a.following_error_window for a in config.axes]
-        self._hb_limit_ns = config.heartbeat_timeout_ms * 1_000_000
         #: TPDO freshness rule [cycles]; read every cycle (tests tighten it live)
         self._tpdo_timeout_cycles = config.tpdo_timeout_cycles
-        self._half_cycle_ns = self.cycle_ns // 2
+        self.half_cycle_ns = self.cycle_ns // 2
         # transmit "frames": can.Message, or can_frames on SocketCAN and the wire (cycle_io)
         lib = native.load()
         self.io = io = cycle_io(bus, lib, config.cycle_s)
@@ -124,20 +120,30 @@ class Cycler(Monitors, NativeCycles):
         else:
             self._rpdo_tx = list(self._rpdo_msgs)
             self._rpdo_buf = [(m.data, 0) for m in self._rpdo_msgs]
+        self.diagnosis: FaultDiagnosis | None = None  # reads 0x603F after an alarm (its thread)
+        self.monitor = Monitor(self)
         self.core: native.Core | None = None
+        self.in_core: NativeCycles | None = None
         if lib is not None and core_mode:
             self.core = native.Core(
                 lib, core_mode, core_fd, len(self.axes), self.cycle_ns,
-                self._hb_limit_ns, self._hb_period_ns,
+                self.monitor.hb_limit_ns, self._hb_period_ns,
                 max(1, round(NATIVE_HANDBACK_S / config.cycle_s)),
                 bytes(self._sync_tx), bytes(self._hb_tx),
                 (io.wire.tx, io.wire.rx) if io.wire is not None else None,
                 io.wire.doorbell if io.wire is not None else -1)
-        self.native_reasons = {}
+            self.in_core = NativeCycles(self, self.core)
+        #: counters for the benches: cycles run in the core; with ``measure_work``, the core's
+        #: own CPU, the calls, and the CPU of going in and out of it (Python, per call)
+        self.native_cycles = 0
+        self.native_work_ns = 0
+        self.native_work_cycles = 0
+        self.native_calls = 0
+        self.handback_ns = 0
+        self.native_reasons: dict[int, int] = {}  # R_* -> calls that ended so
         self.error: BaseException | None = None
-        self.published: tuple = ()
+        self.published: tuple[int, tuple[tuple[int | None, int | None, int, int], ...]] = (-1, ())
         self.on_bootup: Callable[[AxisLive], None] | None = None
-        self.diagnosis: FaultDiagnosis | None = None  # reads 0x603F after an alarm (its thread)
 
     @property
     def tpdo_timeout_cycles(self) -> int:
@@ -162,6 +168,11 @@ class Cycler(Monitors, NativeCycles):
         why = native.status()
         return why if why.startswith("python") else \
             "python (this bus is neither SocketCAN nor a simulated bus)"
+
+    def drop_core(self) -> None:
+        """Stop using the native core (it refused its arguments): every cycle runs in Python."""
+        self.core = None
+        self.in_core = None
 
     def kick(self) -> None:
         """A control-thread change the native core must see (controlwords, requests, queued
@@ -196,7 +207,7 @@ class Cycler(Monitors, NativeCycles):
 
     # --- control-thread API -------------------------------------------------------------
     def enqueue(self, msg: can.Message) -> None:
-        self._queue.append(msg)
+        self.tx_queue.append(msg)
         self.kick()
 
     def wait_for(self, predicate: Callable[[], bool], timeout: float) -> bool:
@@ -238,26 +249,28 @@ class Cycler(Monitors, NativeCycles):
         cond = self._cond
         stop = self._stop
         next_ns = mono() + cyc
-        core = self.core
+        C = native.C
         try:
             while not stop.is_set():
-                if core is not None and self.sync_enabled and self._native_ready(core):
-                    reason, next_ns = self._native(core, next_ns)
+                in_core = self.in_core
+                if in_core is not None and self.sync_enabled and in_core.ready():
+                    reason, next_ns = in_core.run(next_ns)
+                    st = in_core.core.st
                     if reason in native.HANDED_OVER:  # its frames are out: Python finishes it
-                        t0 = int(core.st[native.S_T0])
-                        self._finish_native(core, reason)
+                        t0 = int(st[C.S_T0])
+                        in_core.finish(reason)
                         if self.measure_work:
                             self.work_ns_total += cpu() - t0
                             self.work_cycles += 1
                         self.cycles += 1
                         next_ns += cyc
-                    if reason not in (native.R_MISS, native.R_REDO):
+                    if reason not in (C.R_MISS, C.R_REDO):
                         with cond:
                             if self._waiting:
                                 cond.notify_all()
                         continue
                     # a late wake-up or a SYNC not sent: this cycle runs in Python from here
-                    now = int(core.st[native.S_NOW])
+                    now = int(st[C.S_NOW])
                     late = now - next_ns
                 else:
                     sleep_until(next_ns)
@@ -333,7 +346,7 @@ class Cycler(Monitors, NativeCycles):
             except can.CanOperationError as exc:
                 if exc.error_code != errno.ENOBUFS:
                     self.send_failures += 1
-                    self._bus_problem(f"send failed: {exc}")
+                    self.bus_problem(f"send failed: {exc}")
                     return False
                 self.enobufs_retries += 1
                 if retried and time.monotonic_ns() >= budget_end_ns:
@@ -342,14 +355,14 @@ class Cycler(Monitors, NativeCycles):
                 retried = True
                 rt.sleep_until_ns(time.monotonic_ns() + 50_000)
 
-    def _bus_problem(self, message: str) -> None:
+    def bus_problem(self, message: str) -> None:
         self.events.put(StreamEvent("bus", time.monotonic(), self.sync_index, message))
         run = self.stream
         if run is not None:
             run.stop("stopped", message)
 
     def _cycle(self, now_ns: int) -> None:
-        budget_end = now_ns + self._half_cycle_ns
+        budget_end = now_ns + self.half_cycle_ns
         failures_before = self.send_failures
         run = self.stream
         send = self._send
@@ -364,7 +377,7 @@ class Cycler(Monitors, NativeCycles):
             else:
                 self.sync_fail_streak = 0
                 s = self.sync_index = self.sync_index + 1
-                self._sync_wall[s % RING] = wall
+                self.sync_wall[s % RING] = wall
                 row = run.next_row(s) if run is not None and run.result is None else None
                 nxt = (s + 1) % RING
                 pack = _CW_POS.pack_into
@@ -381,46 +394,47 @@ class Cycler(Monitors, NativeCycles):
                     ax.ring[nxt] = tgt
                     pack(buf, off, cw, tgt)  # == codec.encode_rpdo1(cw, tgt), in place
                     send(tx, budget_end)
-        if now_ns >= self._next_hb:
-            self._next_hb = now_ns + self._hb_period_ns
+        if now_ns >= self.next_hb:
+            self.next_hb = now_ns + self._hb_period_ns
             send(self._hb_tx, budget_end)
-        self._cycle_rest(run, failures_before, budget_end)
+        self.cycle_rest(run, failures_before, budget_end)
 
-    def _cycle_rest(self, run: StreamRun | None, failures_before: int, budget_end: int,
-                    received: tuple = ()) -> None:
+    def cycle_rest(self, run: StreamRun | None, failures_before: int, budget_end: int,
+                   received: tuple[can.Message, ...] = ()) -> None:
         """The cycle after its SYNC, RPDO1s and heartbeat: queued frames, the drain (first the
         frames ``received`` already), the checks, the published status, the stream step."""
         send = self._send
-        q = self._queue
+        q = self.tx_queue
         if q:
             for _ in range(MAX_QUEUED_PER_CYCLE):
                 if not q:
                     break
                 send(self._frame_of(q.popleft()), budget_end)
         if self.send_failures - failures_before:
-            self._bus_problem(f"persistent ENOBUFS / send failure "
+            self.bus_problem(f"persistent ENOBUFS / send failure "
                               f"({self.send_failures - failures_before} frame(s) this cycle)")
+        monitor = self.monitor
         for msg in received:
-            self._dispatch(msg, self.sync_index)
+            monitor.dispatch(msg, self.sync_index)
         self._drain()
         diag = self.diagnosis
         if diag is not None and diag.results:
-            self._apply_diagnosis(diag)
+            monitor.apply_diagnosis(diag)
         if self.monitoring:
-            self._check(time.monotonic_ns())
+            monitor.check(time.monotonic_ns())
         # published before the stream step so a reader woken by finish() sees this cycle's data
-        self._publish()
+        self.publish()
         if run is not None and run.result is None:
             self._after_stream_cycle(run)
 
-    def _publish(self) -> None:
+    def publish(self) -> None:
         """Replace the status tuple readers see (one reference store; they take no lock)."""
         self.published = (self.sync_index, tuple([(a.statusword, a.actual, a.fe, a.tpdo_sync)
                                                   for a in self.axes]))
 
     def _drain(self) -> None:
         poll = self._poll
-        dispatch = self._dispatch
+        dispatch = self.monitor.dispatch
         s = self.sync_index
         for _ in range(MAX_RX_PER_CYCLE):
             msg = poll()

@@ -3,14 +3,17 @@ EMCY, heartbeat, SDO answer, error frame) into the drives' live state, and the s
 after each cycle's drain (TPDO freshness in SYNCs, heartbeat time-out, fault states, following
 error, leaving Operation Enabled), each raising one alarm per drive.
 
-Mixed into :class:`drivers.cycle.cycler.Cycler`; runs on the cycle thread only. The native core
-(:mod:`drivers.native`) repeats the steady case of ``_dispatch`` (TPDO1, heartbeat) and of
-``_check`` in C and hands everything else back here.
+One :class:`Monitor` belongs to each :class:`drivers.cycle.cycler.Cycler` and runs on its cycle
+thread only; it owns the receive map and the rules' limits and reads the cycle's state (SYNC
+index, stream, flags) from the cycler. The native core (:mod:`drivers.native`) repeats the steady
+case of :meth:`Monitor.dispatch` (TPDO1, heartbeat) and of :meth:`Monitor.check` in C and hands
+everything else back here.
 """
 from __future__ import annotations
 
 import time
 from dataclasses import replace
+from typing import TYPE_CHECKING
 
 import can
 
@@ -23,6 +26,9 @@ from .diagnosis import FaultDiagnosis
 from .live import RING, AxisLive
 from .stream import StreamEvent
 
+if TYPE_CHECKING:
+    from .cycler import Cycler
+
 #: kinds of a received COB-ID in the cycler's receive map
 TPDO, EMCY, HB, SDO = range(4)
 # Enum member access goes through the class (~70 ns each); the checks use bound names
@@ -34,17 +40,39 @@ def position_losing(code: int) -> bool:
     (sensor/encoder 0x73xx, device hardware 0x5xxx, device software 0x6xxx)."""
     return code & 0xFF00 == 0x7300 or code & 0xF000 in (0x5000, 0x6000)
 
-class Monitors:
-    """Mixin: receive dispatch, alarms and stop checks of :class:`~drivers.cycle.cycler.Cycler`."""
+class Monitor:
+    """Receive dispatch, alarms and stop checks of one cycler.
 
-    def _dispatch(self, msg: can.Message, s: int) -> None:
+    Attributes
+    ----------
+    rx_map : dict, COB-ID -> (kind: TPDO/EMCY/HB/SDO, the drive's :class:`AxisLive`)
+    fe_windows : list[int], per drive [counts] — the following-error window
+    hb_limit_ns : int — heartbeat time-out
+    bus_condition : codec.BusCondition — from the last error frame
+    """
+
+    def __init__(self, cycler: Cycler) -> None:
+        self.cy = cycler
+        cfg = cycler.cfg
+        self.rx_map: dict[int, tuple[int, AxisLive]] = {}
+        for a in cycler.axes:
+            n = a.node_id
+            self.rx_map[codec.TPDO1_BASE + n] = (TPDO, a)
+            self.rx_map[codec.EMCY_BASE + n] = (EMCY, a)
+            self.rx_map[codec.HEARTBEAT_BASE + n] = (HB, a)
+            self.rx_map[codec.SDO_TX_BASE + n] = (SDO, a)
+        self.fe_windows = [a.following_error_window for a in cfg.axes]
+        self.hb_limit_ns = cfg.heartbeat_timeout_ms * 1_000_000
+        self.bus_condition = codec.BusCondition(False, False, False)
+
+    def dispatch(self, msg: can.Message, s: int) -> None:
         """One received frame (``s``: this cycle's SYNC index)."""
-        rx_map = self._rx_map
+        rx_map = self.rx_map
         if msg.is_error_frame:
             cond = codec.decode_error_frame(msg.arbitration_id, bytes(msg.data))
             self.bus_condition = cond
             if cond.error_passive or cond.bus_off:
-                self._bus_problem(f"bus {'off' if cond.bus_off else 'error-passive'}")
+                self.cy.bus_problem(f"bus {'off' if cond.bus_off else 'error-passive'}")
             return
         if msg.is_extended_id:
             return
@@ -60,7 +88,7 @@ class Monitors:
             ax.actual = actual
             ts = msg.timestamp
             answered = s - RING + 1
-            wall = self._sync_wall
+            wall = self.cy.sync_wall
             for back in range(0, 3):
                 if s - back >= 0 and ts >= wall[(s - back) % RING]:
                     answered = s - back
@@ -76,7 +104,7 @@ class Monitors:
             ax.emcy = em
             ax.emcy_count += 1
             if em.code != 0:
-                self._alarm(ax, "emcy", f"EMCY 0x{em.code:04X} {em.text}", emcy=em)
+                self.alarm(ax, "emcy", f"EMCY 0x{em.code:04X} {em.text}", emcy=em)
                 if position_losing(em.code):
                     ax.referenced = False
         elif kind == HB:
@@ -88,12 +116,12 @@ class Monitors:
             if st == codec.NmtState.BOOTUP:
                 ax.bootups += 1
                 ax.referenced = False
-                if self.monitoring:
-                    self._alarm(ax, "nmt", "unexpected boot-up (drive reset)")
+                if self.cy.monitoring:
+                    self.alarm(ax, "nmt", "unexpected boot-up (drive reset)")
         elif len(data) == 8:  # SDO
-            self.sdo_responses[ax.node_id].put(bytes(data))
+            self.cy.sdo_responses[ax.node_id].put(bytes(data))
 
-    def _alarm(self, ax: AxisLive, source: str, text: str, emcy: codec.Emcy | None = None) -> None:
+    def alarm(self, ax: AxisLive, source: str, text: str, emcy: codec.Emcy | None = None) -> None:
         em = emcy or ax.emcy if source in ("emcy", "statusword") else emcy
         info = FaultInfo(
             node_id=ax.node_id, source=source,
@@ -104,18 +132,20 @@ class Monitors:
         if ax.alarm and source != "emcy":
             return
         ax.alarm = True
-        self.events.put(StreamEvent("fault", time.monotonic(), self.sync_index, info.describe(),
-                                    node_id=ax.node_id, fault=info))
-        run = self.stream
+        cy = self.cy
+        cy.events.put(StreamEvent("fault", time.monotonic(), cy.sync_index, info.describe(),
+                                  node_id=ax.node_id, fault=info))
+        run = cy.stream
         if run is not None:
             run.stop("faulted", info.describe(), info)
-        if self.diagnosis is not None:  # after the stop is underway; never blocks
-            self.diagnosis.request(ax, info)
+        if cy.diagnosis is not None:  # after the stop is underway; never blocks
+            cy.diagnosis.request(ax, info)
 
-    def _apply_diagnosis(self, diag: FaultDiagnosis) -> None:
+    def apply_diagnosis(self, diag: FaultDiagnosis) -> None:
         """Put the 0x603F codes read since the last cycle into the faults they belong to
         (``AxisLive.fault``, the stream's fault and message) and report each completed fault as
         a follow-up ``"fault"`` event (the cycle thread alone writes these)."""
+        cy = self.cy
         done = diag.results
         while done:
             ax, info, code = done.popleft()
@@ -125,30 +155,33 @@ class Monitors:
             new = replace(info, error_code_603f=code)
             if ax.fault is info:
                 ax.fault = new
-            run = self.stream
+            run = cy.stream
             if run is not None and run.fault is info:
                 if run.message == info.describe():
                     run.message = new.describe()
                 run.fault = new
-            self.events.put(StreamEvent("fault", time.monotonic(), self.sync_index,
-                                        new.describe(), node_id=ax.node_id, fault=new))
+            cy.events.put(StreamEvent("fault", time.monotonic(), cy.sync_index,
+                                      new.describe(), node_id=ax.node_id, fault=new))
 
-    def _check(self, now_ns: int) -> None:
-        s = self.sync_index
-        hb_limit = self._hb_limit_ns
-        tpdo_timeout = self.tpdo_timeout_cycles
-        sync_enabled = self.sync_enabled
-        run = self.stream
+    def check(self, now_ns: int) -> None:
+        """The stop checks after a cycle's drain; one alarm per drive at most."""
+        cy = self.cy
+        s = cy.sync_index
+        hb_limit = self.hb_limit_ns
+        tpdo_timeout = cy.tpdo_timeout_cycles
+        sync_enabled = cy.sync_enabled
+        run = cy.stream
         streaming = run is not None and run.result is None and run.stop_kind is None
-        for ax, window in zip(self.axes, self._fe_windows):
+        alarm = self.alarm
+        for ax, window in zip(cy.axes, self.fe_windows):
             if ax.alarm:
                 continue
             if sync_enabled and s - ax.tpdo_sync > tpdo_timeout:
-                self._alarm(ax, "tpdo-timeout",
+                alarm(ax, "tpdo-timeout",
                             f"no TPDO1 for {s - ax.tpdo_sync} cycles (last answered SYNC {ax.tpdo_sync})")
                 continue
             if ax.hb_ns and now_ns - ax.hb_ns > hb_limit:
-                self._alarm(ax, "heartbeat-timeout",
+                alarm(ax, "heartbeat-timeout",
                             f"no heartbeat for {(now_ns - ax.hb_ns) / 1e6:.0f} ms")
                 continue
             sw = ax.statusword
@@ -157,10 +190,10 @@ class Monitors:
                 if st is None:
                     st = state_of(sw)
                 if st is _FAULT or st is _FAULT_REACTION:
-                    self._alarm(ax, "statusword", f"drive in {st.value}")
+                    alarm(ax, "statusword", f"drive in {st.value}")
                     continue
                 if streaming and st is _OP_ENABLED and abs(ax.fe) > window:
-                    self._alarm(ax, "following-error",
+                    alarm(ax, "following-error",
                                 f"following error {ax.fe} counts above window {window}")
                 elif streaming and st is not _OP_ENABLED:
-                    self._alarm(ax, "statusword", f"drive left operation enabled ({st.value})")
+                    alarm(ax, "statusword", f"drive left operation enabled ({st.value})")

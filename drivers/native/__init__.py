@@ -13,7 +13,7 @@ run both (``MOLDCLEAN_NATIVE=0`` selects the Python cycle everywhere).
 The boundary is ``drivers/native/_cyclecore.h``: every slot index (``S_*`` state, ``A_*`` per drive,
 ``RG_*`` ring header), size and constant (``R_*``, ``MODE_*``, ``RING``, ``RX_RECORD`` …) is
 written there once. The C core compiles it; this module parses it on import (:func:`parse_header`:
-the names become this module's constants) and :func:`load` compares it with the table and ABI
+the names become the attributes of :data:`C`) and :func:`load` compares it with the table and ABI
 version the built library exports (``mc_layout``, ``mc_abi_version``), refusing a library built
 from another header with one log line. The library is built with the package (``setup.py``: the
 optional extension module ``drivers.native._cyclecore``, so an install without a C compiler still
@@ -61,13 +61,26 @@ def parse_header(text: str) -> tuple[int, dict[str, int]]:
     return int(version.group(1)), table
 
 
+class HeaderNames:
+    """The header's names as attributes (``C.S_SYNC``): S_* (state slots, S_LEN of them), A_*
+    (per-drive slots, AX_STRIDE of them), RG_* (ring header, RG_HDR), R_* (why mc_run returned),
+    MODE_*, RING, FRAME, RX_RECORD, MAX_RX, MAX_CYCLES, MAX_AXES. Plain instance attributes (one
+    dict lookup, as fast as a module constant); a name the header lacks is an AttributeError."""
+
+    def __init__(self, table: dict[str, int]) -> None:
+        self.__dict__.update(table)
+
+    def __getattr__(self, name: str) -> int:  # only reached for a name the header lacks
+        raise AttributeError(f"{HEADER.name} defines no {name}")
+
+
 ABI_VERSION, LAYOUT = parse_header(HEADER.read_text())
-# the names of the header as this module's constants: S_* (state slots, S_LEN of them), A_*
-# (per-drive slots, AX_STRIDE of them), RG_* (ring header, RG_HDR), R_* (why mc_run returned),
-# MODE_*, RING, FRAME, RX_RECORD, MAX_RX, MAX_CYCLES, MAX_AXES
-globals().update(LAYOUT)
+#: the header's slots and constants
+C = HeaderNames(LAYOUT)
+#: targets remembered per axis, indexed by SYNC index % RING
+RING = C.RING
 #: reasons after which the last cycle's frames are out and Python finishes that cycle
-HANDED_OVER = (R_AFTER_SEND, R_RX, R_CHECK)
+HANDED_OVER = (C.R_AFTER_SEND, C.R_RX, C.R_CHECK)
 
 _lib: ctypes.CDLL | None | bool = None
 _why = ""
@@ -175,8 +188,8 @@ class Ring:
     that share a side serialise themselves. ``push``/``pop`` go through the library's atomics."""
 
     def __init__(self, lib: ctypes.CDLL, capacity: int, record: int):
-        self.a = np.zeros(RG_HDR + capacity * record // 8, dtype=np.int64)
-        self.a[RG_CAP], self.a[RG_REC] = capacity, record
+        self.a = np.zeros(C.RG_HDR + capacity * record // 8, dtype=np.int64)
+        self.a[C.RG_CAP], self.a[C.RG_REC] = capacity, record
         self.addr = self.a.ctypes.data
         self._push, self._pop, self._len = lib.mc_ring_push, lib.mc_ring_pop, lib.mc_ring_len
         self._out = ctypes.create_string_buffer(record)
@@ -199,7 +212,7 @@ class Core:
 
     Parameters
     ----------
-    mode : MODE_RAW (fd: a bound CAN_RAW socket) or MODE_WIRE (rings: the wire's tx and rx
+    mode : C.MODE_RAW (fd: a bound CAN_RAW socket) or C.MODE_WIRE (rings: the wire's tx and rx
         :class:`Ring`, doorbell: its eventfd, written once a cycle; fd unused)
     fd : int
     n_axes : int
@@ -211,21 +224,21 @@ class Core:
                  hb_limit_ns: int, hb_period_ns: int, max_cycles: int,
                  sync_frame: bytes, hb_frame: bytes, rings: tuple[Ring, Ring] | None = None,
                  doorbell: int = -1):
-        self.st = np.zeros(S_LEN, dtype=np.int64)
+        self.st = np.zeros(C.S_LEN, dtype=np.int64)
         self._rings = rings  # kept alive with the core
         if rings is not None:
-            self.st[S_TXRING], self.st[S_RXRING] = rings[0].addr, rings[1].addr
-        self.st[S_DOORBELL] = doorbell
-        self.ax = np.zeros((n_axes, AX_STRIDE), dtype=np.int64)
+            self.st[C.S_TXRING], self.st[C.S_RXRING] = rings[0].addr, rings[1].addr
+        self.st[C.S_DOORBELL] = doorbell
+        self.ax = np.zeros((n_axes, C.AX_STRIDE), dtype=np.int64)
         self.wall = np.zeros(RING, dtype=np.float64)
-        self.lat = np.zeros(MAX_CYCLES + 1, dtype=np.int64)
-        self.rx = np.zeros(MAX_RX * RX_RECORD, dtype=np.uint8)
+        self.lat = np.zeros(C.MAX_CYCLES + 1, dtype=np.int64)
+        self.rx = np.zeros(C.MAX_RX * C.RX_RECORD, dtype=np.uint8)
         self.tx = np.frombuffer(bytes(sync_frame) + bytes(hb_frame), dtype=np.uint8).copy()
         st = self.st
-        st[S_MODE], st[S_FD], st[S_NAX], st[S_CYCLE_NS] = mode, fd, n_axes, cycle_ns
-        st[S_HB_LIMIT_NS], st[S_HB_PERIOD_NS] = hb_limit_ns, hb_period_ns
-        st[S_MAX_CYCLES] = max(1, min(int(max_cycles), MAX_CYCLES))
-        st[S_HALF_NS] = cycle_ns // 2
+        st[C.S_MODE], st[C.S_FD], st[C.S_NAX], st[C.S_CYCLE_NS] = mode, fd, n_axes, cycle_ns
+        st[C.S_HB_LIMIT_NS], st[C.S_HB_PERIOD_NS] = hb_limit_ns, hb_period_ns
+        st[C.S_MAX_CYCLES] = max(1, min(int(max_cycles), C.MAX_CYCLES))
+        st[C.S_HALF_NS] = cycle_ns // 2
         self._fn, self._kick, self._arm = lib.mc_run, lib.mc_kick, lib.mc_arm
         self._st = self.st.ctypes.data
         self._targets: np.ndarray | None = None
@@ -244,7 +257,7 @@ class Core:
         """The stream's planned rows, shape (n, n_axes), int64, C-contiguous (kept alive)."""
         if targets is not self._targets:
             self._targets = targets
-            self.st[S_NROWS] = targets.shape[0]
+            self.st[C.S_NROWS] = targets.shape[0]
             self._args = (self.st.ctypes.data, self.ax.ctypes.data, targets.ctypes.data,
                           self.wall.ctypes.data, self.lat.ctypes.data, self.rx.ctypes.data,
                           self.tx.ctypes.data)
@@ -255,6 +268,6 @@ class Core:
 
     def rx_records(self) -> list[bytes]:
         """The frames the last :meth:`run` drained and left to Python (``R_RX``)."""
-        n = int(self.st[S_NRX])
-        raw = self.rx[:n * RX_RECORD].tobytes()
-        return [raw[i:i + RX_RECORD] for i in range(0, len(raw), RX_RECORD)]
+        n = int(self.st[C.S_NRX])
+        raw = self.rx[:n * C.RX_RECORD].tobytes()
+        return [raw[i:i + C.RX_RECORD] for i in range(0, len(raw), C.RX_RECORD)]

@@ -66,12 +66,12 @@ def cycle_io(bus: can.BusABC, lib: ctypes.CDLL | None, cycle_s: float) -> CycleI
     if SocketcanIO.usable(bus):
         io = SocketcanIO(bus)
         return CycleIO("raw", io.send, io.poll, io.build, raw_io=io,
-                       core_mode=native.MODE_RAW, core_fd=io.fileno())
+                       core_mode=native.C.MODE_RAW, core_fd=io.fileno())
     if lib is not None and wire_usable(bus):
         wire = Wire(bus, lib, cycle_s)
         wio = WireIO(wire)
         return CycleIO("wire", wio.send, wio.poll, wio.build, wire=wire,
-                       core_mode=native.MODE_WIRE)
+                       core_mode=native.C.MODE_WIRE)
     if type(bus) is InProcessBus:
         return CycleIO("in-process", bus.send, bus.poll)
     recv = bus.recv

@@ -122,7 +122,7 @@ def test_silent_drive_trips_the_tpdo_rule_inside_the_core(strict_config):
         res = h.wait(10)
         assert res.reason == "faulted" and res.fault.source == "tpdo-timeout", res
         assert res.fault.node_id == 3 and f"for {rule + 1} cycles" in res.message
-        assert cy.native_reasons.get(native.R_CHECK, 0) >= 1
+        assert cy.native_reasons.get(native.C.R_CHECK, 0) >= 1
 
 
 def test_following_error_trips_inside_the_core(can_channel):

@@ -63,11 +63,11 @@ def test_the_header_is_the_layout_of_both_sides():
         i += 1
     assert table == native.LAYOUT
     assert lib.mc_abi_version() == native.ABI_VERSION
-    assert native.S_LEN == max(v for k, v in native.LAYOUT.items() if k.startswith("S_"))
-    assert native.AX_STRIDE == native.A_RING + native.RING
+    assert native.C.S_LEN == max(v for k, v in native.LAYOUT.items() if k.startswith("S_"))
+    assert native.C.AX_STRIDE == native.C.A_RING + native.RING
     # the Python sides of the same records and rings
     assert native.RING == live.RING
-    assert wire._RECORD.size == native.RX_RECORD
+    assert wire._RECORD.size == native.C.RX_RECORD
 
 
 def test_the_core_is_an_extension_module_found_by_its_name():
@@ -98,7 +98,7 @@ def test_a_library_of_another_layout_is_refused_naming_the_slots(tmp_path, libra
     library_at(path)
     with DriveSystem(config) as ds:
         assert ds.cycler.cycle_core == "python"
-    k = native.S_KICK
+    k = native.C.S_KICK
     assert refusals(caplog) == [
         "native cycle core refused, the Python cycle runs instead: _cyclecore.so is built from "
         f"another _cyclecore.h (ABI {native.ABI_VERSION}): S_KICK is {k + 1} there, {k} here; "
@@ -138,9 +138,9 @@ def test_the_header_parser_follows_the_headers_rules():
 
 def test_kicks_from_many_threads_are_all_counted():
     lib = native.load()
-    core = native.Core(lib, native.MODE_WIRE, -1, 1, 2_000_000, 1, 1, 1, bytes(16), bytes(16))
+    core = native.Core(lib, native.C.MODE_WIRE, -1, 1, 2_000_000, 1, 1, 1, bytes(16), bytes(16))
     core.arm()
-    assert core.st[native.S_KICK_SEEN] == core.st[native.S_KICK] == 0
+    assert core.st[native.C.S_KICK_SEEN] == core.st[native.C.S_KICK] == 0
     n, per = 4, 5000
 
     def kicks():
@@ -151,6 +151,6 @@ def test_kicks_from_many_threads_are_all_counted():
         t.start()
     for t in threads:
         t.join()
-    assert core.st[native.S_KICK] == n * per
+    assert core.st[native.C.S_KICK] == n * per
     core.arm()
-    assert core.st[native.S_KICK_SEEN] == n * per
+    assert core.st[native.C.S_KICK_SEEN] == n * per
