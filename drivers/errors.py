@@ -78,6 +78,10 @@ class BusError(DriveError):
     """The CAN bus failed: persistent ENOBUFS, error-passive, bus-off, or a send error."""
 
 
+class MotionProcessDied(BusError):
+    """The motion process is gone (killed or crashed): no bus, no drives until reopened."""
+
+
 class StreamRefused(DriveError, ValueError):
     """A target stream was refused before any frame was sent; ``axis``/``index`` locate the cause."""
 

@@ -19,8 +19,9 @@ import queue
 import statistics
 import threading
 import time
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import can
 
@@ -87,7 +88,7 @@ class BusProbe:
     @classmethod
     def open_channel(cls, interface: str, channel: str, bitrate: int | None = None,
                      sdo_timeout_s: float = 0.5) -> BusProbe:
-        from .system import open_bus
+        from .lifecycle import open_bus
 
         return cls(open_bus(interface, channel, bitrate), owns_bus=True, sdo_timeout_s=sdo_timeout_s)
 
@@ -148,13 +149,13 @@ def _reason(exc: DriveError) -> str:
 
 
 def read_node(sdo: SdoClient, node_id: int,
-              beats: list[tuple[float, codec.NmtState]] = ()) -> NodeReport:
+              beats: Sequence[tuple[float, codec.NmtState]] = ()) -> NodeReport:
     """Read the identification and error objects of one node through ``sdo`` (a probe's, or a
     running DriveSystem's); a node that does not answer 0x1000 is not asked anything else."""
     problems: list[str] = []
     state = beats[-1][1] if beats else None
-    common = dict(node_id=node_id, heartbeats=len(beats), nmt_state=state,
-                  heartbeat_period_ms=_period_ms(list(beats)))
+    common: dict[str, Any] = dict(node_id=node_id, heartbeats=len(beats), nmt_state=state,
+                                  heartbeat_period_ms=_period_ms(list(beats)))
     try:
         device_type = sdo.upload(node_id, 0x1000, 0, "u32")
     except DriveTimeout:

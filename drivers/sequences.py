@@ -1,4 +1,5 @@
-"""The DriveSystem's step sequences (mixed into :class:`drivers.system.DriveSystem`):
+"""The DriveSystem's step sequences (the layer of :class:`drivers.system.DriveSystem` on its
+lifecycle, :mod:`drivers.lifecycle`):
 commissioning (NMT reset, every SDO write read back, the mode check, NMT start, first TPDOs),
 the enable walk to Operation Enabled, disable, the fault-reset edge and homing.
 
@@ -13,6 +14,7 @@ from collections.abc import Iterable
 from .config import MODES
 from .cycle.live import AxisLive
 from .errors import CommissioningError, ConfigError, DriveError, DriveFault, DriveTimeout, FaultInfo
+from .lifecycle import DriveLifecycle
 from .protocol import codec
 from .protocol.cia402 import (
     ENABLE_NEXT,
@@ -37,10 +39,10 @@ def interpolation_period(cycle_s: float) -> tuple[int, int]:
     return us // 100, -4
 
 
-class DriveSequences:
+class DriveSequences(DriveLifecycle):
     """Commissioning, enable/disable, fault reset and homing of
-    :class:`~drivers.system.DriveSystem` (which provides ``cycler``, ``config``, ``_sdo``,
-    ``_axes`` and ``_nmt``)."""
+    :class:`~drivers.system.DriveSystem`, on the open bus of its lifecycle (``cycler``,
+    ``config``, ``_sdo``, ``_axes``, ``_nmt``)."""
 
     def _write(self, node: int, index: int, sub: int, value: int, type_: str) -> None:
         self._sdo.download(node, index, sub, value, type_)
@@ -270,7 +272,7 @@ class DriveSequences:
                 ax.controlword = Controlword.ENABLE_OPERATION | 0x10  # bit 4: homing start
                 def attained(ax: AxisLive = ax) -> bool:
                     sw = ax.statusword or 0
-                    return bool(sw & SW_OMS13) or (sw & SW_OMS12 and sw & SW_TARGET_REACHED) or ax.alarm
+                    return bool(sw & SW_OMS13 or (sw & SW_OMS12 and sw & SW_TARGET_REACHED) or ax.alarm)
                 if not cy.wait_for(attained, timeout_s):
                     raise DriveTimeout(f"node {ax.node_id}: homing not attained in {timeout_s} s; "
                                        f"statusword {describe_statusword(ax.statusword or 0)}",
@@ -283,7 +285,9 @@ class DriveSequences:
                 cy.wait_syncs(2, 1.0)
                 self._set_mode(ax.node_id, MODES[ac.mode])
                 start = cy.sync_index
-                cy.wait_for(lambda ax=ax, start=start: ax.tpdo_sync > start + 1, 1.0)
+                def answered(ax: AxisLive = ax, start: int = start) -> bool:
+                    return ax.tpdo_sync > start + 1
+                cy.wait_for(answered, 1.0)
                 ax.hold_target = ax.actual
                 ax.referenced = True
             finally:

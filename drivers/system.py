@@ -1,193 +1,29 @@
 """DriveSystem: commissioning, enable, homing, fault reset and streaming of N CiA 402 drives.
 
 Owns (or borrows) one python-can bus and the one cycle thread (:mod:`drivers.cycle.cycler`). All
-methods here run in the caller's thread and *wait on cycle events* with explicit timeouts; they
-never block the cycle thread and never talk to the socket directly. The step sequences
-(commissioning, enable, disable, fault reset, homing) are in :mod:`drivers.sequences`.
+methods run in the caller's thread and *wait on cycle events* with explicit timeouts; they never
+block the cycle thread and never talk to the socket directly. Three layers, each typed by the
+one beneath: open/close (:mod:`drivers.lifecycle`), the step sequences — commissioning, enable,
+disable, fault reset, homing (:mod:`drivers.sequences`) — and, here, observation and streaming.
+It satisfies :class:`drivers.control.DriveControl`.
 """
 from __future__ import annotations
 
 import time
-from collections.abc import Iterable
-from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import can
 import numpy as np
 
-from .config import BusConfig
+from .control import LATENESS_BOUNDS_US, DriveControl, DriveSnapshot, LatenessHistogram, SystemSnapshot
 from .cycle import rt
-from .cycle.cycler import Cycler
-from .cycle.diagnosis import FaultDiagnosis, diagnosis_timeout_s
-from .cycle.live import AxisLive
 from .cycle.stream import DriveStatus, EventQueue, StreamHandle, StreamRun, StreamSnapshot
-from .errors import DriveError, FaultInfo, StreamRefused
-from .protocol import codec
-from .protocol.cia402 import Controlword, State
-from .protocol.sdo import SdoClient
+from .errors import DriveError, StreamRefused
+from .protocol.cia402 import State
 from .sequences import DriveSequences
-from .transport.virtual_io import open_can
-
-CAN_FILTERS = [{"can_id": base, "can_mask": 0x780, "extended": False}
-               for base in (0x080, 0x180, 0x280, 0x580, 0x700)]
-
-
-@dataclass(frozen=True)
-class DriveSnapshot:
-    name: str
-    node_id: int
-    state: str
-    statusword: int | None
-    actual: int | None
-    following_error: int
-    last_fault: FaultInfo | None
-    alarm: bool
-    referenced: bool
-    tpdo_age_cycles: int | None
-    heartbeat_state: str | None
-    heartbeat_age_ms: float | None
-
-
-#: bucket bounds of the cycle-lateness histogram [µs]
-LATENESS_BOUNDS_US = (25, 50, 100, 200, 500, 1000, 2000, 5000, 10_000, 50_000)
-
-
-@dataclass(frozen=True)
-class SystemSnapshot:
-    cycling: bool
-    sync_index: int
-    deadline_misses: int
-    enobufs_retries: int
-    streaming: bool
-    drives: tuple[DriveSnapshot, ...]
-
-
-@dataclass(frozen=True)
-class LatenessHistogram:
-    """Wake-up lateness of every cycle since the system opened (a Prometheus histogram).
-
-    bounds_us : bucket upper bounds [µs];  le : cycles with lateness ≤ each bound
-    count : all cycles;  sum_us : total lateness [µs] at bin resolution (1 µs below 1 ms)
-    """
-
-    bounds_us: tuple[int, ...]
-    le: tuple[int, ...]
-    count: int
-    sum_us: int
-
-
-def open_bus(interface: str, channel: str, bitrate: int | None = None) -> can.BusABC:
-    """The bus for ``interface``/``channel``, always explicit (no python-can config files/env):
-    ``virtual`` is the in-process bus (:mod:`drivers.transport.virtual_io`), others python-can's."""
-    kwargs: dict = {}
-    if interface == "socketcan":
-        kwargs["can_filters"] = CAN_FILTERS
-    elif interface != "virtual" and bitrate:
-        kwargs["bitrate"] = bitrate
-    return open_can(interface, channel, **kwargs)
 
 
 class DriveSystem(DriveSequences):
-    """The drives on one bus. Use as a context manager; ``close()`` leaves them disabled."""
-
-    def __init__(self, config: BusConfig, bus: can.BusABC | None = None):
-        self.config = config.validate()
-        self._bus = bus
-        self._owns_bus = bus is None
-        self.events = EventQueue(config.events_maxsize)
-        self._cycler: Cycler | None = None
-        self._diagnosis: FaultDiagnosis | None = None
-        self.commissioned = False
-        self._closed = False
-        #: (node, index, sub, value) of every SDO write read back by the last commission()
-        self.writes: list[tuple[int, int, int, int]] = []
-
-    # --- lifecycle ----------------------------------------------------------------------
-    def open(self) -> DriveSystem:
-        if self._cycler is not None:
-            return self
-        if self._bus is None:
-            self._bus = open_bus(self.config.interface, self.config.channel, self.config.bitrate)
-        self._cycler = Cycler(self._bus, self.config, self.events)
-        self._sdo = SdoClient(self._cycler.enqueue, self._cycler.sdo_responses,
-                              self.config.sdo_timeout_s)
-        self._diagnosis = FaultDiagnosis(self._cycler.axes, self._sdo,
-                                         diagnosis_timeout_s(self.config.cycle_s),
-                                         self.config.cycle_s)
-        self._cycler.diagnosis = self._diagnosis.start()
-        self._cycler.start()
-        return self
-
-    def __enter__(self) -> DriveSystem:
-        return self.open()
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-    def close(self, timeout_s: float = 2.0) -> None:
-        """Stop any stream along the path, disable drives, NMT pre-operational, stop the thread."""
-        if self._closed:
-            return
-        self._closed = True
-        cy = self._cycler
-        try:
-            if cy is not None and cy.alive:
-                run = cy.stream
-                if run is not None and not run.done.is_set():
-                    run.request("abort")
-                    run.done.wait(timeout_s)
-                if self.commissioned and cy.sync_enabled:
-                    for ax in cy.axes:
-                        ax.controlword = Controlword.SHUTDOWN
-                        ax.track_actual = True
-                    cy.wait_syncs(3, timeout_s)
-                    cy.monitoring = False
-                    cy.sync_enabled = False
-                    cy.enqueue(self._nmt(codec.NmtCommand.ENTER_PRE_OPERATIONAL, 0))
-                    cy.wait_for(lambda: not cy.tx_queue, timeout_s)
-        finally:
-            if self._diagnosis is not None:
-                self._diagnosis.close()
-            if cy is not None:
-                cy.close()
-                run = cy.stream
-                if run is not None and not run.done.is_set():
-                    run.finish("stopped", "system closed")
-            if self._owns_bus and self._bus is not None:
-                self._bus.shutdown()
-
-    def _crash_for_test(self) -> None:
-        """Test hook: stop the cycle thread *without* any shutdown frames (like ``kill -9``)."""
-        cy = self._cycler
-        if self._diagnosis is not None:
-            self._diagnosis.close()
-        if cy is not None:
-            cy.close()
-            run = cy.stream
-            if run is not None and not run.done.is_set():
-                run.finish("stopped", "host stopped without shutdown (test crash)")
-        self.commissioned = False
-
-    # --- helpers ------------------------------------------------------------------------
-    @property
-    def cycler(self) -> Cycler:
-        if self._cycler is None or not self._cycler.alive:
-            raise DriveError("drive system is not open (use it as a context manager)")
-        return self._cycler
-
-    @staticmethod
-    def _nmt(cmd: codec.NmtCommand, node: int) -> can.Message:
-        return can.Message(arbitration_id=codec.NMT_ID, data=codec.encode_nmt(cmd, node),
-                           is_extended_id=False)
-
-    def _axes(self, names: Iterable[str] | None) -> list[AxisLive]:
-        cy = self.cycler
-        if names is None:
-            return list(cy.axes)
-        out = []
-        for n in names:
-            self.config.axis(n)
-            out.append(next(a for a in cy.axes if a.name == n))
-        return out
+    """The drives on one bus (see the module docstring). Use as a context manager."""
 
     # --- observation --------------------------------------------------------------------
     def actual_positions(self) -> np.ndarray:
@@ -201,7 +37,7 @@ class DriveSystem(DriveSequences):
     def snapshot(self) -> SystemSnapshot:
         cy = self._cycler
         if cy is None:
-            return SystemSnapshot(False, -1, 0, 0, False, ())
+            return SystemSnapshot.closed()
         now = time.monotonic_ns()
         drives = []
         for ax in cy.axes:
@@ -221,7 +57,7 @@ class DriveSystem(DriveSequences):
         it when scraping, not every poll)."""
         cy = self._cycler
         if cy is None:
-            return LatenessHistogram(LATENESS_BOUNDS_US, (0,) * len(LATENESS_BOUNDS_US), 0, 0)
+            return LatenessHistogram.empty()
         le, count, total_us = cy.hist.cumulative(LATENESS_BOUNDS_US)
         return LatenessHistogram(LATENESS_BOUNDS_US, le, count, total_us)
 
@@ -317,3 +153,7 @@ class DriveSystem(DriveSequences):
             deadline_misses=cy.deadline_misses - run.misses0 if cy else 0,
             enobufs_retries=cy.enobufs_retries - run.enobufs0 if cy else 0, drives=drives,
             message=run.message)
+
+
+if TYPE_CHECKING:  # mypy checks that the system answers every call of the Protocol
+    _answers: type[DriveControl] = DriveSystem

@@ -211,7 +211,8 @@ def test_layer_finder_finds_a_planted_cycle_between_subpackages():
 LAYERS = {
     "drivers": [{"drivers.errors"}, {"drivers.protocol", "drivers.config"}, {"drivers.native"},
                 {"drivers.transport"},
-                {"drivers.cycle"}, {"drivers.sequences"}, {"drivers.system", "drivers.sim"},
+                {"drivers.cycle"}, {"drivers.control"}, {"drivers.lifecycle"}, {"drivers.sequences"},
+                {"drivers.system", "drivers.sim"},
                 {"drivers.scan"}, {"drivers.motion_process"}],
     "app": [{"app.planning", "app.reasons"},
             {"app.config", "app.storage", "app.auth", "app.console", "app.schemas"},

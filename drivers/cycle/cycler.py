@@ -28,6 +28,7 @@ import queue
 import threading
 import time
 from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
 import can
 
@@ -38,6 +39,7 @@ from ..protocol.cia402 import CW_OMS4, State, decode_statusword
 from ..protocol.codec import PDO1_LAYOUT as _CW_POS
 from ..transport.cycle_io import cycle_io
 from . import rt
+from .cycle_state import CycleState
 from .diagnosis import FaultDiagnosis
 from .live import RING, AxisLive
 from .monitor import Monitor
@@ -114,6 +116,9 @@ class Cycler:
         core_mode, core_fd = io.core_mode, io.core_fd
         self._sync_tx = self._frame_of(self._sync_msg)
         self._hb_tx = self._frame_of(self._hb_msg)
+        #: the RPDO1 transmit frames of this I/O path, and where each one's 6 data bytes are
+        self._rpdo_tx: list[Any]
+        self._rpdo_buf: list[tuple[bytearray, int]]
         if io.frames:  # can_frames: patch the data
             self._rpdo_tx = [bytearray(self._frame_of(m)) for m in self._rpdo_msgs]  # (offset 8)
             self._rpdo_buf = [(f, 8) for f in self._rpdo_tx]
@@ -132,7 +137,7 @@ class Cycler:
                 bytes(self._sync_tx), bytes(self._hb_tx),
                 (io.wire.tx, io.wire.rx) if io.wire is not None else None,
                 io.wire.doorbell if io.wire is not None else -1)
-            self.in_core = NativeCycles(self, self.core)
+            self.in_core = NativeCycles(self, self.core, self.monitor.fe_windows)
         #: counters for the benches: cycles run in the core; with ``measure_work``, the core's
         #: own CPU, the calls, and the CPU of going in and out of it (Python, per call)
         self.native_cycles = 0
@@ -225,9 +230,9 @@ class Cycler:
             with self._cond:
                 self._waiting += 1
                 try:
-                    seen = self.cycles
-                    self._cond.wait_for(lambda seen=seen: self.cycles != seen or not self.alive,
-                                        min(left, 0.05))
+                    def moved(seen: int = self.cycles) -> bool:
+                        return self.cycles != seen or not self.alive
+                    self._cond.wait_for(moved, min(left, 0.05))
                 finally:
                     self._waiting -= 1
 
@@ -493,3 +498,7 @@ class Cycler:
             ax.track_actual = not keep_enabled
         if keep_enabled:
             self.stream = None
+
+
+if TYPE_CHECKING:  # mypy checks that the cycler is what its parts see
+    _parts_see: type[CycleState] = Cycler

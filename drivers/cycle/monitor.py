@@ -5,15 +5,14 @@ error, leaving Operation Enabled), each raising one alarm per drive.
 
 One :class:`Monitor` belongs to each :class:`drivers.cycle.cycler.Cycler` and runs on its cycle
 thread only; it owns the receive map and the rules' limits and reads the cycle's state (SYNC
-index, stream, flags) from the cycler. The native core (:mod:`drivers.native`) repeats the steady
-case of :meth:`Monitor.dispatch` (TPDO1, heartbeat) and of :meth:`Monitor.check` in C and hands
-everything else back here.
+index, stream, flags) through :class:`~drivers.cycle.cycle_state.CycleState`. The native core
+(:mod:`drivers.native`) repeats the steady case of :meth:`Monitor.dispatch` (TPDO1, heartbeat)
+and of :meth:`Monitor.check` in C and hands everything else back here.
 """
 from __future__ import annotations
 
 import time
 from dataclasses import replace
-from typing import TYPE_CHECKING
 
 import can
 
@@ -22,12 +21,10 @@ from ..protocol import codec
 from ..protocol.cia402 import STATE_MEMO as _STATE_OF
 from ..protocol.cia402 import State, state_of
 from ..protocol.codec import PDO1_LAYOUT as _CW_POS
+from .cycle_state import CycleState
 from .diagnosis import FaultDiagnosis
 from .live import RING, AxisLive
 from .stream import StreamEvent
-
-if TYPE_CHECKING:
-    from .cycler import Cycler
 
 #: kinds of a received COB-ID in the cycler's receive map
 TPDO, EMCY, HB, SDO = range(4)
@@ -51,7 +48,7 @@ class Monitor:
     bus_condition : codec.BusCondition — from the last error frame
     """
 
-    def __init__(self, cycler: Cycler) -> None:
+    def __init__(self, cycler: CycleState) -> None:
         self.cy = cycler
         cfg = cycler.cfg
         self.rx_map: dict[int, tuple[int, AxisLive]] = {}
@@ -100,7 +97,7 @@ class Monitor:
         elif kind == EMCY:
             if len(data) != 8:
                 return
-            em = codec.decode_emcy(data)
+            em = codec.decode_emcy(bytes(data))
             ax.emcy = em
             ax.emcy_count += 1
             if em.code != 0:
@@ -110,7 +107,7 @@ class Monitor:
         elif kind == HB:
             if len(data) != 1:
                 return
-            st = codec.decode_heartbeat(data)
+            st = codec.decode_heartbeat(bytes(data))
             ax.hb_state = st
             ax.hb_ns = time.monotonic_ns()
             if st == codec.NmtState.BOOTUP:

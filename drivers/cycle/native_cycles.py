@@ -2,7 +2,8 @@
 natively, the state going in, the state coming back, and the finish of a handed-back cycle.
 
 One :class:`NativeCycles` belongs to each :class:`drivers.cycle.cycler.Cycler` that has a core and
-runs on its cycle thread only, reading and writing the cycler's state. The core repeats the
+runs on its cycle thread only, reading and writing the cycler's state through
+:class:`~drivers.cycle.cycle_state.CycleState`. The core repeats the
 Python cycle's steady case, so the rule here is: enter only when the Python cycle would do
 nothing but that steady case (a running stream at full rate on integral rows, every drive
 Operation Enabled with no alarm, nothing queued, no request, no diagnosis waiting, no miss
@@ -11,7 +12,6 @@ streak), and on return put back exactly what the Python cycle would have changed
 from __future__ import annotations
 
 import time
-from typing import TYPE_CHECKING
 
 import can
 
@@ -19,11 +19,9 @@ from .. import native
 from ..protocol import codec
 from ..protocol.cia402 import CW_OMS4, State, state_of
 from ..transport.wire import parse_record
+from .cycle_state import CycleState
 from .live import RING
 from .stream import StreamEvent
-
-if TYPE_CHECKING:
-    from .cycler import Cycler
 
 _OP_ENABLED = State.OPERATION_ENABLED
 _NMT_OP = codec.NmtState.OPERATIONAL
@@ -34,9 +32,10 @@ class NativeCycles:
     """The native-core glue of one cycler: whether the next cycles may run in the core, the
     state in and out of it, and the finish of a cycle it handed back."""
 
-    def __init__(self, cycler: Cycler, core: native.Core) -> None:
+    def __init__(self, cycler: CycleState, core: native.Core, fe_windows: list[int]) -> None:
         self.cy = cycler
         self.core = core
+        self.fe_windows = fe_windows  # per drive [counts], the monitor's
 
     def ready(self) -> bool:
         """May the next cycles run in the core? (checked before every call)"""
@@ -82,7 +81,9 @@ class NativeCycles:
         st[_C.S_NEXT_NS] = next_ns
         st[_C.S_SYNC] = cy.sync_index
         st[_C.S_U] = int(sc.u)
-        st[_C.S_SYNC0] = run.sync0
+        sync0 = run.sync0
+        assert sync0 is not None  # ready() checked it
+        st[_C.S_SYNC0] = sync0
         st[_C.S_NEXT_HB] = cy.next_hb
         st[_C.S_ACKED] = run.acked
         st[_C.S_SENT] = run.sent
@@ -90,12 +91,14 @@ class NativeCycles:
         st[_C.S_MEASURE] = 1 if measure else 0
         st[_C.S_WORK_NS] = st[_C.S_WORK_CYCLES] = st[_C.S_ENOBUFS] = st[_C.S_FAILURES] = 0
         core.wall[:] = cy.sync_wall
-        rows = []
-        for ax, window in zip(cy.axes, cy.monitor.fe_windows):
+        rows: list[list[int]] = []
+        for ax, window in zip(cy.axes, self.fe_windows):
             cw = ax.controlword
             if ax.ip_mode and cw & 0x0F == 0x0F:
                 cw |= CW_OMS4
-            rows.append([ax.node_id, cw, ax.statusword, ax.actual, ax.tpdo_sync, ax.fe, window,
+            sw, actual = ax.statusword, ax.actual
+            assert sw is not None and actual is not None  # ready() checked them
+            rows.append([ax.node_id, cw, sw, actual, ax.tpdo_sync, ax.fe, window,
                          ax.hb_ns, ax.tpdo_rx, 1 if ax.hb_state is _NMT_OP else 0, *ax.ring])
         core.ax[:] = rows
         t_out_in = cpu() - t_in if measure else 0

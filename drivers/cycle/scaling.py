@@ -40,8 +40,8 @@ class PathScaler:
         # The cycle thread reads rows through flat memoryviews: a slice's ``tolist()`` gives
         # Python ints/floats directly (no per-row ndarray, no numpy scalars, no extra copy of
         # the whole plan); the arithmetic below is the same IEEE double sequence as numpy's.
-        self._flat = memoryview(self.targets.reshape(-1))
-        self._flat_f = memoryview(self._tf.reshape(-1))
+        self._flat = self.targets.reshape(-1).data
+        self._flat_f = self._tf.reshape(-1).data
         self._a_list = self._a.tolist()
         self.u = 0.0
         self.r = 1.0

@@ -12,10 +12,12 @@ and — simulated — the :class:`~drivers.sim.SimulatedDrives` on the same chan
 ``home/start_stream``
 ``snapshot()``,          query pipe (never behind a homing); ``snapshot()`` of a dead
 ``actual_positions()``   child reports every axis faulted with the reason
-``start_stream`` →       :class:`RemoteStream`: hold/resume/abort/wait/snapshot/events/
-                         state/done/first_sync like :class:`~drivers.cycle.stream.StreamHandle`
+``start_stream`` →       :class:`~drivers.motion_process.remote.RemoteStream`: a
+                         :class:`~drivers.control.StreamControl` like the in-process
+                         :class:`~drivers.cycle.stream.StreamHandle`
 ``events``               system :class:`~drivers.cycle.stream.EventQueue`, fed from the event pipe
-``sim``                  :class:`SimProxy`: the simulator's methods by name (copies back)
+``sim``                  :class:`~drivers.motion_process.remote.SimProxy`: the simulator's
+                         methods by name (copies back)
 ``commissioned``         as of the last answer; False once the child is gone
 =======================  ============================================================
 
@@ -40,13 +42,19 @@ import os
 import signal
 import threading
 import time
-from dataclasses import replace
+from collections.abc import Iterable
+from multiprocessing.connection import Connection
+from multiprocessing.process import BaseProcess
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ..config import BusConfig
-from ..cycle.stream import EventQueue, StreamEvent, StreamResult, StreamSnapshot
-from ..errors import BusError, DriveError, DriveTimeout, FaultInfo
+from ..control import DriveControl, DriveSnapshot, LatenessHistogram, SystemSnapshot
+from ..cycle.rt import CycleTiming
+from ..cycle.stream import EventQueue, StreamEvent, StreamResult
+from ..errors import DriveError, DriveTimeout, FaultInfo, MotionProcessDied
+from .remote import RemoteStream, SimProxy
 from .server import child_main, unpack_error
 
 log = logging.getLogger("drivers.process")
@@ -57,10 +65,6 @@ JOIN_TIMEOUT_S = 15.0
 #: SDO transfers one drive's commissioning makes at most (writes with read-back, checks)
 SDO_PER_DRIVE = 64
 SOURCE = "motion-process"
-
-
-class MotionProcessDied(BusError):
-    """The motion process is gone (killed or crashed): no bus, no drives until reopened."""
 
 
 def _rpc_timeout(timeout_s: float | None, default: float) -> float:
@@ -108,127 +112,6 @@ class _Channel:
                 raise unpack_error(*payload)
 
 
-class RemoteStream:
-    """The parent's handle of a stream run by the motion process (``StreamHandle`` API)."""
-
-    def __init__(self, owner: DriveProcess, sid: int):
-        self._owner, self._sid = owner, sid
-        self._events = EventQueue(owner.config.events_maxsize)
-        self._done = threading.Event()
-        self._result: StreamResult | None = None
-        self._state = "running"
-        self._sync0: int | None = None
-        self._snap: StreamSnapshot | None = None
-
-    # --- commands (like StreamHandle: never raise; a dead child already ended the stream) ----
-    def _request(self, what: str) -> None:
-        if self._done.is_set():
-            return
-        try:
-            self._owner._query.call("stream", (self._sid, what))
-        except MotionProcessDied:
-            pass
-
-    def hold(self) -> None:
-        """Decelerate along the path to standstill and keep position (drives stay enabled)."""
-        self._request("hold")
-
-    def resume(self) -> None:
-        """Ramp the rate back to 1 from a hold, continuing on the planned path."""
-        self._request("resume")
-
-    def abort(self) -> None:
-        """Decelerate along the path to standstill, then disable the drives (0x0006)."""
-        self._request("abort")
-
-    # --- observation ------------------------------------------------------------------
-    def wait(self, timeout_s: float | None = None) -> StreamResult:
-        if not self._done.wait(timeout_s):
-            raise DriveTimeout(f"stream still {self._state} after {timeout_s} s",
-                               observed=self._state)
-        assert self._result is not None
-        return self._result
-
-    @property
-    def first_sync(self) -> int | None:
-        if self._sync0 is None and not self._done.is_set() and self._owner._failure is None:
-            try:
-                self._sync0 = self._owner._query.call("stream", (self._sid, "first_sync"))
-            except MotionProcessDied:
-                pass
-        return self._sync0
-
-    @property
-    def done(self) -> bool:
-        return self._done.is_set()
-
-    @property
-    def state(self) -> str:
-        return self._state
-
-    def events(self) -> EventQueue:
-        return self._events
-
-    def snapshot(self) -> StreamSnapshot:
-        if self._owner._failure is None:
-            try:
-                self._snap = self._owner._query.call("stream", (self._sid, "snapshot"))
-                return self._snap
-            except MotionProcessDied:
-                pass
-        last = self._snap or StreamSnapshot(self._state, 0, -1, 0.0, 0.0, 0, 0, 0, 0, 0, (), "")
-        return replace(last, state=self._state, message=self._owner._failure or last.message)
-
-    # --- fed by the event reader ----------------------------------------------------------
-    def _on_events(self, evs: list[StreamEvent]) -> None:
-        for ev in evs:
-            if ev.kind == "state" and ev.state:
-                self._state = ev.state
-            self._events.put(ev)
-
-    def _finish(self, result: StreamResult, first_sync: int | None) -> None:
-        if self._done.is_set():
-            return
-        self._result = result
-        if first_sync is not None:
-            self._sync0 = first_sync
-        self._state = result.reason
-        self._done.set()
-
-
-class SimProxy:
-    """The simulated drives inside the motion process: any public method of
-    :class:`~drivers.sim.SimulatedDrives` by name (``raise_emcy``, ``silence``, ``drop_tpdo``,
-    ``trace``, ``state``, ``actual``, ``write_trace`` — a path in the child's file system …);
-    results are copies. :meth:`wait_for` evaluates its predicate here, in the parent."""
-
-    def __init__(self, owner: DriveProcess):
-        self._owner = owner
-
-    def __getattr__(self, name: str):
-        if name.startswith("_"):
-            raise AttributeError(name)
-
-        def call(*args, **kwargs):
-            return self._owner._query.call("sim", (name, args, kwargs))
-
-        call.__name__ = name
-        return call
-
-    @property
-    def sync_index(self) -> int:
-        return self._owner._query.call("sim", ("sync_index", (), {}))
-
-    def wait_for(self, predicate, timeout: float) -> bool:
-        """Poll ``predicate()`` (evaluated in the parent) every 5 ms until true or timeout."""
-        deadline = time.monotonic() + timeout
-        while not predicate():
-            if time.monotonic() >= deadline:
-                return bool(predicate())
-            time.sleep(0.005)
-        return True
-
-
 class DriveProcess:
     """The drives on one bus, driven from a spawned motion process. Context manager;
     ``close()`` stops any stream along the path, disables the drives, NMT PRE-OPERATIONAL,
@@ -242,10 +125,10 @@ class DriveProcess:
         self.exit_report = exit_report  # the child writes a JSON report there when it ends
         self.events = EventQueue(config.events_maxsize)
         self.sim = SimProxy(self) if self.simulated else None
-        self._proc = None
+        self._proc: BaseProcess | None = None
         self._cmd: _Channel | None = None
         self._query: _Channel | None = None
-        self._ev_conn = None
+        self._ev_conn: Connection | None = None
         self._reader: threading.Thread | None = None
         self._streams: dict[int, RemoteStream] = {}
         self._sids = itertools.count(1)
@@ -253,7 +136,7 @@ class DriveProcess:
         self._failure: str | None = None
         self._closing = False
         self._bye: str | None = None
-        self._last: object | None = None  # last SystemSnapshot
+        self._last: SystemSnapshot | None = None
         self._lock = threading.Lock()
 
     # --- life cycle -----------------------------------------------------------------------
@@ -309,16 +192,17 @@ class DriveProcess:
             return
         if self._failure is None and proc.is_alive():
             try:
-                self._cmd.call("close", (timeout_s,), timeout=_rpc_timeout(timeout_s, 2.0) + 10)
+                self._pipe(self._cmd).call("close", (timeout_s,), timeout=_rpc_timeout(timeout_s, 2.0) + 10)
             except DriveError as exc:
                 log.warning("motion process close: %s", exc)
         self._terminate()
         for s in list(self._streams.values()):
-            s._finish(StreamResult("stopped", -1, None, "motion process closed"), None)
+            s.finish(StreamResult("stopped", -1, None, "motion process closed"), None)
         self._commissioned = False
 
     def _terminate(self) -> None:
         proc = self._proc
+        assert proc is not None  # only once started
         proc.join(JOIN_TIMEOUT_S if self._failure is None else 1.0)
         if proc.is_alive():
             log.error("motion process %s did not exit: killing it", proc.pid)
@@ -346,6 +230,16 @@ class DriveProcess:
         """Why the motion process is gone (None while it runs or after a normal close)."""
         return self._failure
 
+    def query(self, name: str, args: tuple[Any, ...] = ()) -> Any:
+        """Ask the motion process ``name(*args)`` on the query pipe (never queued behind a
+        command such as homing); :class:`MotionProcessDied` once it is gone."""
+        return self._pipe(self._query).call(name, args)
+
+    def _pipe(self, channel: _Channel | None) -> _Channel:
+        if channel is None:
+            raise DriveError("the motion process is not open (use it as a context manager)")
+        return channel
+
     @property
     def commissioned(self) -> bool:
         return self._failure is None and not self._closing and self._commissioned
@@ -359,6 +253,7 @@ class DriveProcess:
             if self._failure is not None or self._closing:
                 return
             proc = self._proc
+            assert proc is not None  # only the event reader, started with it, gets here
             proc.join(0.5)
             self._failure = (f"motion process (pid {proc.pid}) died ({_exit_text(proc.exitcode)},"
                              f" {why}); a real bus quick-stops the drives on the lost host "
@@ -368,13 +263,14 @@ class DriveProcess:
         fault = FaultInfo(self.config.host_node_id, SOURCE, text=self._failure)
         self.events.put(StreamEvent("fault", time.monotonic(), -1, self._failure, fault=fault))
         for s in list(self._streams.values()):
-            last = s._snap.cycle_acked if s._snap is not None else -1
-            s._on_events([StreamEvent("state", time.monotonic(), -1, self._failure,
+            last = s.last_acked
+            s.on_events([StreamEvent("state", time.monotonic(), -1, self._failure,
                                       state="faulted", fault=fault)])
-            s._finish(StreamResult("faulted", last, fault, self._failure), None)
+            s.finish(StreamResult("faulted", last, fault, self._failure), None)
 
     def _read_events(self) -> None:
         conn = self._ev_conn
+        assert conn is not None  # started by open()
         while True:
             try:
                 msg = conn.recv()
@@ -387,15 +283,15 @@ class DriveProcess:
             elif kind == "stream":
                 s = self._streams.get(msg[1])
                 if s is not None:
-                    s._on_events(msg[2])
+                    s.on_events(msg[2])
             elif kind == "sync0":
                 s = self._streams.get(msg[1])
                 if s is not None:
-                    s._sync0 = msg[2]
+                    s.started(msg[2])
             elif kind == "done":
                 s = self._streams.get(msg[1])
                 if s is not None:
-                    s._finish(msg[2], msg[3])
+                    s.finish(msg[2], msg[3])
             elif kind == "bye":
                 self._bye = msg[1]
         if self._bye is None and not self._closing:
@@ -408,28 +304,28 @@ class DriveProcess:
         # mode check; the pipe must not give up before the child reports which one failed
         own = 3 * (cfg.boot_timeout_s if timeout_s is None else timeout_s) \
             + len(cfg.axes) * (SDO_PER_DRIVE * cfg.sdo_timeout_s + cfg.step_timeout_s)
-        self._cmd.call("commission", (timeout_s,), timeout=own + 10.0)
+        self._pipe(self._cmd).call("commission", (timeout_s,), timeout=own + 10.0)
 
-    def enable(self, timeout_s: float | None = None, axes=None) -> None:
+    def enable(self, timeout_s: float | None = None, axes: Iterable[str] | None = None) -> None:
         axes = None if axes is None else list(axes)
         step = self.config.step_timeout_s
-        self._cmd.call("enable", (timeout_s, axes),
+        self._pipe(self._cmd).call("enable", (timeout_s, axes),
                        timeout=_rpc_timeout(timeout_s, 8 * step) + step)
 
     def disable(self, timeout_s: float | None = None) -> None:
-        self._cmd.call("disable", (timeout_s,),
+        self._pipe(self._cmd).call("disable", (timeout_s,),
                        timeout=_rpc_timeout(timeout_s, 2 * self.config.step_timeout_s))
 
     def reset_faults(self, timeout_s: float | None = None) -> None:
         default = 4 * self.config.step_timeout_s
-        self._cmd.call("reset_faults", (timeout_s,),
+        self._pipe(self._cmd).call("reset_faults", (timeout_s,),
                        timeout=_rpc_timeout(5 * (default if timeout_s is None else timeout_s),
                                             default))
 
-    def home(self, axes=None, timeout_s: float = 30.0) -> None:
-        axes = None if axes is None else list(axes)
-        self._cmd.call("home", (axes, timeout_s),
-                       timeout=_rpc_timeout(len(axes or self.config.axes) * timeout_s, 30.0))
+    def home(self, axes: Iterable[str] | None = None, timeout_s: float = 30.0) -> None:
+        names = None if axes is None else list(axes)
+        self._pipe(self._cmd).call("home", (names, timeout_s),
+                                   timeout=_rpc_timeout(len(names or self.config.axes) * timeout_s, 30.0))
 
     def start_stream(self, targets: np.ndarray, *, first_cycle: int = 0) -> RemoteStream:
         """Like ``DriveSystem.start_stream`` (validated in the child: ``StreamRefused`` with
@@ -441,9 +337,9 @@ class DriveProcess:
             if self._streams[old].done:
                 del self._streams[old]
         try:
-            stream._sync0 = self._cmd.call("start_stream", (sid, np.asarray(targets)),
-                                           {"first_cycle": first_cycle},
-                                           timeout=STREAM_START_TIMEOUT_S)
+            stream.started(self._pipe(self._cmd).call("start_stream", (sid, np.asarray(targets)),
+                                          {"first_cycle": first_cycle},
+                                          timeout=STREAM_START_TIMEOUT_S))
         except BaseException:
             self._streams.pop(sid, None)
             raise
@@ -452,39 +348,33 @@ class DriveProcess:
     # --- observation ----------------------------------------------------------------------
     def actual_positions(self) -> np.ndarray:
         """Position actual of every axis, shape (n_axes,), int64 counts (latest TPDO1)."""
-        return self._query.call("actual_positions")
+        return self.query("actual_positions")
 
-    def lateness_histogram(self):
+    def lateness_histogram(self) -> LatenessHistogram:
         """The child cycle thread's ``LatenessHistogram`` (see DriveSystem); empty when gone."""
-        from ..system import LATENESS_BOUNDS_US, LatenessHistogram
-
         if self._proc is None or self._failure is not None:
-            return LatenessHistogram(LATENESS_BOUNDS_US, (0,) * len(LATENESS_BOUNDS_US), 0, 0)
-        return self._query.call("lateness_histogram")
+            return LatenessHistogram.empty()
+        return self.query("lateness_histogram")
 
-    def cycle_timing(self, measure_work: bool | None = None):
+    def cycle_timing(self, measure_work: bool | None = None) -> CycleTiming:
         """The child cycle thread's ``drivers.cycle.rt.CycleTiming`` (see
         DriveSystem.cycle_timing)."""
-        return self._query.call("cycle_timing", (measure_work,))
+        return self.query("cycle_timing", (measure_work,))
 
-    def snapshot(self):
+    def snapshot(self) -> SystemSnapshot:
         """``SystemSnapshot`` from the child; once the child is gone: every axis ``fault``
         with ``last_fault.source == "motion-process"`` and the reason."""
         if self._proc is None or (self._closing and self._failure is None):
-            from ..system import SystemSnapshot
-
-            return SystemSnapshot(False, -1, 0, 0, False, ())
+            return SystemSnapshot.closed()
         if self._failure is None:
             try:
-                self._last = self._query.call("snapshot")
+                self._last = self.query("snapshot")
                 return self._last
             except MotionProcessDied:
                 pass
         return self._dead_snapshot()
 
-    def _dead_snapshot(self):
-        from ..system import DriveSnapshot, SystemSnapshot
-
+    def _dead_snapshot(self) -> SystemSnapshot:
         last = self._last
         prev = {d.node_id: d for d in last.drives} if last is not None else {}
         drives = []
@@ -510,3 +400,7 @@ def _exit_text(code: int | None) -> str:
         except ValueError:
             return f"killed by signal {-code}"
     return f"exit code {code}"
+
+
+if TYPE_CHECKING:  # mypy checks that the process answers every call of the Protocol
+    _answers: type[DriveControl] = DriveProcess

@@ -113,6 +113,8 @@ def _library_path() -> Path | str:
         return "not built (installed without a C compiler?)"
     except ImportError as exc:  # e.g. a build from before the module had its init function
         return f"not loadable: {exc}"
+    if module.__file__ is None:  # a namespace package of that name, not a built module
+        return "not loadable: drivers.native._cyclecore has no file"
     return Path(module.__file__)
 
 
@@ -171,7 +173,7 @@ def load() -> ctypes.CDLL | None:
         _lib, _why = (lib if lib is not None else False), why
         if lib is None and not why.startswith("not built"):
             log.warning("native cycle core refused, the Python cycle runs instead: %s", why)
-    return _lib or None
+    return _lib if isinstance(_lib, ctypes.CDLL) else None
 
 
 def status() -> str:

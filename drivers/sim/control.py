@@ -123,7 +123,7 @@ def handle(nodes: Mapping[int, SimNode], sync_index: int, can_id: int, data: byt
     cmd = (can_id >> 8) & 0xFF
     node_id = can_id & 0xFF
 
-    def refuse(reason: Refusal) -> tuple[int, bytes]:
+    def refuse(reason: Refusal) -> tuple[list[tuple[int, bytes]], tuple[int, bytes]]:
         return [], (base | REFUSED << 8 | node_id, bytes([cmd, reason]))
 
     try:

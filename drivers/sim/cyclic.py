@@ -1,6 +1,6 @@
 """A simulated drive's behaviour in time: what a SYNC does (latched RPDOs, targets, plant,
 synchronous TPDOs with the injected delays and drops), the heartbeat producer and consumer
-(0x1017, 0x1016 -> 0x6007), the SYNC-loss monitor and when the node next has work (mixed into
+(0x1017, 0x1016 -> 0x6007), the SYNC-loss monitor and when the node next has work (a layer of
 :class:`drivers.sim.node.SimNode`).
 """
 from __future__ import annotations
@@ -9,9 +9,10 @@ from ..protocol import codec
 from ..protocol.cia402 import State
 from . import pdo
 from .objects import PDOS
+from .transfer import ObjectTransfer
 
 
-class CyclicBehaviour:
+class CyclicBehaviour(ObjectTransfer):
     """SYNC, heartbeat and time-driven behaviour of :class:`~drivers.sim.node.SimNode`."""
 
     def _sync(self, data: bytes, now: float) -> list[tuple[int, bytes]]:
@@ -110,7 +111,8 @@ class CyclicBehaviour:
             self.host_hb_lost = True
             out += self._abort_connection(0x8130, now)
         period = self._get(0x1006) / 1e6
-        if self._watching_sync() and now - self.last_sync > self.sync_loss_periods * period:
+        lost_at = self._sync_loss_limit()
+        if lost_at is not None and now > lost_at:
             self.last_sync = None
             out += self.fault(0x8100, now)
         if self.state in (State.QUICK_STOP_ACTIVE, State.FAULT_REACTION_ACTIVE):
@@ -122,13 +124,15 @@ class CyclicBehaviour:
         out += self._event_tpdos(now)
         return out
 
-    def _watching_sync(self) -> bool:
-        """Whether the SYNC-loss monitor runs (one rule for :meth:`tick`, which faults, and
-        :meth:`next_due`, which wakes for it: a wake-up for work tick() will not do would spin
-        the simulator's thread)."""
-        return (self.sync_loss_periods is not None and bool(self._get(0x1006))
-                and self.last_sync is not None and self.state == State.OPERATION_ENABLED
-                and self.nmt == codec.NmtState.OPERATIONAL)
+    def _sync_loss_limit(self) -> float | None:
+        """When the SYNC-loss monitor faults the drive if no SYNC came, or None while it does
+        not run (one rule for :meth:`tick`, which faults, and :meth:`next_due`, which wakes for
+        it: a wake-up for work tick() will not do would spin the simulator's thread)."""
+        periods, period_us, last = self.sync_loss_periods, self._get(0x1006), self.last_sync
+        if (periods is None or not period_us or last is None
+                or self.state != State.OPERATION_ENABLED or self.nmt != codec.NmtState.OPERATIONAL):
+            return None
+        return last + periods * period_us / 1e6
 
     def next_due(self, now: float) -> float:
         """When :meth:`tick` next has something to do (the owner may sleep until then or until
@@ -149,8 +153,9 @@ class CyclicBehaviour:
                 due.append(sent_at + inhibit)
             elif timer:
                 due.append(sent_at + timer)
-        if self._watching_sync():
-            due.append(self.last_sync + self.sync_loss_periods * self._get(0x1006) / 1e6 + 1e-4)
+        lost_at = self._sync_loss_limit()
+        if lost_at is not None:
+            due.append(lost_at + 1e-4)
         if self.state in (State.QUICK_STOP_ACTIVE, State.FAULT_REACTION_ACTIVE):
             due.append(now + 0.002)
         return min(due)

@@ -1,6 +1,6 @@
 """The CiA 402 side of a simulated drive: the state machine driven by the controlword, the
 statusword, homing, the plant (position under v_max/a_max), the following-error monitor and the
-quick-stop / fault-reaction ramps (mixed into :class:`drivers.sim.node.SimNode`).
+quick-stop / fault-reaction ramps (a layer of :class:`drivers.sim.node.SimNode`, on its state).
 """
 from __future__ import annotations
 
@@ -20,11 +20,12 @@ from ..protocol.cia402 import (
     State,
     decode_controlword,
 )
+from .node_state import NodeState
 
 HOMING_METHODS = set(range(1, 36)) | {37}
 
 
-class DriveModel:
+class DriveModel(NodeState):
     """The drive behaviour of :class:`~drivers.sim.node.SimNode` (CiA 402 objects 0x6xxx)."""
 
     @property

@@ -97,13 +97,15 @@ class SimulatedDrives:
 
     # --- the thread ---------------------------------------------------------------------
     def _send(self, frames: list[tuple[int, bytes]], extended: bool = False) -> None:
+        bus = self.bus
+        assert bus is not None  # the thread runs only while the bus is open
         retry = self.tx_retry_s > 0
         for cid, data in frames:
             msg = can.Message(arbitration_id=cid, data=data, is_extended_id=extended)
             deadline = time.monotonic() + self.tx_retry_s
             while True:
                 try:
-                    self.bus.send(msg)
+                    bus.send(msg)
                     self.frames_out += 1
                     break
                 except can.CanOperationError as exc:
@@ -120,6 +122,7 @@ class SimulatedDrives:
 
     def _run(self) -> None:
         bus = self.bus
+        assert bus is not None  # start() opened it
         try:
             now = time.monotonic()
             for n in self.nodes.values():

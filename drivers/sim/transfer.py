@@ -1,4 +1,4 @@
-"""How a simulated drive's objects move: the SDO server and the PDOs (mixed into
+"""How a simulated drive's objects move: the SDO server and the PDOs (a layer of
 :class:`drivers.sim.node.SimNode`).
 
 One write path for both (:meth:`ObjectTransfer.write_object`): a value written by SDO or carried
@@ -10,10 +10,11 @@ from __future__ import annotations
 
 from ..protocol import codec
 from . import pdo
+from .drive_model import DriveModel
 from .objects import PDOS, RW
 
 
-class ObjectTransfer:
+class ObjectTransfer(DriveModel):
     """SDO server, RPDO/TPDO mapping and transfer of :class:`~drivers.sim.node.SimNode`."""
 
     def read_object(self, key: tuple[int, int]) -> int:

@@ -22,6 +22,7 @@ from __future__ import annotations
 import ctypes
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import can
 
@@ -40,9 +41,12 @@ class CycleIO:
     """The cycle thread's send/receive on one bus (see the module)."""
 
     path: str
-    send: Callable[[object], None]
+    #: sends one transmit frame of this path: what ``frame_of`` made of a ``can.Message`` (the
+    #: message itself, or a can_frame's bytes on the raw socket and the wire); ``Any`` because
+    #: the pairing is the path's, not a type's
+    send: Callable[[Any], None]
     poll: Callable[[], can.Message | None]
-    frame_of: Callable[[can.Message], object] = _same
+    frame_of: Callable[[can.Message], Any] = _same
     raw_io: SocketcanIO | None = None
     wire: Wire | None = None
     core_mode: int = 0  # the native core's transport (0: none)

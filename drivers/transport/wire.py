@@ -103,9 +103,10 @@ class Wire:
         self.rx_dropped = 0
         self.doorbell = os.eventfd(0, os.EFD_CLOEXEC)
         self._poll_s = max(0.01, 10 * cycle_s)
-        self._in_process = type(bus) is InProcessBus
-        if self._in_process:  # frames already queued for the cycle thread go first
-            bus.redirect(self.put_rx)
+        #: the project's in-process bus (its own calls), or None for any other bus
+        self._in_process = bus if type(bus) is InProcessBus else None
+        if self._in_process is not None:  # frames already queued for the cycle thread go first
+            self._in_process.redirect(self.put_rx)
         self._stop = threading.Event()
         self._closed = False
         self._thread = threading.Thread(target=self._bridge, name="drivers-wire", daemon=True)
@@ -127,8 +128,8 @@ class Wire:
         msg = parse_record(raw, is_rx=False)
         bus = self.bus
         try:
-            if self._in_process:
-                bus.send_stamped(msg, msg.timestamp)
+            if self._in_process is not None:
+                self._in_process.send_stamped(msg, msg.timestamp)
                 return
             bus.send(msg)
         except can.CanError:
@@ -174,8 +175,8 @@ class Wire:
         if not self._thread.is_alive():
             self._closed = True
             os.close(self.doorbell)
-            if self._in_process:
-                self.bus.redirect(None)
+            if self._in_process is not None:
+                self._in_process.redirect(None)
 
 
 class WireIO:

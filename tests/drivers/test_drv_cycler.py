@@ -17,8 +17,9 @@ from drv_support import SIM_SYNC_LOSS_PERIODS, WrappedBus, make_config, ramp, ru
 
 from drivers.cycle import rt
 from drivers.cycle.scaling import MIN_BUDGET, PathScaler
+from drivers.lifecycle import open_bus
 from drivers.protocol.cia402 import decode_statusword, state_of
-from drivers.system import DriveSystem, open_bus
+from drivers.system import DriveSystem
 
 
 class NumpyScaler:

@@ -5,8 +5,8 @@ from __future__ import annotations
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from drivers.control import LATENESS_BOUNDS_US
 from drivers.cycle.rt import Histogram
-from drivers.system import LATENESS_BOUNDS_US
 
 
 def _bin_value(us: int) -> int:

@@ -2,8 +2,9 @@
 out: found by the HIL scenario under a starving tbf qdisc (tests/hil/test_drives_hil.py)."""
 from drv_support import SIM_SYNC_LOSS_PERIODS, EnobufsBus, make_config, ramp
 
+from drivers.lifecycle import open_bus
 from drivers.sim import SimulatedDrives
-from drivers.system import DriveSystem, open_bus
+from drivers.system import DriveSystem
 
 
 def test_persistent_enobufs_stops_the_stream(can_channel):

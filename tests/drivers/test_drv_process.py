@@ -21,10 +21,11 @@ from drivers.errors import (
     DriveFault,
     DriveTimeout,
     FaultInfo,
+    MotionProcessDied,
     SdoAbort,
     StreamRefused,
 )
-from drivers.motion_process.client import DriveProcess, MotionProcessDied
+from drivers.motion_process.client import DriveProcess
 from drivers.motion_process.server import RemoteTraceback, pack_error, unpack_error
 from drivers.protocol.cia402 import State
 

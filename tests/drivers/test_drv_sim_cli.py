@@ -61,8 +61,9 @@ def test_cli_runs_until_sigterm_and_writes_trace(tmp_path, can_channel):
 
 def test_enobufs_is_retried_and_counted(can_channel):
     cfg = make_config(*can_channel)
+    from drivers.lifecycle import open_bus
     from drivers.sim import SimulatedDrives
-    from drivers.system import DriveSystem, open_bus
+    from drivers.system import DriveSystem
     bus = EnobufsBus(open_bus(cfg.interface, cfg.channel), 0, spaced=True)
     try:
         with SimulatedDrives(can_channel, (1, 2, 3, 4), sync_loss_periods=SIM_SYNC_LOSS_PERIODS) as sim, \

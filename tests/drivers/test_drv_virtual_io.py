@@ -9,8 +9,9 @@ import can
 import pytest
 from drv_support import SIM_SYNC_LOSS_PERIODS, make_config, ramp
 
+from drivers.lifecycle import open_bus
 from drivers.sim import SimulatedDrives
-from drivers.system import DriveSystem, open_bus
+from drivers.system import DriveSystem
 from drivers.transport import virtual_io
 from drivers.transport.cycle_io import cycle_io
 from drivers.transport.virtual_io import InProcessBus, open_can
