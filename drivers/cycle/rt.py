@@ -27,16 +27,18 @@ class _Timespec(ctypes.Structure):
     _fields_ = [("tv_sec", ctypes.c_long), ("tv_nsec", ctypes.c_long)]
 
 
-_libc = None
+_libc: ctypes.CDLL | None = None
+_libc_missing = False
 
 
-def _lib():
-    global _libc
-    if _libc is None:
+def _lib() -> ctypes.CDLL | None:
+    """The C library (loaded once), or None where it cannot be loaded."""
+    global _libc, _libc_missing
+    if _libc is None and not _libc_missing:
         try:
             _libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
         except OSError:
-            _libc = False
+            _libc_missing = True
     return _libc
 
 
