@@ -80,7 +80,7 @@ def pct(a) -> tuple[float, ...]:
 
 def thread_cpu_ns(cy) -> int:
     """The cycle thread's CPU clock, read from this thread (costs the loop nothing)."""
-    return time.clock_gettime_ns(time.pthread_getcpuclockid(cy._thread.ident))
+    return cy.thread_cpu_ns() or 0
 
 
 def interval_stats(ts, cycle: float):

@@ -68,10 +68,9 @@ class DriveSystem(DriveSequences):
         cy = self.cycler
         if measure_work is not None:
             cy.measure_work = bool(measure_work)
-        t = cy._thread
         return rt.CycleTiming(tuple(cy.hist.bins), cy.cycles, cy.deadline_misses,
                               cy.thread_cpu_ns() or 0, cy.work_ns_total, cy.work_cycles,
-                              cy.sched, cy.cycle_ns, t.native_id if t is not None else None,
+                              cy.sched, cy.cycle_ns, cy.thread_id,
                               cy.cycle_core, cy.native_cycles, cy.native_work_ns,
                               cy.native_work_cycles)
 

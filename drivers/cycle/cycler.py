@@ -205,6 +205,12 @@ class Cycler:
     def alive(self) -> bool:
         return self._thread is not None and self._thread.is_alive()
 
+    @property
+    def thread_id(self) -> int | None:
+        """The cycle thread's kernel id (``ps -L``, ``chrt -p``), None before it started."""
+        t = self._thread
+        return t.native_id if t is not None else None
+
     def thread_cpu_ns(self) -> int | None:
         """CPU time the cycle thread has used so far (read from outside: free for the loop)."""
         t = self._thread
