@@ -13,13 +13,18 @@ from __future__ import annotations
 
 import logging
 import threading
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from drivers.control import DriveSnapshot, LatenessHistogram, StreamControl
 from drivers.errors import DriveError, FaultInfo
 
 from ..reasons import Reason, reason
+
+if TYPE_CHECKING:  # imported when the process starts (see _start_process)
+    from drivers.motion_process.client import DriveProcess
+    from drivers.motion_process.remote import SimProxy
 
 log = logging.getLogger("moldclean.hardware")
 FAULT_STATES = ("fault", "fault_reaction_active")
@@ -31,8 +36,8 @@ class Hardware:
         self.config = settings.to_bus_config()
         self.simulated = bool(settings.bus.simulated)
         self.sim_options = dict(sim_options or {})
-        self.sim: Any = None
-        self.system: Any = None
+        self.sim: SimProxy | None = None
+        self.system: DriveProcess | None = None
         self._lock = threading.RLock()
         self.last_error: str = ""
 
@@ -63,12 +68,19 @@ class Hardware:
                 self.system = None
                 self.sim = None
 
+    def _running(self) -> DriveProcess:
+        """The motion process (between open() and close())."""
+        if self.system is None:
+            raise DriveError("the motion process is not running (the service is starting or stopping)")
+        return self.system
+
     def ensure_commissioned(self, raise_: bool = True) -> bool:
         with self._lock:
-            if self.system.commissioned:
+            system = self._running()
+            if system.commissioned:
                 return True
             try:
-                self.system.commission()  # [bus] boot_timeout_ms, sdo_timeout_ms
+                system.commission()  # [bus] boot_timeout_ms, sdo_timeout_ms
                 self.last_error = ""
                 return True
             except DriveError as exc:
@@ -82,11 +94,11 @@ class Hardware:
     def bus_load(self) -> float:
         return float(self.config.bus_load())
 
-    def lateness_histogram(self):
+    def lateness_histogram(self) -> LatenessHistogram | None:
         """drivers' LatenessHistogram of the cycle thread, or None without a drive system."""
         return None if self.system is None else self.system.lateness_histogram()
 
-    def drive_snapshots(self) -> tuple:
+    def drive_snapshots(self) -> tuple[DriveSnapshot, ...]:
         return () if self.system is None else self.system.snapshot().drives
 
     def readiness(self, for_motion: bool = False) -> tuple[bool, Reason]:
@@ -135,31 +147,35 @@ class Hardware:
         ``[bus] state_step_timeout_ms``), home what is unreferenced when ``auto_home``."""
         with self._lock:
             self.ensure_commissioned()
-            self.system.enable(timeout_s)
+            system = self._running()
+            system.enable(timeout_s)
             if auto_home and self.unreferenced():
-                self.system.home(self.unreferenced(), timeout_s=60.0)
+                system.home(self.unreferenced(), timeout_s=60.0)
 
     def home(self, axes: list[str] | None, force: bool = False, timeout_s: float = 60.0) -> None:
         with self._lock:
             self.ensure_commissioned()
-            self.system.enable()  # [bus] state_step_timeout_ms a step
+            system = self._running()
+            system.enable()  # [bus] state_step_timeout_ms a step
             todo = axes if axes is not None else (
                 [d.name for d in self.drive_snapshots()] if force else self.unreferenced())
             if not force:
                 todo = [a for a in todo if a in self.unreferenced()]
             if todo:
-                self.system.home(todo, timeout_s=timeout_s)
+                system.home(todo, timeout_s=timeout_s)
 
     def reset(self) -> None:
         with self._lock:
-            if self.system.failure:  # the motion process died: a new one, drives re-commissioned
-                log.warning("restarting the motion process after: %s", self.system.failure)
-                self.system.close()
+            system = self._running()
+            if system.failure:  # the motion process died: a new one, drives re-commissioned
+                log.warning("restarting the motion process after: %s", system.failure)
+                system.close()
                 self._start_process()
-            if not self.system.commissioned:
+                system = self._running()
+            if not system.commissioned:
                 self.ensure_commissioned()
                 return
-            self.system.reset_faults()
+            system.reset_faults()
 
     def quick_stop(self) -> None:
         with self._lock:
@@ -167,10 +183,12 @@ class Hardware:
                 self.system.disable()
 
     def actual_positions(self) -> np.ndarray:
-        return self.system.actual_positions()
+        """Position actual of every axis, shape (n_axes,), int64 counts."""
+        return self._running().actual_positions()
 
-    def start_stream(self, targets: np.ndarray):
-        return self.system.start_stream(targets)
+    def start_stream(self, targets: np.ndarray) -> StreamControl:
+        """Stream ``targets`` (shape (n, n_axes), int64 counts, one row per cycle)."""
+        return self._running().start_stream(targets)
 
 
 def simulator_options(settings, cfg) -> dict:
