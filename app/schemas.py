@@ -11,9 +11,9 @@ from typing import Annotated, Literal
 from pydantic import BaseModel, ConfigDict, Field, Strict, model_validator
 
 from .config.validation import DISCRIMINATOR_TAGS
-from .planning.layers import DIRECTIONS
+from .planning.layers import Direction
 from .planning.mold import SHAPES
-from .planning.spline import METHODS as INTERPOLATIONS
+from .planning.spline import InterpolationMethod
 
 #: waypoints per layer when neither waypoints_per_layer nor tolerance_mm is given
 DEFAULT_WAYPOINTS = 120
@@ -101,12 +101,12 @@ class Cleaning(_Strict):
     layer_pitch_mm: Num | None = Field(None, ge=0.1, le=10_000)
     depths_mm: list[Annotated[Num, Field(ge=0, le=10_000)]] | None = Field(
         None, min_length=1, max_length=10_000)
-    interpolation: Literal[INTERPOLATIONS] = "improved_bspline"
+    interpolation: InterpolationMethod = "improved_bspline"
     waypoints_per_layer: Int | None = Field(None, ge=6, le=5000)
     tolerance_mm: Num | None = Field(None, ge=0.001, le=100)
     feed_mm_s: Num | None = Field(None, gt=0, le=100_000,
                                   description="tangential feed cap; null = none")
-    direction: Literal[DIRECTIONS] = "alternate"
+    direction: Direction = "alternate"
 
     @model_validator(mode="after")
     def _check(self) -> Cleaning:

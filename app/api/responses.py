@@ -14,9 +14,10 @@ their routes and returned as a ``Response``: there the model documents the body 
 """
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, TypeAlias, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field, WithJsonSchema
+from pydantic.json_schema import SkipJsonSchema
 from starlette.responses import Response, StreamingResponse
 
 from ..jobs.states import JobState
@@ -25,6 +26,11 @@ from ..jobs.states import JobState
 Number = Annotated[float | int, WithJsonSchema({"type": "number"})]
 #: per axis (x, y, z, c) a number
 AxisValues = dict[str, Number]
+
+_T = TypeVar("_T")
+#: a key an answer may lack but never has as ``null``: ``None`` is only the unset default, which
+#: ``response_model_exclude_unset`` leaves out, so the schema shows the type without ``null``
+Omittable: TypeAlias = _T | SkipJsonSchema[None]
 
 
 class Answer(BaseModel):
@@ -254,32 +260,32 @@ class Travel(Answer):
 class PlanSummary(Answer):
     """What the planner reports about a plan. The planner writes every key; a plan registered
     from an older plan directory may lack some (``= None``: optional, not nullable)."""
-    n_layers: int = None
-    n_cycles: int = None
-    cycle_s: Number = None
-    duration_s: Number = None
-    phase_durations_s: dict[str, Number] = None
-    phases: list[str] = None
-    axes: list[str] = None
-    interpolation: str = None
-    direction: str = None
-    brush_offset_mm: Number = None
+    n_layers: Omittable[int] = None
+    n_cycles: Omittable[int] = None
+    cycle_s: Omittable[Number] = None
+    duration_s: Omittable[Number] = None
+    phase_durations_s: Omittable[dict[str, Number]] = None
+    phases: Omittable[list[str]] = None
+    axes: Omittable[list[str]] = None
+    interpolation: Omittable[str] = None
+    direction: Omittable[str] = None
+    brush_offset_mm: Omittable[Number] = None
     layer_pitch_mm: Number | None = None
-    path_length_mm: Number = None
-    contour_length_mm: Number = None
-    max_v: AxisValues = None
-    max_a: AxisValues = None
-    max_j: AxisValues = None
-    limits: Limits = None
-    q_min: AxisValues = None
-    q_max: AxisValues = None
-    max_deviation_mm: Number = None
-    travel: Travel = None
-    pulses_per_unit: AxisValues = None
-    layers: list[LayerSummary] = None
-    warnings: list[str] = None
-    warning_codes: list[Coded] = Field(None, description="each warning as a code of the reason "
-                                                          "table and its values")
+    path_length_mm: Omittable[Number] = None
+    contour_length_mm: Omittable[Number] = None
+    max_v: Omittable[AxisValues] = None
+    max_a: Omittable[AxisValues] = None
+    max_j: Omittable[AxisValues] = None
+    limits: Omittable[Limits] = None
+    q_min: Omittable[AxisValues] = None
+    q_max: Omittable[AxisValues] = None
+    max_deviation_mm: Omittable[Number] = None
+    travel: Omittable[Travel] = None
+    pulses_per_unit: Omittable[AxisValues] = None
+    layers: Omittable[list[LayerSummary]] = None
+    warnings: Omittable[list[str]] = None
+    warning_codes: Omittable[list[Coded]] = Field(
+        None, description="each warning as a code of the reason table and its values")
 
 
 class PlanBrief(Answer):

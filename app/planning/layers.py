@@ -20,6 +20,7 @@ winds +360° and −360° alternately and never has to unwind.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal, TypeAlias, get_args
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -27,7 +28,9 @@ from numpy.typing import ArrayLike
 from .errors import InvalidRequest
 from .path import FloatArray, IntArray
 
-DIRECTIONS = ("alternate", "ccw", "cw")
+#: the traversal directions (module doc): the type of a direction's name, and its values in order
+Direction: TypeAlias = Literal["alternate", "ccw", "cw"]
+DIRECTIONS: tuple[Direction, ...] = get_args(Direction)
 _TOL = 1e-9
 
 

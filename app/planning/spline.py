@@ -38,7 +38,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, TypeAlias
+from typing import Any, Literal, TypeAlias, get_args
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -52,7 +52,9 @@ from .path import FloatArray, IntArray
 ScipyCurve: TypeAlias = Any
 
 H_AUX = 1.0 / 6.0
-METHODS = ("improved_bspline", "bspline", "linear", "c2_spline")
+#: the interpolation methods (module doc): the type of a method's name, and its values in order
+InterpolationMethod: TypeAlias = Literal["improved_bspline", "bspline", "linear", "c2_spline"]
+METHODS: tuple[InterpolationMethod, ...] = get_args(InterpolationMethod)
 
 
 class _Channels:
