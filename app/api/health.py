@@ -86,7 +86,7 @@ def metrics(ctx: Context = Depends(get_ctx), _: Principal = Depends(viewer)) -> 
     counts = ctx.storage.count_jobs_by_state()
     for s in JobState:
         m.sample("moldclean_jobs", counts.get(s.value, 0), state=s.value)
-    ready, _ = ctx.hardware.readiness()
+    ready, _why = ctx.hardware.readiness()
     m.family("moldclean_drives_ready", "gauge", "1 when the drives are commissioned, without fault")
     m.sample("moldclean_drives_ready", int(ready))
     return PlainTextResponse(m.text(), media_type="text/plain; version=0.0.4; charset=utf-8")

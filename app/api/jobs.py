@@ -4,6 +4,7 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import AsyncIterator
+from typing import Any
 
 from fastapi import APIRouter, Depends, Header, Query, Request
 from fastapi.concurrency import run_in_threadpool
@@ -18,7 +19,7 @@ from .responses import EventStreamResponse, JobList, JobStatus
 
 router = APIRouter(tags=["jobs"])
 #: a job status answer: the keys of the runner's dict, the ones of an active job only then
-STATUS = {"response_model": JobStatus, "response_model_exclude_unset": True}
+STATUS: dict[str, Any] = {"response_model": JobStatus, "response_model_exclude_unset": True}
 HEARTBEAT_S = 1.0  #: an idle stream still carries an event this often: a client sees a frozen service
 
 

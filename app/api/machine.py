@@ -28,6 +28,7 @@ def get_machine(request: Request, ctx: Context = Depends(get_ctx),
         if svc.get(key):
             svc[key] = "***"
     listen = getattr(request.app.state, "listen", None) or {}
+    assert ctx.tokens is not None  # the HTTP service always opens its tokens (composition)
     roles = ctx.tokens.roles()
     effective = dict(svc, host=listen.get("host", svc.get("host")),
                      port=listen.get("port", svc.get("port")), data_dir=str(ctx.data_dir),
