@@ -79,7 +79,9 @@ def run(args: argparse.Namespace) -> int:
             plan_id = svc.library.add_dir(plan_dir)
         except PlanFileError as exc:
             return fail(Exit.INVALID, str(exc))
-        stored_hash = svc.storage.get_plan(plan_id)["machine_hash"]
+        stored = svc.storage.get_plan(plan_id)
+        assert stored is not None  # add_dir has just registered it
+        stored_hash = stored["machine_hash"]
         if stored_hash != svc.library.machine_hash:
             return fail(Exit.INVALID, f"{plan_dir} was planned for machine config "
                                       f"{stored_hash}, {args.machine or 'the embedded default'}"

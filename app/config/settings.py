@@ -274,7 +274,7 @@ class MachineSettings(_Strict):
         """Stable hash of what a plan depends on (stored with every plan): machine, axes,
         kinematics and bus — not ``[service]`` (a new token, port or limit does not make the
         stored plans foreign) and not the bus's waiting time-outs, which no plan depends on."""
-        exclude = {"service": True, "bus": set(BUS_TIMEOUT_KEYS)}
+        exclude: dict[str, bool | set[str]] = {"service": True, "bus": set(BUS_TIMEOUT_KEYS)}
         return hashlib.sha256(self.model_dump_json(exclude=exclude).encode()).hexdigest()[:16]
 
 

@@ -7,7 +7,7 @@ and the rule it broke.
 from __future__ import annotations
 
 import re
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -39,7 +39,7 @@ def dotted(loc: Iterable[Any]) -> str:
     return out
 
 
-def _rule(err: dict[str, Any]) -> str:
+def _rule(err: Mapping[str, Any]) -> str:
     msg = str(err.get("msg", "invalid value"))
     # pydantic prefixes messages of custom validators with "Value error, "; drop it
     for prefix in ("Value error, ", "Assertion failed, "):

@@ -94,4 +94,4 @@ def layer_at(plan: Plan, plan_cycle: int) -> int:
     lc = plan.layer_cycles
     if not len(lc):
         return -1
-    return int(min(np.count_nonzero(lc[:, 1] <= plan_cycle), len(lc) - 1))
+    return min(int(np.count_nonzero(lc[:, 1] <= plan_cycle)), len(lc) - 1)

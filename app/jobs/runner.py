@@ -219,9 +219,9 @@ class JobRunner:
                    runs=self.storage.job_runs(job_id), n_layers=len(
                        plan_row["summary"].get("layers") or []), n_cycles=total)
         cycle = int(row["last_cycle_acked"])
-        a = self._active
-        live = a is not None and a.job_id == job_id
-        if live:
+        active = self._active
+        a = active if active is not None and active.job_id == job_id else None
+        if a is not None:
             out["state"] = a.state.value
             cycle = max(cycle, a.plan_cycle)
             out["layer"] = layer_at(a.plan, max(cycle, 0))
@@ -236,7 +236,7 @@ class JobRunner:
         out["cycle"] = cycle
         out["last_event_id"] = self.broker.last_seq(job_id)  # subscribe from here (SSE)
         out["percent"] = round(100.0 * (cycle + 1) / total, 2) if total else 0.0
-        out["eta_s"] = round(max(0, total - 1 - cycle) * cycle_s, 3) if live else None
+        out["eta_s"] = round(max(0, total - 1 - cycle) * cycle_s, 3) if a is not None else None
         return out
 
     def stream_metrics(self) -> dict:
@@ -314,6 +314,7 @@ class JobRunner:
     def _observe(self, a: _Active, snap) -> None:
         a.snap = snap
         seg = a.segment
+        assert seg is not None  # set before the stream that is observed started
         c = seg.plan_cycle(acked_row(snap))
         a.plan_cycle = max(a.plan_cycle, c)
         done = layers_done(a.plan, a.plan_cycle)
@@ -400,7 +401,7 @@ class JobRunner:
                 self.storage.end_run(a.job_id, a.run, state.value, a.plan_cycle)
             if a.plan_cycle >= 0:
                 self.storage.set_last_cycle(a.job_id, a.plan_cycle)
-            stats = {"timing": _timing(a.snap)}
+            stats: dict[str, Any] = {"timing": _timing(a.snap)}
             if cause is not None:
                 stats["cause"] = cause
             self._transition(a, state, why, stats=stats)

@@ -20,13 +20,18 @@ import time
 import uuid
 from collections.abc import Iterable
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeAlias
 
 from ..reasons import Reason
 from .datadir import DB_NAME, FILE_MODE, StorageError, check_data_dir, corrupt_message, move_aside
 from .schema import ALARM_STATES, SCHEMA, add_missing_columns
 
 __all__ = ["ALARM_STATES", "DB_NAME", "Storage", "StorageError", "new_id"]
+
+#: the parameters of one SQL statement, and a statement with them
+Params: TypeAlias = tuple[object, ...]
+Statement: TypeAlias = tuple[str, Params]
+
 
 def new_id(prefix: str) -> str:
     """Short random id, e.g. ``p-3f9c0a1b2d4e``."""
@@ -84,7 +89,7 @@ class Storage:
             self._db.close()
 
     # -- low level ----------------------------------------------------------------------------
-    def _tx(self, statements: Iterable[tuple[str, tuple]]) -> None:
+    def _tx(self, statements: Iterable[Statement]) -> None:
         with self._lock:
             self._db.execute("BEGIN IMMEDIATE")
             try:
@@ -95,11 +100,11 @@ class Storage:
                 raise
             self._db.execute("COMMIT")
 
-    def _all(self, sql: str, args: tuple = ()) -> list[dict[str, Any]]:
+    def _all(self, sql: str, args: Params = ()) -> list[dict[str, Any]]:
         with self._lock:
             return [dict(r) for r in self._db.execute(sql, args).fetchall()]
 
-    def _one(self, sql: str, args: tuple = ()) -> dict[str, Any] | None:
+    def _one(self, sql: str, args: Params = ()) -> dict[str, Any] | None:
         rows = self._all(sql, args)
         return rows[0] if rows else None
 
@@ -160,7 +165,7 @@ class Storage:
         """Record a state change (and optionally the final timing stats); returns its time."""
         now = time.time()
         r = _reason_columns(reason)
-        stmts = [("UPDATE jobs SET state=?, reason=?, reason_code=?, reason_args=?, updated_at=?"
+        stmts: list[Statement] = [("UPDATE jobs SET state=?, reason=?, reason_code=?, reason_args=?, updated_at=?"
                   " WHERE id=?", (state, *r, now, job_id)),
                  ("INSERT INTO job_states (job_id, at, state, reason, reason_code, reason_args)"
                   " VALUES (?,?,?,?,?,?)", (job_id, now, state, *r))]
@@ -274,7 +279,8 @@ class Storage:
     def acknowledge_faults(self, who: str, ids: Iterable[int] | None = None) -> list[int]:
         """Acknowledge the unacknowledged alarms ``ids`` (None: all of them) as ``who``;
         returns the ids acknowledged now (an alarm already acknowledged is left as it was)."""
-        sql, args = "UPDATE faults SET acked_at=?, acked_by=? WHERE acked_at IS NULL", (time.time(), who)
+        sql = "UPDATE faults SET acked_at=?, acked_by=? WHERE acked_at IS NULL"
+        args: Params = (time.time(), who)
         if ids is not None:
             want = [int(i) for i in ids]
             sql += f" AND id IN ({','.join('?' * len(want)) or 'NULL'})"

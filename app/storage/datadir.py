@@ -26,8 +26,9 @@ class StorageError(RuntimeError):
     """The data directory cannot be used as it is; one line naming the path and what to do."""
 
 
-def corrupt_message(db: Path, exc: BaseException) -> str:
-    return (f"{db}: the database is unreadable ({exc}); restore it (with its -wal file) from a "
+def corrupt_message(db: Path, cause: BaseException | str) -> str:
+    """``cause``: sqlite's error, or the reason :func:`_state` found."""
+    return (f"{db}: the database is unreadable ({cause}); restore it (with its -wal file) from a "
             "backup, or start with --fresh-start to keep the old files aside and begin empty")
 
 
