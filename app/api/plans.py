@@ -20,7 +20,8 @@ from ..storage.planfiles import TRAJECTORY_COLUMNS, WAYPOINT_COLUMNS, trajectory
 from . import preview
 from .deps import Context, audited, get_ctx, operator, viewer
 from .errors import error_responses
-from .responses import PlanCreated, PlanList, PlanRecord, SVGResponse, Trajectory, Waypoints
+from .plan_responses import PlanCreated, PlanList, PlanRecord, Trajectory, Waypoints
+from .responses import SVGResponse
 
 router = APIRouter(tags=["plans"])
 ERRORS = error_responses(401, 403, 404, 422, s404="no such plan")

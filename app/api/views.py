@@ -10,7 +10,8 @@ from fastapi import APIRouter, Depends, Query, Response
 from ..auth.tokens import Principal
 from .deps import Context, get_ctx, viewer
 from .errors import error_responses
-from .responses import AuditLog, BrushPath
+from .plan_responses import BrushPath
+from .responses import AuditLog
 
 router = APIRouter(tags=["views"])
 PATH_POINTS = 6000  #: a path longer than this is decimated (every N-th cycle)
