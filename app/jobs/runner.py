@@ -26,10 +26,11 @@ from ..planning.errors import InvalidRequest, PlanningError
 from ..planning.plan import Plan
 from ..reasons import Reason, reason, said
 from ..storage.database import Storage, new_id
+from .answers import LiveJob, job_status, progress_event, timing_json
 from .errors import Busy, InvalidTransition, NotFound, NotReady, PlanMismatch, quoted_id
 from .events import EventBroker
 from .library import PlanLibrary
-from .motion import Segment, acked_row, build_segment, layer_at, layers_done
+from .motion import Segment, acked_row, build_segment, layers_done
 from .states import (
     ACTIVE,
     CAUSE_DRIVE,
@@ -209,35 +210,22 @@ class JobRunner:
         row = self.storage.get_job(job_id)
         return None if row is None else S(row["state"])
 
-    def status(self, job_id: str) -> dict:
+    def status(self, job_id: str) -> dict[str, Any]:
+        """The job's status (:func:`app.jobs.answers.job_status`)."""
         row = self._row(job_id)
         plan_row = self.storage.get_plan(row["plan_id"]) or {"summary": {}}
-        total = int(plan_row["summary"].get("n_cycles") or 0)
-        cycle_s = float(plan_row["summary"].get("cycle_s") or self.machine.cycle_s)
-        out = dict(row, history=self.storage.job_history(job_id),
-                   checkpoints=self.storage.job_checkpoints(job_id),
-                   runs=self.storage.job_runs(job_id), n_layers=len(
-                       plan_row["summary"].get("layers") or []), n_cycles=total)
-        cycle = int(row["last_cycle_acked"])
-        active = self._active
-        a = active if active is not None and active.job_id == job_id else None
-        if a is not None:
-            out["state"] = a.state.value
-            cycle = max(cycle, a.plan_cycle)
-            out["layer"] = layer_at(a.plan, max(cycle, 0))
+        history = self.storage.job_history(job_id)
+        checkpoints = self.storage.job_checkpoints(job_id)
+        runs = self.storage.job_runs(job_id)
+        a = self._active
+        live = None
+        if a is not None and a.job_id == job_id:
             snap = a.snap
-            out["stream"] = None if snap is None else {
-                "state": snap.state, "rate": snap.rate, "cycle_sent": snap.cycle_sent,
-                "cycle_acked": snap.cycle_acked, "message": snap.message}
-            out["timing"] = _timing(snap)
-            out["drives"] = _drives(snap) if snap is not None else self.hardware.drives()
-        else:
-            out["timing"] = row["stats"].get("timing")
-        out["cycle"] = cycle
-        out["last_event_id"] = self.broker.last_seq(job_id)  # subscribe from here (SSE)
-        out["percent"] = round(100.0 * (cycle + 1) / total, 2) if total else 0.0
-        out["eta_s"] = round(max(0, total - 1 - cycle) * cycle_s, 3) if a is not None else None
-        return out
+            live = LiveJob(a.state, a.plan, a.plan_cycle, snap,
+                           self.hardware.drives() if snap is None else None)
+        return job_status(row, plan_row["summary"], history, checkpoints, runs, live,
+                          last_event_id=self.broker.last_seq(job_id),
+                          default_cycle_s=self.machine.cycle_s)
 
     def stream_metrics(self) -> dict:
         a = self._active
@@ -246,7 +234,7 @@ class JobRunner:
         if a is not None and a.snap is not None:
             misses += a.snap.deadline_misses
             cycles += max(0, a.snap.cycle_acked + 1)
-            timing = _timing(a.snap)
+            timing = timing_json(a.snap)
         return {"misses_total": misses, "cycles_total": cycles, "timing": timing}
 
     # ---- the job thread --------------------------------------------------------------------
@@ -323,20 +311,9 @@ class JobRunner:
             self.storage.checkpoint(a.job_id, layer, max(a.plan_cycle, end - 1))
             self.broker.publish(a.job_id, "layer_done", {"layer": layer, "cycle": a.plan_cycle})
             a.next_layer = layer + 1
-        total = len(a.plan.q)
-        self.broker.publish(a.job_id, "progress", {
-            "state": a.state.value, "stream_state": snap.state, "cycle": a.plan_cycle,
-            "n_cycles": total, "percent": round(100.0 * (a.plan_cycle + 1) / total, 2),
-            "eta_s": round(max(0, total - 1 - a.plan_cycle) * self.machine.cycle_s, 3),
-            "layer": layer_at(a.plan, max(a.plan_cycle, 0)), "rate": round(snap.rate, 4),
-            "position": self._position(snap), "timing": _timing(snap)})
-
-    def _position(self, snap) -> list[float | None]:
-        """The drives' actual positions, shape (4,), [mm, mm, mm, deg]; None for a drive whose
-        position has not been seen."""
-        ppu = self.machine.pulses_per_unit
-        return [None if d.actual is None else round(d.actual / float(k), 3)
-                for d, k in zip(snap.drives, ppu)]
+        self.broker.publish(a.job_id, "progress", progress_event(
+            a.state, a.plan, a.plan_cycle, snap, self.machine.cycle_s,
+            self.machine.pulses_per_unit))
 
     def _stream_event(self, a: _Active, ev) -> None:
         if ev.kind == "state" and ev.state == "held":
@@ -352,7 +329,7 @@ class JobRunner:
         self._observe(a, a.handle.snapshot())
         self._totals["misses"] += a.snap.deadline_misses
         self._totals["cycles"] += max(0, a.snap.cycle_acked + 1)
-        self._last_timing = _timing(a.snap)
+        self._last_timing = timing_json(a.snap)
         ended = result.reason
         if ended == "completed":
             with self._lock:
@@ -401,7 +378,7 @@ class JobRunner:
                 self.storage.end_run(a.job_id, a.run, state.value, a.plan_cycle)
             if a.plan_cycle >= 0:
                 self.storage.set_last_cycle(a.job_id, a.plan_cycle)
-            stats: dict[str, Any] = {"timing": _timing(a.snap)}
+            stats: dict[str, Any] = {"timing": timing_json(a.snap)}
             if cause is not None:
                 stats["cause"] = cause
             self._transition(a, state, why, stats=stats)
@@ -458,17 +435,3 @@ class JobRunner:
         ok, why = self.hardware.readiness(for_motion=not self.auto_home)
         if not ok:
             raise NotReady(why.text)
-
-
-def _timing(snap) -> dict:
-    if snap is None:
-        return {}
-    return {"lateness_p50_us": snap.lateness_p50_us, "lateness_p99_us": snap.lateness_p99_us,
-            "lateness_max_us": snap.lateness_max_us, "deadline_misses": snap.deadline_misses,
-            "enobufs_retries": snap.enobufs_retries}
-
-
-def _drives(snap) -> list[dict]:
-    return [{"node_id": d.node_id, "statusword": d.statusword, "actual": d.actual,
-             "following_error": d.following_error, "tpdo_age_cycles": d.tpdo_age_cycles}
-            for d in snap.drives]
