@@ -1,11 +1,10 @@
 """The one job runner, used by the REST service and by ``moldclean run``.
 
-At most one job is active. A job runs in its own thread: enable the drives (homing the
-unreferenced axes when ``auto_home``), a limit-checked move from the drives' actual position to
-the start (the plan's first point, or the start of a later layer; ``planning.travel``), then every planned
-cycle unchanged. While streaming it publishes progress at ``progress_hz`` (≥ 5 Hz), commits a
-checkpoint at every layer boundary the drives have acknowledged, and maps the stream's end to
-the job state: completed, aborted, faulted (decoded reason) or interrupted (service shutdown).
+At most one job is active. A job runs in its own thread (:mod:`app.jobs.execution`): enable the
+drives, a limit-checked move to the start, then every planned cycle unchanged, with progress at
+``progress_hz`` (≥ 5 Hz), a checkpoint at every acknowledged layer boundary, and the stream's end
+mapped to the job state. The runner takes the commands, refuses what the job's state does not
+allow, and answers with the job's status (:mod:`app.jobs.answers`).
 
 Hold, resume and abort go to the streamer, which stops along the path under the axis limits.
 An interrupted or faulted job resumes from the next unfinished layer; finished layers are never
@@ -15,32 +14,20 @@ from __future__ import annotations
 
 import logging
 import threading
-import time
-from dataclasses import dataclass, field
 from typing import Any
 
-from drivers.errors import DriveError, DriveTimeout
-
-from ..hardware.motion import fault_json
-from ..planning.errors import InvalidRequest, PlanningError
+from ..hardware.motion import Hardware
+from ..planning.errors import InvalidRequest
+from ..planning.machine import Machine
 from ..planning.plan import Plan
 from ..reasons import Reason, reason, said
 from ..storage.database import Storage, new_id
-from .answers import LiveJob, job_status, progress_event, timing_json
+from .answers import LiveJob, job_status, timing_json
 from .errors import Busy, InvalidTransition, NotFound, NotReady, PlanMismatch, quoted_id
 from .events import EventBroker
+from .execution import ActiveJob, JobExecution
 from .library import PlanLibrary
-from .motion import Segment, acked_row, build_segment, layers_done
-from .states import (
-    ACTIVE,
-    CAUSE_DRIVE,
-    CAUSE_INFEASIBLE,
-    CAUSE_INTERNAL,
-    CAUSE_INVALID,
-    RESUMABLE,
-    JobState,
-    check_transition,
-)
+from .states import ACTIVE, RESUMABLE, JobState, check_transition
 
 log = logging.getLogger("moldclean.jobs")
 S = JobState
@@ -48,38 +35,20 @@ HOME_TIMEOUT_S = 60.0
 JOIN_TIMEOUT_S = 15.0
 
 
-@dataclass
-class _Active:
-    job_id: str
-    plan_id: str
-    plan: Plan
-    start_layer: int
-    state: JobState
-    thread: threading.Thread | None = None
-    handle: Any = None
-    segment: Segment | None = None
-    run: int = -1
-    abort_requested: bool = False
-    stopped_by: dict | None = None  # {action, who} of an abort or quick stop, for the end
-    shutdown: bool = False
-    next_layer: int = 0          # first layer not yet checkpointed
-    plan_cycle: int = -1         # last plan cycle acknowledged (lower bound)
-    snap: Any = None
-    started: float = field(default_factory=time.monotonic)
-
-
 class JobRunner:
-    def __init__(self, storage: Storage, broker: EventBroker, hardware, machine,
-                 library: PlanLibrary, *, progress_hz: float = 10.0, auto_home: bool = False):
+    def __init__(self, storage: Storage, broker: EventBroker, hardware: Hardware, machine: Machine,
+                 library: PlanLibrary, *, progress_hz: float = 10.0,
+                 auto_home: bool = False) -> None:
         self.storage, self.broker, self.hardware = storage, broker, hardware
         self.machine, self.library = machine, library
         self.period_s = 1.0 / max(progress_hz, 5.0)
         self.auto_home = auto_home
         self._lock = threading.RLock()
-        self._active: _Active | None = None
+        self._active: ActiveJob | None = None
         self._closed = False
-        self._totals = {"misses": 0, "cycles": 0}
-        self._last_timing: dict[str, float] = {}
+        self._execution = JobExecution(storage, broker, hardware, machine, self._lock,
+                                       period_s=self.period_s, auto_home=auto_home,
+                                       release=self._release)
 
     # ---- life cycle ----------------------------------------------------------------------
     def recover(self) -> list[str]:
@@ -128,7 +97,7 @@ class JobRunner:
             a = self._require_active(job_id, "hold")
             check_transition(a.state, S.HOLDING, "hold")
             a.handle.hold()
-            self._transition(a, S.HOLDING, reason("job.hold", who=who))
+            self._execution.transition(a, S.HOLDING, reason("job.hold", who=who))
             return self.status(job_id)
 
     def resume(self, job_id: str, who: str) -> dict:
@@ -137,7 +106,7 @@ class JobRunner:
             if a is not None and a.job_id == job_id:
                 check_transition(a.state, S.RUNNING, "resume")
                 a.handle.resume()
-                self._transition(a, S.RUNNING, reason("job.resumed", who=who))
+                self._execution.transition(a, S.RUNNING, reason("job.resumed", who=who))
                 return self.status(job_id)
             row = self._row(job_id)
             if S(row["state"]) not in RESUMABLE:
@@ -159,7 +128,7 @@ class JobRunner:
                 a.stopped_by = {"action": why, "who": who}
                 if a.handle is not None:
                     a.handle.abort()
-                self._transition(a, S.ABORTING, reason("job.stopping", action=why, who=who))
+                self._execution.transition(a, S.ABORTING, reason("job.stopping", action=why, who=who))
                 return self.status(job_id)
             row = self._row(job_id)
             check_transition(row["state"], S.ABORTED, why)  # interrupted/faulted: no motion
@@ -229,8 +198,9 @@ class JobRunner:
 
     def stream_metrics(self) -> dict:
         a = self._active
-        misses, cycles = self._totals["misses"], self._totals["cycles"]
-        timing = self._last_timing
+        totals = self._execution.totals
+        misses, cycles = totals["misses"], totals["cycles"]
+        timing = self._execution.last_timing
         if a is not None and a.snap is not None:
             misses += a.snap.deadline_misses
             cycles += max(0, a.snap.cycle_acked + 1)
@@ -238,162 +208,22 @@ class JobRunner:
         return {"misses_total": misses, "cycles_total": cycles, "timing": timing}
 
     # ---- the job thread --------------------------------------------------------------------
-    def _launch(self, job_id: str, plan_id: str, plan, layer: int, state: JobState,
+    def _launch(self, job_id: str, plan_id: str, plan: Plan, layer: int, state: JobState,
                 why: Reason) -> None:
-        a = _Active(job_id, plan_id, plan, layer, state, next_layer=layer)
+        a = ActiveJob(job_id, plan_id, plan, layer, state, next_layer=layer)
         self._active = a
-        self._transition(a, S.STARTING, why)
-        a.thread = threading.Thread(target=self._run, args=(a,), name=f"moldclean-{job_id}",
-                                    daemon=True)
+        self._execution.transition(a, S.STARTING, why)
+        a.thread = threading.Thread(target=self._execution.run, args=(a,),
+                                    name=f"moldclean-{job_id}", daemon=True)
         a.thread.start()
 
-    def _run(self, a: _Active) -> None:
-        try:
-            self.hardware.prepare_motion(auto_home=self.auto_home)
-            actual = self.hardware.actual_positions()
-            seg = build_segment(a.plan, self.machine, actual, a.start_layer)
-            with self._lock:
-                if a.abort_requested:
-                    self._end(a, S.INTERRUPTED if a.shutdown else S.ABORTED,
-                              reason("job.stopped_before_motion"))
-                    return
-                a.segment = seg
-                a.run = self.storage.start_run(a.job_id, a.start_layer, seg.first_cycle,
-                                               seg.prefix)
-                a.handle = self.hardware.start_stream(seg.targets)
-                # for the operator: layers counted from 1, times in seconds
-                cyc = self.machine.cycle_s
-                self._transition(a, S.RUNNING, reason(
-                    "job.cleaning", layer=a.start_layer + 1,
-                    approach_s=f"{seg.prefix * cyc:.1f}", total_s=f"{len(seg.targets) * cyc:.0f}"))
-            result = self._monitor(a)
-            self._finish(a, result)
-        except DriveError as exc:
-            self._fault(a, f"{type(exc).__name__}: {exc}", getattr(exc, "fault", None))
-        except PlanningError as exc:  # e.g. the connecting move leaves the joint range
-            self._fault(a, f"{type(exc).__name__}: {exc}", None, cause=CAUSE_INFEASIBLE)
-        except PlanMismatch as exc:
-            self._fault(a, f"{type(exc).__name__}: {exc}", None, cause=CAUSE_INVALID)
-        except Exception as exc:  # keep the service alive, the job record tells why
-            log.exception("job %s failed", a.job_id)
-            self._fault(a, f"{type(exc).__name__}: {exc}", None, cause=CAUSE_INTERNAL)
-        finally:
-            with self._lock:
-                if self._active is a:
-                    self._active = None
-
-    def _monitor(self, a: _Active):
-        next_at = time.monotonic()
-        while True:
-            # absolute deadlines: the snapshot's own time does not stretch the period (a
-            # relative wait published 9.6 instead of 10 per second); no burst after a stall
-            now = time.monotonic()
-            next_at = max(next_at + self.period_s, now)
-            try:
-                result = a.handle.wait(next_at - now)
-            except DriveTimeout:
-                result = None
-            self._observe(a, a.handle.snapshot())
-            for ev in a.handle.events().drain():
-                self._stream_event(a, ev)
-            if result is not None:
-                return result
-
-    def _observe(self, a: _Active, snap) -> None:
-        a.snap = snap
-        seg = a.segment
-        assert seg is not None  # set before the stream that is observed started
-        c = seg.plan_cycle(acked_row(snap))
-        a.plan_cycle = max(a.plan_cycle, c)
-        done = layers_done(a.plan, a.plan_cycle)
-        for layer in range(max(a.next_layer, a.start_layer), done):
-            end = int(a.plan.layer_cycles[layer, 1])
-            self.storage.checkpoint(a.job_id, layer, max(a.plan_cycle, end - 1))
-            self.broker.publish(a.job_id, "layer_done", {"layer": layer, "cycle": a.plan_cycle})
-            a.next_layer = layer + 1
-        self.broker.publish(a.job_id, "progress", progress_event(
-            a.state, a.plan, a.plan_cycle, snap, self.machine.cycle_s,
-            self.machine.pulses_per_unit))
-
-    def _stream_event(self, a: _Active, ev) -> None:
-        if ev.kind == "state" and ev.state == "held":
-            with self._lock:
-                if a.state == S.HOLDING:
-                    self._transition(a, S.HELD, reason("job.held"))
-        elif ev.kind in ("fault", "bus"):
-            detail = fault_json(ev.fault)
-            self.broker.publish(a.job_id, "fault", {"message": ev.message, "node_id": ev.node_id,
-                                                    "fault": detail})
-
-    def _finish(self, a: _Active, result) -> None:
-        self._observe(a, a.handle.snapshot())
-        self._totals["misses"] += a.snap.deadline_misses
-        self._totals["cycles"] += max(0, a.snap.cycle_acked + 1)
-        self._last_timing = timing_json(a.snap)
-        ended = result.reason
-        if ended == "completed":
-            with self._lock:
-                self._transition(a, S.COMPLETING, reason("job.completing"))
-            lc = a.plan.layer_cycles
-            last = len(a.plan.q) - 1
-            for layer in range(max(a.next_layer, a.start_layer), len(lc)):
-                self.storage.checkpoint(a.job_id, layer, last)
-                self.broker.publish(a.job_id, "layer_done", {"layer": layer, "cycle": last})
-            a.plan_cycle = last
-            self.storage.set_last_cycle(a.job_id, last)
-            self._end(a, S.COMPLETED, reason("job.completed"))
-        elif a.shutdown:
-            self._end(a, S.INTERRUPTED, reason("job.shutdown", detail=result.message))
-        elif ended == "aborted":
-            self._end(a, S.ABORTED, reason("job.stopped", **a.stopped_by) if a.stopped_by
-                      else reason("job.stopped_by_stream", detail=result.message or "aborted"))
-        else:  # faulted / stopped: a drive, bus or timing stop condition
-            self._fault(a, result.message or ended, result.fault)
-
-    def _fault(self, a: _Active, message: str, fault, cause: str = CAUSE_DRIVE) -> None:
-        """End the job as faulted. ``cause`` (stored in the job's stats) tells a drive or bus
-        stop from a refused move, a plan that does not fit, or an internal error."""
-        detail = fault_json(fault)
-        if fault is None:
-            why = reason("fault.internal" if cause == CAUSE_INTERNAL else "fault.stream",
-                         detail=message)
-        elif message and message not in fault.describe():
-            why = reason("fault.drive_detail", fault=fault.describe(), detail=message)
-        else:
-            why = reason("fault.drive", fault=fault.describe())
-        # a drive fault stays active until the drives are reset; a job stopped by the service
-        # itself was a moment, cleared when recorded (both wait for an acknowledgement)
-        self.storage.add_fault("drive_fault" if fault is not None else "job_fault", why,
-                               a.job_id, detail, active=fault is not None)
-        self.broker.publish(a.job_id, "fault", {**said(why, "message"), "fault": detail})
+    def _release(self, a: ActiveJob) -> None:
+        """Forget ``a`` as the active job (its thread calls this when the job has ended)."""
         with self._lock:
-            if a.shutdown and fault is None:
-                self._end(a, S.INTERRUPTED, reason("job.shutdown_fault", detail=message))
-            else:
-                self._end(a, S.FAULTED, why, cause)
-
-    def _end(self, a: _Active, state: JobState, why: Reason, cause: str | None = None) -> None:
-        with self._lock:
-            if a.run >= 0:
-                self.storage.end_run(a.job_id, a.run, state.value, a.plan_cycle)
-            if a.plan_cycle >= 0:
-                self.storage.set_last_cycle(a.job_id, a.plan_cycle)
-            stats: dict[str, Any] = {"timing": timing_json(a.snap)}
-            if cause is not None:
-                stats["cause"] = cause
-            self._transition(a, state, why, stats=stats)
             if self._active is a:
                 self._active = None
 
     # ---- helpers ---------------------------------------------------------------------------
-    def _transition(self, a: _Active, new: JobState, why: Reason, stats: dict | None = None):
-        with self._lock:
-            check_transition(a.state, new)
-            self.storage.set_job_state(a.job_id, new.value, why, stats)
-            self.broker.publish(a.job_id, "state", {"state": new.value,
-                                                    "previous": a.state.value, **said(why)})
-            a.state = new
-
     def _transition_row(self, row: dict, new: JobState, why: Reason) -> None:
         check_transition(row["state"], new)
         self.storage.set_job_state(row["id"], new.value, why)
@@ -406,7 +236,7 @@ class JobRunner:
             raise NotFound(f"no job {quoted_id(job_id)}", field="job_id")
         return row
 
-    def _require_active(self, job_id: str, what: str) -> _Active:
+    def _require_active(self, job_id: str, what: str) -> ActiveJob:
         a = self._active
         if a is not None and a.job_id == job_id:
             if a.handle is None:
@@ -423,7 +253,7 @@ class JobRunner:
         if a is not None:
             raise Busy(f"job {a.job_id} is {a.state.value}: only one job runs at a time")
 
-    def _plan_for_motion(self, plan_id: str):
+    def _plan_for_motion(self, plan_id: str) -> Plan:
         row = self.library.record(plan_id)
         if row["machine_hash"] != self.library.machine_hash:
             raise PlanMismatch(f"plan {plan_id} was made for machine config "
