@@ -38,15 +38,14 @@ import numpy as np
 from .errors import InfeasiblePlan
 from .machine import AXES, AxisLimits
 from .path import FloatArray, IntArray, Path
+from .reachability import LineData, ULines
 from .sampling import filtered_schedule, sample_schedule
 from .topp import (
     MAX_DURATION_S,
     GridInfo,
     JerkInfo,
-    LineData,
     Profile,
     Schedule,
-    ULines,
     auto_per_segment,
     binding_shares,
     make_grid,

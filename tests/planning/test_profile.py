@@ -7,7 +7,8 @@ from hypothesis import strategies as st
 from app.planning.errors import InfeasiblePlan, InvalidRequest
 from app.planning.machine import AxisLimits
 from app.planning.profile import make_profile
-from app.planning.topp import _passes, solve_schedule
+from app.planning.reachability import grid_passes
+from app.planning.topp import solve_schedule
 from app.planning.verify import verify_stream
 
 from .conftest import make_circle, make_improved_like, make_polyline, make_random_smooth, plum_waypoints
@@ -75,7 +76,7 @@ def test_forced_zero_one_gridpoint_before_a_rest_point_is_avoided():
     bc, bd = np.ones((n, 1)), np.ones((n, 1))     # x_i ≤ x_{i+1} + 1 (braking)
     X = np.full(n + 1, 10.0)
     X[1], X[-1] = 2.0, 0.0
-    x = _passes(X, fa, fb, bc, bd, np.array([3]), np.ones(n))
+    x = grid_passes(X, fa, fb, bc, bd, np.array([3]), np.ones(n))
     np.testing.assert_allclose(x, [0, 1, 1, 0, 1, 1, 0], atol=1e-9)
 
 
