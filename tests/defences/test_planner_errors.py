@@ -29,7 +29,7 @@ def test_verification_failure_is_422_and_the_worker_survives(start_service):
 
 def test_planner_timeout_counts_from_the_start_of_work_not_the_queue(start_service):
     """Three plans of ≈ 4.4 s each (idle machine) sent at once, timeout 10 s: the third waits
-    ≈ 9 s in the queue, so a timeout counted from the queue (the old behaviour) gave it 503."""
+    ≈ 9 s in the queue, so a timeout counted from the queue would give it 503."""
     import concurrent.futures
 
     import httpx

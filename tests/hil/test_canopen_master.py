@@ -9,8 +9,8 @@ Known canopen 2.4 pitfalls handled here: ``nmt.wait_for_bootup`` / ``wait_for_he
 ``TPDO.wait_for_reception`` wait for the *next* frame after the call, so a frame that arrives
 between the request and the call is missed and the wait runs into its time-out: the tests
 register a callback first and wait on what it recorded. A heartbeat right after an NMT command
-may still carry the old state. canopen has no heartbeat *consumer* time-out (#543, #286): the
-master's own heartbeat is a periodic frame, the drive's reaction is watched as an EMCY.
+may still carry the old state. canopen has no heartbeat *consumer* time-out: the master's own
+heartbeat is a periodic frame, the drive's reaction is watched as an EMCY.
 ``pdo.read()`` needs every mapped object in the EDS. ``BaseNode402`` is not used (its 0.4 s
 per-step time-outs are wall-clock windows).
 """
