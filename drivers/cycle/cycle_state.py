@@ -35,6 +35,7 @@ class CycleState(Protocol):
     monitoring: bool
     sync_wall: list[float]
     next_hb: int
+    cycle_ns: int
     half_cycle_ns: int
     # the control thread's frames and the SDO answers for it
     tx_queue: collections.deque[can.Message]

@@ -28,23 +28,25 @@ import queue
 import threading
 import time
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import can
 
 from .. import native
 from ..config import BusConfig
-from ..protocol import codec
-from ..protocol.cia402 import CW_OMS4, State, decode_statusword
+from ..protocol.cia402 import CW_OMS4
 from ..protocol.codec import PDO1_LAYOUT as _CW_POS
 from ..transport.cycle_io import cycle_io
 from . import rt
+from .cycle_signal import CycleSignal
 from .cycle_state import CycleState
 from .diagnosis import FaultDiagnosis
 from .live import RING, AxisLive
 from .monitor import Monitor
 from .native_cycles import NativeCycles
 from .stream import EventQueue, StreamEvent, StreamRun
+from .stream_end import StreamEnding
+from .tx_frames import TxFrames
 
 MAX_RX_PER_CYCLE = 256
 MAX_QUEUED_PER_CYCLE = 4
@@ -52,14 +54,12 @@ IDLE_NS = 500_000
 #: pre-operational: after each poll the thread sleeps at least this many times the CPU the poll
 #: took (at most a quarter of a CPU however slow the machine)
 IDLE_DUTY_REST = 3
-#: the native core hands back to Python at least this often [s] (snapshot freshness, waiters)
-NATIVE_HANDBACK_S = 0.064
 
 
 class Cycler:
     """The cycle thread of one bus, its state, and the control-thread calls into it. Receive
-    dispatch and stop checks are its :attr:`monitor`; the native core's cycles its :attr:`in_core`
-    (None without a core)."""
+    dispatch and stop checks are its :attr:`monitor`, a stream's end its :attr:`ending`, the
+    native core's cycles its :attr:`in_core` (None without a core)."""
 
     def __init__(self, bus: can.BusABC, config: BusConfig, events: EventQueue):
         self.bus = bus
@@ -89,21 +89,13 @@ class Cycler:
         self.tx_queue: collections.deque[can.Message] = collections.deque()
         #: wall time each SYNC went out, by SYNC index % RING (TPDO1 -> SYNC matching)
         self.sync_wall = [0.0] * RING
-        self._cond = threading.Condition()
-        self._waiting = 0  # threads inside wait_for (guarded by _cond)
+        #: wakes the control threads waiting for a cycle (:meth:`wait_for`)
+        self.cycle_done = CycleSignal()
         self.sync_fail_streak = 0  # consecutive cycles whose SYNC could not be sent
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._hb_period_ns = config.host_heartbeat_ms * 1_000_000
         self.next_hb = 0
-        self._sync_msg = can.Message(arbitration_id=codec.SYNC_ID, data=b"", is_extended_id=False)
-        self._hb_msg = can.Message(arbitration_id=codec.HEARTBEAT_BASE + config.host_node_id,
-                                   data=codec.encode_heartbeat(codec.NmtState.OPERATIONAL),
-                                   is_extended_id=False)
-        self._rpdo_ids = [codec.RPDO1_BASE + a.node_id for a in self.axes]
-        # reused every cycle, data rewritten in place (see the module docstring)
-        self._rpdo_msgs = [can.Message(arbitration_id=cob, data=bytearray(6), is_extended_id=False)
-                           for cob in self._rpdo_ids]
         #: TPDO freshness rule [cycles]; read every cycle (tests tighten it live)
         self._tpdo_timeout_cycles = config.tpdo_timeout_cycles
         self.half_cycle_ns = self.cycle_ns // 2
@@ -113,31 +105,13 @@ class Cycler:
         self._bus_send = io.send
         self._poll = io.poll
         self._frame_of = io.frame_of
-        core_mode, core_fd = io.core_mode, io.core_fd
-        self._sync_tx = self._frame_of(self._sync_msg)
-        self._hb_tx = self._frame_of(self._hb_msg)
-        #: the RPDO1 transmit frames of this I/O path, and where each one's 6 data bytes are
-        self._rpdo_tx: list[Any]
-        self._rpdo_buf: list[tuple[bytearray, int]]
-        if io.frames:  # can_frames: patch the data
-            self._rpdo_tx = [bytearray(self._frame_of(m)) for m in self._rpdo_msgs]  # (offset 8)
-            self._rpdo_buf = [(f, 8) for f in self._rpdo_tx]
-        else:
-            self._rpdo_tx = list(self._rpdo_msgs)
-            self._rpdo_buf = [(m.data, 0) for m in self._rpdo_msgs]
+        #: SYNC, host heartbeat and RPDO1s, built once for this I/O path
+        self.tx = tx = TxFrames(io, [a.node_id for a in self.axes], config.host_node_id)
         self.diagnosis: FaultDiagnosis | None = None  # reads 0x603F after an alarm (its thread)
         self.monitor = Monitor(self)
-        self.core: native.Core | None = None
-        self.in_core: NativeCycles | None = None
-        if lib is not None and core_mode:
-            self.core = native.Core(
-                lib, core_mode, core_fd, len(self.axes), self.cycle_ns,
-                self.monitor.hb_limit_ns, self._hb_period_ns,
-                max(1, round(NATIVE_HANDBACK_S / config.cycle_s)),
-                bytes(self._sync_tx), bytes(self._hb_tx),
-                (io.wire.tx, io.wire.rx) if io.wire is not None else None,
-                io.wire.doorbell if io.wire is not None else -1)
-            self.in_core = NativeCycles(self, self.core, self.monitor.fe_windows)
+        self.ending = StreamEnding(self)
+        self.in_core = NativeCycles.attach(self, lib, io, tx, self.monitor, self._hb_period_ns)
+        self.core = self.in_core.core if self.in_core is not None else None
         #: counters for the benches: cycles run in the core; with ``measure_work``, the core's
         #: own CPU, the calls, and the CPU of going in and out of it (Python, per call)
         self.native_cycles = 0
@@ -224,23 +198,8 @@ class Cycler:
     def wait_for(self, predicate: Callable[[], bool], timeout: float) -> bool:
         """Re-evaluate ``predicate`` after every cycle (outside any lock the cycle thread
         needs) until it holds; False after ``timeout`` s or when the thread has stopped."""
-        deadline = time.monotonic() + timeout
-        while True:
-            if predicate():
-                return True
-            if not self.alive:
-                return predicate()
-            left = deadline - time.monotonic()
-            if left <= 0:
-                return False
-            with self._cond:
-                self._waiting += 1
-                try:
-                    def moved(seen: int = self.cycles) -> bool:
-                        return self.cycles != seen or not self.alive
-                    self._cond.wait_for(moved, min(left, 0.05))
-                finally:
-                    self._waiting -= 1
+        return self.cycle_done.wait_for(predicate, timeout, lambda: self.cycles,
+                                        lambda: self.alive)
 
     def wait_syncs(self, n: int, timeout: float) -> bool:
         target = self.sync_index + n
@@ -257,31 +216,18 @@ class Cycler:
         mono = time.monotonic_ns
         cpu = time.thread_time_ns
         hist_add = self.hist.add
-        cond = self._cond
+        notify = self.cycle_done.notify
         stop = self._stop
         next_ns = mono() + cyc
-        C = native.C
         try:
             while not stop.is_set():
                 in_core = self.in_core
                 if in_core is not None and self.sync_enabled and in_core.ready():
-                    reason, next_ns = in_core.run(next_ns)
-                    st = in_core.core.st
-                    if reason in native.HANDED_OVER:  # its frames are out: Python finishes it
-                        t0 = int(st[C.S_T0])
-                        in_core.finish(reason)
-                        if self.measure_work:
-                            self.work_ns_total += cpu() - t0
-                            self.work_cycles += 1
-                        self.cycles += 1
-                        next_ns += cyc
-                    if reason not in (C.R_MISS, C.R_REDO):
-                        with cond:
-                            if self._waiting:
-                                cond.notify_all()
+                    next_ns, now = in_core.step(next_ns)
+                    if now is None:
+                        notify()
                         continue
                     # a late wake-up or a SYNC not sent: this cycle runs in Python from here
-                    now = int(st[C.S_NOW])
                     late = now - next_ns
                 else:
                     sleep_until(next_ns)
@@ -290,9 +236,7 @@ class Cycler:
                 if not self.sync_enabled:  # pre-operational: poll fast for SDO/NMT, no deadlines
                     c0 = cpu()
                     self._cycle(now)
-                    with cond:
-                        if self._waiting:
-                            cond.notify_all()
+                    notify()
                     # every IDLE_NS, but never more than a share of a CPU: on a slow CPU a poll
                     # costs more than IDLE_NS, and a SCHED_FIFO thread polling back to back
                     # starves the rest of the process and the machine
@@ -321,9 +265,7 @@ class Cycler:
                     self.work_ns_total += cpu() - t0
                     self.work_cycles += 1
                 self.cycles += 1
-                with cond:  # uncontended: waiters hold it only between their checks
-                    if self._waiting:
-                        cond.notify_all()
+                notify()  # uncontended: waiters hold it only between their checks
                 next_ns += cyc
         except BaseException as exc:  # noqa: BLE001 - reported, never silent
             self.error = exc
@@ -334,8 +276,7 @@ class Cycler:
                 run.fault = None
                 run.finish("stopped", f"cycle thread died: {exc!r}")
         finally:
-            with self._cond:
-                self._cond.notify_all()
+            self.cycle_done.notify(always=True)
 
     def _on_miss(self, missed: int) -> None:
         self.events.put(StreamEvent("miss", time.monotonic(), self.sync_index,
@@ -379,11 +320,11 @@ class Cycler:
         send = self._send
         if self.sync_enabled:
             wall = time.time()
-            if not send(self._sync_tx, budget_end):
+            if not send(self.tx.sync, budget_end):
                 self.sync_fail_streak += 1
                 if run is not None and run.result is None and \
                         self.sync_fail_streak > self.cfg.max_consecutive_misses:
-                    self._abandon(run)
+                    self.ending.abandon(run)
                     run = None
             else:
                 self.sync_fail_streak = 0
@@ -392,7 +333,8 @@ class Cycler:
                 row = run.next_row(s) if run is not None and run.result is None else None
                 nxt = (s + 1) % RING
                 pack = _CW_POS.pack_into
-                for ax, tx, (buf, off) in zip(self.axes, self._rpdo_tx, self._rpdo_buf):
+                tx_frames = self.tx
+                for ax, tx, (buf, off) in zip(self.axes, tx_frames.rpdo, tx_frames.rpdo_data):
                     if row is not None:
                         tgt = row[ax.index]
                     else:
@@ -407,7 +349,7 @@ class Cycler:
                     send(tx, budget_end)
         if now_ns >= self.next_hb:
             self.next_hb = now_ns + self._hb_period_ns
-            send(self._hb_tx, budget_end)
+            send(self.tx.heartbeat, budget_end)
         self.cycle_rest(run, failures_before, budget_end)
 
     def cycle_rest(self, run: StreamRun | None, failures_before: int, budget_end: int,
@@ -436,7 +378,7 @@ class Cycler:
         # published before the stream step so a reader woken by finish() sees this cycle's data
         self.publish()
         if run is not None and run.result is None:
-            self._after_stream_cycle(run)
+            self.ending.after_cycle(run)
 
     def publish(self) -> None:
         """Replace the status tuple readers see (one reference store; they take no lock)."""
@@ -452,58 +394,6 @@ class Cycler:
             if msg is None:
                 return
             dispatch(msg, s)
-
-    def _after_stream_cycle(self, run: StreamRun) -> None:
-        s = self.sync_index
-        acked_sync = min([a.tpdo_sync for a in self.axes])
-        if run.sync0 is not None:
-            # never past the stream's last cycle: the rows sent after it (while the final ack is
-            # awaited) repeat the end, and two TPDOs drained in one cycle may ack one of them
-            last = run.sent - 1 if run.final_sync is None else run.final_sync - run.sync0
-            run.acked = max(run.acked, min(acked_sync - run.sync0, last))
-        if run.stop_kind is None:
-            if run.final_sync is not None and acked_sync >= run.final_sync:
-                self._release(run, keep_enabled=True)
-                run.finish("completed", "all targets sent and acknowledged")
-            return
-        if not run.standstill():
-            return
-        if run.disable_sync is None:
-            run.disable_sync = s
-            for ax in self.axes:
-                ax.controlword = 0x0006  # shutdown -> Ready to Switch On (known state)
-            self._release(run, keep_enabled=False)
-            return
-        healthy_left = all(a.statusword is None or decode_statusword(a.statusword) != State.OPERATION_ENABLED
-                           for a in self.axes if not a.alarm)
-        diag = self.diagnosis  # the result waits (bounded) for a 0x603F read still under way
-        if healthy_left and diag is not None and s - run.disable_sync <= diag.wait_cycles \
-                and diag.pending():
-            return
-        if healthy_left or s - run.disable_sync > max(10, round(self.cfg.step_timeout_s / self.cfg.cycle_s)):
-            self.stream = None  # first: a thread woken by finish() finds no stream running
-            run.finish(run.stop_kind, run.message)
-
-    def _abandon(self, run: StreamRun) -> None:
-        """No SYNC gets out (persistent ENOBUFS, bus-off): no set-point can reach the drives, so
-        a stop along the path is impossible. End the stream now; the drives' own SYNC-loss /
-        heartbeat monitoring (0x6007) stops them, and Shutdown is sent once frames flow again."""
-        run.stop("stopped", f"no SYNC could be sent for {self.sync_fail_streak} cycles")
-        for ax in self.axes:
-            ax.controlword = 0x0006
-        self._release(run, keep_enabled=False)
-        self.stream = None
-        run.finish(run.stop_kind or "stopped",
-                   f"{run.message}; abandoned: no SYNC sent for {self.sync_fail_streak} cycles")
-
-    def _release(self, run: StreamRun, keep_enabled: bool) -> None:
-        row = run.last_row
-        for ax in self.axes:
-            if row is not None:
-                ax.hold_target = row[ax.index]
-            ax.track_actual = not keep_enabled
-        if keep_enabled:
-            self.stream = None
 
 
 if TYPE_CHECKING:  # mypy checks that the cycler is what its parts see

@@ -11,6 +11,7 @@ streak), and on return put back exactly what the Python cycle would have changed
 """
 from __future__ import annotations
 
+import ctypes
 import time
 
 import can
@@ -18,14 +19,19 @@ import can
 from .. import native
 from ..protocol import codec
 from ..protocol.cia402 import CW_OMS4, State, state_of
+from ..transport.cycle_io import CycleIO
 from ..transport.wire import parse_record
 from .cycle_state import CycleState
 from .live import RING
+from .monitor import Monitor
 from .stream import StreamEvent
+from .tx_frames import TxFrames
 
 _OP_ENABLED = State.OPERATION_ENABLED
 _NMT_OP = codec.NmtState.OPERATIONAL
 _C = native.C
+#: the core hands back to Python at least this often [s] (snapshot freshness, waiters)
+HANDBACK_S = 0.064
 
 
 class NativeCycles:
@@ -36,6 +42,42 @@ class NativeCycles:
         self.cy = cycler
         self.core = core
         self.fe_windows = fe_windows  # per drive [counts], the monitor's
+
+    @classmethod
+    def attach(cls, cycler: CycleState, lib: ctypes.CDLL | None, io: CycleIO, tx: TxFrames,
+               monitor: Monitor, hb_period_ns: int) -> NativeCycles | None:
+        """The native cycles of ``cycler`` on its I/O path ``io``, or None without a library or
+        on a path the core cannot drive (python-can's own ``send``/``recv``)."""
+        if lib is None or not io.core_mode:
+            return None
+        cfg = cycler.cfg
+        core = native.Core(
+            lib, io.core_mode, io.core_fd, len(cycler.axes), cycler.cycle_ns, monitor.hb_limit_ns,
+            hb_period_ns, max(1, round(HANDBACK_S / cfg.cycle_s)),
+            bytes(tx.sync), bytes(tx.heartbeat),
+            (io.wire.tx, io.wire.rx) if io.wire is not None else None,
+            io.wire.doorbell if io.wire is not None else -1)
+        return cls(cycler, core, monitor.fe_windows)
+
+    def step(self, next_ns: int) -> tuple[int, int | None]:
+        """From the deadline ``next_ns``: cycles in the core, and the finish of a cycle it
+        handed back after its frames went out. Returns (the next deadline, None) when the
+        cycles are done, or (that cycle's deadline, its wake-up time [ns]) when the cycle must
+        run in Python from the start (a late wake-up, a SYNC not sent)."""
+        cy = self.cy
+        reason, next_ns = self.run(next_ns)
+        st = self.core.st
+        if reason in native.HANDED_OVER:  # its frames are out: Python finishes it
+            t0 = int(st[_C.S_T0])
+            self.finish(reason)
+            if cy.measure_work:
+                cy.work_ns_total += time.thread_time_ns() - t0
+                cy.work_cycles += 1
+            cy.cycles += 1
+            next_ns += cy.cycle_ns
+        if reason not in (_C.R_MISS, _C.R_REDO):
+            return next_ns, None
+        return next_ns, int(st[_C.S_NOW])
 
     def ready(self) -> bool:
         """May the next cycles run in the core? (checked before every call)"""

@@ -337,7 +337,7 @@ def test_host_stall_skips_never_bursts_and_stops(can_channel):
             # (the native core takes it when it hands back: kicked, within one cycle). A kick
             # that lands before the core is armed for its next run is not seen, and the core
             # runs through the stall without the lock: then the stall is made again.
-            with cy._cond:
+            with cy.cycle_done.cond:
                 cy.kick()
                 t_end = time.monotonic() + 6.5 * cfg.cycle_s
                 while time.monotonic() < t_end:
