@@ -1,6 +1,6 @@
 """How a control thread waits for the cycle thread: :class:`CycleSignal`, a condition the
-cycle thread notifies after each cycle *only when someone waits*, and the waiter's loop that re-evaluates its predicate after every cycle outside
-any lock the cycle thread needs.
+cycle thread notifies after each cycle *only when someone waits*, and the waiter's loop that
+re-evaluates its predicate after every cycle outside any lock the cycle thread needs.
 """
 from __future__ import annotations
 

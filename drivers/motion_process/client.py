@@ -54,62 +54,17 @@ from ..control import DriveControl, DriveSnapshot, LatenessHistogram, SystemSnap
 from ..cycle.rt import CycleTiming
 from ..cycle.stream import EventQueue, StreamEvent, StreamResult
 from ..errors import DriveError, DriveTimeout, FaultInfo, MotionProcessDied
+from .pipes import Pipe, rpc_timeout
 from .remote import RemoteStream, SimProxy
 from .server import child_main, unpack_error
 
 log = logging.getLogger("drivers.process")
 START_TIMEOUT_S = 30.0
-QUERY_TIMEOUT_S = 5.0
 STREAM_START_TIMEOUT_S = 30.0
 JOIN_TIMEOUT_S = 15.0
 #: SDO transfers one drive's commissioning makes at most (writes with read-back, checks)
 SDO_PER_DRIVE = 64
 SOURCE = "motion-process"
-
-
-def _rpc_timeout(timeout_s: float | None, default: float) -> float:
-    return 3.0 * (default if timeout_s is None else timeout_s) + 10.0
-
-
-class _Channel:
-    """One pipe, one request at a time (lock), answers matched by request id."""
-
-    def __init__(self, owner: DriveProcess, name: str, conn):
-        self.owner, self.name, self.conn = owner, name, conn
-        self.lock = threading.Lock()
-        self.ids = itertools.count(1)
-
-    def call(self, name: str, args: tuple = (), kwargs: dict | None = None,
-             timeout: float = QUERY_TIMEOUT_S):
-        owner = self.owner
-        with self.lock:
-            if owner._failure is not None:
-                raise owner._died()
-            rid = next(self.ids)
-            try:
-                self.conn.send((rid, name, args, kwargs or {}))
-            except (OSError, EOFError, ValueError) as exc:
-                raise owner._died(f"{self.name} pipe: {exc}") from None
-            deadline = time.monotonic() + timeout
-            while True:
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    raise DriveTimeout(f"motion process did not answer {name!r} within "
-                                       f"{timeout:.1f} s", observed="no answer")
-                try:
-                    if not self.conn.poll(min(left, 0.25)):
-                        if owner._failure is not None:
-                            raise owner._died()
-                        continue
-                    got, ok, payload, commissioned = self.conn.recv()
-                except (OSError, EOFError) as exc:
-                    raise owner._died(f"{self.name} pipe: {type(exc).__name__}") from None
-                if got != rid:
-                    continue  # the late answer to a request that timed out
-                owner._commissioned = commissioned
-                if ok:
-                    return payload
-                raise unpack_error(*payload)
 
 
 class DriveProcess:
@@ -126,8 +81,8 @@ class DriveProcess:
         self.events = EventQueue(config.events_maxsize)
         self.sim = SimProxy(self) if self.simulated else None
         self._proc: BaseProcess | None = None
-        self._cmd: _Channel | None = None
-        self._query: _Channel | None = None
+        self._cmd: Pipe | None = None
+        self._query: Pipe | None = None
         self._ev_conn: Connection | None = None
         self._reader: threading.Thread | None = None
         self._streams: dict[int, RemoteStream] = {}
@@ -154,7 +109,8 @@ class DriveProcess:
         for c in (cmd_c, q_c, ev_w):  # the child holds these now: its death gives EOF here
             c.close()
         self._proc, self._ev_conn = proc, ev_r
-        self._cmd, self._query = _Channel(self, "command", cmd_p), _Channel(self, "query", q_p)
+        self._cmd, self._query = (Pipe(name, conn, lambda: self._failure, self._died, self._answered)
+                                  for name, conn in (("command", cmd_p), ("query", q_p)))
         try:
             if not cmd_p.poll(START_TIMEOUT_S):
                 raise DriveTimeout(f"motion process did not start within {START_TIMEOUT_S} s",
@@ -192,7 +148,7 @@ class DriveProcess:
             return
         if self._failure is None and proc.is_alive():
             try:
-                self._pipe(self._cmd).call("close", (timeout_s,), timeout=_rpc_timeout(timeout_s, 2.0) + 10)
+                self._pipe(self._cmd).call("close", (timeout_s,), timeout=rpc_timeout(timeout_s, 2.0) + 10)
             except DriveError as exc:
                 log.warning("motion process close: %s", exc)
         self._terminate()
@@ -235,7 +191,7 @@ class DriveProcess:
         command such as homing); :class:`MotionProcessDied` once it is gone."""
         return self._pipe(self._query).call(name, args)
 
-    def _pipe(self, channel: _Channel | None) -> _Channel:
+    def _pipe(self, channel: Pipe | None) -> Pipe:
         if channel is None:
             raise DriveError("the motion process is not open (use it as a context manager)")
         return channel
@@ -243,6 +199,10 @@ class DriveProcess:
     @property
     def commissioned(self) -> bool:
         return self._failure is None and not self._closing and self._commissioned
+
+    def _answered(self, commissioned: bool) -> None:
+        """Every answer says whether the drives are commissioned."""
+        self._commissioned = commissioned
 
     def _died(self, why: str = "") -> MotionProcessDied:
         self._mark_dead(why or "no answer")
@@ -310,22 +270,22 @@ class DriveProcess:
         axes = None if axes is None else list(axes)
         step = self.config.step_timeout_s
         self._pipe(self._cmd).call("enable", (timeout_s, axes),
-                       timeout=_rpc_timeout(timeout_s, 8 * step) + step)
+                       timeout=rpc_timeout(timeout_s, 8 * step) + step)
 
     def disable(self, timeout_s: float | None = None) -> None:
         self._pipe(self._cmd).call("disable", (timeout_s,),
-                       timeout=_rpc_timeout(timeout_s, 2 * self.config.step_timeout_s))
+                       timeout=rpc_timeout(timeout_s, 2 * self.config.step_timeout_s))
 
     def reset_faults(self, timeout_s: float | None = None) -> None:
         default = 4 * self.config.step_timeout_s
         self._pipe(self._cmd).call("reset_faults", (timeout_s,),
-                       timeout=_rpc_timeout(5 * (default if timeout_s is None else timeout_s),
+                       timeout=rpc_timeout(5 * (default if timeout_s is None else timeout_s),
                                             default))
 
     def home(self, axes: Iterable[str] | None = None, timeout_s: float = 30.0) -> None:
         names = None if axes is None else list(axes)
         self._pipe(self._cmd).call("home", (names, timeout_s),
-                                   timeout=_rpc_timeout(len(names or self.config.axes) * timeout_s, 30.0))
+                                   timeout=rpc_timeout(len(names or self.config.axes) * timeout_s, 30.0))
 
     def start_stream(self, targets: np.ndarray, *, first_cycle: int = 0) -> RemoteStream:
         """Like ``DriveSystem.start_stream`` (validated in the child: ``StreamRefused`` with
