@@ -12,6 +12,7 @@ import uuid
 from pathlib import Path
 
 import pytest
+from polling import until
 
 from app.hardware.commission import FAULT, MISMATCH, MISSING, OK, UNEXPECTED, check_drives, judge
 from drivers.config import AxisDriveConfig, BusConfig
@@ -58,9 +59,7 @@ def scan_judged(cfg: BusConfig, sim: SimulatedDrives, heard=()):
     bus = open_can("virtual", cfg.channel)
     try:
         with BusProbe(bus) as probe:
-            deadline = time.monotonic() + 10
-            while not set(heard) <= set(probe.heard()) and time.monotonic() < deadline:
-                time.sleep(0.01)
+            until(lambda: set(heard) <= set(probe.heard()), 10, f"nodes {heard} heard", every_s=0.01)
             return {v.node_id: v for v in judge(scan(probe, cfg.node_ids, 0), cfg)}
     finally:
         bus.shutdown()
@@ -87,9 +86,7 @@ def test_a_drive_with_an_error_is_a_fault(channel):
     cfg = config(channel)
     with SimulatedDrives(("virtual", channel), (1, 2, 3, 4)) as sim:
         sim.raise_emcy(4, 0x2310)
-        deadline = time.monotonic() + 5
-        while sim.node(4).od[(0x1001, 0)][1] == 0 and time.monotonic() < deadline:
-            time.sleep(0.01)
+        until(lambda: sim.node(4).od[(0x1001, 0)][1], 5, "the error register set", every_s=0.01)
         v = scan_judged(cfg, sim)
     assert [v[n].verdict for n in (1, 2, 3)] == [OK] * 3
     assert v[4].verdict == FAULT and "error register 0x03" in v[4].reasons[0]

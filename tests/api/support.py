@@ -11,12 +11,12 @@ import signal
 import socket
 import subprocess
 import sys
-import time
 import uuid
 from collections.abc import Iterator
 from pathlib import Path
 
 import httpx
+from polling import quietly, until
 
 from app.config.settings import load_settings, parse_settings
 
@@ -157,16 +157,13 @@ class Service:
             raise
 
     def _wait_up(self, timeout_s: float) -> None:
-        deadline = time.monotonic() + timeout_s
-        while True:  # wait for the listening socket (connection refused until then)
-            try:
-                if self.http.get("/healthz").status_code == 200:
-                    return
-            except httpx.TransportError:
-                pass
+        def alive() -> None:
             assert self.proc.poll() is None, self.log.read_text()
-            assert time.monotonic() < deadline, "service did not come up"
-            time.sleep(0.05)
+
+        # the listening socket refuses connections until then
+        until(lambda: quietly(lambda: self.http.get("/healthz").status_code == 200,
+                              httpx.TransportError),
+              timeout_s, "the service up", every_s=0.05, alive=alive)
 
     def events(self, job_id: str, stop, last_id: str | None = None) -> list[dict]:
         h = dict(VW, **({"Last-Event-ID": last_id} if last_id else {}))

@@ -7,6 +7,7 @@ import signal
 import time
 
 from fastapi.testclient import TestClient
+from polling import until
 
 from app.main import create_app
 
@@ -22,10 +23,7 @@ def _gone(pid: int) -> bool:
 
 
 def _wait_gone(pid: int, timeout_s: float = 10.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not _gone(pid):
-        assert time.monotonic() < deadline, f"process {pid} still exists"
-        time.sleep(0.02)
+    until(lambda: _gone(pid), timeout_s, f"process {pid} gone")
 
 
 def _plan_dirs(data_dir) -> list[str]:

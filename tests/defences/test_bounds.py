@@ -7,6 +7,7 @@ import time
 
 import httpx
 import pytest
+from polling import until
 
 from tests.api.support import OP, VW, children, small_request
 
@@ -169,10 +170,9 @@ def test_a_client_that_goes_away_cancels_its_plan_and_nothing_is_stored(svc):
     kids = set(children(svc.proc.pid))
     with pytest.raises(httpx.ReadTimeout):
         svc.http.post("/api/v1/plans", headers=OP, json=heavy, timeout=1.5)
-    deadline = time.monotonic() + 20
-    while set(children(svc.proc.pid)) >= kids and time.monotonic() < deadline:
-        time.sleep(0.1)  # the worker is killed when the service sees the disconnect
-    assert not set(children(svc.proc.pid)) >= kids, "the planner worker was not stopped"
+    # the worker is killed when the service sees the disconnect
+    until(lambda: not set(children(svc.proc.pid)) >= kids, 20, "the planner worker stopped",
+          every_s=0.1)
     ok = svc.http.post("/api/v1/plans", headers=OP, json=small_request())
     assert ok.status_code == 201, ok.text
     assert sorted(_plans(svc)) == sorted([first.json()["id"], ok.json()["id"]])
@@ -209,8 +209,9 @@ def test_plans_older_than_the_retention_are_deleted(start_service):
     old = svc.http.post("/api/v1/plans", headers=OP, json=small_request()).json()
     created = svc.http.get(f"/api/v1/plans/{old['id']}", headers=VW).json()["created_at"]
     assert (svc.data / "plans" / old["id"]).is_dir()
-    while time.time() < created + retention_s:  # the rule is about age: wait for it to pass
-        time.sleep(0.1)
+    # the rule is about age: wait for it to pass
+    until(lambda: time.time() >= created + retention_s, retention_s + 5, "the plan old enough",
+          every_s=0.1)
     new = svc.http.post("/api/v1/plans", headers=OP, json=small_request()).json()
     assert _plans(svc) == [new["id"]]
     assert svc.http.get(f"/api/v1/plans/{old['id']}", headers=VW).status_code == 404

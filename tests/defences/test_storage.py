@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 from fastapi.testclient import TestClient
+from polling import quietly, until
 
 from app.main import create_app
 from app.storage.database import DB_NAME
@@ -72,7 +73,6 @@ def test_a_corrupt_database_is_refused(data_with_a_plan):
 
 def test_moldclean_serve_fresh_start_starts_empty_and_keeps_the_old_files(data_with_a_plan):
     import signal
-    import time
 
     import httpx
 
@@ -84,15 +84,12 @@ def test_moldclean_serve_fresh_start_starts_empty_and_keeps_the_old_files(data_w
                              "--fresh-start"], env=env, stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE, text=True)
     try:
-        deadline = time.monotonic() + 60
-        while True:
-            try:
-                r = httpx.get(f"http://127.0.0.1:{port}/api/v1/plans", headers=OP, timeout=5)
-                break
-            except httpx.TransportError:
-                assert proc.poll() is None, proc.stderr.read()
-                assert time.monotonic() < deadline, "service did not come up"
-                time.sleep(0.1)
+        def alive() -> None:
+            assert proc.poll() is None, proc.stderr.read()
+
+        r = until(lambda: quietly(lambda: httpx.get(f"http://127.0.0.1:{port}/api/v1/plans",
+                                                    headers=OP, timeout=5), httpx.TransportError),
+                  60, "the service up", every_s=0.1, alive=alive)
         assert r.status_code == 200 and r.json()["items"] == []
     finally:
         proc.send_signal(signal.SIGTERM)

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from drv_support import SIM_SYNC_LOSS_PERIODS, START, applied_rows, make_config, ramp, wait_state
+from polling import until
 
 from drivers.errors import (
     ConfigError,
@@ -66,10 +67,7 @@ def wait_sent(handle, n, timeout=5.0):
 
 
 def wait_report(path: Path, timeout=20.0) -> dict:
-    deadline = time.monotonic() + timeout
-    while not path.exists():
-        assert time.monotonic() < deadline, "the motion process wrote no exit report"
-        time.sleep(0.02)
+    until(path.exists, timeout, "the motion process's exit report written")
     return json.loads(path.read_text())
 
 
@@ -292,10 +290,7 @@ time.sleep(60)
     assert set(rep["sim_states"].values()) == {State.READY_TO_SWITCH_ON.value}
     tg = ramp(np.array([START[n] for n in (1, 2, 3, 4)]), [200, 0, 0, 0], 1000)
     _assert_stopped_along_the_path(rep, tg)
-    deadline = time.monotonic() + 10
-    while not gone(child):
-        assert time.monotonic() < deadline, "the orphaned motion process did not exit"
-        time.sleep(0.02)
+    until(lambda: gone(child), 10, "the orphaned motion process exited")
 
 
 def _assert_stopped_along_the_path(rep: dict, tg: np.ndarray) -> None:

@@ -2,10 +2,9 @@
 (nothing: no NMT, no SYNC, no host heartbeat)."""
 from __future__ import annotations
 
-import time
-
 import can
 import pytest
+from polling import until
 
 from drivers.protocol import codec
 from drivers.scan import BusProbe, mode_names, read_node, scan
@@ -15,13 +14,11 @@ from drivers.transport.virtual_io import open_can
 
 def wait_heard(probe: BusProbe, nodes, timeout: float = 10.0) -> None:
     """Until every node's heartbeat (not only its boot-up) was received."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
+    def heard_all() -> bool:
         heard = probe.heard()
-        if all(any(s != codec.NmtState.BOOTUP for _, s in heard.get(n, ())) for n in nodes):
-            return
-        time.sleep(0.01)
-    raise AssertionError(f"heartbeats of {nodes} not heard: {sorted(probe.heard())}")
+        return all(any(s != codec.NmtState.BOOTUP for _, s in heard.get(n, ())) for n in nodes)
+
+    until(heard_all, timeout, f"heartbeats of {nodes} heard", every_s=0.01)
 
 
 @pytest.fixture
@@ -65,9 +62,7 @@ def test_error_register_and_history(can_channel, bus):
     with SimulatedDrives(can_channel, (2,)) as sim, BusProbe(bus) as probe:
         wait_heard(probe, (2,))
         sim.raise_emcy(2, 0x8611)
-        deadline = time.monotonic() + 5
-        while sim.node(2).od[(0x1001, 0)][1] == 0 and time.monotonic() < deadline:
-            time.sleep(0.01)
+        until(lambda: sim.node(2).od[(0x1001, 0)][1], 5, "the error register set", every_s=0.01)
         r = read_node(probe.sdo, 2, probe.heard()[2])
         assert r.error_register is not None and r.error_register & 0x01
         if (0x1003, 0) in sim.node(2).od:  # the pre-defined error field, where the drive has it
@@ -79,12 +74,8 @@ def test_a_stopped_node_is_heard_but_silent(can_channel, bus):
         wait_heard(probe, (3,))
         bus.send(can.Message(arbitration_id=codec.NMT_ID, is_extended_id=False,
                              data=codec.encode_nmt(codec.NmtCommand.STOP, 3)))
-        deadline = time.monotonic() + 5
-        while time.monotonic() < deadline:
-            beats = probe.heard()[3]
-            if beats[-1][1] == codec.NmtState.STOPPED:
-                break
-            time.sleep(0.01)
+        until(lambda: probe.heard()[3][-1][1] == codec.NmtState.STOPPED, 5,
+              "node 3 heard as stopped", every_s=0.01)
         r = read_node(probe.sdo, 3, probe.heard()[3])
         assert r.nmt_state == codec.NmtState.STOPPED and not r.answered
         assert "NMT stopped" in r.problems[0]

@@ -6,10 +6,10 @@ import os
 import socket
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
+from polling import quietly, until
 
 ROOT = Path(__file__).resolve().parents[2]
 SCRIPT = Path(sys.executable).with_name("moldclean")
@@ -55,18 +55,18 @@ class Service:
     def wait_healthy(self, timeout: float = 120.0) -> None:
         import urllib.request
 
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
+        def alive() -> None:
             if self.proc.poll() is not None:
-                raise AssertionError(f"service exited {self.proc.returncode}:\n{self.output()}")
-            try:
-                with urllib.request.urlopen(self.url + "/healthz", timeout=2) as r:
-                    if r.status == 200:
-                        return
-            except OSError:
-                pass
-            time.sleep(0.2)  # polling a process that is starting: no event to wait on
-        raise AssertionError(f"service not healthy in {timeout} s:\n{self.output()}")
+                raise AssertionError(f"service exited {self.proc.returncode}")
+
+        def healthy() -> bool:
+            with urllib.request.urlopen(self.url + "/healthz", timeout=2) as r:
+                return r.status == 200
+
+        try:
+            until(lambda: quietly(healthy, OSError), timeout, "healthy", every_s=0.2, alive=alive)
+        except AssertionError as exc:
+            raise AssertionError(f"{exc}:\n{self.output()}") from None
 
     def output(self) -> str:
         self._fh.flush()

@@ -12,7 +12,8 @@ layers. On real drives the drives' own heartbeat consumers quick-stop them when 
 from __future__ import annotations
 
 import json
-import time
+
+from polling import until
 
 from tests.api.support import OP, VW, Service, alive, children, is_state, service_settings, small_request
 
@@ -33,10 +34,8 @@ def test_kill9_mid_job_then_resume_runs_exactly_the_remaining_layers(tmp_path):
     finally:
         a.kill9()  # mid-job: layer 0 committed, layer 1 under way
     # nothing of the dead service stays behind: motion process and planner worker exit too
-    deadline = time.monotonic() + 15
-    while any(alive(k) for k in kids) and time.monotonic() < deadline:
-        time.sleep(0.1)
-    assert not [k for k in kids if alive(k)], "orphaned child processes of the killed service"
+    until(lambda: not any(alive(k) for k in kids), 15, "the killed service's child processes gone",
+          every_s=0.1)
 
     b = Service(settings_file, data)
     try:

@@ -10,11 +10,11 @@ import signal
 import sqlite3
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import httpx
 import pytest
+from polling import quietly, until
 
 from tests.api.support import (
     OP,
@@ -33,16 +33,12 @@ DB = "moldclean.sqlite3"
 
 
 def _wait_healthy(proc: subprocess.Popen, url: str, log: Path, timeout_s: float = 60.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while True:
-        try:
-            if httpx.get(f"{url}/healthz", timeout=5.0).status_code == 200:
-                return
-        except httpx.TransportError:
-            pass
+    def alive() -> None:
         assert proc.poll() is None, log.read_text()
-        assert time.monotonic() < deadline, "service did not come up"
-        time.sleep(0.05)
+
+    until(lambda: quietly(lambda: httpx.get(f"{url}/healthz", timeout=5.0).status_code == 200,
+                          httpx.TransportError),
+          timeout_s, "the service up", every_s=0.05, alive=alive)
 
 
 def _consistent(data: Path) -> sqlite3.Connection:
