@@ -27,6 +27,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests"))  # the tests' helpers (tests/polling.py) their support imports
 
 from tests.api.support import children  # noqa: E402  (live child pids, from /proc)
 

@@ -82,6 +82,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
+sys.path.insert(0, str(ROOT / "tests"))  # the tests' helpers (tests/polling.py) their support imports
 
 import bench_platform  # noqa: E402
 from bench_cycle import make_config, null_system  # noqa: E402

@@ -22,6 +22,8 @@ from pathlib import Path
 import httpx
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+# the tests' helpers (tests/polling.py) their support imports
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from tests.api.support import OP, VW, Service, is_state, service_settings, small_request  # noqa
 
 
