@@ -41,6 +41,10 @@ REASONS: dict[str, str] = {
     "fault.drive_detail": "drive fault: {fault} ({detail})",
     "fault.stream": "{detail}",
     "fault.internal": "internal error: {detail}",
+    "fault.storage": "stopped along the path: {detail}",
+    # the data directory
+    "storage.ok": "writable",
+    "storage.unwritable": "{detail}; {waiting} record(s) wait to be written",
     # the drives' readiness
     "drives.ready": "ready",
     "drives.not_open": "drive system not open",

@@ -34,7 +34,7 @@ def faults(limit: int = Query(100, ge=1, le=1000), offset: int = Query(0, ge=0, 
 
 
 @router.post("/faults/acknowledge", response_model=Acknowledged,
-             responses=error_responses(400, 401, 403, 413, 422),
+             responses=error_responses(400, 401, 403, 413, 422, 507),
              summary="acknowledge alarms (all unacknowledged ones without ids)")
 async def acknowledge(body: AcknowledgeRequest | None = None, ctx: Context = Depends(get_ctx),
                       who: Principal = Depends(operator)) -> dict:

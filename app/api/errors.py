@@ -21,6 +21,7 @@ plan for another machine, bad start layer    409     ``plan_mismatch``
 drive / bus fault (decoded EMCY)             503     ``drive_fault`` / ``bus_error`` / ``drive_timeout``
 planner worker process died (restarted)      503     ``planner_unavailable`` (``Retry-After``)
 body larger than the limit                   413     ``payload_too_large``
+data directory cannot be written (full disk) 507     ``insufficient_storage``
 anything else                                500     ``internal_error``
 ==========================================  ======  ==========================
 """
@@ -42,6 +43,7 @@ from ..config.validation import problems
 from ..hardware.motion import fault_json
 from ..jobs.errors import Busy, JobError, MotionFailed, NotFound
 from ..planning.errors import InfeasiblePlan, InvalidRequest, PlanningError, VerificationFailed
+from ..storage.writes import StorageFull
 from .responses import ErrorBody
 
 log = logging.getLogger("moldclean.api")
@@ -60,6 +62,7 @@ STATUS_MEANING = {
     422: "invalid request (field and rule), infeasible plan or failed verification",
     500: "internal error",
     503: "drive or bus fault (decoded EMCY), or the planner worker restarted (Retry-After)",
+    507: "the data directory cannot be written (full disk, I/O error): nothing new is made",
 }
 
 ERROR_BODY_REF = f"#/components/schemas/{ErrorBody.__name__}"
@@ -117,6 +120,8 @@ def http_for(exc: BaseException) -> tuple[int, dict]:
         return 503, error_body("bus_error", str(exc))
     if isinstance(exc, DriveError):
         return 503, error_body("drive_error", str(exc))
+    if isinstance(exc, StorageFull):
+        return 507, error_body("insufficient_storage", str(exc))
     if isinstance(exc, BrokenExecutor):  # the planner's worker process died; a new one starts
         return 503, error_body("planner_unavailable", str(exc))
     return 500, error_body("internal_error", "internal error; see the service log")
@@ -168,7 +173,7 @@ def install_error_handlers(app: FastAPI) -> None:
 
     app.add_exception_handler(RequestValidationError, on_validation)
     app.add_exception_handler(StarletteHTTPException, on_http)
-    for tree in (AuthError, PlanningError, JobError, DriveError, BrokenExecutor):
+    for tree in (AuthError, PlanningError, JobError, DriveError, StorageFull, BrokenExecutor):
         app.add_exception_handler(tree, on_ours)
     app.add_exception_handler(Exception, on_any)
 

@@ -10,7 +10,8 @@ from fastapi.responses import PlainTextResponse
 
 from ..auth.tokens import Principal
 from ..jobs.states import JobState
-from ..reasons import said
+from ..reasons import reason, said
+from ..storage.writes import StorageFull
 from .deps import Context, get_ctx, viewer
 from .errors import error_responses
 from .responses import Health
@@ -23,8 +24,13 @@ router = APIRouter(tags=["health"])
 def healthz(ctx: Context = Depends(get_ctx)) -> dict:
     ready, why = ctx.hardware.readiness()
     active = ctx.runner.active_job()
-    return {"status": "ok" if ready else "degraded", "drives_ready": ready,
-            **said(why), "active_job": active,
+    trouble, waiting, dropped = ctx.storage.trouble()
+    stored = reason("storage.ok") if trouble is None else reason(
+        "storage.unwritable", detail=str(StorageFull(ctx.storage.data_dir, trouble.cause)),
+        waiting=waiting)
+    storage = {"writable": trouble is None, "waiting": waiting, "dropped": dropped, **said(stored)}
+    return {"status": "ok" if ready and trouble is None else "degraded", "drives_ready": ready,
+            **said(why), "storage": storage, "active_job": active,
             "alarms_unacknowledged": ctx.storage.alarm_counts()["unacknowledged"],
             "uptime_s": round(time.time() - ctx.started_at, 3)}
 

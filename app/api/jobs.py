@@ -33,7 +33,7 @@ class JobCreate(BaseModel):
 
 
 @router.post("/jobs", status_code=202, **STATUS,
-             responses=error_responses(400, 401, 403, 404, 409, 413, 422, 503),
+             responses=error_responses(400, 401, 403, 404, 409, 413, 422, 503, 507),
              summary="start a job on a plan")
 async def start_job(body: JobCreate, ctx: Context = Depends(get_ctx),
                     who: Principal = Depends(operator)) -> dict:
@@ -71,7 +71,7 @@ def _command(action: str):
     return endpoint
 
 
-COMMAND_ERRORS = error_responses(401, 403, 404, 409, 422, 503)
+COMMAND_ERRORS = error_responses(401, 403, 404, 409, 422, 503, 507)
 router.add_api_route("/jobs/{job_id}/hold", _command("hold"), methods=["POST"], status_code=202,
                      **STATUS, responses=COMMAND_ERRORS,
                      summary="controlled stop along the path, then hold")

@@ -49,7 +49,7 @@ DISCONNECT_POLL_S = 0.25  # how often a planning request checks that its client 
 
 
 @router.post("/plans", status_code=201, response_model=PlanCreated, responses={
-    **error_responses(400, 401, 403, 413, 422, 503), 201: {
+    **error_responses(400, 401, 403, 413, 422, 503, 507), 201: {
         "description": "planned and verified", "content": {"application/json": {
             "example": PLAN_CREATED_EXAMPLE}}}}, summary="plan a cleaning job")
 async def create_plan(http: Request, body: PlanRequest, ctx: Context = Depends(get_ctx),

@@ -100,9 +100,18 @@ class ActiveJob(Answer):
     state: JobState
 
 
+class StorageHealth(Reasoned):
+    """Whether the data directory takes writes; while it does not, the records of what
+    happened (job states, checkpoints, alarms, audit rows) wait in memory, in order."""
+    writable: bool
+    waiting: int = Field(description="records waiting to be written")
+    dropped: int = Field(description="records lost since the start (more waited than are kept)")
+
+
 class Health(Reasoned):
     status: Literal["ok", "degraded"]
     drives_ready: bool
+    storage: StorageHealth
     active_job: ActiveJob | None
     alarms_unacknowledged: int = Field(description="alarms no operator has acknowledged yet")
     uptime_s: Number

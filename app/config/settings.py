@@ -156,6 +156,13 @@ class ServiceSection(_Strict):
                                                "start-up size + this + 512 MiB")
     plan_cache_mb: int = Field(256, ge=0, le=1_000_000,
                                description="loaded plans kept in the service's memory [MiB]")
+    max_plans_mb: int = Field(20_480, ge=0, le=100_000_000,
+                              description="most disk all plans together may take [MiB]: the "
+                                          "oldest no job may still run are deleted first; "
+                                          "0 = no budget")
+    min_free_mb: int = Field(256, ge=0, le=1_000_000,
+                             description="planning is refused before it starts while the data "
+                                         "directory's file system has less free [MiB]")
     plan_retention_days: float = Field(90.0, ge=0, le=36_500,
                                        description="plans older than this are deleted (files "
                                                    "and record) unless a job may still use them; "

@@ -28,15 +28,25 @@ from ..planning.errors import PlanningError
 from ..planning.machine import Machine
 from ..planning.plan import Plan
 from ..reasons import Reason, reason, said
-from ..storage.database import Storage
+from ..storage.database import Storage, StorageFull
 from .answers import progress_event, timing_json
 from .errors import PlanMismatch
 from .events import EventBroker
 from .motion import Segment, acked_row, build_segment, layers_done
-from .states import CAUSE_DRIVE, CAUSE_INFEASIBLE, CAUSE_INTERNAL, CAUSE_INVALID, JobState, check_transition
+from .states import (
+    CAUSE_DRIVE,
+    CAUSE_INFEASIBLE,
+    CAUSE_INTERNAL,
+    CAUSE_INVALID,
+    CAUSE_STORAGE,
+    JobState,
+    check_transition,
+)
 
 log = logging.getLogger("moldclean.jobs")
 S = JobState
+#: how long a failed supervision waits for the stream to confirm its stop along the path [s]
+STOP_WAIT_S = 120.0
 
 
 @dataclass
@@ -58,6 +68,7 @@ class ActiveJob:
     next_layer: int = 0          # first layer not yet checkpointed
     plan_cycle: int = -1         # last plan cycle acknowledged (lower bound)
     snap: StreamSnapshot | None = None
+    storage_stop: str = ""       # why the data directory stopped the job (set once, then stopping)
     started: float = field(default_factory=time.monotonic)
 
 
@@ -112,7 +123,11 @@ class JobExecution:
                 self.transition(a, S.RUNNING, reason(
                     "job.cleaning", layer=a.start_layer + 1,
                     approach_s=f"{seg.prefix * cyc:.1f}", total_s=f"{len(seg.targets) * cyc:.0f}"))
-            result = self._monitor(a)
+            try:
+                result = self._monitor(a)
+            except BaseException:
+                self._stop_motion(a)  # whatever failed here, the axes stop along the path first
+                raise
             self._finish(a, result)
         except DriveError as exc:
             self._fault(a, f"{type(exc).__name__}: {exc}", getattr(exc, "fault", None))
@@ -142,6 +157,31 @@ class JobExecution:
                 self._stream_event(a, ev)
             if result is not None:
                 return result
+            if not a.storage_stop:
+                self._watch_storage(a)
+
+    def _watch_storage(self, a: ActiveJob) -> None:
+        """Records of this job wait for a disk that cannot take them: a checkpoint that is not
+        on disk cannot be resumed from after a power cut, so the job stops along the path and
+        ends faulted; the records are written once the disk has room again."""
+        trouble, waiting, _ = self.storage.trouble()
+        if trouble is None or not waiting:
+            return
+        a.storage_stop = str(StorageFull(self.storage.data_dir, trouble.cause))
+        log.error("job %s: stopping along the path: %s", a.job_id, a.storage_stop)
+        a.handle.abort()
+
+    def _stop_motion(self, a: ActiveJob) -> None:
+        """Stop the stream along the path and wait for its end (bounded), after a failure of
+        the job's own supervision; never raises."""
+        handle = a.handle
+        if handle is None or handle.done:
+            return
+        try:
+            handle.abort()
+            handle.wait(STOP_WAIT_S)
+        except Exception:  # the stream's own checks still stop the drives
+            log.exception("job %s: the stream did not confirm its stop", a.job_id)
 
     def _observe(self, a: ActiveJob, snap: StreamSnapshot) -> None:
         a.snap = snap
@@ -176,6 +216,9 @@ class JobExecution:
         self.totals["cycles"] += max(0, snap.cycle_acked + 1)
         self.last_timing = timing_json(snap)
         ended = result.reason
+        if a.storage_stop and ended != "completed":
+            self._fault(a, a.storage_stop, None, cause=CAUSE_STORAGE)
+            return
         if ended == "completed":
             with self._lock:
                 self.transition(a, S.COMPLETING, reason("job.completing"))
@@ -201,8 +244,9 @@ class JobExecution:
         stop from a refused move, a plan that does not fit, or an internal error."""
         detail = fault_json(fault)
         if fault is None:
-            why = reason("fault.internal" if cause == CAUSE_INTERNAL else "fault.stream",
-                         detail=message)
+            code = {CAUSE_INTERNAL: "fault.internal", CAUSE_STORAGE: "fault.storage"}.get(
+                cause, "fault.stream")
+            why = reason(code, detail=message)
         elif message and message not in fault.describe():
             why = reason("fault.drive_detail", fault=fault.describe(), detail=message)
         else:

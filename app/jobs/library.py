@@ -16,19 +16,23 @@ from pathlib import Path
 import numpy as np
 
 from ..planning.plan import Plan
-from ..storage.database import Storage, new_id
+from ..storage.database import Storage, StorageFull, new_id
 from ..storage.planfiles import PlanFileError, load_plan, save_plan
+from ..storage.writes import unwritable
 from .errors import NotFound, PlanMismatch, quoted_id
 
 
 class PlanLibrary:
     def __init__(self, storage: Storage, root: Path, machine, machine_hash: str,
                  cache_bytes: int = 256 * 2**20, planner=None, limits=None,
-                 retention_s: float = 0.0) -> None:
+                 retention_s: float = 0.0, budget_bytes: int = 0, min_free_bytes: int = 0) -> None:
         """``planner(job, machine[, cancel]) -> Plan``; the service runs it in a worker
         *process* so long numeric calls that hold the GIL never delay the cycle thread (SYNC
         loss). ``limits``: :class:`~app.planning.budget.WorkLimits` checked before planning.
-        ``retention_s``: plans older than this are deleted by :meth:`prune` (0 = never)."""
+        ``retention_s``: plans older than this are deleted by :meth:`prune` (0 = never).
+        ``budget_bytes``: the plans' files together stay under it, the oldest that no job may
+        still run deleted first (0 = no budget); ``min_free_bytes``: planning is refused
+        before it starts while the plans' file system has less free."""
         self.storage = storage
         self.root = Path(root)
         self.machine = machine
@@ -39,6 +43,8 @@ class PlanLibrary:
         self._planner = planner
         self.limits = limits
         self.retention_s = retention_s
+        self.budget_bytes = budget_bytes
+        self.min_free_bytes = min_free_bytes
 
     def create(self, request: dict, job, cancel: threading.Event | None = None) -> dict:
         """Plan ``job`` (the request's value objects), store it, return ``{id, summary}``.
@@ -52,17 +58,64 @@ class PlanLibrary:
             from ..planning.budget import check_budget, estimate_work
 
             check_budget(job, estimate_work(job, self.machine), self.limits)
+        self.require_space()
         plan = self._plan(job, cancel)
         if cancel is not None and cancel.is_set():
             raise CancelledError("the client went away; the plan is not stored")
         plan_id = new_id("p")
         folder = self.root / plan_id
-        save_plan(plan, folder, fmt="npz", request=request, config_hash=self.machine_hash)
-        _private(folder)
-        self.storage.add_plan(plan_id, request, self.machine_hash, plan.summary, str(folder))
+        try:
+            save_plan(plan, folder, fmt="npz", request=request, config_hash=self.machine_hash)
+            _private(folder)
+            self.storage.add_plan(plan_id, request, self.machine_hash, plan.summary, str(folder))
+        except OSError as exc:  # save_plan leaves nothing half-written behind
+            why = unwritable(exc)
+            if why is None:
+                raise
+            shutil.rmtree(folder, ignore_errors=True)
+            raise StorageFull(self.root, why) from None
+        except StorageFull:
+            shutil.rmtree(folder, ignore_errors=True)
+            raise
         self._remember(plan_id, plan)
         self.prune()
+        self.keep_budget(plan_id)
         return {"id": plan_id, "summary": plan.summary}
+
+    def require_space(self) -> None:
+        """Refuse (:class:`StorageFull`) before any work while the records of what happened
+        wait for the disk, or the plans' file system has less than ``min_free_bytes`` free."""
+        self.storage.require_writable()
+        if self.min_free_bytes:
+            free = shutil.disk_usage(self.root if self.root.exists() else self.root.parent).free
+            if free < self.min_free_bytes:
+                raise StorageFull(self.root, f"{free / 2**20:.0f} MiB free, below [service] "
+                                             f"min_free_mb = {self.min_free_bytes // 2**20}")
+
+    def keep_budget(self, keep: str) -> list[str]:
+        """The disk budget (``[service] max_plans_mb``): delete the oldest plans no job may
+        still run until the plans' files fit (never ``keep``, the plan just made); returns
+        their ids."""
+        from .errors import Busy
+
+        if not self.budget_bytes:
+            return []
+        sizes = {p.name: _size(p) for p in self.root.iterdir() if p.is_dir()} \
+            if self.root.is_dir() else {}
+        total = sum(sizes.values())
+        gone = []
+        for plan_id in self.storage.plans_before(float("inf")):  # oldest first
+            if total <= self.budget_bytes:
+                break
+            if plan_id == keep or plan_id not in sizes:
+                continue
+            try:
+                self.delete(plan_id)
+            except (Busy, NotFound):
+                continue
+            total -= sizes[plan_id]
+            gone.append(plan_id)
+        return gone
 
     def add_dir(self, folder: str | Path, request: dict | None = None) -> str:
         """Register an existing plan directory (``moldclean run``); returns the new id.
@@ -168,6 +221,11 @@ class PlanLibrary:
                 continue
             gone.append(plan_id)
         return gone
+
+
+def _size(folder: Path) -> int:
+    """Bytes of the files directly in ``folder`` (a plan directory has no subfolders)."""
+    return sum(f.stat().st_size for f in folder.iterdir() if f.is_file())
 
 
 def _private(folder: Path) -> None:

@@ -77,6 +77,7 @@ class JobRunner:
     def start(self, plan_id: str, start_layer: int | None, who: str) -> dict:
         with self._lock:
             self._refuse_if_busy()
+            self.storage.require_writable()  # a job the disk cannot record does not start
             plan = self._plan_for_motion(plan_id)
             layer = start_layer or 0
             n = len(plan.layer_cycles)
@@ -102,6 +103,7 @@ class JobRunner:
 
     def resume(self, job_id: str, who: str) -> dict:
         with self._lock:
+            self.storage.require_writable()  # motion the disk cannot record does not resume
             a = self._active
             if a is not None and a.job_id == job_id:
                 check_transition(a.state, S.RUNNING, "resume")

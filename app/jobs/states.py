@@ -72,5 +72,5 @@ def check_transition(src: JobState | str, dst: JobState | str, what: str = "") -
 
 #: why a job ended faulted (its ``stats["cause"]``): a drive or bus stop, a move that does not fit
 #: the machine, a plan that does not match it, or a defect of ours
-CAUSE_DRIVE, CAUSE_INFEASIBLE, CAUSE_INVALID, CAUSE_INTERNAL = (
-    "drive", "infeasible", "invalid", "internal")
+CAUSE_DRIVE, CAUSE_INFEASIBLE, CAUSE_INVALID, CAUSE_INTERNAL, CAUSE_STORAGE = (
+    "drive", "infeasible", "invalid", "internal", "storage")

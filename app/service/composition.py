@@ -106,7 +106,9 @@ def open_service(settings: MachineSettings, stack: contextlib.ExitStack, *,
     library = PlanLibrary(storage, plans_dir or Path.cwd(), machine, settings.config_hash(),
                           planner=pool, limits=settings.work_limits(),
                           cache_bytes=svc.plan_cache_mb * 2**20,
-                          retention_s=svc.plan_retention_days * 86_400 if data_dir else 0.0)
+                          retention_s=svc.plan_retention_days * 86_400 if data_dir else 0.0,
+                          budget_bytes=svc.max_plans_mb * 2**20 if data_dir else 0,
+                          min_free_bytes=svc.min_free_mb * 2**20 if data_dir else 0)
     runner = JobRunner(storage, broker, hardware, machine, library, auto_home=auto_home)
     stack.callback(runner.close)
     if data_dir is not None:

@@ -9,6 +9,10 @@ result).
 One connection guarded by a lock: writes are small and rare (state changes, one checkpoint per
 layer), so a single writer is simpler and safe across the API threads and the job runner thread.
 ``path=None`` gives an in-memory database (the ``moldclean run`` CLI keeps no history).
+
+When the disk cannot take a write, the records of what happened (job states, checkpoints,
+runs' ends, alarms, audit rows) wait in order in memory and are written once it can; anything
+new (a plan, a job, a run) is refused with :class:`StorageFull` (:mod:`app.storage.writes`).
 """
 from __future__ import annotations
 
@@ -25,12 +29,12 @@ from typing import Any, TypeAlias
 from ..reasons import Reason
 from .datadir import DB_NAME, FILE_MODE, StorageError, check_data_dir, corrupt_message, move_aside
 from .schema import ALARM_STATES, SCHEMA, add_missing_columns
+from .writes import Statement, StorageFull, Transactions, WriteQueue, unwritable
 
-__all__ = ["ALARM_STATES", "DB_NAME", "Storage", "StorageError", "new_id"]
+__all__ = ["ALARM_STATES", "DB_NAME", "Storage", "StorageError", "StorageFull", "new_id"]
 
-#: the parameters of one SQL statement, and a statement with them
+#: the parameters of one SQL statement
 Params: TypeAlias = tuple[object, ...]
-Statement: TypeAlias = tuple[str, Params]
 
 
 def new_id(prefix: str) -> str:
@@ -38,7 +42,7 @@ def new_id(prefix: str) -> str:
     return f"{prefix}-{uuid.uuid4().hex[:12]}"
 
 
-class Storage:
+class Storage(Transactions):
     """The service's database. Every method is one transaction; thread-safe."""
 
     def __init__(self, path: str | Path | None) -> None:
@@ -48,6 +52,7 @@ class Storage:
             # created 0600 here, so sqlite's -wal and -shm (same mode as the db) are 0600 too
             os.close(os.open(self.path, os.O_CREAT | os.O_WRONLY, FILE_MODE))
         self._lock = threading.Lock()
+        self._writes = WriteQueue()
         self._db = sqlite3.connect(target, check_same_thread=False, isolation_level=None)
         try:
             self._db.row_factory = sqlite3.Row
@@ -86,23 +91,17 @@ class Storage:
 
     def close(self) -> None:
         with self._lock:
+            self._close_writes()
             self._db.close()
 
     # -- low level ----------------------------------------------------------------------------
-    def _tx(self, statements: Iterable[Statement]) -> None:
-        with self._lock:
-            self._db.execute("BEGIN IMMEDIATE")
-            try:
-                for sql, args in statements:
-                    self._db.execute(sql, args)
-            except BaseException:
-                self._db.execute("ROLLBACK")
-                raise
-            self._db.execute("COMMIT")
-
     def _all(self, sql: str, args: Params = ()) -> list[dict[str, Any]]:
         with self._lock:
             return [dict(r) for r in self._db.execute(sql, args).fetchall()]
+
+    def _one_locked(self, sql: str, args: Params) -> int:
+        """The first column of the first row (lock held)."""
+        return int(self._db.execute(sql, args).fetchone()[0])
 
     def _one(self, sql: str, args: Params = ()) -> dict[str, Any] | None:
         rows = self._all(sql, args)
@@ -169,10 +168,13 @@ class Storage:
                   " WHERE id=?", (state, *r, now, job_id)),
                  ("INSERT INTO job_states (job_id, at, state, reason, reason_code, reason_args)"
                   " VALUES (?,?,?,?,?,?)", (job_id, now, state, *r))]
+        seen: dict[str, Any] = {"state": state, "reason": r[0], "reason_code": r[1],
+                                "reason_args": r[2], "updated_at": now}
         if stats is not None:
             stmts.append(("UPDATE jobs SET stats_json=? WHERE id=?",
                           (json.dumps(stats), job_id)))
-        self._tx(stmts)
+            seen["stats_json"] = json.dumps(stats)
+        self._tx(stmts, keep=True, jobs={job_id: seen})
         return now
 
     def checkpoint(self, job_id: str, layer: int, cycle: int) -> None:
@@ -183,11 +185,11 @@ class Storage:
             ("UPDATE jobs SET last_completed_layer=MAX(last_completed_layer, ?),"
              " last_cycle_acked=MAX(last_cycle_acked, ?), updated_at=? WHERE id=?",
              (layer, cycle, now, job_id)),
-        ])
+        ], keep=True, jobs={job_id: {"last_completed_layer": layer, "last_cycle_acked": cycle}})
 
     def set_last_cycle(self, job_id: str, cycle: int) -> None:
         self._tx([("UPDATE jobs SET last_cycle_acked=MAX(last_cycle_acked, ?) WHERE id=?",
-                   (cycle, job_id))])
+                   (cycle, job_id))], keep=True, jobs={job_id: {"last_cycle_acked": cycle}})
 
     def start_run(self, job_id: str, start_layer: int, plan_first_cycle: int,
                   prefix_cycles: int) -> int:
@@ -203,7 +205,7 @@ class Storage:
 
     def end_run(self, job_id: str, run: int, result: str, cycles_acked: int) -> None:
         self._tx([("UPDATE job_runs SET ended_at=?, result=?, cycles_acked=? WHERE job_id=? AND run=?",
-                   (time.time(), result, cycles_acked, job_id, run))])
+                   (time.time(), result, cycles_acked, job_id, run))], keep=True)
 
     def close_open_runs(self, result: str) -> int:
         """Close the runs a dead process left open (``ended_at`` NULL): ended at the job's last
@@ -226,7 +228,7 @@ class Storage:
 
     def get_job(self, job_id: str) -> dict[str, Any] | None:
         row = self._one("SELECT * FROM jobs WHERE id=?", (job_id,))
-        return None if row is None else _job_row(row)
+        return None if row is None else _job_row({**row, **self._overlay(job_id)})
 
     def list_jobs(self, limit: int = 100, offset: int = 0,
                   states: Iterable[str] | None = None) -> list[dict[str, Any]]:
@@ -238,7 +240,7 @@ class Storage:
             marks = ",".join("?" * len(st))
             rows = self._all(f"SELECT * FROM jobs WHERE state IN ({marks})"
                              " ORDER BY created_at DESC LIMIT ? OFFSET ?", (*st, limit, offset))
-        return [_job_row(r) for r in rows]
+        return [_job_row({**r, **self._overlay(r["id"])}) for r in rows]
 
     def job_history(self, job_id: str) -> list[dict[str, Any]]:
         rows = self._all("SELECT at, state, reason, reason_code, reason_args FROM job_states"
@@ -264,17 +266,19 @@ class Storage:
         self._tx([("INSERT INTO faults (at, job_id, code, message, message_code, message_args,"
                    " detail_json, cleared_at) VALUES (?,?,?,?,?,?,?,?)",
                    (now, job_id, code, *_reason_columns(message),
-                    json.dumps(detail or {}, default=str), None if active else now))])
+                    json.dumps(detail or {}, default=str), None if active else now))], keep=True)
 
     def clear_faults(self, codes: Iterable[str]) -> int:
         """The condition of every active alarm with one of ``codes`` is gone (the drives were
         reset): they become cleared. Returns how many."""
         codes = list(codes)
         marks = ",".join("?" * len(codes))
+        sql = f"UPDATE faults SET cleared_at=? WHERE cleared_at IS NULL AND code IN ({marks})"
         with self._lock:
-            cur = self._db.execute(f"UPDATE faults SET cleared_at=? WHERE cleared_at IS NULL"
-                                   f" AND code IN ({marks})", (time.time(), *codes))
-            return cur.rowcount
+            n = self._one_locked(f"SELECT COUNT(*) AS n FROM faults WHERE cleared_at IS NULL"
+                                 f" AND code IN ({marks})", tuple(codes))
+        self._tx([(sql, (time.time(), *codes))], keep=True)
+        return n
 
     def acknowledge_faults(self, who: str, ids: Iterable[int] | None = None) -> list[int]:
         """Acknowledge the unacknowledged alarms ``ids`` (None: all of them) as ``who``;
@@ -286,7 +290,17 @@ class Storage:
             sql += f" AND id IN ({','.join('?' * len(want)) or 'NULL'})"
             args += tuple(want)
         with self._lock:  # one statement: atomic on its own
-            return sorted(r[0] for r in self._db.execute(sql + " RETURNING id", args).fetchall())
+            if len(self._writes) and not self._flush():
+                raise StorageFull(self.data_dir, self._writes.trouble.cause
+                                  if self._writes.trouble else "unwritable")
+            try:
+                return sorted(r[0] for r in self._db.execute(sql + " RETURNING id", args).fetchall())
+            except (sqlite3.DatabaseError, OSError) as exc:
+                why = unwritable(exc)
+                if why is None:
+                    raise
+                self._writes.failed(why)
+                raise StorageFull(self.data_dir, why) from None
 
     def list_faults(self, limit: int = 100, offset: int = 0,
                     states: Iterable[str] | None = None) -> list[dict[str, Any]]:
@@ -317,7 +331,7 @@ class Storage:
         self._tx([("INSERT INTO audit (at, who, role, action, target, params_json, result, detail)"
                    " VALUES (?,?,?,?,?,?,?,?)",
                    (time.time(), who, role, action, target, json.dumps(params or {}, default=str),
-                    result, detail))])
+                    result, detail))], keep=True)
 
     def list_audit(self, limit: int = 100) -> list[dict[str, Any]]:
         rows = self._all("SELECT * FROM audit ORDER BY id DESC LIMIT ?", (limit,))

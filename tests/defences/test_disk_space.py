@@ -1,0 +1,154 @@
+"""A data directory that cannot take writes (a full disk) never ends the supervision of a job:
+the records of what happened wait in memory and are written once there is room, the job stops
+along the path, every motion command still answers, and what would add something new (a plan,
+a job) is refused with 507 naming the directory."""
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import uuid
+
+import pytest
+from polling import until
+
+from app.storage.database import Storage, StorageFull
+from tests.api.support import OP, VW, Service, is_state, service_settings, small_request
+
+
+def _fill(db: Storage) -> None:
+    """No new page for the database from now (what a full disk does to SQLite)."""
+    pages = db._db.execute("PRAGMA page_count").fetchone()[0]
+    db._db.execute(f"PRAGMA max_page_count = {pages}")
+
+
+def _unfill(db: Storage) -> None:
+    db._db.execute("PRAGMA max_page_count = 1073741823")
+
+
+def test_records_wait_in_order_and_anything_new_is_refused(tmp_path):
+    db = Storage(tmp_path / "moldclean.db")
+    db.add_plan("p-1", {}, "h", {}, str(tmp_path))
+    db.add_job("j-1", "p-1", "op", "running", 0)
+    _fill(db)
+    big = "x" * 20_000  # a row larger than a page: it needs a new one
+    db.audit("op", "operator", "hold", "j-1", {"note": big}, "ok")
+    db.set_job_state("j-1", "faulted", "stopped along the path", stats={"cause": "storage"})
+    db.add_fault("job_fault", "the disk is full", "j-1", {"note": big}, active=False)
+    trouble, waiting, dropped = db.trouble()
+    assert trouble is not None and trouble.cause == "full" and waiting == 3 and dropped == 0
+    # read back as it happened, although not on disk yet
+    job = db.get_job("j-1")
+    assert job["state"] == "faulted" and job["stats"] == {"cause": "storage"}
+    with pytest.raises(StorageFull, match=str(tmp_path)):
+        db.add_job("j-2", "p-1", "op", "queued", 0)
+    with pytest.raises(StorageFull):
+        db.require_writable()
+    _unfill(db)
+    assert db.trouble() == (None, 0, 0)  # the health check wrote them, in order
+    assert [h["state"] for h in db.job_history("j-1")] == ["running", "faulted"]
+    assert [a["action"] for a in db.list_audit()] == ["hold"]
+    assert len(db.list_faults()) == 1
+    db.add_job("j-2", "p-1", "op", "queued", 0)
+    db.close()
+    again = Storage(tmp_path / "moldclean.db")  # and they are on disk
+    assert again.get_job("j-1")["state"] == "faulted" and again.get_job("j-2") is not None
+    again.close()
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """A 24 MiB file system of its own (tmpfs; needs the right to mount, as CI has)."""
+    mnt = tmp_path / "disk"
+    mnt.mkdir()
+    done = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=24m,mode=0700", "tmpfs", str(mnt)],
+                          capture_output=True, text=True)
+    if done.returncode != 0:
+        pytest.skip(f"cannot mount a small file system here: {done.stderr.strip()}")
+    try:
+        yield mnt
+    finally:
+        subprocess.run(["umount", "-l", str(mnt)], check=False)
+
+
+def _fill_disk(path) -> None:
+    """Write ``path`` until the file system is full."""
+    with open(path, "wb") as fh:
+        block = b"\0" * 2**20
+        try:
+            while True:
+                fh.write(block)
+                fh.flush()
+        except OSError:
+            pass
+
+
+def test_a_full_disk_during_a_job_stops_it_along_the_path_and_every_command_answers(small_disk,
+                                                                                     tmp_path):
+    settings = service_settings(min_free_mb=0)
+    settings_file = tmp_path / "settings.json"
+    settings_file.write_text(json.dumps(settings.model_dump(mode="json")))
+    svc = Service(settings_file, small_disk)  # its log is beside the disk, not on it
+    try:
+        assert svc.http.post("/api/v1/drives/home", headers=OP, json={}).status_code == 200
+        plan = svc.http.post("/api/v1/plans", headers=OP, json=small_request(layers=8)).json()
+        job = svc.http.post("/api/v1/jobs", headers=OP, json={"plan_id": plan["id"]}).json()
+        svc.events(job["id"], lambda e: e.get("event") == "layer_done")  # a checkpoint on disk
+        _fill_disk(small_disk / f"filler-{uuid.uuid4().hex[:6]}")
+        # the next checkpoint cannot be written: the job stops along the path and ends faulted
+        svc.events(job["id"], is_state("faulted", "completed"))
+        got = svc.http.get(f"/api/v1/jobs/{job['id']}", headers=VW).json()
+        assert got["state"] == "faulted", got
+        assert got["reason_code"] == "fault.storage" and str(small_disk) in got["reason"], got
+        health = svc.http.get("/healthz").json()
+        assert health["status"] == "degraded" and health["active_job"] is None
+        assert health["storage"]["writable"] is False and health["storage"]["waiting"] > 0
+        assert health["storage"]["reason_code"] == "storage.unwritable"
+        # nothing new
+        refused = svc.http.post("/api/v1/jobs", headers=OP, json={"plan_id": plan["id"]})
+        assert refused.status_code == 507, refused.text
+        assert refused.json()["error"] == "insufficient_storage"
+        assert str(small_disk) in refused.json()["detail"]
+        assert svc.http.post("/api/v1/plans", headers=OP,
+                             json=small_request()).status_code == 507
+        # every motion command answers, its audit row waits
+        assert svc.http.post("/api/v1/quick-stop", headers=OP).status_code == 202
+        assert svc.http.post("/api/v1/drives/reset", headers=OP).status_code == 200
+        assert svc.http.post(f"/api/v1/jobs/{job['id']}/hold",
+                             headers=OP).status_code == 409  # not running: refused, not 500
+        # room again: the waiting records are written and everything works
+        for f in small_disk.glob("filler-*"):
+            f.unlink()
+        until(lambda: svc.http.get("/healthz").json()["storage"]["writable"], 10,
+              "the storage writable again")
+        assert svc.http.get("/healthz").json()["storage"]["waiting"] == 0
+        audit = svc.http.get("/api/v1/audit?limit=10", headers=VW).json()["items"]
+        assert [a["action"] for a in audit[:3]] == ["job.hold", "drives.reset", "quick_stop"], audit
+        got = svc.http.get(f"/api/v1/jobs/{job['id']}", headers=VW).json()
+        assert got["history"][-1]["state"] == "faulted" and got["state"] == "faulted"
+    finally:
+        if svc.proc.poll() is None:
+            assert svc.stop(signal.SIGTERM) == 0, svc.log.read_text()[-3000:]
+    assert "Traceback" not in svc.log.read_text()
+
+
+def test_planning_is_refused_before_it_starts_below_the_free_space_floor(start_service):
+    svc = start_service(min_free_mb=1_000_000)  # more than this machine has
+    r = svc.http.post("/api/v1/plans", headers=OP, json=small_request())
+    assert r.status_code == 507, r.text
+    assert r.json()["error"] == "insufficient_storage" and "min_free_mb" in r.json()["detail"]
+    assert svc.http.get("/api/v1/plans", headers=VW).json()["items"] == []
+
+
+def test_the_plans_stay_within_their_disk_budget_oldest_first(start_service):
+    svc = start_service(max_plans_mb=1)
+    ids = []
+    for _ in range(6):  # ≈ 220 KiB each
+        r = svc.http.post("/api/v1/plans", headers=OP, json=small_request(layers=8))
+        assert r.status_code == 201, r.text
+        ids.append(r.json()["id"])
+    kept = [p["id"] for p in svc.http.get("/api/v1/plans", headers=VW).json()["items"]]
+    assert ids[-1] in kept and ids[0] not in kept, (ids, kept)
+    assert sorted(kept) == sorted(p.name for p in (svc.data / "plans").iterdir())
+    on_disk = sum(f.stat().st_size for f in (svc.data / "plans").rglob("*") if f.is_file())
+    assert on_disk <= 2**20
