@@ -41,10 +41,11 @@ REASONS: dict[str, str] = {
     "fault.drive_detail": "drive fault: {fault} ({detail})",
     "fault.stream": "{detail}",
     "fault.internal": "internal error: {detail}",
-    "fault.storage": "stopped along the path: {detail}",
+    "fault.storage": "stopped along the path: the data directory {dir} cannot be written ({cause})",
     # the data directory
     "storage.ok": "writable",
-    "storage.unwritable": "{detail}; {waiting} record(s) wait to be written",
+    "storage.unwritable": "the data directory {dir} cannot be written ({cause}); {waiting} record(s)"
+                          " wait to be written: free space there",
     # the drives' readiness
     "drives.ready": "ready",
     "drives.not_open": "drive system not open",

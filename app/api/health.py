@@ -11,7 +11,6 @@ from fastapi.responses import PlainTextResponse
 from ..auth.tokens import Principal
 from ..jobs.states import JobState
 from ..reasons import reason, said
-from ..storage.writes import StorageFull
 from .deps import Context, get_ctx, viewer
 from .errors import error_responses
 from .responses import Health
@@ -26,8 +25,7 @@ def healthz(ctx: Context = Depends(get_ctx)) -> dict:
     active = ctx.runner.active_job()
     trouble, waiting, dropped = ctx.storage.trouble()
     stored = reason("storage.ok") if trouble is None else reason(
-        "storage.unwritable", detail=str(StorageFull(ctx.storage.data_dir, trouble.cause)),
-        waiting=waiting)
+        "storage.unwritable", dir=str(ctx.storage.data_dir), cause=trouble.cause, waiting=waiting)
     storage = {"writable": trouble is None, "waiting": waiting, "dropped": dropped, **said(stored)}
     return {"status": "ok" if ready and trouble is None else "degraded", "drives_ready": ready,
             **said(why), "storage": storage, "active_job": active,

@@ -68,7 +68,7 @@ class ActiveJob:
     next_layer: int = 0          # first layer not yet checkpointed
     plan_cycle: int = -1         # last plan cycle acknowledged (lower bound)
     snap: StreamSnapshot | None = None
-    storage_stop: str = ""       # why the data directory stopped the job (set once, then stopping)
+    storage_stop: dict[str, str] | None = None  # {dir, cause}: the data directory stopped the job
     started: float = field(default_factory=time.monotonic)
 
 
@@ -157,7 +157,7 @@ class JobExecution:
                 self._stream_event(a, ev)
             if result is not None:
                 return result
-            if not a.storage_stop:
+            if a.storage_stop is None:
                 self._watch_storage(a)
 
     def _watch_storage(self, a: ActiveJob) -> None:
@@ -167,8 +167,9 @@ class JobExecution:
         trouble, waiting, _ = self.storage.trouble()
         if trouble is None or not waiting:
             return
-        a.storage_stop = str(StorageFull(self.storage.data_dir, trouble.cause))
-        log.error("job %s: stopping along the path: %s", a.job_id, a.storage_stop)
+        a.storage_stop = {"dir": str(self.storage.data_dir), "cause": trouble.cause}
+        log.error("job %s: stopping along the path: %s", a.job_id,
+                  StorageFull(self.storage.data_dir, trouble.cause))
         a.handle.abort()
 
     def _stop_motion(self, a: ActiveJob) -> None:
@@ -216,8 +217,8 @@ class JobExecution:
         self.totals["cycles"] += max(0, snap.cycle_acked + 1)
         self.last_timing = timing_json(snap)
         ended = result.reason
-        if a.storage_stop and ended != "completed":
-            self._fault(a, a.storage_stop, None, cause=CAUSE_STORAGE)
+        if a.storage_stop is not None and ended != "completed":
+            self._fault(a, "", None, cause=CAUSE_STORAGE)
             return
         if ended == "completed":
             with self._lock:
@@ -243,10 +244,11 @@ class JobExecution:
         """End the job as faulted. ``cause`` (stored in the job's stats) tells a drive or bus
         stop from a refused move, a plan that does not fit, or an internal error."""
         detail = fault_json(fault)
-        if fault is None:
-            code = {CAUSE_INTERNAL: "fault.internal", CAUSE_STORAGE: "fault.storage"}.get(
-                cause, "fault.stream")
-            why = reason(code, detail=message)
+        if cause == CAUSE_STORAGE:
+            why = reason("fault.storage", **(a.storage_stop or {"dir": "?", "cause": "?"}))
+        elif fault is None:
+            why = reason("fault.internal" if cause == CAUSE_INTERNAL else "fault.stream",
+                         detail=message)
         elif message and message not in fault.describe():
             why = reason("fault.drive_detail", fault=fault.describe(), detail=message)
         else:

@@ -1,6 +1,6 @@
 // Bootstrap: the session (sign-in, reload, sign-out), navigation, language, the connection
 // indicator, the quick-stop button and the periodic refresh of the visible screen.
-import { $, $$, api, applyLabels, flash, onConnection, refusal, setOnline, state, t } from "./core.js";
+import { $, $$, api, applyLabels, flash, onConnection, refusal, said, setOnline, state, t } from "./core.js";
 import { updateControls } from "./controls.js";
 import { initPlan, showResult, fill } from "./plan.js";
 import { attach, attachLatest, currentJobId, currentJobSettled, initJob, refreshPlans } from "./job.js";
@@ -83,10 +83,19 @@ async function pollOnce() {
     setOnline(r.ok);
   } catch { setOnline(false); return; }
   showAlarmCount(health?.alarms_unacknowledged ?? 0);
+  showStorage(health?.storage);
   // a job started elsewhere (another panel, the API) comes on screen by itself
   const active = health?.active_job?.id;
   if (state.role && active && (active !== currentJobId() || currentJobSettled()))
     attach(active).catch(() => {}); // also a settled job resumed elsewhere
+}
+
+// a data directory that cannot be written: one line under the header until it can again
+function showStorage(storage) {
+  const el = $("#storage");
+  const trouble = storage && storage.writable === false;
+  el.hidden = !trouble;
+  if (trouble) el.textContent = said(storage);
 }
 
 // the count of unacknowledged alarms, always in the header; a tap opens the alarms
