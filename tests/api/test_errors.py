@@ -97,3 +97,20 @@ def test_commands_in_the_wrong_state_are_409(homed):
     assert r.status_code == 422 and r.json()["field"] == "start_layer"
     r = client.post("/api/v1/jobs/j-none/hold", headers=OP)
     assert r.status_code == 404
+
+
+@pytest.mark.parametrize("raw,field", [
+    (b'{"mold": {"shape": "round", "r0_mm": 500, "r0_mm": 450}}', "mold.r0_mm"),
+    (b'{"plan_id": "p-1", "plan_id": "p-2"}', "plan_id"),
+    (b'{"a": [{"b": 1}, {"c": 1, "c": 2}]}', "a.1.c"),
+])
+def test_a_key_given_twice_is_422_naming_it(client, raw, field):
+    for path in ("/api/v1/plans", "/api/v1/jobs"):
+        r = client.post(path, headers={**OP, "Content-Type": "application/json"}, content=raw)
+        assert r.status_code == 422, r.text
+        body = r.json()
+        assert body["error"] == "validation_error" and body["field"] == field, body
+        assert body["problems"] == [{"field": field, "rule": "duplicate key"}]
+    # the same value twice is refused too: the HMI sent something it did not mean to
+    r = client.post("/api/v1/plans", headers=OP, content=b'{"x": 1, "x": 1}')
+    assert r.status_code == 422 and r.json()["field"] == "x"
