@@ -18,6 +18,7 @@ from __future__ import annotations
 import hashlib
 import hmac
 import json
+import logging
 import os
 import secrets
 import threading
@@ -26,6 +27,8 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from .tokens import Principal, Role, TokenStore, Unauthorized
+
+log = logging.getLogger("moldclean.auth")
 
 COOKIE = "moldclean_session"
 CSRF_HEADER = "x-csrf-token"
@@ -129,12 +132,24 @@ class SessionStore:
         self._prune(time.time())
 
     def _save(self) -> None:
+        """Write the sessions atomically: all bytes to a temporary file, synced, then renamed
+        over the old one. A disk that cannot take them leaves the old file as it was (the new
+        sessions work until the service restarts; logged)."""
         if self._path is None:
             return
         tmp = self._path.with_suffix(".tmp")
-        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        data = json.dumps({h: asdict(s) for h, s in self._by_hash.items()}).encode()
         try:
-            os.write(fd, json.dumps({h: asdict(s) for h, s in self._by_hash.items()}).encode())
-        finally:
-            os.close(fd)
-        os.replace(tmp, self._path)
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+            try:
+                view = memoryview(data)
+                while view:  # os.write may write part of it (a nearly full disk)
+                    view = view[os.write(fd, view):]
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+            os.replace(tmp, self._path)
+        except OSError as exc:
+            tmp.unlink(missing_ok=True)
+            log.error("sessions not saved to %s (%s): they last until the service restarts",
+                      self._path, exc.strerror or exc)

@@ -13,7 +13,7 @@ import pytest
 from polling import until
 
 from app.storage.database import Storage, StorageFull
-from tests.api.support import OP, VW, Service, is_state, service_settings, small_request
+from tests.api.support import OP, VIEWER, VW, Service, is_state, service_settings, small_request
 
 
 def _fill(db: Storage) -> None:
@@ -152,3 +152,35 @@ def test_the_plans_stay_within_their_disk_budget_oldest_first(start_service):
     assert sorted(kept) == sorted(p.name for p in (svc.data / "plans").iterdir())
     on_disk = sum(f.stat().st_size for f in (svc.data / "plans").rglob("*") if f.is_file())
     assert on_disk <= 2**20
+
+
+def test_sessions_survive_a_save_on_a_nearly_full_disk(small_disk, tmp_path):
+    settings_file = tmp_path / "settings.json"
+    settings_file.write_text(json.dumps(service_settings(min_free_mb=0).model_dump(mode="json")))
+    svc = Service(settings_file, small_disk)
+    try:
+        cookies = []
+        for _ in range(100):  # a sessions file of some 25 KiB
+            r = svc.http.post("/api/v1/session", json={"token": VIEWER})
+            assert r.status_code == 200, r.text
+            cookies.append(r.cookies["moldclean_session"])
+            svc.http.cookies.clear()
+        filler = small_disk / "filler"
+        _fill_disk(filler)
+        with open(filler, "r+b") as fh:  # 8 KiB free: less than the file needs
+            fh.truncate(filler.stat().st_size - 8192)
+        r = svc.http.post("/api/v1/session", json={"token": VIEWER})
+        assert r.status_code == 200, r.text  # this session lives in memory until a restart
+        svc.http.cookies.clear()
+        filler.unlink()
+    finally:
+        assert svc.stop(signal.SIGTERM) == 0, svc.log.read_text()[-3000:]
+    again = Service(settings_file, small_disk)
+    try:
+        for sid in (cookies[0], cookies[-1]):
+            r = again.http.get("/api/v1/session", cookies={"moldclean_session": sid})
+            assert r.status_code == 200, r.text
+        assert not list(small_disk.glob("*.tmp"))
+    finally:
+        assert again.stop(signal.SIGTERM) == 0
+    assert "sessions not saved" in svc.log.read_text()
