@@ -82,6 +82,18 @@ class PlanLibrary:
         self.keep_budget(plan_id)
         return {"id": plan_id, "summary": plan.summary}
 
+    def remove_partial(self) -> list[str]:
+        """Remove what a plan write cut short left behind (``.p-<id>.tmp-*``: the service was
+        killed while writing it); at start, before any plan is written. Returns the names."""
+        if not self.root.is_dir():
+            return []
+        gone = []
+        for left in self.root.glob(".p-*.tmp-*"):
+            if left.is_dir() and not left.is_symlink():
+                shutil.rmtree(left, ignore_errors=True)
+                gone.append(left.name)
+        return gone
+
     def require_space(self) -> None:
         """Refuse (:class:`StorageFull`) before any work while the records of what happened
         wait for the disk, or the plans' file system has less than ``min_free_bytes`` free."""

@@ -117,6 +117,8 @@ def open_service(settings: MachineSettings, stack: contextlib.ExitStack, *,
                         job_id)
         for plan_id in library.prune():
             log.info("plan %s is older than service.plan_retention_days: deleted", plan_id)
+        for left in library.remove_partial():
+            log.warning("removed %s: a plan being written when the service stopped", left)
     return Service(settings=settings, machine=machine, data_dir=data_dir, storage=storage,
                    tokens=tokens, broker=broker, hardware=hardware, library=library,
                    runner=runner, started_at=time.time(), planner=pool)

@@ -70,7 +70,9 @@ def check_data_dir(data_dir: str | Path, fresh_start: bool = False) -> Path:
                            ) from None
     db = data_dir / DB_NAME
     plans = data_dir / PLANS_DIR
-    has_plans = plans.is_dir() and any(p.is_dir() for p in plans.iterdir())
+    # a plan directory is p-<id>; ``.p-<id>.tmp-*`` is a write cut short (removed at start)
+    has_plans = plans.is_dir() and any(p.is_dir() and not p.name.startswith(".")
+                                       for p in plans.iterdir())
     state = _state(db)
     if state.startswith("corrupt"):
         if not fresh_start:

@@ -184,3 +184,17 @@ def test_sessions_survive_a_save_on_a_nearly_full_disk(small_disk, tmp_path):
     finally:
         assert again.stop(signal.SIGTERM) == 0
     assert "sessions not saved" in svc.log.read_text()
+
+
+def test_a_plan_cut_short_by_a_kill_is_removed_at_start(start_service, tmp_path):
+    svc = start_service()
+    assert svc.stop(signal.SIGTERM) == 0
+    left = svc.data / "plans" / ".p-0123456789ab.tmp-k9x2"
+    left.mkdir(parents=True)
+    (left / "trajectory.npz").write_bytes(b"\0" * 100_000)
+    again = start_service()  # the same data directory
+    try:
+        assert not left.exists()
+        assert ".p-0123456789ab.tmp-k9x2" in again.log.read_text()
+    finally:
+        assert again.stop(signal.SIGTERM) == 0
