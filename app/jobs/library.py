@@ -43,6 +43,9 @@ class PlanLibrary:
         self._planner = planner
         self.limits = limits
         self.retention_s = retention_s
+        #: held while a plan is deleted, and by the runner from loading a plan for a new job
+        #: to recording the job: a job starts on a plan that exists, a plan in use stays
+        self.in_use = threading.RLock()
         self.budget_bytes = budget_bytes
         self.min_free_bytes = min_free_bytes
 
@@ -204,13 +207,14 @@ class PlanLibrary:
         from .errors import Busy
         from .states import ACTIVE, RESUMABLE
 
-        row = self.record(plan_id)
-        job = self.storage.plan_in_use(plan_id, [s.value for s in ACTIVE | RESUMABLE])
-        if job is not None:
-            raise Busy(f"plan {plan_id} is used by job {job}; abort or finish it first",
-                       field="plan_id")
-        self.forget(plan_id)
-        self.storage.delete_plan(plan_id)
+        with self.in_use:  # a job of this plan starts before or after, never between
+            row = self.record(plan_id)
+            job = self.storage.plan_in_use(plan_id, [s.value for s in ACTIVE | RESUMABLE])
+            if job is not None:
+                raise Busy(f"plan {plan_id} is used by job {job}; abort or finish it first",
+                           field="plan_id")
+            self.forget(plan_id)
+            self.storage.delete_plan(plan_id)
         folder = Path(row["files_dir"])
         if folder.parent == self.root:
             shutil.rmtree(folder, ignore_errors=True)

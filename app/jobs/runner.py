@@ -78,16 +78,17 @@ class JobRunner:
         with self._lock:
             self._refuse_if_busy()
             self.storage.require_writable()  # a job the disk cannot record does not start
-            plan = self._plan_for_motion(plan_id)
-            layer = start_layer or 0
-            n = len(plan.layer_cycles)
-            if not 0 <= layer < n:
-                raise InvalidRequest(f"must be within 0..{n - 1} (the plan has {n} layers), "
-                                     f"got {layer}", field="start_layer")
-            self._check_ready()
-            job_id = new_id("j")
-            queued = reason("job.queued", who=who)
-            self.storage.add_job(job_id, plan_id, who, S.QUEUED.value, layer, queued)
+            with self.library.in_use:  # the plan is not deleted until the job is recorded
+                plan = self._plan_for_motion(plan_id)
+                layer = start_layer or 0
+                n = len(plan.layer_cycles)
+                if not 0 <= layer < n:
+                    raise InvalidRequest(f"must be within 0..{n - 1} (the plan has {n} layers), "
+                                         f"got {layer}", field="start_layer")
+                self._check_ready()
+                job_id = new_id("j")
+                queued = reason("job.queued", who=who)
+                self.storage.add_job(job_id, plan_id, who, S.QUEUED.value, layer, queued)
             self.broker.publish(job_id, "state", {"state": S.QUEUED.value, "previous": None,
                                                   **said(queued)})
             self._launch(job_id, plan_id, plan, layer, S.QUEUED, reason("job.started", who=who))
