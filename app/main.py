@@ -86,6 +86,7 @@ def serve(machine: str | None = None, data_dir: str | None = None,
     """Run the service with uvicorn, exactly one worker. Returns the exit code: 0 after a
     graceful shutdown (also on SIGTERM / SIGINT), 1 if the service did not start, 2 for an
     invalid machine config or an unusable data directory (one line naming the path)."""
+    from .auth.tokens import TokenConfigError, load_tokens
     from .config.settings import SettingsError, load_settings
     from .storage.database import Storage, StorageError
 
@@ -96,8 +97,11 @@ def serve(machine: str | None = None, data_dir: str | None = None,
         print(f"moldclean: error: invalid machine config: {exc}", file=sys.stderr)
         return 2
     try:  # before uvicorn: a refusal is one line, not a lifespan traceback
-        Storage.in_dir(resolve_data_dir(data_dir, settings), fresh_start).close()
-    except StorageError as exc:
+        where = resolve_data_dir(data_dir, settings)
+        Storage.in_dir(where, fresh_start).close()
+        load_tokens(where, config_operator=settings.service.operator_token,
+                    config_viewer=settings.service.viewer_token)
+    except (StorageError, TokenConfigError) as exc:
         print(f"moldclean: error: {exc}", file=sys.stderr)
         return 2
     app = create_app(settings, data_dir)

@@ -1,6 +1,7 @@
 """Request dependencies: the service context, authentication by role, and the audit log."""
 from __future__ import annotations
 
+import logging
 import threading
 from collections.abc import Callable
 from pathlib import Path
@@ -11,11 +12,12 @@ from fastapi.security import HTTPBearer
 
 from ..auth.sessions import COOKIE, CSRF_HEADER, SessionStore
 from ..auth.sessions import FILE as SESSIONS_FILE
-from ..auth.tokens import Principal, Role, TokenStore
+from ..auth.tokens import InvalidToken, Principal, Role, TokenStore
 from ..service.composition import Service
 from .errors import http_for
 
 T = TypeVar("T")
+log = logging.getLogger("moldclean.auth")
 
 # Declares the scheme in OpenAPI; the header itself is checked by TokenStore (401 details).
 _bearer = HTTPBearer(auto_error=False, description="Bearer token (role viewer or operator)")
@@ -47,6 +49,24 @@ def sessions_of(request: Request) -> SessionStore:
 SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
 
 
+def checked_token(request: Request, check: Callable[[], T]) -> T:
+    """``check()`` (a token's check) unless the client's address has given too many wrong
+    tokens lately (429); a wrong one is counted, and reported — logged and audited — at most
+    once a minute per address (``app.auth.throttle``)."""
+    ctx = request.app.state.ctx
+    address = request.client.host if request.client else "unknown"
+    ctx.throttle.check(address)
+    try:
+        return check()
+    except InvalidToken:
+        n = ctx.throttle.failed(address)
+        if n:
+            log.warning("%d wrong token(s) from %s", n, address)
+            ctx.storage.audit("unknown", "none", "auth.failed", address, {"failures": n},
+                              "refused:unauthorized", f"{n} wrong token(s) since the last report")
+        raise
+
+
 def _principal(request: Request, role: Role) -> Principal:
     """A bearer token when the request has ``Authorization``; else the console's session
     cookie, and for a state-changing method also its CSRF header (``app.auth.sessions``)."""
@@ -55,7 +75,7 @@ def _principal(request: Request, role: Role) -> Principal:
     auth = request.headers.get("authorization")
     sid = request.cookies.get(COOKIE)
     if auth or not sid:
-        who = tokens.authenticate(auth)
+        who = checked_token(request, lambda: tokens.authenticate(auth))
     else:
         sessions = sessions_of(request)
         s = sessions.lookup(sid)

@@ -11,6 +11,8 @@ request body / query / path validation       422     ``validation_error``
 planning InvalidRequest                      422     ``invalid_request``
 planning InfeasiblePlan / VerificationFailed 422     ``infeasible_plan`` / ``verification_failed``
 missing / wrong token                        401     ``unauthorized``
+too many wrong tokens from one address       429     ``too_many_failures`` (``Retry-After``)
+every operator session in use                429     ``too_many_sessions``
 wrong role                                   403     ``forbidden``
 session cookie without its CSRF header       403     ``csrf_refused``
 unknown id / route                           404     ``not_found``
@@ -38,7 +40,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from drivers.errors import BusError, DriveError, DriveFault, DriveTimeout, StreamRefused
 
-from ..auth.tokens import AuthError
+from ..auth.tokens import AuthError, TooManyFailures
 from ..config.validation import problems
 from ..hardware.motion import fault_json
 from ..jobs.errors import Busy, JobError, MotionFailed, NotFound
@@ -60,6 +62,8 @@ STATUS_MEANING = {
     409: "busy, not ready, not allowed in the job's state, or a plan for another machine",
     413: "request body larger than the limit",
     422: "invalid request (field and rule), infeasible plan or failed verification",
+    429: "too many wrong tokens from this address lately (Retry-After), or every operator "
+         "session in use",
     500: "internal error",
     503: "drive or bus fault (decoded EMCY), or the planner worker restarted (Retry-After)",
     507: "the data directory cannot be written (full disk, I/O error): nothing new is made",
@@ -76,8 +80,10 @@ def error_responses(*statuses: int, not_json: bool = False,
     would file a ``model`` under the route's own media type)."""
     body = ({"content": {"application/json": {"schema": {"$ref": ERROR_BODY_REF}}}}
             if not_json else {"model": ErrorBody})
+    if 401 in statuses:  # where a token is checked, a guesser's address may be refused
+        statuses = (*statuses, 429)
     return {status: {**body, "description": meanings.get(f"s{status}", STATUS_MEANING[status])}
-            for status in (*statuses, 500)}
+            for status in sorted({*statuses, 500})}
 
 
 def error_body(code: str, detail: str, field: str | None = None, **extra: Any) -> dict:
@@ -161,6 +167,7 @@ def install_error_handlers(app: FastAPI) -> None:
     async def on_ours(_: Request, exc: Exception) -> JSONResponse:
         status, body = http_for(exc)
         headers = ({"WWW-Authenticate": "Bearer"} if status == 401 else
+                   {"Retry-After": str(exc.retry_after_s)} if isinstance(exc, TooManyFailures) else
                    {"Retry-After": "1"} if body["error"] == "planner_unavailable" else None)
         if status >= 500:
             log.warning("%s: %s", body["error"], body["detail"])

@@ -9,7 +9,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from ..auth.sessions import COOKIE, SESSION_TTL_S, Session
 from ..auth.tokens import Principal
-from .deps import sessions_of, viewer
+from .deps import checked_token, sessions_of, viewer
 from .errors import error_responses
 from .responses import SessionInfo
 
@@ -35,7 +35,7 @@ def _body(s: Session) -> dict:
 def sign_in(body: SignIn, request: Request, response: Response) -> dict:
     """Answers the role and the CSRF token to send as ``X-CSRF-Token`` with every POST and
     DELETE that uses the cookie. The token itself is never stored, logged or echoed."""
-    sid, s = sessions_of(request).sign_in(body.token)
+    sid, s = checked_token(request, lambda: sessions_of(request).sign_in(body.token))
     response.set_cookie(COOKIE, sid, max_age=int(SESSION_TTL_S), path="/", httponly=True,
                         samesite="strict", secure=request.url.scheme == "https")
     return _body(s)

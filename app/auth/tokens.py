@@ -51,9 +51,28 @@ class Unauthorized(AuthError):
     """Missing, empty, malformed or unknown token."""
 
 
+class InvalidToken(Unauthorized):
+    """A token was given and is none of the configured ones (a guess counts as one)."""
+
+
 class Forbidden(AuthError):
     status = 403
     code = "forbidden"
+
+
+class TooManyFailures(AuthError):
+    """Too many wrong tokens from one client address lately: refused without a check."""
+
+    status = 429
+    code = "too_many_failures"
+
+    def __init__(self, message: str, retry_after_s: int) -> None:
+        super().__init__(message)
+        self.retry_after_s = retry_after_s
+
+
+class TokenConfigError(ValueError):
+    """The configured tokens cannot be used (one line naming what to change)."""
 
 
 @dataclass(frozen=True)
@@ -69,7 +88,11 @@ class TokenStore:
 
     def __init__(self, operator: str | None, viewer: str | None = None) -> None:
         if not operator:
-            raise ValueError("an operator token is required")
+            raise TokenConfigError("an operator token is required")
+        if viewer and hmac.compare_digest(viewer.encode(), operator.encode()):
+            raise TokenConfigError(
+                "the viewer token is the operator token: a viewer would sign in as operator; "
+                f"set a different {VIEWER_ENV} (or [service] viewer_token), or none")
         self._tokens: list[tuple[bytes, Principal]] = [
             (operator.encode(), Principal(Role.OPERATOR, "operator"))]
         if viewer:
@@ -97,15 +120,16 @@ class TokenStore:
             if hmac.compare_digest(given, secret) and found is None:
                 found = principal
         if found is None:
-            raise Unauthorized("invalid token")
+            raise InvalidToken("invalid token")
         return found
 
-    def has_fingerprint(self, fingerprint: str, role: Role) -> bool:
-        """Whether a token whose sha256 hex digest is ``fingerprint`` is still configured for
-        ``role`` (browser sessions live only as long as the token they signed in with)."""
+    def has_fingerprint(self, fingerprint: str, role: Role, key: bytes) -> bool:
+        """Whether a token whose keyed hash (:func:`keyed`, ``key``) is ``fingerprint`` is still
+        configured for ``role`` (browser sessions live only as long as the token they signed
+        in with)."""
         found = False
         for secret, principal in self._tokens:
-            same = hmac.compare_digest(hashlib.sha256(secret).hexdigest(), fingerprint)
+            same = hmac.compare_digest(keyed(key, secret.decode()), fingerprint)
             found = found or (same and principal.role == role)
         return found
 
@@ -113,6 +137,11 @@ class TokenStore:
     def require(principal: Principal, role: Role) -> None:
         if principal.role < role:
             raise Forbidden(f"role {principal.role.label} may not do this; needs {role.label}")
+
+
+def keyed(key: bytes, text: str) -> str:
+    """HMAC-SHA256 of ``text`` under ``key``, hex: what the session store keeps of a secret."""
+    return hmac.new(key, text.encode(), hashlib.sha256).hexdigest()
 
 
 def _clean(value: object) -> str | None:

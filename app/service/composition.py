@@ -13,9 +13,11 @@ import contextlib
 import logging
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
+
+from ..auth.throttle import FailureThrottle
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..auth.tokens import TokenStore
@@ -50,6 +52,8 @@ class Service:
     runner: JobRunner
     started_at: float
     planner: Any = None
+    #: wrong tokens by client address (app.auth.throttle): guessing is slow and reported
+    throttle: FailureThrottle = field(default_factory=FailureThrottle)
 
 
 def open_service(settings: MachineSettings, stack: contextlib.ExitStack, *,

@@ -6,9 +6,10 @@ import stat
 
 import pytest
 
+from app.auth.throttle import MAX_FAILURES, FailureThrottle
 from app.auth.tokens import TOKEN_FILE, load_tokens
 
-from .support import OP, VW, service_settings
+from .support import OP, OPERATOR, VW, service_settings
 
 PUBLIC = {"/healthz", "/openapi.json", "/docs", "/docs/oauth2-redirect", "/redoc",
           "/api/v1/session"}  # the console's sign-in takes the token in its body: test_session
@@ -34,6 +35,7 @@ def call(client, method, path, headers):
 
 
 def test_every_endpoint_needs_a_token(client):
+    client.app.state.ctx.throttle = FailureThrottle(max_failures=10**9)  # many wrong tokens here
     rs = routes(client.app)
     assert len(rs) >= 17
     bad_headers = [{}, {"Authorization": ""}, {"Authorization": "Bearer "},
@@ -118,3 +120,27 @@ def test_environment_tokens_win_over_config(make_service, monkeypatch):
 def test_malformed_headers_are_401(client, header):
     r = client.get("/api/v1/plans", headers={"Authorization": header})
     assert r.status_code == 401
+
+
+def test_guessing_tokens_is_throttled_logged_and_audited(client, caplog):
+    for _ in range(MAX_FAILURES):
+        r = client.get("/api/v1/drives", headers={"Authorization": "Bearer guess"})
+        assert r.status_code == 401
+    # refused now, also with the right token, and without checking it
+    r = client.get("/api/v1/drives", headers=OP)
+    assert r.status_code == 429 and r.json()["error"] == "too_many_failures", r.text
+    assert 1 <= int(r.headers["retry-after"]) <= 60
+    r = client.post("/api/v1/session", json={"token": OPERATOR})
+    assert r.status_code == 429
+    # reported once for the address, not once per guess
+    rows = [a for a in client.app.state.ctx.storage.list_audit() if a["action"] == "auth.failed"]
+    assert len(rows) == 1 and rows[0]["target"] == "testclient"
+    assert sum("wrong token" in m for m in caplog.messages) == 1
+    client.app.state.ctx.throttle = FailureThrottle()
+    assert client.get("/api/v1/drives", headers=OP).status_code == 200
+
+
+def test_a_missing_token_is_no_guess(client):
+    for _ in range(3 * MAX_FAILURES):
+        assert client.get("/api/v1/drives").status_code == 401
+    assert client.get("/api/v1/drives", headers=OP).status_code == 200

@@ -3,12 +3,18 @@ session id; a state-changing request with the cookie needs the session's CSRF to
 still enforces the role; bearer tokens work unchanged; the token is never stored or echoed."""
 from __future__ import annotations
 
+import hashlib
+import os
+import subprocess
+import sys
 import tomllib
 from fnmatch import fnmatch
 from pathlib import Path
 
-from app.auth.sessions import COOKIE, SessionStore
-from app.auth.tokens import TokenStore
+import pytest
+
+from app.auth.sessions import COOKIE, ROLE_LIMITS, SessionStore, TooManySessions
+from app.auth.tokens import Role, TokenStore, Unauthorized
 
 from .support import OP, OPERATOR, VIEWER
 
@@ -139,3 +145,51 @@ def test_the_shipped_font_has_every_chinese_label_character():
     wanted = {c for c in text if ord(c) > 0x2E7F}
     cmap = ttlib.TTFont(static / "fonts" / "NotoSansSC-console.woff").getBestCmap()
     assert sorted(c for c in wanted if ord(c) not in cmap) == []
+
+
+def test_a_flood_of_viewer_sign_ins_never_signs_the_operator_out(tmp_path):
+    store = SessionStore(TokenStore(OPERATOR, VIEWER), tmp_path / "sessions.json")
+    sid, _ = store.sign_in(OPERATOR)
+    for _ in range(ROLE_LIMITS[Role.VIEWER] + 20):
+        store.sign_in(VIEWER)
+    assert store.lookup(sid).role == int(Role.OPERATOR)
+
+
+def test_active_operator_sessions_are_never_dropped_for_a_new_one(tmp_path):
+    store = SessionStore(TokenStore(OPERATOR, VIEWER), tmp_path / "sessions.json")
+    sids = [store.sign_in(OPERATOR)[0] for _ in range(ROLE_LIMITS[Role.OPERATOR])]
+    with pytest.raises(TooManySessions):
+        store.sign_in(OPERATOR)
+    for sid in sids:
+        store.lookup(sid)
+
+
+def test_a_changed_token_ends_its_sessions_for_good(tmp_path):
+    path = tmp_path / "sessions.json"
+    sid, _ = SessionStore(TokenStore(OPERATOR, VIEWER), path).sign_in(OPERATOR)
+    SessionStore(TokenStore("a-new-operator-token", VIEWER), path)  # started with another token
+    back = SessionStore(TokenStore(OPERATOR, VIEWER), path)  # and the old one again
+    with pytest.raises(Unauthorized):
+        back.lookup(sid)
+
+
+def test_the_sessions_file_keeps_keyed_hashes_only(tmp_path):
+    path = tmp_path / "sessions.json"
+    sid, _ = SessionStore(TokenStore(OPERATOR, VIEWER), path).sign_in(OPERATOR)
+    text = path.read_text()
+    for secret in (sid, OPERATOR):
+        assert secret not in text and hashlib.sha256(secret.encode()).hexdigest() not in text
+    key = path.with_name("session.key")
+    assert len(key.read_bytes()) == 32 and key.stat().st_mode & 0o777 == 0o600
+
+
+def test_equal_operator_and_viewer_tokens_are_refused_at_start(tmp_path):
+    env = {k: v for k, v in os.environ.items() if not k.startswith("MOLDCLEAN_")}
+    env.update(MOLDCLEAN_OPERATOR_TOKEN="the-same-token-0123456789",
+               MOLDCLEAN_VIEWER_TOKEN="the-same-token-0123456789")
+    done = subprocess.run([sys.executable, "-m", "app.cli", "serve", "--data-dir",
+                           str(tmp_path / "data"), "--port", "0"], env=env, capture_output=True,
+                          text=True, timeout=60)
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.strip().count("\n") == 0
+    assert "viewer token is the operator token" in done.stderr

@@ -15,12 +15,14 @@ def test_starting_a_job_while_its_plan_is_deleted_is_404_or_409(start_service):
         go = threading.Barrier(2)
         got: dict[str, int] = {}
 
-        def start(plan_id: str = plan["id"]) -> None:
+        def start(plan_id: str = plan["id"], go: threading.Barrier = go,
+                  got: dict[str, int] = got) -> None:
             go.wait()
             got["start"] = svc.http.post("/api/v1/jobs", headers=OP,
                                          json={"plan_id": plan_id}).status_code
 
-        def delete(plan_id: str = plan["id"]) -> None:
+        def delete(plan_id: str = plan["id"], go: threading.Barrier = go,
+                   got: dict[str, int] = got) -> None:
             go.wait()
             got["delete"] = svc.http.delete(f"/api/v1/plans/{plan_id}", headers=OP).status_code
 
