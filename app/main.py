@@ -26,6 +26,18 @@ DATA_DIR_ENV = "MOLDCLEAN_DATA_DIR"
 API_PREFIX = "/api/v1"
 
 
+def allowed_hosts(configured: list[str] | None, bind_host: str | None) -> frozenset[str] | None:
+    """The Host names the service answers: the configured ones; unset, this machine's own when
+    it listens on the loopback only; None (any) otherwise, or when not listening (tests)."""
+    from .api.headers import LOOPBACK
+
+    if configured:
+        return frozenset(h.strip().lower().strip("[]") for h in configured)
+    if bind_host is not None and bind_host.strip("[]") in LOOPBACK:
+        return LOOPBACK
+    return None
+
+
 def resolve_data_dir(data_dir: str | os.PathLike | None, settings=None) -> Path:
     """``--data-dir`` > ``MOLDCLEAN_DATA_DIR`` > ``[service] data_dir`` > ~/.local/share/moldclean."""
     chosen = data_dir or os.environ.get(DATA_DIR_ENV) or (
@@ -37,13 +49,16 @@ def resolve_data_dir(data_dir: str | os.PathLike | None, settings=None) -> Path:
 
 
 def create_app(settings=None, data_dir: str | os.PathLike | None = None,
-               fresh_start: bool = False) -> FastAPI:
+               fresh_start: bool = False, bind_host: str | None = None) -> FastAPI:
     """The service. ``settings`` is a validated MachineSettings (None → embedded default).
     ``fresh_start``: a missing/empty/corrupt database beside existing plans is moved aside
     (``<data>/aside-<time>/``) instead of refusing to start
-    (``app.storage.datadir.check_data_dir``)."""
+    (``app.storage.datadir.check_data_dir``). ``bind_host``: the address it listens on
+    (``serve``); a loopback one limits the Host names answered to this machine's own unless
+    ``[service] allowed_hosts`` names them."""
     from .api import alarms, console, drives, health, jobs, machine, plans, session, views
     from .api.errors import install_error_handlers
+    from .api.headers import AnswerHeaders
     from .api.limits import BodySizeLimit
     from .config.settings import load_settings
     from .service.composition import open_service
@@ -62,8 +77,10 @@ def create_app(settings=None, data_dir: str | os.PathLike | None = None,
             finally:
                 app.state.ctx.broker.close()
 
+    docs = settings.service.api_docs
     app = FastAPI(
         title="moldclean", version=__version__, lifespan=lifespan,
+        docs_url="/docs" if docs else None, redoc_url=None,
         description="Mold-cleaning gantry: plans, jobs, drives. Every error is JSON "
                     "`{error, detail, field?}` with a stable code. Bearer tokens: viewer "
                     "(GET) and operator (everything).")
@@ -72,6 +89,8 @@ def create_app(settings=None, data_dir: str | os.PathLike | None = None,
     # JSON, SVG, the console's assets: compressed for a client that accepts it; the event
     # stream is never buffered (Starlette excludes text/event-stream)
     app.add_middleware(GZipMiddleware, minimum_size=1024, compresslevel=6)
+    app.add_middleware(AnswerHeaders, hosts=allowed_hosts(settings.service.allowed_hosts,
+                                                          bind_host))
     app.include_router(health.router)
     for r in (plans.router, jobs.router, drives.router, machine.router, session.router,
               views.router, alarms.router):
@@ -104,8 +123,9 @@ def serve(machine: str | None = None, data_dir: str | None = None,
     except (StorageError, TokenConfigError) as exc:
         print(f"moldclean: error: {exc}", file=sys.stderr)
         return 2
-    app = create_app(settings, data_dir)
-    started = run_server(app, host or settings.service.host, port or settings.service.port)
+    bind = host or settings.service.host
+    app = create_app(settings, data_dir, bind_host=bind)
+    started = run_server(app, bind, port or settings.service.port)
     return 0 if started else 1
 
 

@@ -135,6 +135,12 @@ class BusSection(_Strict):
 
 class ServiceSection(_Strict):
     host: str = "127.0.0.1"
+    allowed_hosts: list[str] | None = Field(
+        None, description="the host names a request's Host may give; unset: this machine's "
+                          "own names when the service listens on the loopback only, any "
+                          "otherwise")
+    api_docs: bool = Field(False, description="serve the interactive API page /docs (it loads "
+                                              "its script from a public CDN)")
     port: int = Field(8000, ge=1, le=65535)
     data_dir: str | None = None
     max_body_bytes: int = Field(65_536, ge=1024, le=16 * 1024 * 1024)
