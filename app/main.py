@@ -85,7 +85,8 @@ def create_app(settings=None, data_dir: str | os.PathLike | None = None,
                     "`{error, detail, field?}` with a stable code. Bearer tokens: viewer "
                     "(GET) and operator (everything).")
     install_error_handlers(app)
-    app.add_middleware(BodySizeLimit, max_bytes=settings.service.max_body_bytes)
+    app.add_middleware(BodySizeLimit, max_bytes=settings.service.max_body_bytes,
+                       timeout_s=settings.service.header_timeout_s)
     # JSON, SVG, the console's assets: compressed for a client that accepts it; the event
     # stream is never buffered (Starlette excludes text/event-stream)
     app.add_middleware(GZipMiddleware, minimum_size=1024, compresslevel=6)
@@ -125,11 +126,12 @@ def serve(machine: str | None = None, data_dir: str | None = None,
         return 2
     bind = host or settings.service.host
     app = create_app(settings, data_dir, bind_host=bind)
-    started = run_server(app, bind, port or settings.service.port)
+    started = run_server(app, bind, port or settings.service.port, settings=settings)
     return 0 if started else 1
 
 
-def run_server(app: FastAPI, host: str, port: int, log_level: str = "info") -> bool:
+def run_server(app: FastAPI, host: str, port: int, log_level: str = "info",
+               settings=None) -> bool:
     """Serve ``app`` with one uvicorn worker until SIGTERM or SIGINT, then shut down gracefully
     (the lifespan stops a running job along the path as ``interrupted`` and closes everything).
     Returns whether the server had started.
@@ -155,9 +157,15 @@ def run_server(app: FastAPI, host: str, port: int, log_level: str = "info") -> b
                 ctx.broker.close()
             await super().shutdown(sockets)
 
+    from .config.settings import load_settings
+    from .service.http_guard import guarded_protocol, raise_file_limit
+
+    svc = (settings or load_settings(None)).service
+    raise_file_limit()
     app.state.listen = {"host": host, "port": port}  # GET /machine shows what is used
     config = uvicorn.Config(app, host=host, port=port, workers=1, log_level=log_level,
-                            access_log=False, lifespan="on")
+                            access_log=False, lifespan="on", timeout_keep_alive=5,
+                            http=guarded_protocol(svc.header_timeout_s, svc.max_connections))
     server = Server(config)
 
     def on_signal(sig: int, _frame) -> None:

@@ -3,20 +3,24 @@
 * Above the size limit (64 KiB by default): 413. The body is read up front and replayed to the
   app, so a chunked upload without Content-Length is cut off at the limit, and the app never
   sees it.
+* A body that does not arrive within ``timeout_s`` (``[service] header_timeout_s``): 408, the
+  connection closed (a slow client holds no worker and no file for long).
 * A JSON object with one key twice (``{"r0_mm": 500, "r0_mm": 450}``): 422 naming the key's
   dotted path. JSON allows it and the parser keeps the last value silently; a machine must not
   run on the value the HMI did not mean.
 """
 from __future__ import annotations
 
+import asyncio
 import json
 from typing import Any
 
 
 class BodySizeLimit:
-    def __init__(self, app, max_bytes: int) -> None:
+    def __init__(self, app, max_bytes: int, timeout_s: float = 10.0) -> None:
         self.app = app
         self.max_bytes = max_bytes
+        self.timeout_s = timeout_s
 
     async def __call__(self, scope, receive, send):
         if scope["type"] != "http":
@@ -31,8 +35,14 @@ class BodySizeLimit:
                     return await _refuse(send, 413, "payload_too_large", self._detail(declared))
         buffered = []
         seen = 0
+        deadline = asyncio.get_running_loop().time() + self.timeout_s
         while True:
-            message = await receive()
+            try:
+                message = await asyncio.wait_for(
+                    receive(), max(0.0, deadline - asyncio.get_running_loop().time()))
+            except TimeoutError:
+                return await _refuse(send, 408, "request_timeout",
+                                     f"the request body did not arrive within {self.timeout_s:g} s")
             buffered.append(message)
             if message["type"] != "http.request":
                 break

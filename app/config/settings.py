@@ -144,6 +144,13 @@ class ServiceSection(_Strict):
     port: int = Field(8000, ge=1, le=65535)
     data_dir: str | None = None
     max_body_bytes: int = Field(65_536, ge=1024, le=16 * 1024 * 1024)
+    header_timeout_s: float = Field(10.0, gt=0, le=600,
+                                    description="a request's head, and its body, must arrive "
+                                                "within this [s]; else the connection is closed "
+                                                "(408 for a body)")
+    max_connections: int = Field(512, ge=8, le=100_000,
+                                 description="open connections at most; one more is closed at "
+                                             "once")
     planner_timeout_s: float = Field(120.0, gt=0, le=3600,
                                      description="longest one plan may compute [s], counted "
                                                  "from the start of its work (not the queue)")

@@ -10,6 +10,6 @@ from app.main import create_app, run_server
 
 if __name__ == "__main__":  # the planner's spawned worker re-imports this file
     settings = parse_settings(json.loads(open(sys.argv[1]).read()))
-    started = run_server(create_app(settings, sys.argv[2]), "127.0.0.1", int(sys.argv[3]),
-                         log_level="warning")
+    started = run_server(create_app(settings, sys.argv[2], bind_host="127.0.0.1"), "127.0.0.1",
+                         int(sys.argv[3]), log_level="warning", settings=settings)
     sys.exit(0 if started else 1)
