@@ -47,6 +47,10 @@ def main(argv: list[str] | None = None) -> int:
         return int(exc.code or 0)
     try:
         return int(args.func(args))
+    except BrokenPipeError:  # `moldclean plan … | head`: the reader left; nothing more to say
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())  # and no second error at exit's flush
+        return Exit.OK
     except KeyboardInterrupt:
         return fail(Exit.ERROR, "interrupted")
     except Exception as exc:  # a defect of ours: one line, never reported as a drive fault

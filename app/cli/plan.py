@@ -13,6 +13,9 @@ from pathlib import Path
 
 from .exits import Exit, fail
 
+#: the largest request file read (the API takes 64 KiB by default)
+MAX_REQUEST_BYTES = 16 * 2**20
+
 
 def add_parser(sub) -> None:
     p = sub.add_parser("plan", help="plan a cleaning job and write it to a directory")
@@ -38,16 +41,18 @@ def run(args: argparse.Namespace) -> int:
     from ..planning.errors import InfeasiblePlan, InvalidRequest
     from ..planning.plan import make_plan
     from ..schemas import PlanRequest
-    from ..storage.planfiles import PlanFileError, check_out, save_plan
+    from ..storage.planfiles import PlanFileError, check_out, read_bounded, save_plan
 
     try:
         settings = load_settings(args.machine)
     except SettingsError as exc:
         return fail(Exit.INVALID, str(exc))
     try:
-        body = json.loads(Path(args.request).read_text())
+        body = json.loads(read_bounded(Path(args.request), MAX_REQUEST_BYTES))
     except OSError as exc:
         return fail(Exit.INVALID, f"{args.request}: cannot read request ({exc.strerror})")
+    except PlanFileError as exc:  # a device, a pipe, or far larger than any request
+        return fail(Exit.INVALID, f"{exc}: not a request file")
     except ValueError as exc:
         return fail(Exit.INVALID, f"{args.request}: not valid JSON ({exc})")
     try:

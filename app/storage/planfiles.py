@@ -16,6 +16,7 @@ import io
 import json
 import os
 import shutil
+import stat
 import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -51,6 +52,29 @@ def trajectory_csv(phases, q, pulses, phase, layer, cycle_s, rows: slice | np.nd
 
 
 PLAN_FILES = frozenset({"summary.json", "waypoints.csv", "trajectory.csv", "trajectory.npz"})
+#: the largest summary.json read (a real one is a few KiB)
+MAX_SUMMARY_BYTES = 16 * 2**20
+
+
+def regular_file(file: Path) -> None:
+    """Raise PlanFileError unless ``file`` is a regular file (not a device, a pipe, a socket:
+    reading ``/dev/zero`` never ends). A symbolic link to a regular file is fine."""
+    try:
+        mode = file.stat().st_mode
+    except OSError as exc:
+        raise PlanFileError(f"{file}: cannot read ({exc.strerror})") from None
+    if not stat.S_ISREG(mode):
+        raise PlanFileError(f"{file}: is not a regular file")
+
+
+def read_bounded(file: Path, most: int) -> str:
+    """The text of the regular file ``file``, refused (PlanFileError) beyond ``most`` bytes."""
+    regular_file(file)
+    with open(file, "rb") as fh:
+        data = fh.read(most + 1)
+    if len(data) > most:
+        raise PlanFileError(f"{file}: larger than {most // 2**20} MiB")
+    return data.decode()
 
 
 def is_plan_dir(path: Path) -> bool:
@@ -74,6 +98,8 @@ def check_out(out: str | Path, force: bool = False) -> Path:
     out = Path(out).expanduser().absolute()
     if out.is_symlink() and not out.exists():
         raise PlanFileError(f"--out {out}: is a dangling symbolic link")
+    if out.is_symlink():  # the plan goes where the link points; the link stays
+        out = out.resolve()
     if out.is_dir():
         try:
             empty = next(out.iterdir(), None) is None
@@ -193,7 +219,7 @@ def load_plan(path: str | Path, machine) -> Plan:
 
     path = Path(path)
     try:
-        summary = json.loads((path / "summary.json").read_text())
+        summary = json.loads(read_bounded(path / "summary.json", MAX_SUMMARY_BYTES))
     except (OSError, ValueError) as exc:
         raise PlanFileError(f"{path}: no readable summary.json ({exc})") from None
     try:
@@ -211,6 +237,11 @@ def load_plan(path: str | Path, machine) -> Plan:
         raise PlanFileError(f"{path}: planned at a {cycle_s * 1e3:g} ms cycle, this machine "
                             f"runs {machine.cycle_s * 1e3:g} ms: plan it again")
     name = summary.get("trajectory_file", "trajectory.csv")
+    if name not in ("trajectory.csv", "trajectory.npz"):  # never a path out of the directory
+        raise PlanFileError(f"{path / 'summary.json'}: trajectory_file must be trajectory.csv "
+                            f"or trajectory.npz, got {str(name)[:80]!r}")
+    for file in (path / name, path / "waypoints.csv"):
+        regular_file(file)
     try:
         if name.endswith(".npz"):
             with np.load(path / name) as z:
