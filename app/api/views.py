@@ -8,9 +8,11 @@ import numpy as np
 from fastapi import APIRouter, Depends, Query, Response
 
 from ..auth.tokens import Principal
+from ..planning.errors import InvalidRequest
 from .deps import Context, get_ctx, viewer
 from .errors import error_responses
 from .plan_responses import BrushPath
+from .plans import JSON_ROW_LIMIT
 from .responses import AuditLog
 
 router = APIRouter(tags=["views"])
@@ -29,6 +31,9 @@ def get_path(plan_id: str, every: int | None = Query(None, ge=1, le=1_000_000,
     plan = ctx.library.load(plan_id)
     n = len(plan.q)
     step = every or max(1, -(-n // PATH_POINTS))
+    if -(-n // step) > JSON_ROW_LIMIT:  # an answer of bounded size, as /trajectory's JSON
+        raise InvalidRequest(f"{-(-n // step)} rows exceed the limit of {JSON_ROW_LIMIT}; use "
+                             f"every >= {-(-n // JSON_ROW_LIMIT)}", field="every")
     idx = np.arange(0, n, step)
     if n and idx[-1] != n - 1:
         idx = np.append(idx, n - 1)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import shutil
 import threading
+import weakref
 from collections import OrderedDict
 from pathlib import Path
 
@@ -17,7 +18,7 @@ import numpy as np
 
 from ..planning.plan import Plan
 from ..storage.database import Storage, StorageFull, new_id
-from ..storage.planfiles import PlanFileError, load_plan, save_plan
+from ..storage.planfiles import PlanFileError, load_plan, load_waypoints, save_plan
 from ..storage.writes import unwritable
 from .errors import NotFound, PlanMismatch, quoted_id
 
@@ -38,6 +39,9 @@ class PlanLibrary:
         self.machine = machine
         self.machine_hash = machine_hash
         self._cache: OrderedDict[str, Plan] = OrderedDict()
+        #: every plan something still holds (a job, a reader): shared, never read twice
+        self._in_use: weakref.WeakValueDictionary[str, Plan] = weakref.WeakValueDictionary()
+        self._reading: dict[str, threading.Event] = {}  # plan id -> set when its read ends
         self._cache_bytes = cache_bytes
         self._lock = threading.Lock()
         self._planner = planner
@@ -153,22 +157,46 @@ class PlanLibrary:
 
     def load(self, plan_id: str) -> Plan:
         """The plan (cached; read back from its directory after a restart, never re-planned:
-        what was previewed and partly run is exactly what continues)."""
-        with self._lock:
-            if plan_id in self._cache:
-                self._cache.move_to_end(plan_id)
-                return self._cache[plan_id]
-        row = self.record(plan_id)
+        what was previewed and partly run is exactly what continues). A plan is read once
+        however many ask at the same time, and one in use anywhere (a job, a reader) is
+        shared, also when it is larger than the cache."""
+        while True:
+            with self._lock:
+                plan = self._cache.get(plan_id) or self._in_use.get(plan_id)
+                if plan is not None:
+                    if plan_id in self._cache:
+                        self._cache.move_to_end(plan_id)
+                    return plan
+                reading = self._reading.get(plan_id)
+                if reading is None:
+                    reading = self._reading[plan_id] = threading.Event()
+                    break
+            reading.wait()  # another request reads it: share what it read
         try:
-            plan = load_plan(row["files_dir"], self.machine)
-        except PlanFileError as exc:
-            raise PlanMismatch(f"plan {plan_id}: {exc}", field="plan_id") from None
-        self._remember(plan_id, plan)
-        return plan
+            row = self.record(plan_id)
+            try:
+                plan = load_plan(row["files_dir"], self.machine)
+            except PlanFileError as exc:
+                raise PlanMismatch(f"plan {plan_id}: {exc}", field="plan_id") from None
+            self._remember(plan_id, plan)
+            return plan
+        finally:
+            with self._lock:
+                self._reading.pop(plan_id, None)
+            reading.set()
 
     def waypoints(self, plan_id: str) -> list[np.ndarray]:
-        """Waypoints per layer, each shape (n, 3) machine xyz [mm]."""
-        return self.load(plan_id).waypoints
+        """Waypoints per layer, each shape (n, 3) machine xyz [mm]: of the plan in memory, or
+        read alone from its waypoints.csv (never the whole trajectory for them)."""
+        with self._lock:
+            plan = self._cache.get(plan_id) or self._in_use.get(plan_id)
+        if plan is not None:
+            return plan.waypoints
+        row = self.record(plan_id)
+        try:
+            return load_waypoints(row["files_dir"])
+        except PlanFileError as exc:
+            raise PlanMismatch(f"plan {plan_id}: {exc}", field="plan_id") from None
 
     def _plan(self, job, cancel: threading.Event | None = None):
         if self._planner is not None:
@@ -181,8 +209,10 @@ class PlanLibrary:
 
     def _remember(self, plan_id: str, plan: Plan) -> None:
         """Cache ``plan``, then drop the least recently used until the arrays fit in
-        ``cache_bytes`` (a plan larger than the whole cache is not kept)."""
+        ``cache_bytes`` (a plan larger than the whole cache is not kept); while anything still
+        holds it, it is shared anyway (:meth:`load`)."""
         with self._lock:
+            self._in_use[plan_id] = plan
             self._cache[plan_id] = plan
             self._cache.move_to_end(plan_id)
             total = sum(_nbytes(p) for p in self._cache.values())
@@ -198,6 +228,7 @@ class PlanLibrary:
     def forget(self, plan_id: str) -> None:
         with self._lock:
             self._cache.pop(plan_id, None)
+            self._in_use.pop(plan_id, None)
 
     def delete(self, plan_id: str) -> None:
         """Delete a plan: its files, and its record (kept, marked deleted, when finished jobs

@@ -261,6 +261,19 @@ def load_plan(path: str | Path, machine) -> Plan:
                 layer.astype(np.int16), layer_cycles, waypoints, frame, summary)
 
 
+def load_waypoints(path: str | Path) -> list[np.ndarray]:
+    """Only the waypoints of a plan directory (its summary and waypoints.csv, not the
+    trajectory): per layer, shape (n, 3) machine xyz [mm]."""
+    path = Path(path)
+    try:
+        summary = json.loads(read_bounded(path / "summary.json", MAX_SUMMARY_BYTES))
+        n_layers = len(summary["layers"])
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise PlanFileError(f"{path}: no readable summary.json ({exc})") from None
+    regular_file(path / "waypoints.csv")
+    return _read_waypoints(path / "waypoints.csv", n_layers)
+
+
 def _read_waypoints(file: Path, n_layers: int) -> list[np.ndarray]:
     rows: dict[int, list[list[float]]] = {}
     try:
