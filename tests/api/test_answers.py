@@ -75,8 +75,12 @@ def test_answers_are_what_the_producers_built(homed):
         "n_layers", "n_cycles", "duration_s", "cycle_s", "interpolation")})) == []
     health = client.get("/healthz").json()
     assert set(health) == {"status", "drives_ready", "reason", "reason_code", "reason_args",
-                           "active_job",
+                           "storage", "active_job",
                            "alarms_unacknowledged", "uptime_s"}
+    trouble, waiting, dropped = ctx.storage.trouble()
+    assert health["storage"] == {"writable": trouble is None, "waiting": waiting,
+                                 "dropped": dropped, "reason": "writable",
+                                 "reason_code": "storage.ok", "reason_args": {}}
     assert health["active_job"] is None and isinstance(health["uptime_s"], float)
     machine = client.get("/api/v1/machine", headers=VW).json()
     assert set(machine["service"]) == set(ctx.settings.service.model_dump()) | {"host", "port",

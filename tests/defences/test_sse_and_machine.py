@@ -22,7 +22,7 @@ def test_clients_leaving_a_finished_jobs_stream_cost_at_most_a_line(start_servic
     before = svc.log.read_text()
     for _ in range(5):  # read the first bytes of the replay, then hang up (RST on close)
         with socket.create_connection(("127.0.0.1", svc.port)) as s:
-            s.sendall(f"GET /api/v1/jobs/{job_id}/events HTTP/1.1\r\nHost: x\r\n"
+            s.sendall(f"GET /api/v1/jobs/{job_id}/events HTTP/1.1\r\nHost: 127.0.0.1\r\n"
                       f"Authorization: Bearer {VIEWER}\r\n\r\n".encode())
             assert s.recv(64).startswith(b"HTTP/1.1 200")
             s.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, b"\x01\x00\x00\x00\x00\x00\x00\x00")
