@@ -48,6 +48,7 @@ def run(args: argparse.Namespace) -> int:
     except SettingsError as exc:
         return fail(Exit.INVALID, str(exc))
     try:
+        Path(args.request).stat()  # a missing or unreadable path: said as before
         body = json.loads(read_bounded(Path(args.request), MAX_REQUEST_BYTES))
     except OSError as exc:
         return fail(Exit.INVALID, f"{args.request}: cannot read request ({exc.strerror})")
