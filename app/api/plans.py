@@ -3,8 +3,11 @@ from __future__ import annotations
 
 import asyncio
 import threading
-from collections.abc import Iterator
+import time
+import zlib
+from collections.abc import Callable, Iterator
 from concurrent.futures import CancelledError
+from typing import Any
 
 import numpy as np
 from fastapi import APIRouter, Depends, Query, Request, Response
@@ -27,6 +30,10 @@ router = APIRouter(tags=["plans"])
 ERRORS = error_responses(401, 403, 404, 422, s404="no such plan")
 JSON_ROW_LIMIT = 200_000
 CSV_CHUNK = 20_000
+#: rows of a JSON answer made at a time (:func:`json_rows`)
+JSON_CHUNK = 5_000
+#: after each piece of a long answer, a rest of this many times its CPU (:func:`_paced`)
+READ_REST = 1.0
 
 PLAN_CREATED_EXAMPLE = {"id": "p-3f9c0a1b2d4e",
                         "summary": {"n_layers": 2, "duration_s": 21.3, "n_cycles": 10650}}
@@ -130,29 +137,36 @@ def get_trajectory(request: Request, plan_id: str,
                                              "(-1: approach/step/retract outside layers)"),
                    every: int = Query(1, ge=1, le=1_000_000, description="every N-th cycle"),
                    ctx: Context = Depends(get_ctx), _: Principal = Depends(viewer)) -> Response:
-    plan = ctx.library.load(plan_id)
-    idx = _rows(plan, layer, every)
+    with ctx.library.heavy:
+        plan = ctx.library.load(plan_id)
+        idx = _rows(plan, layer, every)
     phases = plan.summary["phases"]
     if _wants_json(request):
         if len(idx) > JSON_ROW_LIMIT:
             need = -(-len(idx) * every // JSON_ROW_LIMIT)
             raise InvalidRequest(f"{len(idx)} rows exceed the JSON limit of {JSON_ROW_LIMIT}; "
                                  f"use every >= {need} or Accept: text/csv", field="every")
-        names = np.asarray(phases, dtype=object)[plan.phase[idx]]
-        rows = [[int(i), round(float(i) * plan.cycle_s, 6), str(n), int(lv),
-                 *map(float, q), *map(int, p)]
-                for i, n, lv, q, p in zip(idx, names, plan.layer[idx], plan.q[idx],
-                                          plan.pulses[idx])]
-        return Response(_json({"columns": list(TRAJECTORY_COLUMNS), "rows": rows}),
-                        media_type="application/json")
+        def rows(part: np.ndarray) -> list[list[object]]:
+            names = np.asarray(phases, dtype=object)[plan.phase[part]]
+            return [[int(i), round(float(i) * plan.cycle_s, 6), str(n), int(lv),
+                     *map(float, q), *map(int, p)]
+                    for i, n, lv, q, p in zip(part, names, plan.layer[part], plan.q[part],
+                                              plan.pulses[part])]
+
+        return streamed(request, json_rows({"columns": list(TRAJECTORY_COLUMNS)}, idx, rows,
+                                           ctx.library.heavy), "application/json")
+
+    def csv_of(part: np.ndarray) -> bytes:
+        return trajectory_csv(phases, plan.q, plan.pulses, plan.phase, plan.layer,
+                              plan.cycle_s, part).encode()
 
     def chunks() -> Iterator[str]:
         for k in range(0, max(len(idx), 1), CSV_CHUNK):
-            text = trajectory_csv(phases, plan.q, plan.pulses, plan.phase, plan.layer,
-                                  plan.cycle_s, idx[k:k + CSV_CHUNK])
+            with ctx.library.heavy:  # a chunk at a time: a slow reader holds nothing between
+                text = _paced(csv_of, idx[k:k + CSV_CHUNK]).decode()
             yield text if k == 0 else text.split("\n", 1)[1]
 
-    return StreamingResponse(chunks(), media_type="text/csv")
+    return streamed(request, (c.encode() for c in chunks()), "text/csv")
 
 
 @router.get("/plans/{plan_id}/waypoints", response_model=Waypoints,
@@ -183,9 +197,10 @@ def get_preview(plan_id: str, layer: int | None = Query(None, ge=-1),
                                                              "Simplified Chinese"),
                 ctx: Context = Depends(get_ctx), _: Principal = Depends(viewer)) -> Response:
     row = ctx.library.record(plan_id)
-    plan = ctx.library.load(plan_id)
-    svg = _render_preview(ctx, row, plan, ctx.library.waypoints(plan_id), layer,
-                          preview.WORDS[lang])
+    with ctx.library.heavy:
+        plan = ctx.library.load(plan_id)
+        svg = _render_preview(ctx, row, plan, ctx.library.waypoints(plan_id), layer,
+                              preview.WORDS[lang])
     return Response(svg, media_type="image/svg+xml")
 
 
@@ -260,6 +275,49 @@ def _wall_sections(request: dict, points: int = 361):
         return sec.point(np.linspace(0.0, sec.period, points))
 
     return wall
+
+
+def streamed(request: Request, pieces: Iterator[bytes], media_type: str) -> StreamingResponse:
+    """A long answer sent as it is made; compressed piece by piece in the worker thread that
+    makes it (not on the event loop, as the gzip middleware would) when the client accepts
+    gzip."""
+    if "gzip" not in request.headers.get("accept-encoding", "").lower():
+        return StreamingResponse(pieces, media_type=media_type)
+
+    def gzipped() -> Iterator[bytes]:
+        z = zlib.compressobj(6, zlib.DEFLATED, 31)  # 31: the gzip container
+        for piece in pieces:
+            out = z.compress(piece)
+            if out:
+                yield out
+        yield z.flush()
+
+    return StreamingResponse(gzipped(), media_type=media_type,
+                             headers={"Content-Encoding": "gzip", "Vary": "Accept-Encoding"})
+
+
+def json_rows(head: dict[str, Any], idx: np.ndarray,
+              rows: Callable[[np.ndarray], list[list[object]]],
+              heavy: threading.BoundedSemaphore) -> Iterator[bytes]:
+    """``{**head, "rows": [...]}`` as JSON in pieces of :data:`JSON_CHUNK` rows, each made
+    under ``heavy``: the answer takes constant memory, and no piece holds the interpreter (or
+    the event loop, compressing it) for long."""
+    yield _json(head)[:-1] + (b',"rows":[' if head else b'"rows":[')
+    for k in range(0, len(idx), JSON_CHUNK):
+        with heavy:
+            text = _paced(lambda part: _json(rows(part))[1:-1], idx[k:k + JSON_CHUNK])
+        yield text if k == 0 else b"," + text
+    yield b"]}"
+
+
+def _paced(make: Callable[[np.ndarray], bytes], part: np.ndarray) -> bytes:
+    """``make(part)``, then a rest of :data:`READ_REST` times the CPU it took, still holding the
+    readers' semaphore: all readers together use at most half a CPU, the rest stays for the
+    event loop and the motion process."""
+    t0 = time.thread_time()
+    out = make(part)
+    time.sleep(READ_REST * (time.thread_time() - t0))
+    return out
 
 
 def _json(obj) -> bytes:

@@ -42,6 +42,10 @@ class PlanLibrary:
         #: every plan something still holds (a job, a reader): shared, never read twice
         self._in_use: weakref.WeakValueDictionary[str, Plan] = weakref.WeakValueDictionary()
         self._reading: dict[str, threading.Event] = {}  # plan id -> set when its read ends
+        #: held while an answer is computed from a plan's arrays (a trajectory, a path, a
+        #: preview): one at a time, so readers queue instead of taking every CPU and the GIL
+        #: from the event loop (health, job commands, the event stream) and the motion process
+        self.heavy = threading.BoundedSemaphore(1)
         self._cache_bytes = cache_bytes
         self._lock = threading.Lock()
         self._planner = planner
