@@ -267,7 +267,7 @@ class Cycler:
                 self.cycles += 1
                 notify()  # uncontended: waiters hold it only between their checks
                 next_ns += cyc
-        except BaseException as exc:  # noqa: BLE001 - reported, never silent
+        except BaseException as exc:  # reported, never silent
             self.error = exc
             self.events.put(StreamEvent("bus", time.monotonic(), self.sync_index,
                                         f"cycle thread died: {exc!r}"))

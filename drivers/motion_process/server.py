@@ -85,7 +85,7 @@ def unpack_error(module: str, qualname: str, args: tuple, state: dict, tb: str) 
         if isinstance(cls, type) and issubclass(cls, Exception):
             try:
                 exc = cls(*args)
-            except Exception:  # noqa: BLE001 - fall back to the wrapper below
+            except Exception:  # fall back to the wrapper below
                 exc = None
     if exc is None:
         exc = DriveError(f"{qualname} in the motion process: {args[0] if args else ''}")
@@ -125,7 +125,7 @@ class _Server:
     def run(self) -> None:
         try:
             self._open()
-        except BaseException as exc:  # noqa: BLE001 - reported to the parent, then exit
+        except BaseException as exc:  # reported to the parent, then exit
             self._reply(self.cmd, 0, False, pack_error(exc))
             self._close_sim()
             return
@@ -171,7 +171,7 @@ class _Server:
                 return
             try:
                 ok, payload = True, handler(name, args, kwargs)
-            except BaseException as exc:  # noqa: BLE001 - every error goes back to the caller
+            except BaseException as exc:  # every error goes back to the caller
                 ok, payload = False, pack_error(exc)
             if not self._reply(conn, rid, ok, payload):
                 self.shutdown("parent connection closed")
@@ -184,7 +184,7 @@ class _Server:
             return True
         except (OSError, EOFError):
             return False
-        except Exception as exc:  # noqa: BLE001 - an unpicklable result: say so
+        except Exception as exc:  # an unpicklable result: say so
             try:
                 conn.send((rid, False, pack_error(TypeError(f"result not transferable: {exc}")),
                            commissioned))
@@ -317,7 +317,7 @@ class _Server:
             for _, h in running:
                 try:
                     h.wait(max(0.0, deadline - time.monotonic()))
-                except Exception:  # noqa: BLE001 - DriveSystem.close finishes it below
+                except Exception:  # DriveSystem.close finishes it below
                     pass
             if self.system is not None:
                 self.system.close(timeout_s)

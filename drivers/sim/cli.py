@@ -116,7 +116,7 @@ def _run(args, nodes, positions) -> int:
                                   rpdo_loss_syncs=args.rpdo_loss_syncs or None,
                                   control_base=args.control)
             sim.__enter__()
-        except Exception as exc:  # noqa: BLE001 - python-can raises many kinds
+        except Exception as exc:  # python-can raises many kinds
             if not _is_bus_error(exc):
                 raise
             why = " ".join(str(exc).split()) or type(exc).__name__

@@ -73,7 +73,8 @@ class SimulatedDrives:
         if self._thread is not None:
             return self
         if self.bus is None:
-            interface, channel = self._spec  # type: ignore[misc]
+            assert self._spec is not None  # no bus given: the spec to open one was
+            interface, channel = self._spec
             self.bus = open_can(interface, channel)
         self._stop.clear()
         self._thread = threading.Thread(target=self._run, name=SIM_THREAD, daemon=True)
@@ -156,7 +157,7 @@ class SimulatedDrives:
                     if msg is None:
                         break
                     self._handle(msg)
-        except BaseException as exc:  # noqa: BLE001 - surfaced through .error and wait_for
+        except BaseException as exc:  # surfaced through .error and wait_for
             self.error = exc
             with self._lock:
                 self._cond.notify_all()

@@ -96,7 +96,7 @@ def test_a_session_survives_a_restart_but_not_a_changed_token(tmp_path):
     rotated = SessionStore(TokenStore("a-new-operator-token", VIEWER), tmp_path / "sessions.json")
     try:
         rotated.lookup(sid)
-    except Exception as exc:  # noqa: BLE001 - the type is checked below
+    except Exception as exc:  # the type is checked below
         assert type(exc).__name__ == "Unauthorized"
     else:
         raise AssertionError("a session outlived its token")
@@ -104,7 +104,7 @@ def test_a_session_survives_a_restart_but_not_a_changed_token(tmp_path):
     sid2, _ = expired.sign_in(VIEWER)
     try:
         expired.lookup(sid2)
-    except Exception as exc:  # noqa: BLE001
+    except Exception as exc:  # the type is checked below
         assert "expired" in str(exc)
     else:
         raise AssertionError("an expired session was accepted")
