@@ -8,7 +8,7 @@ client asks /healthz every 50 ms and an operator sends hold and resume: reported
 latencies (p50 / p99 / max), the job's end and its streamer's deadline misses, the readers'
 answers by status, and the service's peak memory (VmHWM of the service and its children).
 
-    python3 bench/bench_readers.py [--readers 8] [--quiet-s 5]
+    python3 bench/bench_readers.py [--readers 8] [--quiet-s 5] [--sched-fifo]
 """
 from __future__ import annotations
 
@@ -31,11 +31,12 @@ from tests.api.support import OP, OPERATOR, VIEWER, VW, Service, children, is_st
 from tests.browser.harness import README_REQUEST  # noqa: E402
 
 
-def settings_file(folder: Path) -> Path:
+def settings_file(folder: Path, sched_fifo: bool) -> Path:
     from app.config.settings import load_settings
 
     data = load_settings(None).model_dump(mode="json")
     data["bus"]["channel"] = f"moldclean-bench-{uuid.uuid4().hex[:8]}"
+    data["bus"]["sched_fifo"] = sched_fifo
     data["service"].update(operator_token=OPERATOR, viewer_token=VIEWER)
     f = folder / "settings.json"
     f.write_text(json.dumps(data))
@@ -65,9 +66,12 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--readers", type=int, default=8)
     ap.add_argument("--quiet-s", type=float, default=5.0, help="health checks before the job")
+    ap.add_argument("--sched-fifo", action="store_true",
+                    help="[bus] sched_fifo = true (the motion process's cycle and simulator "
+                         "threads in SCHED_FIFO; needs CAP_SYS_NICE)")
     args = ap.parse_args()
     folder = Path(tempfile.mkdtemp(prefix="moldclean-readers-"))
-    svc = Service(settings_file(folder), folder / "data")
+    svc = Service(settings_file(folder, args.sched_fifo), folder / "data")
     try:
         assert svc.http.post("/api/v1/drives/home", headers=OP, json={},
                              timeout=120).status_code == 200
