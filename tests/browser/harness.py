@@ -10,10 +10,10 @@ import signal
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import httpx
+from polling import quietly, until
 
 from tests.api.support import OPERATOR, VIEWER, free_port
 
@@ -66,17 +66,19 @@ class Serve:
                 stderr=subprocess.STDOUT)
         finally:
             log.close()
-        deadline = time.monotonic() + 60.0
-        while True:
-            try:
-                if httpx.get(f"{self.url}/healthz", timeout=5.0).status_code == 200:
-                    return
-            except httpx.TransportError:
-                pass
-            if self.proc.poll() is not None or time.monotonic() > deadline:
-                self.stop(signal.SIGKILL)
-                raise AssertionError(f"moldclean serve did not come up:\n{self.log()}")
-            time.sleep(0.05)
+        proc = self.proc
+
+        def alive() -> None:
+            assert proc.poll() is None, "moldclean serve exited"
+
+        try:
+            until(lambda: quietly(lambda: httpx.get(f"{self.url}/healthz",
+                                                    timeout=5.0).status_code == 200,
+                                  httpx.TransportError),
+                  60.0, "moldclean serve up", every_s=0.05, alive=alive)
+        except AssertionError as exc:
+            self.stop(signal.SIGKILL)
+            raise AssertionError(f"moldclean serve did not come up ({exc}):\n{self.log()}") from None
 
     def stop(self, sig: int = signal.SIGTERM) -> int | None:
         if self.proc is None:

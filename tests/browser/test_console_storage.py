@@ -2,10 +2,9 @@
 in words, in both languages at both panel sizes, gone once there is room again."""
 from __future__ import annotations
 
-import subprocess
-
 import httpx
 import pytest
+from disks import fill_disk, small_disk_at
 from polling import until
 
 from tests.api.support import OP, OPERATOR
@@ -18,16 +17,8 @@ pytestmark = pytest.mark.browser
 
 @pytest.fixture
 def small_disk(tmp_path):
-    mnt = tmp_path / "disk"
-    mnt.mkdir()
-    done = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=24m,mode=0700", "tmpfs", str(mnt)],
-                          capture_output=True, text=True)
-    if done.returncode != 0:
-        pytest.skip(f"cannot mount a small file system here: {done.stderr.strip()}")
-    try:
+    with small_disk_at(tmp_path / "disk") as mnt:
         yield mnt
-    finally:
-        subprocess.run(["umount", "-l", str(mnt)], check=False)
 
 
 def test_the_console_says_when_the_data_directory_cannot_be_written(small_disk, browser_factory):
@@ -37,13 +28,7 @@ def test_the_console_says_when_the_data_directory_cannot_be_written(small_disk, 
         page.sign_in(OPERATOR)
         assert not page.visible("#storage")
         filler = small_disk / "filler"
-        with open(filler, "wb") as fh:  # the disk full
-            try:
-                while True:
-                    fh.write(b"\0" * 2**20)
-                    fh.flush()
-            except OSError:
-                pass
+        fill_disk(filler)
         # a command still acts; its audit row is what cannot be written
         assert httpx.post(f"{svc.url}/api/v1/drives/home", headers=OP, json={},
                           timeout=60.0).status_code == 200

@@ -6,10 +6,10 @@ from __future__ import annotations
 
 import json
 import signal
-import subprocess
 import uuid
 
 import pytest
+from disks import fill_disk, small_disk_at
 from polling import until
 
 from app.storage.database import Storage, StorageFull
@@ -59,28 +59,8 @@ def test_records_wait_in_order_and_anything_new_is_refused(tmp_path):
 @pytest.fixture
 def small_disk(tmp_path):
     """A 24 MiB file system of its own (tmpfs; needs the right to mount, as CI has)."""
-    mnt = tmp_path / "disk"
-    mnt.mkdir()
-    done = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=24m,mode=0700", "tmpfs", str(mnt)],
-                          capture_output=True, text=True)
-    if done.returncode != 0:
-        pytest.skip(f"cannot mount a small file system here: {done.stderr.strip()}")
-    try:
+    with small_disk_at(tmp_path / "disk") as mnt:
         yield mnt
-    finally:
-        subprocess.run(["umount", "-l", str(mnt)], check=False)
-
-
-def _fill_disk(path) -> None:
-    """Write ``path`` until the file system is full."""
-    with open(path, "wb") as fh:
-        block = b"\0" * 2**20
-        try:
-            while True:
-                fh.write(block)
-                fh.flush()
-        except OSError:
-            pass
 
 
 def test_a_full_disk_during_a_job_stops_it_along_the_path_and_every_command_answers(small_disk,
@@ -94,7 +74,7 @@ def test_a_full_disk_during_a_job_stops_it_along_the_path_and_every_command_answ
         plan = svc.http.post("/api/v1/plans", headers=OP, json=small_request(layers=8)).json()
         job = svc.http.post("/api/v1/jobs", headers=OP, json={"plan_id": plan["id"]}).json()
         svc.events(job["id"], lambda e: e.get("event") == "layer_done")  # a checkpoint on disk
-        _fill_disk(small_disk / f"filler-{uuid.uuid4().hex[:6]}")
+        fill_disk(small_disk / f"filler-{uuid.uuid4().hex[:6]}")
         # the next checkpoint cannot be written: the job stops along the path and ends faulted
         svc.events(job["id"], is_state("faulted", "completed"))
         got = svc.http.get(f"/api/v1/jobs/{job['id']}", headers=VW).json()
@@ -166,7 +146,7 @@ def test_sessions_survive_a_save_on_a_nearly_full_disk(small_disk, tmp_path):
             cookies.append(r.cookies["moldclean_session"])
             svc.http.cookies.clear()
         filler = small_disk / "filler"
-        _fill_disk(filler)
+        fill_disk(filler)
         with open(filler, "r+b") as fh:  # 8 KiB free: less than the file needs
             fh.truncate(filler.stat().st_size - 8192)
         r = svc.http.post("/api/v1/session", json={"token": VIEWER})
