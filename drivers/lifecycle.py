@@ -98,18 +98,13 @@ class DriveLifecycle:
                     cy.enqueue(self._nmt(codec.NmtCommand.ENTER_PRE_OPERATIONAL, 0))
                     cy.wait_for(lambda: not cy.tx_queue, timeout_s)
         finally:
-            if self._diagnosis is not None:
-                self._diagnosis.close()
-            if cy is not None:
-                cy.close()
-                run = cy.stream
-                if run is not None and not run.done.is_set():
-                    run.finish("stopped", "system closed")
+            self._stop_threads("system closed")
             if self._owns_bus and self._bus is not None:
                 self._bus.shutdown()
 
-    def _crash_for_test(self) -> None:
-        """Test hook: stop the cycle thread *without* any shutdown frames (like ``kill -9``)."""
+    def _stop_threads(self, why: str) -> None:
+        """Stop the diagnosis and the cycle thread; a stream still open ends ``stopped`` with
+        ``why``."""
         cy = self._cycler
         if self._diagnosis is not None:
             self._diagnosis.close()
@@ -117,7 +112,11 @@ class DriveLifecycle:
             cy.close()
             run = cy.stream
             if run is not None and not run.done.is_set():
-                run.finish("stopped", "host stopped without shutdown (test crash)")
+                run.finish("stopped", why)
+
+    def _crash_for_test(self) -> None:
+        """Test hook: stop the cycle thread *without* any shutdown frames (like ``kill -9``)."""
+        self._stop_threads("host stopped without shutdown (test crash)")
         self.commissioned = False
 
     # --- helpers ------------------------------------------------------------------------

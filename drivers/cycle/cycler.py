@@ -6,19 +6,16 @@ most a few queued frames (NMT/SDO from the control thread), then a non-blocking 
 pending frame (TPDO1, EMCY, heartbeat, SDO answers, error frames), then the stop checks.
 A late wake-up skips the missed deadlines, never bursts.
 
-Per-cycle cost (the loop must stay far below the cycle): the SYNC and the RPDO1 ``can.Message``
-objects are built once and their 6 data bytes rewritten in place (``struct.pack_into``); this
-relies on ``bus.send`` being synchronous (python-can's interfaces encode or copy the frame before
-returning, the in-process bus copies its data into each receiver's message). Received frames
-are dispatched through one dict lookup by COB-ID, pulled without waiting (the I/O path's
-``poll``), statuswords are decoded through a memo, and configuration values are resolved once.
+Per-cycle cost (the loop must stay far below the cycle): the transmit frames are built once
+and their data rewritten in place (:mod:`drivers.cycle.tx_frames`). Received frames are
+dispatched through one dict lookup by COB-ID, pulled without waiting (the I/O path's ``poll``),
+statuswords are decoded through a memo, and configuration values are resolved once.
 The status tuple is replaced (one reference store) every cycle; readers never take a lock the
 cycle thread needs.
 
 Which I/O the thread uses on its bus (the raw SocketCAN socket, the native core's wire, the
 in-process bus's own calls, or python-can's public ``send``/``recv``) is chosen once, by
 :func:`drivers.transport.cycle_io.cycle_io`.
-
 """
 from __future__ import annotations
 
@@ -111,7 +108,6 @@ class Cycler:
         self.monitor = Monitor(self)
         self.ending = StreamEnding(self)
         self.in_core = NativeCycles.attach(self, lib, io, tx, self.monitor, self._hb_period_ns)
-        self.core = self.in_core.core if self.in_core is not None else None
         #: counters for the benches: cycles run in the core; with ``measure_work``, the core's
         #: own CPU, the calls, and the CPU of going in and out of it (Python, per call)
         self.native_cycles = 0
@@ -142,15 +138,19 @@ class Cycler:
     def cycle_core_detail(self) -> str:
         """:attr:`cycle_core` with the library or the reason: "native (_cyclecore….so)",
         "python (disabled by MOLDCLEAN_NATIVE=0)", …."""
-        if self.core is not None:
-            return native.status()
         why = native.status()
-        return why if why.startswith("python") else \
-            "python (this bus is neither SocketCAN nor a simulated bus)"
+        if self.core is not None or why.startswith("python"):
+            return why
+        return "python (this bus is neither SocketCAN nor a simulated bus)"
+
+    @property
+    def core(self) -> native.Core | None:
+        """The native core's arrays, while its cycles run (:attr:`in_core`)."""
+        in_core = self.in_core
+        return in_core.core if in_core is not None else None
 
     def drop_core(self) -> None:
         """Stop using the native core (it refused its arguments): every cycle runs in Python."""
-        self.core = None
         self.in_core = None
 
     def kick(self) -> None:
