@@ -24,14 +24,13 @@ from __future__ import annotations
 import hmac
 import json
 import logging
-import os
 import secrets
 import threading
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from .tokens import AuthError, Principal, Role, TokenStore, Unauthorized, keyed
+from .tokens import AuthError, Principal, Role, TokenStore, Unauthorized, keyed, write_private
 
 log = logging.getLogger("moldclean.auth")
 
@@ -66,14 +65,7 @@ def _key(path: Path | None) -> bytes:
     except FileNotFoundError:
         pass
     key = secrets.token_bytes(32)
-    tmp = key_file.with_suffix(".tmp")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-    try:
-        os.write(fd, key)
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-    os.replace(tmp, key_file)
+    write_private(key_file, key)
     return key
 
 
@@ -204,19 +196,9 @@ class SessionStore:
         sessions work until the service restarts; logged)."""
         if self._path is None:
             return
-        tmp = self._path.with_suffix(".tmp")
         data = json.dumps({h: asdict(s) for h, s in self._by_hash.items()}).encode()
         try:
-            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-            try:
-                view = memoryview(data)
-                while view:  # os.write may write part of it (a nearly full disk)
-                    view = view[os.write(fd, view):]
-                os.fsync(fd)
-            finally:
-                os.close(fd)
-            os.replace(tmp, self._path)
+            write_private(self._path, data)
         except OSError as exc:
-            tmp.unlink(missing_ok=True)
             log.error("sessions not saved to %s (%s): they last until the service restarts",
                       self._path, exc.strerror or exc)

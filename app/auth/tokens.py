@@ -139,6 +139,27 @@ class TokenStore:
             raise Forbidden(f"role {principal.role.label} may not do this; needs {role.label}")
 
 
+def write_private(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` (mode 0600) atomically: every byte to a temporary sibling
+    (``os.write`` may write part of it on a nearly full disk), synced, then renamed over
+    ``path``. An OSError leaves ``path`` as it was and no temporary file behind."""
+    tmp = path.with_suffix(".tmp")
+    try:
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        try:
+            view = memoryview(data)
+            while view:
+                view = view[os.write(fd, view):]
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        os.chmod(tmp, 0o600)  # an older temporary file of another mode
+        os.replace(tmp, path)
+    except OSError:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
 def keyed(key: bytes, text: str) -> str:
     """HMAC-SHA256 of ``text`` under ``key``, hex: what the session store keeps of a secret."""
     return hmac.new(key, text.encode(), hashlib.sha256).hexdigest()
@@ -177,15 +198,7 @@ def _generated_operator_token(data_dir: Path) -> tuple[str, Path]:
             return token, path
     data_dir.mkdir(parents=True, exist_ok=True)
     token = secrets.token_urlsafe(32)
-    tmp = path.with_suffix(".tmp")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-    try:
-        os.write(fd, (token + "\n").encode())
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-    os.chmod(tmp, 0o600)
-    os.replace(tmp, path)
+    write_private(path, (token + "\n").encode())
     log.warning("no operator token configured: generated one and stored it in %s (mode 0600)",
                 path)
     return token, path
