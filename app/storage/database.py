@@ -29,7 +29,7 @@ from typing import Any, TypeAlias
 from ..reasons import Reason
 from .datadir import DB_NAME, FILE_MODE, StorageError, check_data_dir, corrupt_message, move_aside
 from .schema import ALARM_STATES, SCHEMA, add_missing_columns
-from .writes import Statement, StorageFull, Transactions, WriteQueue, unwritable
+from .writes import Statement, StorageFull, Transactions, WriteQueue
 
 __all__ = ["ALARM_STATES", "DB_NAME", "Storage", "StorageError", "StorageFull", "new_id"]
 
@@ -290,17 +290,8 @@ class Storage(Transactions):
             sql += f" AND id IN ({','.join('?' * len(want)) or 'NULL'})"
             args += tuple(want)
         with self._lock:  # one statement: atomic on its own
-            if len(self._writes) and not self._flush():
-                raise StorageFull(self.data_dir, self._writes.trouble.cause
-                                  if self._writes.trouble else "unwritable")
-            try:
-                return sorted(r[0] for r in self._db.execute(sql + " RETURNING id", args).fetchall())
-            except (sqlite3.DatabaseError, OSError) as exc:
-                why = unwritable(exc)
-                if why is None:
-                    raise
-                self._writes.failed(why)
-                raise StorageFull(self.data_dir, why) from None
+            return sorted(r[0] for r in self._now(
+                lambda: self._db.execute(sql + " RETURNING id", args).fetchall()))
 
     def list_faults(self, limit: int = 100, offset: int = 0,
                     states: Iterable[str] | None = None) -> list[dict[str, Any]]:

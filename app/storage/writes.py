@@ -18,10 +18,10 @@ import sqlite3
 import threading
 import time
 from collections import deque
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from .datadir import StorageError
 
@@ -37,6 +37,7 @@ MAX_WAITING = 10_000
 LOG_EVERY_S = 30.0
 
 Statement = tuple[str, tuple[object, ...]]
+T = TypeVar("T")
 
 
 class StorageFull(StorageError):
@@ -204,25 +205,31 @@ class Transactions:
         statements set (what the reads answer while they wait)."""
         stmts = list(statements)
         with self._lock:
-            if len(self._writes) and not self._flush():
-                if keep:
-                    self._writes.add(stmts, jobs)
-                    return False
-                trouble = self._writes.trouble
-                raise StorageFull(self.data_dir, trouble.cause if trouble else "unwritable")
             try:
-                self._commit(stmts)
-            except (sqlite3.DatabaseError, OSError) as exc:
-                why = unwritable(exc)
-                if why is None:
+                self._now(lambda: self._commit(stmts))
+            except StorageFull:
+                if not keep:
                     raise
-                self._writes.failed(why)
-                if keep:
-                    self._writes.add(stmts, jobs)
-                    return False
-                raise StorageFull(self.data_dir, why) from None
+                self._writes.add(stmts, jobs)
+                return False
             self._writes.recovered()
             return True
+
+    def _now(self, write: Callable[[], T]) -> T:
+        """``write()`` (lock held) behind the records that wait, which are written first:
+        :class:`StorageFull` when they or it cannot be (the cause recorded); any other error
+        propagates."""
+        if len(self._writes) and not self._flush():
+            trouble = self._writes.trouble
+            raise StorageFull(self.data_dir, trouble.cause if trouble else "unwritable")
+        try:
+            return write()
+        except (sqlite3.DatabaseError, OSError) as exc:
+            why = unwritable(exc)
+            if why is None:
+                raise
+            self._writes.failed(why)
+            raise StorageFull(self.data_dir, why) from None
 
     def _overlay(self, job_id: str) -> dict[str, Any]:
         """The columns of ``job_id`` that waiting records change."""
