@@ -5,7 +5,7 @@ Imports flow app.api → app.jobs → app.planning and → drivers, never back.
 No import cycle inside a package (module-level, function-level and TYPE_CHECKING imports
 alike: each is a dependency), and none between the subpackages of app or of drivers, which
 import only downwards through the layers of LAYERS (drivers: errors, protocol/config,
-native, transport, cycle, sequences, system/sim, scan, motion_process; app: planning,
+native, transport, cycle, sequences, system/sim, scan, motion_process; app: planning/reasons/tally,
 config/storage/auth/console/schemas, hardware, jobs, service, api, main/cli).
 drivers.protocol holds values only; the simulator does not know the master.
 Importing any module starts no thread (the lifespan owns the hardware).
@@ -214,7 +214,7 @@ LAYERS = {
                 {"drivers.cycle"}, {"drivers.control"}, {"drivers.lifecycle"}, {"drivers.sequences"},
                 {"drivers.system", "drivers.sim"},
                 {"drivers.scan"}, {"drivers.motion_process"}],
-    "app": [{"app.planning", "app.reasons"},
+    "app": [{"app.planning", "app.reasons", "app.tally"},
             {"app.config", "app.storage", "app.auth", "app.console", "app.schemas"},
             {"app.hardware"}, {"app.jobs"}, {"app.service"}, {"app.api"}, {"app.main", "app.cli"}],
 }

@@ -14,6 +14,7 @@ import time
 from collections import OrderedDict
 from dataclasses import dataclass
 
+from ..tally import Tally
 from .tokens import TooManyFailures
 
 MAX_FAILURES = 10
@@ -27,9 +28,8 @@ MAX_ADDRESSES = 4096
 @dataclass
 class _Record:
     failures: list[float]      # monotonic times within the window
+    reports: Tally             # the failures since the last report
     blocked_until: float = 0.0
-    reported_at: float = -1e18
-    total: int = 0             # since the last report
 
 
 class FailureThrottle:
@@ -57,16 +57,12 @@ class FailureThrottle:
         report of this address was less than ``report_every_s`` ago)."""
         now = time.monotonic()
         with self._lock:
-            rec = self._by_address.pop(address, None) or _Record([])
+            rec = self._by_address.pop(address, None) or _Record([], Tally(self.report_every_s))
             self._by_address[address] = rec  # most recent last
             while len(self._by_address) > MAX_ADDRESSES:
                 self._by_address.popitem(last=False)
             rec.failures = [t for t in rec.failures if now - t < self.window_s] + [now]
-            rec.total += 1
             if len(rec.failures) >= self.max_failures:
                 rec.blocked_until = now + self.block_s
                 rec.failures = []
-            if now - rec.reported_at < self.report_every_s:
-                return 0
-            rec.reported_at, n, rec.total = now, rec.total, 0
-            return n
+            return rec.reports.add(now=now)

@@ -5,7 +5,7 @@ process runs out of file descriptors (1024 under systemd's default), after which
 fails with a traceback in the log. :class:`GuardedH11Protocol` closes a connection whose request
 head has not arrived within ``header_timeout_s`` of the connection or of its previous answer,
 and closes at once a connection beyond ``max_connections``; each kind of refusal is logged at
-most once per :data:`LOG_EVERY_S` with the count since. A request's body gets the same time
+most once per :data:`~app.tally.REPORT_EVERY_S` with the count since. A request's body gets the same time
 limit in :mod:`app.api.limits` (408). :func:`raise_file_limit` lifts the process's soft limit
 of open files to its hard limit at start.
 """
@@ -14,31 +14,26 @@ from __future__ import annotations
 import asyncio
 import logging
 import resource
-import time
 from typing import Any
 
 import h11
 from uvicorn.protocols.http.h11_impl import H11Protocol
 
+from ..tally import Tally
+
 log = logging.getLogger("moldclean.http")
 
-#: a kind of refusal is logged at most once per this many seconds
-LOG_EVERY_S = 30.0
-
-
 class _Refusals:
-    """Counts refusals of one kind; logs the count at most once per :data:`LOG_EVERY_S`."""
+    """Refused connections of one kind, logged with their count at most once per
+    :data:`~app.tally.REPORT_EVERY_S` (on the event loop: no lock needed)."""
 
     def __init__(self, what: str) -> None:
-        self.what, self.count, self.logged_at = what, 0, -1e18
+        self.what, self.tally = what, Tally()
 
     def note(self) -> None:
-        self.count += 1
-        now = time.monotonic()
-        if now - self.logged_at >= LOG_EVERY_S:
-            log.warning("%s: %d connection(s) closed since the last report", self.what,
-                        self.count)
-            self.logged_at, self.count = now, 0
+        closed = self.tally.add()
+        if closed:
+            log.warning("%s: %d connection(s) closed since the last report", self.what, closed)
 
 
 SLOW = _Refusals("request head not received in time")

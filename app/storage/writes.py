@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TypeVar
 
+from ..tally import Tally
 from .datadir import StorageError
 
 log = logging.getLogger("moldclean.storage")
@@ -33,8 +34,6 @@ _SQLITE_UNWRITABLE = {8: "read-only", 10: "I/O error", 13: "full", 14: "cannot o
 _OS_UNWRITABLE = {errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EIO}
 #: the most write groups kept waiting; past it the oldest are dropped (and counted)
 MAX_WAITING = 10_000
-#: a refusal or a drop is logged at most once per this many seconds
-LOG_EVERY_S = 30.0
 
 Statement = tuple[str, tuple[object, ...]]
 T = TypeVar("T")
@@ -84,23 +83,22 @@ class WriteQueue:
         self._waiting: deque[tuple[list[Statement], dict[str, dict[str, Any]]]] = deque()
         self.dropped = 0
         self.trouble: Trouble | None = None
-        self._logged_at = 0.0
+        self._failures = Tally()  # the failed writes since the last log line
 
     def __len__(self) -> int:
         return len(self._waiting)
 
     def failed(self, cause: str) -> None:
         """A write failed for ``cause``: the storage is in trouble from now (logged once per
-        :data:`LOG_EVERY_S`)."""
-        now = time.monotonic()
+        :data:`~app.tally.REPORT_EVERY_S`)."""
         if self.trouble is None:
             self.trouble = Trouble(time.time(), cause)
         else:
             self.trouble.cause = cause
-        if now - self._logged_at >= LOG_EVERY_S:
-            self._logged_at = now
-            log.error("storage cannot be written (%s): %d write(s) waiting, %d dropped",
-                      cause, len(self._waiting), self.dropped)
+        failed = self._failures.add()
+        if failed:
+            log.error("storage cannot be written (%s): %d failed write(s) since the last report, "
+                      "%d waiting, %d dropped", cause, failed, len(self._waiting), self.dropped)
 
     def recovered(self) -> None:
         if self.trouble is not None:
