@@ -49,13 +49,16 @@ def resolve_data_dir(data_dir: str | os.PathLike | None, settings=None) -> Path:
 
 
 def create_app(settings=None, data_dir: str | os.PathLike | None = None,
-               fresh_start: bool = False, bind_host: str | None = None) -> FastAPI:
+               fresh_start: bool = False, bind_host: str | None = None,
+               tokens=None) -> FastAPI:
     """The service. ``settings`` is a validated MachineSettings (None → embedded default).
     ``fresh_start``: a missing/empty/corrupt database beside existing plans is moved aside
     (``<data>/aside-<time>/``) instead of refusing to start
     (``app.storage.datadir.check_data_dir``). ``bind_host``: the address it listens on
     (``serve``); a loopback one limits the Host names answered to this machine's own unless
-    ``[service] allowed_hosts`` names them."""
+    ``[service] allowed_hosts`` names them. ``tokens``: the TokenStore ``serve`` already
+    resolved (None: the lifespan resolves them from the environment, the config and the data
+    directory)."""
     from .api import alarms, console, drives, health, jobs, machine, plans, session, views
     from .api.errors import install_error_handlers
     from .api.headers import AnswerHeaders
@@ -71,7 +74,7 @@ def create_app(settings=None, data_dir: str | os.PathLike | None = None,
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         with contextlib.ExitStack() as stack:
             app.state.ctx = open_service(settings, stack, data_dir=root,
-                                         fresh_start=fresh_start)
+                                         fresh_start=fresh_start, tokens=tokens)
             try:
                 yield
             finally:
@@ -119,13 +122,13 @@ def serve(machine: str | None = None, data_dir: str | None = None,
     try:  # before uvicorn: a refusal is one line, not a lifespan traceback
         where = resolve_data_dir(data_dir, settings)
         Storage.in_dir(where, fresh_start).close()
-        load_tokens(where, config_operator=settings.service.operator_token,
-                    config_viewer=settings.service.viewer_token)
+        tokens = load_tokens(where, config_operator=settings.service.operator_token,
+                             config_viewer=settings.service.viewer_token)
     except (StorageError, TokenConfigError) as exc:
         print(f"moldclean: error: {exc}", file=sys.stderr)
         return 2
     bind = host or settings.service.host
-    app = create_app(settings, data_dir, bind_host=bind)
+    app = create_app(settings, where, bind_host=bind, tokens=tokens)  # resolved once, here
     started = run_server(app, bind, port or settings.service.port, settings=settings)
     return 0 if started else 1
 

@@ -59,7 +59,7 @@ class Service:
 def open_service(settings: MachineSettings, stack: contextlib.ExitStack, *,
                  data_dir: Path | None, plans_dir: Path | None = None,
                  planner: bool = True, auto_home: bool = False,
-                 fresh_start: bool = False) -> Service:
+                 fresh_start: bool = False, tokens: TokenStore | None = None) -> Service:
     """Open the service's parts on ``stack`` and return them.
 
     ``data_dir`` given (the service): SQLite storage, the tokens and the plan directories
@@ -70,7 +70,8 @@ def open_service(settings: MachineSettings, stack: contextlib.ExitStack, *,
     homes only on request). Commissioning failures do not raise here: the hardware reports
     them as not ready (``Hardware.readiness``) until a reset. ``fresh_start``: a lost database
     beside existing plans is moved aside instead of refused (``app.storage.datadir``); the work
-    limits, plan cache and retention come from ``[service]``.
+    limits, plan cache and retention come from ``[service]``. ``tokens``: already resolved by
+    the caller (``serve`` checks them before the server starts); None resolves them here.
     """
     from ..hardware.motion import Hardware
     from ..jobs.events import EventBroker
@@ -78,14 +79,14 @@ def open_service(settings: MachineSettings, stack: contextlib.ExitStack, *,
     from ..jobs.runner import JobRunner
     from ..storage.database import Storage
 
-    tokens = None
     if data_dir is not None:
         from ..auth.tokens import load_tokens
 
         storage = Storage.in_dir(data_dir, fresh_start)  # makes the directory, 0700
         stack.callback(storage.close)
-        tokens = load_tokens(data_dir, config_operator=settings.service.operator_token,
-                             config_viewer=settings.service.viewer_token)
+        if tokens is None:
+            tokens = load_tokens(data_dir, config_operator=settings.service.operator_token,
+                                 config_viewer=settings.service.viewer_token)
         if tokens.generated_file is not None:
             print(f"moldclean: operator token is in {tokens.generated_file} (mode 0600)",
                   file=sys.stderr)

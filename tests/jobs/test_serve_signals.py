@@ -131,3 +131,32 @@ def test_sigterm_during_a_job_with_an_open_event_stream_interrupts_it_and_exits_
         assert len(runs) == 1 and runs[0][0] is not None and runs[0][1], runs
     finally:
         db.close()
+
+
+def test_serve_resolves_the_tokens_once(tmp_path):
+    """No token configured: ``serve`` generates the operator token before the server starts and
+    the lifespan uses that same store, so the start says so once and never reads it back."""
+    data, port = tmp_path / "data", free_port()
+    url = f"http://127.0.0.1:{port}"
+    env = {k: v for k, v in os.environ.items() if not k.startswith("MOLDCLEAN_")}
+    env.update(PYTHONPATH=str(ROOT))
+    log = tmp_path / "serve.log"
+    with open(log, "wb") as out:
+        proc = subprocess.Popen([sys.executable, "-m", "app.cli", "serve", "--data-dir",
+                                 str(data), "--port", str(port)], cwd=ROOT, env=env,
+                                stdout=out, stderr=subprocess.STDOUT)
+        try:
+            _wait_healthy(proc, url, log)
+            token = (data / "operator.token").read_text().strip()
+            assert httpx.get(f"{url}/api/v1/machine", timeout=10.0,
+                             headers={"Authorization": f"Bearer {token}"}).status_code == 200
+            proc.send_signal(signal.SIGTERM)
+            assert proc.wait(30) == 0, log.read_text()
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait(10)
+    text = log.read_text()
+    assert text.count("generated one and stored it") == 1, text
+    assert text.count("operator token is in") == 1, text
+    assert "operator token: using" not in text, text
