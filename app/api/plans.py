@@ -30,8 +30,10 @@ router = APIRouter(tags=["plans"])
 ERRORS = error_responses(401, 403, 404, 422, s404="no such plan")
 JSON_ROW_LIMIT = 200_000
 CSV_CHUNK = 20_000
-#: rows of a JSON answer made at a time (:func:`json_rows`)
-JSON_CHUNK = 5_000
+#: rows of a JSON answer made at a time (:func:`json_rows`): ``json.dumps`` holds the interpreter
+#: for a whole piece (≈ 3 ms for 500 rows, 30 ms for 5000), and every other thread — the event
+#: loop answering /healthz and job commands — waits that long each time it needs it
+JSON_CHUNK = 500
 #: after each piece of a long answer, a rest of this many times its CPU (:func:`_paced`)
 READ_REST = 1.0
 
