@@ -73,3 +73,33 @@ def test_the_path_answer_has_a_row_limit(client, monkeypatch):
     assert "every >=" in r.json()["detail"]
     need = int(r.json()["detail"].rsplit(">= ", 1)[1])
     assert client.get(f"/api/v1/plans/{plan_id}/path?every={need}", headers=VW).status_code == 200
+
+
+def test_json_rows_are_made_a_small_piece_at_a_time(client, monkeypatch):
+    """``json.dumps`` holds the interpreter for a whole piece, and the event loop waits behind
+    it: no piece of the trajectory or the path answer is larger than ``JSON_CHUNK`` rows, and
+    the pieces together are the whole answer."""
+    import json
+
+    import app.api.plans as plans
+
+    plan_id = _plan(client)
+    n = client.get(f"/api/v1/plans/{plan_id}", headers=VW).json()["summary"]["n_cycles"]
+    assert plans.JSON_CHUNK <= 1000  # ≈ 6 ms of json.dumps on this machine's cores
+    monkeypatch.setattr(plans, "JSON_CHUNK", 97)
+    dumped: list[int] = []
+    real = plans._json
+
+    def counting(obj):
+        if isinstance(obj, list):
+            dumped.append(len(obj))
+        return real(obj)
+
+    monkeypatch.setattr(plans, "_json", counting)
+    for path in ("trajectory", "path?every=1"):
+        dumped.clear()
+        r = client.get(f"/api/v1/plans/{plan_id}/{path}",
+                       headers=dict(VW, Accept="application/json"))
+        assert r.status_code == 200, r.text
+        assert len(json.loads(r.content)["rows"]) == n == sum(dumped)
+        assert max(dumped) <= 97 and len(dumped) >= n // 97, path
