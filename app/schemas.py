@@ -11,6 +11,7 @@ from typing import Annotated, Literal
 from pydantic import BaseModel, ConfigDict, Field, Strict, model_validator
 
 from .config.validation import DISCRIMINATOR_TAGS
+from .planning.facing import MAX_FACING_ERROR_DEG
 from .planning.layers import Direction
 from .planning.mold import SHAPES
 from .planning.spline import InterpolationMethod
@@ -107,6 +108,10 @@ class Cleaning(_Strict):
     feed_mm_s: Num | None = Field(None, gt=0, le=100_000,
                                   description="tangential feed cap; null = none")
     direction: Direction = "alternate"
+    max_facing_error_deg: Num = Field(
+        0.0, ge=0, le=MAX_FACING_ERROR_DEG, description="how far the brush may turn away from the wall normal "
+        "where the normal would leave the C axis's range (0: exact facing at every waypoint, "
+        "within 1° between them)")
 
     @model_validator(mode="after")
     def _check(self) -> Cleaning:
@@ -151,4 +156,5 @@ class PlanRequest(_Strict):
                            depths_mm=None if c.depths_mm is None else tuple(c.depths_mm),
                            interpolation=c.interpolation, waypoints_per_layer=n,
                            tolerance_mm=c.tolerance_mm, feed_mm_s=c.feed_mm_s,
-                           direction=c.direction)
+                           direction=c.direction,
+                           max_facing_error_deg=c.max_facing_error_deg)

@@ -15,6 +15,15 @@ from pydantic import Field
 from .responses import Answer, AxisValues, Coded, Number, Omittable
 
 
+class FacingSummary(Answer):
+    max_deg: Number = Field(description="the worst angle between the brush's facing and the "
+                                        "wall normal where the brush is, over the layer's cycles")
+    rms_deg: Number
+    at_path_mm: Number = Field(description="where the worst is: brush-centre path length from "
+                                           "the layer's start")
+    at_xy_mm: list[Number] = Field(description="where the worst is: brush centre (x, y)")
+
+
 class LayerSummary(Answer):
     index: int
     depth_mm: Number
@@ -33,6 +42,7 @@ class LayerSummary(Answer):
     waypoint_error_mm: Number | None
     binding: str = Field(description="the axis whose limit sets the pace")
     binding_shares: dict[str, Any]
+    facing: Omittable[FacingSummary] = None
 
 
 class Limits(Answer):
@@ -69,6 +79,11 @@ class PlanSummary(Answer):
     q_min: Omittable[AxisValues] = None
     q_max: Omittable[AxisValues] = None
     max_deviation_mm: Omittable[Number] = None
+    max_facing_error_deg: Omittable[Number] = Field(
+        None, description="the worst facing error of any layer's cycle")
+    facing_bound_deg: Omittable[Number] = Field(
+        None, description="the facing error allowed on any cycle: cleaning.max_facing_error_deg,"
+                          " at least 1° between waypoints")
     travel: Omittable[Travel] = None
     pulses_per_unit: Omittable[AxisValues] = None
     layers: Omittable[list[LayerSummary]] = None

@@ -106,6 +106,11 @@ class Section:
             return float(-res.fun), float(res.x % self.period)
         return float(k[i]), float(u[i])
 
+    def kinks(self) -> FloatArray:
+        """Parameters in [0, period) where the curvature jumps (the normal turns with a kink),
+        shape (k,); none for a smooth wall."""
+        return np.empty(0)
+
     def min_concave_radius(self) -> float:
         """Smallest radius of curvature where κ > 0 [mm] (inf if nowhere concave)."""
         k = self.max_curvature()[0]
@@ -252,6 +257,12 @@ class RoundedRectSection(Section):
 
     def max_curvature(self) -> tuple[float, float]:
         return 1.0 / self.rc, float(self._starts[1] + 0.25 * np.pi * self.rc)
+
+    def kinks(self) -> FloatArray:
+        """Where a side meets a corner arc: the starts of the pieces but the first (the middle of
+        the +X side), shape (8,) [mm]."""
+        out: FloatArray = self._starts[1:]
+        return out
 
     def min_concave_radius(self) -> float:
         return float(self.rc)

@@ -17,7 +17,7 @@ from scipy.spatial import cKDTree
 
 from .errors import InfeasiblePlan, InvalidRequest
 from .mold import Mold, PolarSection, RoundedRectSection, Section
-from .path import FloatArray
+from .path import FloatArray, IntArray
 
 
 def brush_offset_mm(brush_diameter_mm: float, press_mm: float = 0.0) -> float:
@@ -107,6 +107,14 @@ class OffsetContour:
         s = self.section
         return (1.0 - self.offset_mm * s.curvature(u))[:, None] * s.derivative(u, 1)
 
+    @property
+    def closed_form(self) -> bool:
+        """Whether :func:`contour_deviation` has a closed form for this contour (round and
+        rounded rectangle)."""
+        s = self.section
+        return (isinstance(s, PolarSection) and (s.amplitude == 0 or s.petals == 0)) or \
+            isinstance(s, RoundedRectSection)
+
     def normal(self, u: ArrayLike) -> FloatArray:
         """Outward normal (same as the wall's), shape (n, 2)."""
         return self.section.normal(u)
@@ -148,12 +156,15 @@ def contour_deviation(contour: OffsetContour, xy: ArrayLike, *, exact: bool = Tr
         inside = np.minimum(np.max(qv, axis=1), 0.0)
         rect: FloatArray = np.abs(outside + inside - rc)
         return rect
-    return _newton_deviation(contour, xy)
+    return project(contour, xy)[1]
 
 
-def _newton_deviation(contour: OffsetContour, xy: FloatArray, iters: int = 8) -> FloatArray:
-    """Generic projection: nearest of ≥ 4096 samples (spacing ≤ ~0.25 mm), then Newton on
-    g(u) = ½|q(u) − x|², steps clipped to one sample spacing, best value kept."""
+def project(contour: OffsetContour, xy: ArrayLike, iters: int = 8) -> tuple[FloatArray, FloatArray]:
+    """The nearest contour point of each point: (u, distance), each shape (n,) [contour
+    parameter, mm]. xy : shape (n, 2), machine [mm]. The nearest of ≥ 4096 samples (spacing
+    ≤ ~0.25 mm), then Newton on g(u) = ½|q(u) − x|², steps clipped to one sample spacing, the
+    best value kept."""
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
     period = contour.period
     length = float(np.mean(np.linalg.norm(contour.derivative1(
         np.linspace(0, period, 512, endpoint=False)), axis=1))) * period
@@ -163,12 +174,12 @@ def _newton_deviation(contour: OffsetContour, xy: FloatArray, iters: int = 8) ->
     tree = cKDTree(contour.point(us))
     dist, idx = tree.query(xy, workers=-1)
     u = us[idx]
-    best = dist.copy()
+    best, best_u = dist.copy(), u.copy()
     act = np.arange(xy.shape[0])          # points still iterating
     for it in range(iters + 1):
         q, d1, d2 = contour.jet2(u[act])
         r = q - xy[act]
-        best[act] = np.minimum(best[act], np.sqrt(np.einsum("ij,ij->i", r, r)))
+        _keep_best(best, best_u, act, np.sqrt(np.einsum("ij,ij->i", r, r)), u[act])
         if it == iters or act.size == 0:
             break
         g1 = np.einsum("ij,ij->i", r, d1)
@@ -181,7 +192,13 @@ def _newton_deviation(contour: OffsetContour, xy: FloatArray, iters: int = 8) ->
         done = act[~moving]
         if done.size:   # converged: take the value at the final u
             qd = contour.point(u[done]) - xy[done]
-            best[done] = np.minimum(best[done], np.sqrt(np.einsum("ij,ij->i", qd, qd)))
+            _keep_best(best, best_u, done, np.sqrt(np.einsum("ij,ij->i", qd, qd)), u[done])
         act = act[moving]
-    out: FloatArray = best
-    return out
+    return np.mod(best_u, period), best
+
+
+def _keep_best(best: FloatArray, best_u: FloatArray, at: IntArray, dist: FloatArray,
+               u: FloatArray) -> None:
+    """Where ``dist`` beats ``best[at]``, take it and its parameter (in place)."""
+    better = dist < best[at]
+    best[at[better]], best_u[at[better]] = dist[better], u[better]

@@ -14,11 +14,12 @@ from typing import Any, TypeAlias
 import numpy as np
 
 from .errors import InfeasiblePlan, VerificationFailed
+from .facing import MAX_FACING_ERROR_DEG, FacingReport, facing_bound_deg, facing_report
 from .jerk import DEFAULT_WINDOW_FACTORS, JerkOptions
 from .layers import Layers, make_layers
 from .machine import AXES, Machine
 from .mold import Mold
-from .offset import brush_offset_mm, check_reach, contour_deviation, make_offset_contour
+from .offset import brush_offset_mm, check_reach, contour_deviation, make_offset_contour, project
 from .path import FloatArray, IntArray
 from .profile import make_profile
 from .pulses import to_pulses
@@ -40,6 +41,8 @@ WARNINGS = {
                          "first and last layers sit flush with rim and bottom",
 }
 WAYPOINT_HIT_MM = 1e-6
+#: a facing error this close above its bound is the bound (float noise of the projection) [deg]
+FACING_SNAP_DEG = 1e-6
 #: a sampled position this close outside a joint limit is float noise of the evaluation (the
 #: paths never leave the range by construction) and is set onto the limit [mm, deg]
 RANGE_SNAP = 1e-9
@@ -62,6 +65,7 @@ class CleaningJob:
     tolerance_mm: float | None = None
     feed_mm_s: float | None = None
     direction: str = "alternate"
+    max_facing_error_deg: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -105,6 +109,7 @@ class _Layer:
     binding: dict[str, float]
     n_waypoints: int
     waypoint_error_mm: float | None
+    facing: FacingReport
 
 
 @dataclass
@@ -140,7 +145,8 @@ def _check_workspace(job: CleaningJob, machine: Machine, depths: FloatArray,
     for d in (depths[0], depths[-1]):
         contour = make_offset_contour(job.mold, float(d), offset)
         for direction in sorted(set(int(v) for v in directions)):
-            make_layer_waypoints(contour, kin, direction, 8, _c_range(machine))
+            make_layer_waypoints(contour, kin, direction, 8, _c_range(machine),
+                                 max_facing_error_deg=job.max_facing_error_deg)
         u = np.linspace(0.0, contour.period, 2049)
         xy = contour.point(u)
         p = np.column_stack([xy, np.full(len(u), contour.z_mm)])
@@ -161,11 +167,13 @@ def _plan_layer(job: CleaningJob, machine: Machine, index: int, depth: float, di
     contour = make_offset_contour(job.mold, depth, offset)
     if job.tolerance_mm is not None:
         wp, path, _ = choose_waypoints(contour, kin, direction, job.interpolation,
-                                       job.tolerance_mm, c_range=_c_range(machine))
+                                       job.tolerance_mm, c_range=_c_range(machine),
+                                       max_facing_error_deg=job.max_facing_error_deg)
     else:
         wp = make_layer_waypoints(contour, kin, direction, job.waypoints_per_layer or 120,
-                                  _c_range(machine))
-        path = layer_path(job.interpolation, wp)
+                                  _c_range(machine),
+                                  max_facing_error_deg=job.max_facing_error_deg)
+        path = layer_path(job.interpolation, wp, contour, kin)
     key = (direction, wp.n) if job.mold.taper_mm == 0 else None
     if key is not None and key in cache.layers:   # same section: reuse, only z differs
         base = cache.layers[key]
@@ -173,7 +181,7 @@ def _plan_layer(job: CleaningJob, machine: Machine, index: int, depth: float, di
         q[:, 2] = wp.q[0, 2]
         return _Layer(index, depth, direction, wp.p, q, base.dev_max, base.dev_rms,
                       base.t_dev_max, base.binding_axis, base.binding, wp.n,
-                      base.waypoint_error_mm)
+                      base.waypoint_error_mm, base.facing)
     prof = make_profile(path, machine.limits, machine.cycle_s, feed_mm_s=job.feed_mm_s,
                         jerk_options=cache.jerk_options)
     if prof.jerk and cache.jerk_options is None:
@@ -184,20 +192,22 @@ def _plan_layer(job: CleaningJob, machine: Machine, index: int, depth: float, di
         cache.jerk_options = {"window_factors": (won,)}
     q_layer = _snap_to_range(prof.q, machine)
     p_xyz, _ = kin.fk(q_layer)
-    dev = contour_deviation(contour, p_xyz[:, :2])
+    u, dist = project(contour, p_xyz[:, :2])  # where the brush is: its facing and deviation
+    dev = contour_deviation(contour, p_xyz[:, :2]) if contour.closed_form else dist
     k = int(np.argmax(dev))
     hit = None
     if job.interpolation in INTERPOLATING:
         hit = float(np.max(np.abs(path(path.waypoint_s)[:, :3] - wp.q[:, :3])))
     layer = _Layer(index, depth, direction, wp.p, q_layer, float(dev[k]),
                    float(np.sqrt(np.mean(dev ** 2))), k * machine.cycle_s, prof.binding_axis,
-                   {kk: float(v) for kk, v in prof.binding.items()}, wp.n, hit)
+                   {kk: float(v) for kk, v in prof.binding.items()}, wp.n, hit,
+                   facing_report(contour, kin, q_layer, u))
     if key is not None:
         cache.layers[key] = layer
     return layer
 
 
-def _check_layer(job: CleaningJob, layer: _Layer, t0: float) -> None:
+def _check_layer(job: CleaningJob, layer: _Layer, t0: float, cycle_s: float) -> None:
     limit = job.tolerance_mm if job.tolerance_mm is not None else DEFAULT_DEVIATION_LIMIT_MM
     if layer.dev_max > limit:
         t = t0 + layer.t_dev_max
@@ -209,6 +219,21 @@ def _check_layer(job: CleaningJob, layer: _Layer, t0: float) -> None:
             f"{layer.n_waypoints} waypoints; {hint})", layer=layer.index, t_s=t, axis="xy",
             value=layer.dev_max, limit=limit, quantity="deviation",
             field="cleaning.tolerance_mm" if job.tolerance_mm else "cleaning.waypoints_per_layer")
+    bound = facing_bound_deg(job.max_facing_error_deg)
+    f = layer.facing
+    if f.max_deg > bound + FACING_SNAP_DEG:
+        t = t0 + f.at_cycle * cycle_s
+        need = float(np.ceil(f.max_deg * 10.0 - 1e-9) / 10.0)
+        hint = (f"; with cleaning.max_facing_error_deg at least {need:.1f}" if
+                need <= MAX_FACING_ERROR_DEG else "")
+        raise VerificationFailed(
+            f"layer {layer.index} at t={t:.3f} s: the brush faces {f.max_deg:.3f}° away from "
+            f"the wall normal, {f.at_path_mm:.0f} mm along the layer at (x, y) = "
+            f"({f.at_xy_mm[0]:.1f}, {f.at_xy_mm[1]:.1f}) mm, limit {bound:g}° "
+            f"({job.interpolation}, {layer.n_waypoints} waypoints; set more "
+            f"waypoints_per_layer{hint})", layer=layer.index, t_s=t, axis="c",
+            value=f.max_deg, limit=bound, quantity="facing",
+            field="cleaning.max_facing_error_deg")
     if layer.waypoint_error_mm is not None and layer.waypoint_error_mm > WAYPOINT_HIT_MM:
         raise VerificationFailed(
             f"layer {layer.index}: path misses a waypoint by {layer.waypoint_error_mm:.3g} mm",
@@ -248,7 +273,7 @@ def make_plan(job: CleaningJob, machine: Machine) -> Plan:
     q, phase, layer_of, layer_cycles = _concatenate(pieces, len(planned))
     t_layer0 = layer_cycles[:, 0] * machine.cycle_s
     for lay, t0 in zip(planned, t_layer0):
-        _check_layer(job, lay, float(t0))
+        _check_layer(job, lay, float(t0), machine.cycle_s)
     stats = verify_stream(q, machine.cycle_s, machine.limits, layer=layer_of)
     pulses = to_pulses(q, machine.pulses_per_unit, machine.max_pulses_per_cycle)
     summary = _summary(job, machine, planned, q, phase, layer_cycles, stats, frame, layers)
@@ -293,6 +318,7 @@ def _summary(job: CleaningJob, machine: Machine, planned: list[_Layer], q: Float
             "max_deviation_mm": lay.dev_max, "rms_deviation_mm": lay.dev_rms,
             "waypoint_error_mm": lay.waypoint_error_mm,
             "binding": lay.binding_axis, "binding_shares": lay.binding,
+            "facing": lay.facing.to_json(),
         })
     if job.interpolation == "bspline":
         notes.append(("plan.off_waypoints",
@@ -318,6 +344,8 @@ def _summary(job: CleaningJob, machine: Machine, planned: list[_Layer], q: Float
                              for a, v in zip(AXES, machine.limits.j_max)}},
         "q_min": _axis_dict(stats.q_lo), "q_max": _axis_dict(stats.q_hi),
         "max_deviation_mm": max(lay.dev_max for lay in planned),
+        "max_facing_error_deg": round(max(lay.facing.max_deg for lay in planned), 4),
+        "facing_bound_deg": facing_bound_deg(job.max_facing_error_deg),
         "travel": {"center_mm": [float(v) for v in frame.center_xy],
                    "safe_z_mm": frame.safe_z_mm},
         "pulses_per_unit": _axis_dict(machine.pulses_per_unit),

@@ -224,6 +224,20 @@ def _bounded(path: SplinePath, q: FloatArray, d: FloatArray,
                       _Channels(path._curve, over))
 
 
+def with_channel(path: SplinePath, axis: int, curve: ScipyCurve,
+                 breakpoints: ArrayLike) -> SplinePath:
+    """``path`` with channel ``axis`` replaced by the 1-D ``curve`` (a scipy curve on
+    [0, s_end] with the same ends as the channel it replaces, so the drift still holds) whose
+    pieces meet at ``breakpoints``."""
+    curve0 = path._curve
+    over = dict(curve0.over) if isinstance(curve0, _Channels) else {}
+    base = curve0.base if isinstance(curve0, _Channels) else curve0
+    over[int(axis)] = curve
+    brk = np.union1d(path.breakpoints, np.asarray(breakpoints, float))
+    return SplinePath(path.method, path.s_end, brk, path.rest_points, path.waypoint_s,
+                      path.drift, _Channels(base, over))
+
+
 def _check(q_waypoints: ArrayLike, drift: ArrayLike | None) -> tuple[FloatArray, FloatArray]:
     q = np.asarray(q_waypoints, dtype=float)
     if q.ndim == 1:

@@ -41,6 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import InfeasiblePlan, InvalidRequest
+from .facing import MAX_FACING_ERROR_DEG, facing_channel
 from .kinematics import Kinematics
 from .offset import OffsetContour, contour_deviation
 from .path import FloatArray, Path
@@ -79,12 +80,21 @@ class LayerWaypoints:
 
 #: C values closer than this to a loop end are that end (float noise of the unwrap) [deg]
 C_SNAP_DEG = 1e-9
+#: starts whose overshoots differ by less than this are equally good (the default is kept) [deg]
+START_TIE_DEG = 1e-3
+#: a start point whose normal is this close to the facing of c_start faces it [deg]
+START_FACES_DEG = 1e-6
 #: the C axis: its joint index in q and its name in messages and error fields
 C_AXIS = 3
 
 
 #: dense samples per loop for the unwrapped normal (C sweep)
 DENSE = 8192
+
+
+def _wrap(a: float) -> float:
+    """An angle wrapped to (−180, 180] [deg]."""
+    return 180.0 - float(np.mod(180.0 - a, 360.0))
 
 
 def _normal_deg(contour: OffsetContour, u: FloatArray) -> FloatArray:
@@ -110,6 +120,48 @@ def start_parameter(contour: OffsetContour, kin: Kinematics, c_deg: float = -180
     return contour.section.support_parameter(np.deg2rad(facing))
 
 
+def layer_start(contour: OffsetContour, kin: Kinematics, c_range: tuple[float, float],
+                max_facing_error_deg: float = 0.0) -> float:
+    """Contour parameter where every layer of this section starts (either direction).
+
+    The wall support point facing C = ``mid − 180°·sign`` (``start_parameter``) when the
+    normal's sweep from there fits the C range or no tolerance is allowed. Otherwise the point
+    from which the sweep leaves the range least (:func:`least_overshoot_start`): where the wall
+    bulges inward the span of the normal over one loop depends on where the loop starts, and C
+    held at the range's ends turns away from the normal by as much as the sweep passes them.
+    """
+    u0 = start_parameter(contour, kin, c_start_deg(kin, 1, c_range))
+    if max_facing_error_deg <= 0.0:
+        return u0
+    u_best, over_best, over0 = least_overshoot_start(contour, kin, c_range, u0)
+    return u0 if over0 <= over_best + START_TIE_DEG else u_best
+
+
+def least_overshoot_start(contour: OffsetContour, kin: Kinematics, c_range: tuple[float, float],
+                          u_default: float) -> tuple[float, float, float]:
+    """(u, overshoot there, overshoot from ``u_default``) [contour parameter, deg, deg]: the
+    start of the loop, on the dense grid, from which the normal's C sweep — placed by whole turns
+    — leaves ``c_range`` least. Ties go to the start nearest ``u_default``."""
+    from scipy.ndimage import maximum_filter1d, minimum_filter1d
+
+    lo, hi = float(c_range[0]), float(c_range[1])
+    u = u_default + contour.period * np.arange(2 * DENSE + 1) / DENSE
+    c = kin.facing_sign * _normal_deg(contour, u)       # C up to a constant, along +u
+    half = DENSE // 2                                   # windows of DENSE + 1 samples from i
+    c_min = minimum_filter1d(c, DENSE + 1, origin=-half)[:DENSE]
+    c_max = maximum_filter1d(c, DENSE + 1, origin=-half)[:DENSE]
+    over = np.full(DENSE, np.inf)
+    for dk in (-1, 0, 1):
+        k = np.round(((lo + hi) / 2.0 - (c_min + c_max) / 2.0) / 360.0) + dk
+        over = np.minimum(over, np.maximum.reduce([lo - (c_min + 360.0 * k),
+                                                   c_max + 360.0 * k - hi,
+                                                   np.zeros(DENSE)]))
+    best = float(over.min())
+    near = np.minimum(np.arange(DENSE), DENSE - np.arange(DENSE))     # grid steps from default
+    i = int(np.argmin(np.where(over <= best + START_TIE_DEG, near, DENSE)))
+    return float(np.mod(u[i], contour.period)), float(over[i]), float(over[0])
+
+
 def _snap_ends(c: FloatArray, a: float, b: float) -> FloatArray:
     """Values within C_SNAP_DEG outside [min(a, b), max(a, b)] set onto that end."""
     lo, hi = min(a, b), max(a, b)
@@ -118,28 +170,37 @@ def _snap_ends(c: FloatArray, a: float, b: float) -> FloatArray:
 
 
 def place_c_sweep(c_rel: FloatArray, c_start: float, c_range: tuple[float, float], depth_mm: float,
-                  direction: int) -> float:
+                  direction: int, max_facing_error_deg: float = 0.0) -> float:
     """Whole-turn shift (k·360°) of a layer's C sweep: the start value ``c_start + k·360``
-    whose sweep ``c_start + k·360 + [min c_rel, max c_rel]`` is most central in ``c_range``.
-    Raises InfeasiblePlan(field "axes.c") if the sweep does not fit (module doc)."""
+    whose sweep ``c_start + k·360 + [min c_rel, max c_rel]`` leaves ``c_range`` least, the most
+    central of those. Where it still leaves the range, C is held at the range's end and turns
+    away from the normal by as much as the sweep passes the end; more than
+    ``max_facing_error_deg`` raises InfeasiblePlan naming the tolerance that would plan it
+    (module doc)."""
     lo, hi = float(c_range[0]), float(c_range[1])
     a, b = float(c_rel.min()), float(c_rel.max())
-    k = np.round(((lo + hi) / 2.0 - (c_start + (a + b) / 2.0)) / 360.0)
-    c0 = c_start + 360.0 * float(k)
-    if c0 + a < lo - C_SNAP_DEG or c0 + b > hi + C_SNAP_DEG:
-        span, have = b - a, hi - lo
-        why = ("less than one loop (360 deg): a closed wall cannot be cleaned facing its "
-               "normal" if have < 360.0 else
-               "the sweep is wider than the range" if span > have + C_SNAP_DEG else
-               "the sweep cannot be placed inside the range by whole turns")
-        need_s, have_s = distinct(span, have)
-        raise InfeasiblePlan(
-            f"axis c needs {need_s} deg of range for the layer at depth {depth_mm:g} mm "
-            f"({'ccw' if direction > 0 else 'cw'}: the wall normal sweeps C over "
-            f"{c0 + a:.6f}..{c0 + b:.6f} deg); it has {have_s} deg ({lo:.10g}..{hi:.10g} deg): "
-            f"{why}",
-            field="axes.c")
-    return c0
+    k0 = int(np.round(((lo + hi) / 2.0 - (c_start + (a + b) / 2.0)) / 360.0))
+    over, c0 = min((max(lo - (c_start + 360.0 * k + a), c_start + 360.0 * k + b - hi, 0.0),
+                    abs(k - k0), c_start + 360.0 * k) for k in (k0, k0 - 1, k0 + 1))[::2]
+    if over <= max_facing_error_deg + C_SNAP_DEG:
+        return c0
+    span, have = b - a, hi - lo
+    why = ("less than one loop (360 deg): a closed wall cannot be cleaned facing its "
+           "normal" if have < 360.0 else
+           "the sweep is wider than the range" if span > have + C_SNAP_DEG else
+           "the sweep cannot be placed inside the range by whole turns")
+    need_s, have_s = distinct(span, have)
+    need_tol = np.ceil(over * 10.0 - 1e-9) / 10.0
+    fixable = have >= 360.0 and need_tol <= MAX_FACING_ERROR_DEG   # C still winds one loop
+    hint = (f"; with cleaning.max_facing_error_deg at least {need_tol:.1f} (now "
+            f"{max_facing_error_deg:g}) C stays inside its range and turns at most that far "
+            "from the wall normal" if fixable else "")
+    raise InfeasiblePlan(
+        f"axis c needs {need_s} deg of range for the layer at depth {depth_mm:g} mm "
+        f"({'ccw' if direction > 0 else 'cw'}: the wall normal sweeps C over "
+        f"{c0 + a:.6f}..{c0 + b:.6f} deg); it has {have_s} deg ({lo:.10g}..{hi:.10g} deg): "
+        f"{why}{hint}",
+        field="cleaning.max_facing_error_deg" if fixable else "axes.c")
 
 
 def c_start_deg(kin: Kinematics, direction: int, c_range: tuple[float, float]) -> float:
@@ -149,17 +210,19 @@ def c_start_deg(kin: Kinematics, direction: int, c_range: tuple[float, float]) -
 
 def make_layer_waypoints(contour: OffsetContour, kin: Kinematics, direction: int,
                          n_points: int, c_range: tuple[float, float] = (-180.0, 180.0),
-                         u_start: float | None = None) -> LayerWaypoints:
+                         u_start: float | None = None,
+                         max_facing_error_deg: float = 0.0) -> LayerWaypoints:
     """N waypoints of one layer (see module doc). direction: +1 ccw, −1 cw; c_range : the C
     joint's (q_min, q_max) [deg]; u_start : the start point's contour parameter if already
-    known (``start_parameter``). Raises InfeasiblePlan(field "axes.c") if the layer's C sweep
-    does not fit c_range."""
+    known (``start_parameter``); max_facing_error_deg : how far C may turn from the normal
+    where the sweep leaves c_range (``place_c_sweep``, which raises InfeasiblePlan beyond it)."""
     n = int(n_points)
     if n < 3:
         raise InvalidRequest(f"waypoints_per_layer must be ≥ 3, got {n}", field="cleaning.waypoints_per_layer")
     wind = 360.0 * kin.facing_sign * direction
     c_start = c_start_deg(kin, direction, c_range)
-    u0 = start_parameter(contour, kin, c_start) if u_start is None else float(u_start)
+    u0 = (layer_start(contour, kin, c_range, max_facing_error_deg) if u_start is None
+          else float(u_start))
     # the normal angle is unwrapped on a dense grid through the waypoints (k samples per gap),
     # so C follows the true continuous normal even where it swings back between waypoints
     k = max(1, int(np.ceil(DENSE / n)))
@@ -172,7 +235,12 @@ def make_layer_waypoints(contour: OffsetContour, kin: Kinematics, direction: int
     c_rel = kin.facing_sign * np.rad2deg(phi - phi[0])
     c_rel[0], c_rel[-1] = 0.0, wind
     c_rel = _snap_ends(c_rel, 0.0, wind)
-    c0 = place_c_sweep(c_rel, c_start, c_range, contour.depth_mm, direction)
+    # the start's own C: c_start where the start faces it, else the normal there by whole turns
+    turn0 = _wrap((float(np.rad2deg(phi[0])) - kin.facing_offset_deg) * kin.facing_sign - c_start)
+    if abs(turn0) > START_FACES_DEG:                   # a start chosen by least_overshoot_start
+        c_start += turn0
+    c0 = place_c_sweep(c_rel, c_start, c_range, contour.depth_mm, direction,
+                       max_facing_error_deg)
     sweep = (max(c0 + float(c_rel.min()), float(c_range[0])),
              min(c0 + float(c_rel.max()), float(c_range[1])))         # snap noise only
     c = np.clip(c0 + c_rel[:-1:k], *sweep)
@@ -186,9 +254,15 @@ def make_layer_waypoints(contour: OffsetContour, kin: Kinematics, direction: int
                           np.array([0.0, 0.0, 0.0, wind]), sweep)
 
 
-def layer_path(method: str, wp: LayerWaypoints) -> SplinePath:
-    """The layer's joint path by ``method``, its C channel inside the C sweep (module doc)."""
-    return make_path(method, wp.q, wp.drift, bounds={C_AXIS: wp.c_sweep})
+def layer_path(method: str, wp: LayerWaypoints, contour: OffsetContour,
+               kin: Kinematics) -> SplinePath:
+    """The layer's joint path by ``method``: x, y, z the method's own; C inside the C sweep
+    (module doc) and, but for ``linear`` (a polyline through the waypoints' C), facing the
+    normal where the brush actually is (``facing.facing_channel``)."""
+    path = make_path(method, wp.q, wp.drift, bounds={C_AXIS: wp.c_sweep})
+    if method == "linear":
+        return path
+    return facing_channel(path, wp.q[:, C_AXIS], contour, kin, wp.c_sweep)
 
 
 def path_deviation(path: Path, contour: OffsetContour, kin: Kinematics,
@@ -204,7 +278,8 @@ def path_deviation(path: Path, contour: OffsetContour, kin: Kinematics,
 
 def choose_waypoints(contour: OffsetContour, kin: Kinematics, direction: int, method: str,
                      tolerance_mm: float, n_max: int = N_MAX, samples_per_segment: int = 16,
-                     c_range: tuple[float, float] = (-180.0, 180.0)
+                     c_range: tuple[float, float] = (-180.0, 180.0),
+                     max_facing_error_deg: float = 0.0
                      ) -> tuple[LayerWaypoints, SplinePath, float]:
     """Smallest N (≥ N_MIN) whose ``method`` path stays within ``tolerance_mm`` of the contour.
 
@@ -214,12 +289,13 @@ def choose_waypoints(contour: OffsetContour, kin: Kinematics, direction: int, me
     "cleaning.tolerance_mm") if even ``n_max`` waypoints are not within tolerance.
     """
     cache: dict[int, tuple[bool, LayerWaypoints, SplinePath, float]] = {}
-    u_start = start_parameter(contour, kin, c_start_deg(kin, direction, c_range))
+    u_start = layer_start(contour, kin, c_range, max_facing_error_deg)
 
     def test(n: int) -> tuple[bool, LayerWaypoints, SplinePath, float]:
         if n not in cache:
-            wp = make_layer_waypoints(contour, kin, direction, n, c_range, u_start)
-            path = layer_path(method, wp)
+            wp = make_layer_waypoints(contour, kin, direction, n, c_range, u_start,
+                                      max_facing_error_deg)
+            path = layer_path(method, wp, contour, kin)
             dev = path_deviation(path, contour, kin, samples_per_segment)[0]
             cache[n] = (dev <= tolerance_mm, wp, path, dev)
         return cache[n]

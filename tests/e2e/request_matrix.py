@@ -54,6 +54,7 @@ INTERPOLATING = ("improved_bspline", "linear", "c2_spline")
 #: refusals for these fields are geometric (the request does not fit the machine or the wall)
 GEOMETRIC_FIELDS = {
     "axes.c": "C range",
+    "cleaning.max_facing_error_deg": "C range (a facing tolerance would plan it)",
     "cleaning.brush_diameter_mm": "brush reach",
     "mold.center_mm": "workspace x/y",
     "mold.rim_z_mm": "workspace z",
@@ -274,7 +275,7 @@ class Outcome:
     ratios: dict = dc_field(default_factory=dict)       # "v" → (dof,) peak / limit
     waypoint_miss_mm: float = 0.0
     facing_err_deg: float = 0.0
-    facing_all_deg: float = 0.0                      # reported only: over every contour sample
+    facing_all_deg: float = 0.0                      # over every contour sample, within its bound
     problems: list = dc_field(default_factory=list)     # failed independent checks
 
 
@@ -366,7 +367,13 @@ def check_written(name: str, req: dict, out: Path, m: Machine) -> Outcome:
         dist, nrm_all = brush.nearest(p[:, :2])
         dev = float(dist.max())
         off = (facing[rows] - np.degrees(np.arctan2(nrm_all[:, 1], nrm_all[:, 0])) + 180.0)
-        res.facing_all_deg = max(res.facing_all_deg, float(np.abs(off % 360.0 - 180.0).max()))
+        layer_facing = float(np.abs(off % 360.0 - 180.0).max())
+        res.facing_all_deg = max(res.facing_all_deg, layer_facing)
+        # docs/planning-geometry.md: the tolerance, and 1° between waypoints, on every cycle
+        facing_bound = max(clean.get("max_facing_error_deg", 0.0), 1.0)
+        if layer_facing > facing_bound + 1e-6:
+            bad.append(f"layer {i}: C faces {layer_facing:.3f}° off the wall normal, more than "
+                       f"{facing_bound:g}°")
         res.deviation_mm = max(res.deviation_mm, dev)
         if dev > bound + 1e-4:
             bad.append(f"layer {i} deviates {dev:.4f} mm > {bound:g} mm")
@@ -391,12 +398,7 @@ def check_written(name: str, req: dict, out: Path, m: Machine) -> Outcome:
             _, j = cKDTree(p).query(w)
             want = np.degrees(np.arctan2(nrm[:, 1], nrm[:, 0]))
             err = np.abs((facing[rows][j] - want + 180.0) % 360.0 - 180.0)
-            # the nearest sample is up to one cycle away from the waypoint: allow C's travel
-            slack = m.limits["v"][3] * T
-            res.facing_err_deg = max(res.facing_err_deg, float(err.max()))
-            if err.max() > slack + 0.05:
-                bad.append(f"layer {i}: C faces {err.max():.3f}° off the wall normal at a "
-                           "waypoint")
+            res.facing_err_deg = max(res.facing_err_deg, float(err.max()))  # reported
     if clean["direction"] == "alternate":            # a layer step moves no C
         step = phases.index("step")
         for i in range(1, len(depths)):
@@ -455,7 +457,7 @@ def report(outcomes: list[Outcome], seconds: float) -> str:
         lines += ["", f"worst waypoint miss (interpolating methods): "
                   f"{max(o.waypoint_miss_mm for o in planned):.2e} mm; worst C facing error at "
                   f"a waypoint sample: {max(o.facing_err_deg for o in planned):.3f}°; "
-                  f"between waypoints (every contour sample, reported only): "
+                  f"on every contour sample (bound: the tolerance, at least 1°): "
                   f"{max(o.facing_all_deg for o in planned):.3f}° "
                   f"({max(planned, key=lambda o: o.facing_all_deg).name})"]
         slow = max(outcomes, key=lambda o: o.seconds)

@@ -88,8 +88,9 @@ def test_a_wall_that_needs_more_than_the_c_range_is_refused_naming_need_and_rang
     req = body("plum_blossom", "improved_bspline", "alternate", petals=8)
     req["mold"]["petals"] = 8
     res = plan_case("wavy", req, gantry, tmp_path / "p")
-    assert not res.planned and res.field == "axes.c"
+    assert not res.planned and res.field == "cleaning.max_facing_error_deg"
     assert "needs 373.29" in res.reason and "has 360 deg" in res.reason
+    assert "max_facing_error_deg at least 6.7" in res.reason
 
 
 def test_the_checker_catches_a_broken_stream(gantry, tmp_path):

@@ -14,6 +14,7 @@ from hypothesis import strategies as st
 
 from app.config.settings import CONFIG_DIR, load_settings
 from app.planning.errors import InfeasiblePlan
+from app.planning.facing import facing_errors
 from app.planning.kinematics import make_kinematics
 from app.planning.mold import make_mold
 from app.planning.offset import make_offset_contour
@@ -113,13 +114,17 @@ def test_channel_extremes_are_exact(data, method):
         assert lo >= dense[:, axis].min() - 1e-3 and hi <= dense[:, axis].max() + 1e-3
 
 
-def test_a_channel_that_fits_keeps_the_methods_own_curve():
+def test_x_y_z_are_the_methods_own_and_c_faces_the_normal_where_the_brush_is():
     c = _contour("plum_blossom")                # the paper's plum: its own C fits ±180°
     wp = make_layer_waypoints(c, KIN, 1, 120)
     for method in METHODS:
-        own, ours = make_path(method, wp.q, wp.drift), layer_path(method, wp)
+        own, ours = make_path(method, wp.q, wp.drift), layer_path(method, wp, c, KIN)
         s = np.linspace(0, own.s_end, 5001)
-        assert np.allclose(own(s), ours(s), atol=1e-12), method
+        assert np.allclose(own(s)[:, :3], ours(s)[:, :3], atol=1e-12), method
+        if method != "bspline":                 # through every waypoint, C included
+            assert np.allclose(ours(ours.waypoint_s), wp.q, atol=1e-9), method
+        err = np.abs(facing_errors(c, KIN, ours(s)))
+        assert err.max() < (0.2 if method != "linear" else 1.0), method
 
 
 def test_a_channel_that_overshoots_is_replaced_and_then_fits():
@@ -128,7 +133,7 @@ def test_a_channel_that_overshoots_is_replaced_and_then_fits():
     for method in ("improved_bspline", "c2_spline"):
         own = make_path(method, wp.q, wp.drift)
         assert channel_extremes(own, 3)[0] < -180.5            # the paper's curve overshoots
-        ours = layer_path(method, wp)
+        ours = layer_path(method, wp, c, KIN)
         lo, hi = channel_extremes(ours, 3)
         assert lo >= -180 - 1e-9 and hi <= 180 + 1e-9
         s = np.linspace(0, own.s_end, 5001)
@@ -152,14 +157,18 @@ def _contour(shape: str, taper: float = 0.0, depth: float = 40.0, offset: float 
 @pytest.mark.parametrize("direction", [1, -1])
 @pytest.mark.parametrize("n", [6, 37, 120])
 def test_every_methods_c_stays_inside_the_joint_range(shape, method, direction, n):
-    wp = make_layer_waypoints(_contour(shape), KIN, direction, n)
-    path = layer_path(method, wp)
+    c = _contour(shape)
+    wp = make_layer_waypoints(c, KIN, direction, n)
+    path = layer_path(method, wp, c, KIN)
     s = _dense(path.s_end / n, n)
-    c = path(s)[:, 3]
-    assert c.min() >= -180 - 1e-9 and c.max() <= 180 + 1e-9
-    assert c[0] == pytest.approx(-180 * direction) and c[-1] == pytest.approx(180 * direction)
+    c_deg = path(s)[:, 3]
+    assert c_deg.min() >= -180 - 1e-9 and c_deg.max() <= 180 + 1e-9
+    assert c_deg[0] == pytest.approx(-180 * direction)
+    assert c_deg[-1] == pytest.approx(180 * direction)
     if method != "bspline":
-        assert np.allclose(path(path.waypoint_s)[:, 3], wp.q[:, 3], atol=1e-9)
+        assert np.allclose(path(path.waypoint_s)[:, :3], wp.q[:, :3], atol=1e-9)
+    if n >= 120 and method != "linear":           # C faces the normal where the brush is
+        assert np.abs(facing_errors(c, KIN, path(s))).max() < 1.0
 
 
 @pytest.mark.parametrize("c_range, start", [((-200, 200), -180), ((0, 360), 0),
@@ -193,10 +202,11 @@ def test_a_wall_whose_normal_swings_back_needs_more_than_one_loop():
     assert swing_excess(wavy, start_parameter(wavy, KIN)) == pytest.approx(13.294, abs=1e-2)
     with pytest.raises(InfeasiblePlan) as e:
         make_layer_waypoints(wavy, KIN, 1, 64)
-    assert e.value.field == "axes.c" and "needs 373.29" in e.value.message
+    assert e.value.field == "cleaning.max_facing_error_deg" and "needs 373.29" in e.value.message
     assert "has 360 deg" in e.value.message
+    assert "max_facing_error_deg at least 6.7 (now 0)" in e.value.message
     wp = make_layer_waypoints(wavy, KIN, 1, 64, (-200.0, 200.0))  # fits a wider axis
-    path = layer_path("c2_spline", wp)
+    path = layer_path("c2_spline", wp, wavy, KIN)
     c = path(_dense(1.0, 64))[:, 3]
     assert c.min() >= -200 and c.max() <= 200
 
@@ -241,10 +251,32 @@ def test_a_wavy_plum_plans_on_a_wider_c_axis_and_is_refused_on_180():
         r0_mm=500, amplitude_mm=50)})
     with pytest.raises(InfeasiblePlan) as e:
         make_plan(j, machine_settings().to_machine())
-    assert e.value.field == "axes.c" and "needs 373.29" in e.value.message
+    assert e.value.field == "cleaning.max_facing_error_deg" and "needs 373.29" in e.value.message
     wide = machine_settings(c={"min": -200.0, "max": 200.0}).to_machine()
     plan = make_plan(j, wide)
     assert plan.q[:, 3].min() >= -200 and plan.q[:, 3].max() <= 200
+    assert plan.summary["max_facing_error_deg"] < 1.0
+
+
+def test_a_wavy_plum_plans_on_180_with_a_facing_tolerance_held_on_every_cycle():
+    """C held at ±180° where the normal would pass it: the facing error is the normal's
+    overshoot there (6.65°), within the tolerance on every cycle, and C never leaves ±180°."""
+    j = job("plum_blossom", waypoints_per_layer=96)
+    mold = make_mold("plum_blossom", height_mm=200, center_mm=(1000, 900), rim_z_mm=500,
+                     petals=8, r0_mm=500, amplitude_mm=50)
+    j = j.__class__(**{**j.__dict__, "mold": mold, "max_facing_error_deg": 6.6})
+    with pytest.raises(InfeasiblePlan) as e:
+        make_plan(j, machine_settings().to_machine())
+    assert "at least 6.7 (now 6.6)" in e.value.message
+    plan = make_plan(j.__class__(**{**j.__dict__, "max_facing_error_deg": 6.7}),
+                     machine_settings().to_machine())
+    assert plan.q[:, 3].min() >= -180 and plan.q[:, 3].max() <= 180
+    assert 6.6 < plan.summary["max_facing_error_deg"] <= 6.7
+    for li, (a, b) in enumerate(plan.layer_cycles):
+        wall = make_offset_contour(mold, plan.summary["layers"][li]["depth_mm"],
+                                   plan.summary["brush_offset_mm"])
+        assert np.abs(facing_errors(wall, KIN, plan.q[a:b])).max() <= 6.7
+        assert plan.summary["layers"][li]["facing"]["max_deg"] <= 6.7
 
 
 def test_a_position_past_its_limit_never_prints_as_the_limit():

@@ -47,7 +47,8 @@ def test_waypoints_on_contour_with_continuous_c(c, n, direction):
     try:
         wp = make_layer_waypoints(c, KIN, direction, n)
     except InfeasiblePlan as e:       # a wavy wall whose normal needs more than C's ±180°
-        assert e.field == "axes.c" and "the sweep is wider than the range" in e.message
+        assert e.field == "cleaning.max_facing_error_deg"
+        assert "the sweep is wider than the range" in e.message
         assert swing_excess(c, start_parameter(c, KIN, -180.0 * direction)) > C_SNAP_DEG
         return
     assert wp.q.shape == (n, 4) and wp.n == n
@@ -76,7 +77,8 @@ def test_start_is_the_min_x_support_point_with_table1(c):
     try:
         wp = make_layer_waypoints(c, KIN, 1, 64)
     except InfeasiblePlan as e:       # the normal swings back behind the start within the loop
-        assert e.field == "axes.c" and swing_excess(c, start_parameter(c, KIN)) > C_SNAP_DEG
+        assert e.field == "cleaning.max_facing_error_deg"
+        assert swing_excess(c, start_parameter(c, KIN)) > C_SNAP_DEG
         return
     dense = c.section.point(np.linspace(0, c.period, 20001))
     wall_start = c.section.point(wp.u[:1])[0]

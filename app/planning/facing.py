@@ -1,0 +1,171 @@
+"""How far the brush's facing is from the wall normal where the brush actually is.
+
+The facing error of a sample ``q`` (shape (4,), [mm, mm, mm, deg]) of a layer is the angle
+from the wall's outward normal at the contour point nearest the brush centre to the brush's
+facing (``facing = offset + sign·C``, :mod:`app.planning.kinematics`), wrapped to (−180, 180]
+degrees. It is measured on every sampled cycle of a layer, independently of how C was built:
+the nearest point comes from projecting the brush centre onto the brush-centre contour
+(:func:`app.planning.offset.project`), whose normal is the wall's at the same parameter.
+
+At the default ``cleaning.max_facing_error_deg = 0`` C faces the normal exactly at every
+waypoint, and between waypoints C is an interpolant of the normal while the normal itself may
+turn with a kink (a rounded rectangle's side meeting its corner arc): there the error may reach
+:data:`BETWEEN_WAYPOINTS_DEG`. A larger tolerance lets C stay inside its range where the normal
+would leave it (:mod:`app.planning.waypoints`), and the bound checked on every cycle is then
+the tolerance itself.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.interpolate import make_interp_spline
+
+from .kinematics import Kinematics
+from .offset import OffsetContour, project
+from .path import FloatArray
+from .spline import SplinePath, with_channel
+
+#: the facing error allowed between waypoints when the tolerance is 0 (exact at waypoints) [deg]
+BETWEEN_WAYPOINTS_DEG = 1.0
+#: the largest tolerance a request may set (``cleaning.max_facing_error_deg``) [deg]
+MAX_FACING_ERROR_DEG = 45.0
+
+
+def facing_bound_deg(max_facing_error_deg: float) -> float:
+    """The facing error a plan may have on any cycle of a layer [deg]."""
+    return max(float(max_facing_error_deg), BETWEEN_WAYPOINTS_DEG)
+
+
+def normal_deg(contour: OffsetContour, u: FloatArray) -> FloatArray:
+    """The outward wall normal's angle at contour parameters u, shape like u, in (−180, 180]
+    [deg]."""
+    n = contour.normal(u)
+    return np.rad2deg(np.arctan2(n[:, 1], n[:, 0]))
+
+
+def wrap_deg(a: FloatArray) -> FloatArray:
+    """Angles wrapped to (−180, 180] [deg]."""
+    out: FloatArray = 180.0 - np.mod(180.0 - np.asarray(a, float), 360.0)
+    return out
+
+
+def facing_errors(contour: OffsetContour, kin: Kinematics, q: FloatArray,
+                  u: FloatArray | None = None) -> FloatArray:
+    """Signed facing error of each sample, shape (n,) [deg] (module doc).
+
+    q : shape (n, 4), samples of one layer's contour pass [mm, mm, mm, deg]; u : shape (n,),
+    the nearest contour parameters of their brush centres if already known
+    """
+    p, facing = kin.fk(q)
+    if u is None:
+        u, _ = project(contour, p[:, :2])
+    return wrap_deg(facing - normal_deg(contour, u))
+
+
+@dataclass(frozen=True)
+class FacingReport:
+    """One layer's facing error over its sampled cycles.
+
+    max_deg, rms_deg : worst absolute and RMS error [deg]; at_cycle : the worst sample's index
+    within the layer; at_path_mm : the brush-centre path length from the layer's start to it
+    [mm]; at_xy_mm : its brush-centre position, machine (x, y) [mm]
+    """
+
+    max_deg: float
+    rms_deg: float
+    at_cycle: int
+    at_path_mm: float
+    at_xy_mm: tuple[float, float]
+
+    def to_json(self) -> dict[str, object]:
+        return {"max_deg": round(self.max_deg, 4), "rms_deg": round(self.rms_deg, 4),
+                "at_path_mm": round(self.at_path_mm, 2),
+                "at_xy_mm": [round(v, 3) for v in self.at_xy_mm]}
+
+
+def facing_report(contour: OffsetContour, kin: Kinematics, q: FloatArray,
+                  u: FloatArray | None = None) -> FacingReport:
+    """The :class:`FacingReport` of a layer's samples q, shape (n, 4); u : shape (n,), their
+    brush centres' nearest contour parameters if already known (``offset.project``)."""
+    err = np.abs(facing_errors(contour, kin, q, u))
+    k = int(np.argmax(err))
+    p, _ = kin.fk(q[: k + 1])
+    along = float(np.linalg.norm(np.diff(p[:, :2], axis=0), axis=1).sum())
+    return FacingReport(float(err[k]), float(np.sqrt(np.mean(err ** 2))), k, along,
+                        (float(p[k, 0]), float(p[k, 1])))
+
+
+# ------------------------------------------------------------------ a C that follows the normal
+
+#: C knots per waypoint interval of a layer's facing channel (at the improved B-spline's own
+#: breakpoints, so its profile grid does not grow)
+KNOTS_PER_INTERVAL = 3
+
+
+def facing_channel(path: SplinePath, c_waypoints: FloatArray, contour: OffsetContour,
+                   kin: Kinematics, sweep: tuple[float, float]) -> SplinePath:
+    """``path`` with a C channel that faces the wall normal where the brush centre actually is.
+
+    C is a cubic spline through the normal's C at :data:`KNOTS_PER_INTERVAL` knots per waypoint
+    interval: at each knot the path's own x, y are projected onto the contour and the normal
+    there is turned into C (unwrapped from the first waypoint's C, clipped to ``sweep``, the
+    layer's C range). Between knots it is the normal's interpolant at a third of the waypoint
+    spacing, which keeps C within :data:`BETWEEN_WAYPOINTS_DEG` where the normal turns with a
+    kink. The spline's end knots are clamped, so it starts and ends exactly on the first
+    waypoint's C and on that plus the layer's winding (the layer is at rest at both ends and no
+    continuation across them is needed); its control points are clipped to ``sweep``, so by the
+    convex-hull property C never leaves it. At an interpolating method's waypoints the knot is
+    the waypoint and C is the waypoint's C exactly.
+
+    c_waypoints : shape (N,), the waypoints' C [deg];  sweep : (lo, hi) [deg]
+    """
+    n = c_waypoints.size
+    m = KNOTS_PER_INTERVAL * n
+    step = path.s_end / n
+    s: FloatArray = np.arange(m + 1, dtype=float) * (step / KNOTS_PER_INTERVAL)
+    u, _ = project(contour, kin.fk(path(s))[0][:, :2])
+    at_kinks = _kink_knots(contour, s, u, step / KNOTS_PER_INTERVAL)
+    if at_kinks.size:
+        s = np.union1d(s, at_kinks)
+        u, _ = project(contour, kin.fk(path(s))[0][:, :2])
+    facing0 = kin.facing_offset_deg + kin.facing_sign * float(c_waypoints[0])
+    turned = np.cumsum(np.r_[0.0, wrap_deg(np.diff(normal_deg(contour, u)))])
+    start = facing0 + float(wrap_deg(normal_deg(contour, u[:1]) - facing0)[0])
+    c = (start + turned - kin.facing_offset_deg) / kin.facing_sign
+    c[0], c[-1] = c_waypoints[0], c_waypoints[0] + path.drift[3]
+    if path.method != "bspline":                       # the path passes every waypoint
+        c[np.searchsorted(s, path.waypoint_s)] = c_waypoints
+    c = np.clip(c, *sweep)
+    spline = make_interp_spline(s, c, k=3, bc_type="natural")
+    spline.c[:] = np.clip(spline.c, *sweep)
+    return with_channel(path, 3, spline, s)
+
+
+#: a kink closer than this fraction of the knot spacing to a knot gets no knot of its own
+KINK_GAP = 0.1
+
+
+def _kink_knots(contour: OffsetContour, s: FloatArray, u: FloatArray, spacing: float) -> FloatArray:
+    """Path parameters where the brush passes the wall's kinks (``Section.kinks``), from the
+    knots ``s`` and their projected contour parameters ``u``; kinks within ``KINK_GAP`` knot
+    spacings of a knot are left out (that knot already samples the kink)."""
+    kinks = contour.section.kinks()
+    if kinks.size == 0:
+        return kinks
+    period = contour.period
+    uu = np.unwrap(u, period=period)
+    order = np.argsort(uu)
+    lo, hi = float(uu.min()), float(uu.max())
+    found = []
+    for k in kinks:
+        for turn in range(int(np.floor((lo - k) / period)), int(np.ceil((hi - k) / period)) + 1):
+            at = k + turn * period
+            if lo < at < hi:
+                found.append(float(np.interp(at, uu[order], s[order])))
+    out = np.asarray(found)
+    if out.size == 0:
+        return out
+    near = np.abs(out / spacing - np.round(out / spacing)) < KINK_GAP
+    kept: FloatArray = out[~near]
+    return kept
