@@ -184,3 +184,40 @@ def test_home_start_watch_hold_resume_abort(serve, browser_factory):
     page.wait_for(lambda: page.job_state() == "aborted", "state aborted")
     page.shot("aborted")
     assert page.errors() == []
+
+
+def test_a_wavy_plum_is_refused_at_the_facing_field_and_plans_with_a_tolerance(serve,
+                                                                                browser_factory):
+    """An 8-petal plum on the ±180° C: the refusal lands on the facing tolerance and names the
+    tolerance that plans it; with 12° it plans and the result shows the facing error, overall
+    against its limit and per layer with where it is."""
+    page = browser_factory().open(serve.url + "/")
+    page.sign_in(OPERATOR)
+    _set_field(page, "mold.petals", "8")
+    page.click("#plan-submit")
+    field = '#plan-form .field[data-field="cleaning.max_facing_error_deg"]'
+    page.wait_for(lambda: page.text(f"{field} .err"), "the message next to the facing tolerance")
+    assert "at least 6.7" in page.text(f"{field} .err")
+    assert not page.visible("#plan-result")
+    page.shot("facing-refused")
+    _set_field(page, "cleaning.max_facing_error_deg", "12")
+    _plan(page)
+    summary = page.text("#result-summary")
+    assert "Worst facing error" in summary and "limit 12" in summary, summary
+    assert "6.6" in summary, summary                     # 6.65° where C holds at ±180°
+    layers = page.text("#result-layers")
+    assert "Facing error" in layers and " at " in layers, layers
+    page.shot("facing-planned")
+    page.js("const s = document.getElementById('lang'); s.value = 'zh';"
+            "s.dispatchEvent(new Event('change'))")
+    page.wait_for(lambda: "最大朝向误差" in page.text("#result-summary"), "the summary in Chinese")
+    assert "朝向误差" in page.text("#result-layers")
+    page.shot("facing-planned-zh")
+    for lang in ("zh", "en"):                  # the wider layer table fits the smaller panel
+        page.js(f"const s = document.getElementById('lang'); s.value = '{lang}';"
+                "s.dispatchEvent(new Event('change'))")
+        page.d.execute_cdp_cmd("Emulation.setDeviceMetricsOverride", {
+            "width": 1024, "height": 768, "deviceScaleFactor": 1, "mobile": False})
+        wide = page.js("return document.documentElement.scrollWidth > window.innerWidth")
+        page.shot(f"facing-planned-{lang}-1024")
+        assert not wide, lang

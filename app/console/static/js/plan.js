@@ -26,11 +26,12 @@ export const FIELDS = [
   ["cleaning.tolerance_mm", "opt", "mm", "> 0; picks the smallest N within it", null],
   ["cleaning.feed_mm_s", "opt", "mm/s", "tangential cap; empty = axis limits only", null],
   ["cleaning.direction", ["alternate", "ccw", "cw"], "", "alternate: C never unwinds", null],
+  ["cleaning.max_facing_error_deg", "num", "°", "0…45; empty = 0: the brush faces the wall normal", null],
 ];
 
 const CLEANING = { brush_diameter_mm: 80, press_mm: 0, layer_pitch_mm: 60, depths_mm: null,
   interpolation: "improved_bspline", waypoints_per_layer: 120, tolerance_mm: null,
-  feed_mm_s: 200, direction: "alternate" };
+  feed_mm_s: 200, direction: "alternate", max_facing_error_deg: 0 };
 export const PRESETS = {
   plum_blossom: { mold: { shape: "plum_blossom", petals: 6, r0_mm: 500, amplitude_mm: 50,
     phase_deg: 0, height_mm: 300, taper_mm: 0, center_mm: [1000, 900], rim_z_mm: 500 },
@@ -43,6 +44,8 @@ export const PRESETS = {
 };
 
 const id = (path) => "f-" + path.replace(".", "-");
+// fields left empty are left out of the request: the service's default applies
+const DEFAULTED = new Set(["phase_deg", "max_facing_error_deg"]);
 // the words of a choice: shape.*, method.* or opt.*
 const optionKey = (path, v) => path === "mold.shape" ? `shape.${v}`
   : path === "cleaning.interpolation" ? `method.${v}` : `opt.${v}`;
@@ -133,7 +136,7 @@ export function readForm() {
       const raw = $("#" + id(path)).value;
       if (Array.isArray(kind)) v = raw;
       else if (kind === "list") v = raw.trim() ? raw.split(/[,\s]+/).filter(Boolean).map(numberOrText) : null;
-      else if (raw.trim() === "") v = kind.startsWith("opt") ? null : (key === "phase_deg" ? undefined : "");
+      else if (raw.trim() === "") v = kind.startsWith("opt") ? null : (DEFAULTED.has(key) ? undefined : "");
       else v = numberOrText(raw);
     }
     if (v !== undefined) req[grp][key] = v;
@@ -198,11 +201,20 @@ function binding(sm) {
   return b.length ? b.map(limitWords).join(", ") : t("sum.none");
 }
 
+// a layer's worst facing error and where it is: "0.56° at 1234 mm"
+function facingWords(f) {
+  if (!f) return "–";
+  return `${num(f.max_deg, 2, "°")} ${t("layer.facing_at")} ${num(f.at_path_mm, 0, "mm")}`;
+}
+
 export function summaryRows(sm) {
   return [
     ["sum.layers", String(sm.n_layers)], ["sum.duration", num(sm.duration_s, 1, "s")],
     ["sum.path", num(sm.path_length_mm / 1000, 2, "m")],
-    ["sum.deviation", num(sm.max_deviation_mm, 3, "mm")], ["sum.binding", binding(sm)],
+    ["sum.deviation", num(sm.max_deviation_mm, 3, "mm")],
+    ["sum.facing", sm.max_facing_error_deg == null ? "–"
+      : `${num(sm.max_facing_error_deg, 2, "°")} (${t("sum.facing_limit")} ${num(sm.facing_bound_deg, 1, "°")})`],
+    ["sum.binding", binding(sm)],
     ["sum.peak_jerk", num(peakJerk(sm), 0, "mm/s³")], ["sum.method", t(`method.${sm.interpolation}`)],
   ];
 }
@@ -218,14 +230,14 @@ export function showResult(plan, { scroll = true } = {}) {
     sayCode(w, sm.warning_codes?.[i]?.code, sm.warning_codes?.[i]?.args));
   $("#result-warnings").replaceChildren(...(warn.length ? warn : [t("sum.none")]).map((w) => h("li", {}, w)));
   const cols = ["layer.index", "layer.depth", "layer.z", "layer.dir", "layer.wps", "layer.duration",
-    "layer.length", "layer.dev", "layer.binding"];
+    "layer.length", "layer.dev", "layer.facing", "layer.binding"];
   $("#result-layers").replaceChildren(
     h("thead", {}, h("tr", {}, cols.map((c) => h("th", { "data-t": c }, t(c))))),
     h("tbody", {}, (sm.layers || []).map((l) => h("tr", {},
       h("td", {}, String(l.index + 1)), h("td", {}, num(l.depth_mm, 1, "mm")), h("td", {}, num(l.z_mm, 1, "mm")),
       h("td", {}, t(`opt.${l.direction}`)), h("td", {}, String(l.waypoints)), h("td", {}, num(l.duration_s, 2, "s")),
       h("td", {}, num(l.path_length_mm, 0, "mm")), h("td", {}, num(l.max_deviation_mm, 3, "mm")),
-      h("td", {}, limitWords(l.binding))))));
+      h("td", {}, facingWords(l.facing)), h("td", {}, limitWords(l.binding))))));
   showPreview(plan);
   $("#result-side").replaceChildren(sideView(plan.request.mold, sm.layers || [], -1, null));
   if (scroll) $("#compare-table").replaceChildren();
