@@ -2,8 +2,9 @@
 """Regenerate the console's Chinese font subset (a developer tool; nothing runs it at install).
 
 The panel PC in the cell may have no CJK font, and the plant network has no internet, so the
-console ships the glyphs its Chinese labels use: every non-ASCII character of
-app/console/static/js/labels.js, index.html and the preview's words (app/api/preview.py), cut
+console ships the glyphs its Chinese labels use: every CJK character of the files
+``app.console.CHINESE_TEXT`` names (its labels, its page, the words of the drawings the service
+serves into it), cut
 from Noto Sans CJK SC (SIL Open Font Licence 1.1, Debian package fonts-noto-cjk) with fontTools
 (a dependency of the dev tools).
 
@@ -15,6 +16,7 @@ labels is in the subset.
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -25,9 +27,10 @@ SC_INDEX = 2  # the collection's faces: JP, KR, SC, TC, HK
 
 
 def wanted_text() -> str:
-    text = ((STATIC / "js" / "labels.js").read_text() + (STATIC / "index.html").read_text()
-            + (ROOT / "app" / "api" / "preview.py").read_text())
-    return "".join(sorted({c for c in text if ord(c) > 0x2E7F}))
+    sys.path.insert(0, str(ROOT))
+    from app.console import chinese_characters
+
+    return "".join(sorted(chinese_characters()))
 
 
 def main() -> int:

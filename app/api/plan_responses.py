@@ -142,3 +142,23 @@ class BrushPath(Answer):
     layer_cycles: list[list[int]] = Field(description="[first, end) cycle per layer")
     columns: list[str]
     rows: list[list[Number]] = Field(description="[cycle, layer, x_mm, y_mm, z_mm]")
+
+
+class CoverageGap(Answer):
+    from_depth_mm: Number
+    to_depth_mm: Number
+    share: Number = Field(description="the largest share of the perimeter untouched in the band")
+
+
+class CoverageMap(Answer):
+    """The wall unrolled (columns along the wall, rows by depth below the rim)."""
+    along_mm: list[Number] = Field(description="column edges along the rim's perimeter [mm]")
+    depth_mm: list[Number] = Field(description="row edges, depth below the rim [mm]")
+    passes: list[list[int]] = Field(description="brush passes per cell, [row][column]")
+    contact_mm: list[list[Number | None]] = Field(
+        description="per cell the deepest contact of its passes: press plus how much nearer "
+                    "the wall the brush centre ran than its ideal path [mm]; null: no pass")
+    gap_mm2: Number = Field(description="wall area no pass touched")
+    gaps: list[CoverageGap]
+    layer_depths_mm: list[Number]
+    brush_diameter_mm: Number

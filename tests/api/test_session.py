@@ -139,11 +139,10 @@ def test_the_shipped_font_has_every_chinese_label_character():
     import pytest
 
     ttlib = pytest.importorskip("fontTools.ttLib")
-    static = ROOT / "app" / "console" / "static"
-    text = ((static / "js" / "labels.js").read_text() + (static / "index.html").read_text()
-            + (ROOT / "app" / "api" / "preview.py").read_text())
-    wanted = {c for c in text if ord(c) > 0x2E7F}
-    cmap = ttlib.TTFont(static / "fonts" / "NotoSansSC-console.woff").getBestCmap()
+    from app.console import STATIC, chinese_characters
+
+    wanted = chinese_characters()
+    cmap = ttlib.TTFont(STATIC / "fonts" / "NotoSansSC-console.woff").getBestCmap()
     assert sorted(c for c in wanted if ord(c) not in cmap) == []
 
 

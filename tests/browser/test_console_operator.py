@@ -52,7 +52,9 @@ def test_sign_in_plan_the_readme_request_and_see_the_preview(serve, browser_fact
     plan_id = _plan(page)
     assert plan_id.startswith("p-")
     summary = page.text("#result-summary")
-    assert "5" in summary and "103" in summary and " s" in summary and "mm" in summary
+    seconds = page.js("return fetch('/api/v1/plans/' + arguments[0], {credentials: 'same-origin'})"
+                      ".then(r => r.json()).then(p => p.summary.duration_s)", plan_id)
+    assert "5" in summary and f"{seconds:.1f} s" in summary and "mm" in summary
     assert "X jerk" in summary  # the binding limit, in words
     assert len(page.els("#result-layers tbody tr")) == 5
     # the server's preview (top view over the wall contour, v/a against limits) has loaded
@@ -60,6 +62,10 @@ def test_sign_in_plan_the_readme_request_and_see_the_preview(serve, browser_fact
                   "the preview drawn")
     assert "layer 2: " in page.text("#result-preview") and page.els("#result-preview svg polygon")
     assert len(page.els("#result-side svg line.layer")) == 5
+    # the coverage map: the wall unrolled, no gap, the layers' overlaps
+    page.wait_for(lambda: page.el("#result-coverage").get_attribute("data-drawn")
+                  == f"{plan_id}:en", "the coverage drawn")
+    assert "no gap" in page.text("#result-coverage") and "2 passes" in page.text("#result-coverage")
     page.shot("planned", full=True)
     # in 中文 the drawing is fetched again in Chinese and drawn with the console's font
     page.js("const s = document.getElementById('lang'); s.value = 'zh';"
@@ -67,6 +73,10 @@ def test_sign_in_plan_the_readme_request_and_see_the_preview(serve, browser_fact
     page.wait_for(lambda: page.el("#result-preview").get_attribute("data-drawn")
                   == f"{plan_id}:zh-CN", "the preview in 中文")
     assert "第 2 层" in page.text("#result-preview")
+    page.wait_for(lambda: page.el("#result-coverage").get_attribute("data-drawn")
+                  == f"{plan_id}:zh-CN", "the coverage in 中文")
+    assert "无遗漏" in page.text("#result-coverage")
+    page.wait_for(lambda: boxes(page) == [], "the coverage's Chinese without boxes")
     assert page.text("#result-warnings").startswith("层距取 55.000 mm")  # a warning by its code
     page.wait_for(lambda: boxes(page) == [], "the preview's Chinese without boxes")
     page.shot("planned-zh", full=True)

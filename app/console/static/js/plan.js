@@ -249,13 +249,18 @@ export function showResult(plan, { scroll = true } = {}) {
 
 // the service's drawing, in the page (not an <img>): its words in the operator's language are
 // drawn with the console's own Chinese font, which an image could not use
-export async function showPreview(plan) {
-  const box = $("#result-preview");
+export function showPreview(plan) {
+  return Promise.all([drawing(plan, "#result-preview", "preview.svg", "view.preview"),
+    drawing(plan, "#result-coverage", "coverage.svg", "view.coverage")]);
+}
+
+async function drawing(plan, where, name, label) {
+  const box = $(where);
   box.dataset.drawn = "";
   const lang = state.lang === "zh" ? "zh-CN" : "en";
   let text;
   try {
-    text = await api("GET", `/plans/${encodeURIComponent(plan.id)}/preview.svg?lang=${lang}`,
+    text = await api("GET", `/plans/${encodeURIComponent(plan.id)}/${name}?lang=${lang}`,
       undefined, { text: true });
   } catch (e) {
     box.replaceChildren(h("p.why", {}, refusal(e)));
@@ -267,7 +272,7 @@ export async function showPreview(plan) {
   svg.removeAttribute("width");
   svg.removeAttribute("height");
   svg.setAttribute("role", "img");
-  svg.setAttribute("aria-label", t("view.preview"));
+  svg.setAttribute("aria-label", t(label));
   box.replaceChildren(document.importNode(svg, true));
   box.dataset.drawn = `${plan.id}:${lang}`;
 }
