@@ -172,7 +172,7 @@ def project(contour: OffsetContour, xy: ArrayLike, iters: int = 8) -> tuple[Floa
     du = period / m
     us = np.arange(m) * du
     tree = cKDTree(contour.point(us))
-    dist, idx = tree.query(xy, workers=-1)
+    dist, idx = tree.query(xy)  # one thread: a query of a layer's cycles takes milliseconds
     u = us[idx]
     best, best_u = dist.copy(), u.copy()
     act = np.arange(xy.shape[0])          # points still iterating

@@ -93,7 +93,9 @@ def test_plan_views_trajectory_waypoints_preview(client):
     pid = p["id"]
     assert client.get("/api/v1/plans", headers=VW).json()["items"][0]["id"] == pid
     one = client.get(f"/api/v1/plans/{pid}", headers=VW).json()
-    assert one["request"] == small_request() and one["matches_machine"] is True
+    given = small_request()
+    given["cleaning"]["max_facing_error_deg"] = 0.0     # the request as planned: defaults filled
+    assert one["request"] == given and one["matches_machine"] is True
     csv = client.get(f"/api/v1/plans/{pid}/trajectory?layer=1&every=5", headers=VW)
     assert csv.headers["content-type"].startswith("text/csv")
     lines = csv.text.strip().split("\n")
