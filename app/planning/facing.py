@@ -103,8 +103,19 @@ def facing_report(contour: OffsetContour, kin: Kinematics, q: FloatArray,
 KNOTS_PER_INTERVAL = 3
 
 
+def along_path(path: SplinePath, u_waypoints: FloatArray, s: FloatArray) -> tuple[FloatArray, float]:
+    """A first guess of the contour parameter where the path is at parameters s, for
+    ``offset.project``: waypoints evenly spaced in u at the path's ``waypoint_s`` make u linear
+    in s, to within half a waypoint interval. Returns (u0 like s, that accuracy)."""
+    n = u_waypoints.size
+    du = float(u_waypoints[1] - u_waypoints[0]) if n > 1 else 0.0
+    step = path.s_end / n
+    return u_waypoints[0] + du * (np.asarray(s, float) / step), abs(du) / 2.0
+
+
 def facing_channel(path: SplinePath, c_waypoints: FloatArray, contour: OffsetContour,
-                   kin: Kinematics, sweep: tuple[float, float]) -> SplinePath:
+                   kin: Kinematics, sweep: tuple[float, float],
+                   u_waypoints: FloatArray | None = None) -> SplinePath:
     """``path`` with a C channel that faces the wall normal where the brush centre actually is.
 
     C is a cubic spline through the normal's C at :data:`KNOTS_PER_INTERVAL` knots per waypoint
@@ -118,17 +129,23 @@ def facing_channel(path: SplinePath, c_waypoints: FloatArray, contour: OffsetCon
     convex-hull property C never leaves it. At an interpolating method's waypoints the knot is
     the waypoint and C is the waypoint's C exactly.
 
-    c_waypoints : shape (N,), the waypoints' C [deg];  sweep : (lo, hi) [deg]
+    c_waypoints : shape (N,), the waypoints' C [deg];  sweep : (lo, hi) [deg];
+    u_waypoints : shape (N,), their contour parameters (evenly spaced), which seed the
+    projections (``along_path``); None projects from samples of the whole contour
     """
     n = c_waypoints.size
     m = KNOTS_PER_INTERVAL * n
     step = path.s_end / n
     s: FloatArray = np.arange(m + 1, dtype=float) * (step / KNOTS_PER_INTERVAL)
-    u, _ = project(contour, kin.fk(path(s))[0][:, :2])
+    def where(s: FloatArray) -> FloatArray:
+        seed = None if u_waypoints is None else along_path(path, u_waypoints, s)
+        return project(contour, kin.fk(path(s))[0][:, :2], seed=seed)[0]
+
+    u = where(s)
     at_kinks = _kink_knots(contour, s, u, step / KNOTS_PER_INTERVAL)
     if at_kinks.size:
         s = np.union1d(s, at_kinks)
-        u, _ = project(contour, kin.fk(path(s))[0][:, :2])
+        u = where(s)
     facing0 = kin.facing_offset_deg + kin.facing_sign * float(c_waypoints[0])
     turned = np.cumsum(np.r_[0.0, wrap_deg(np.diff(normal_deg(contour, u)))])
     start = facing0 + float(wrap_deg(normal_deg(contour, u[:1]) - facing0)[0])

@@ -159,21 +159,32 @@ def contour_deviation(contour: OffsetContour, xy: ArrayLike, *, exact: bool = Tr
     return project(contour, xy)[1]
 
 
-def project(contour: OffsetContour, xy: ArrayLike, iters: int = 8) -> tuple[FloatArray, FloatArray]:
+def project(contour: OffsetContour, xy: ArrayLike, iters: int = 8,
+            seed: tuple[FloatArray, float] | None = None) -> tuple[FloatArray, FloatArray]:
     """The nearest contour point of each point: (u, distance), each shape (n,) [contour
-    parameter, mm]. xy : shape (n, 2), machine [mm]. The nearest of ≥ 4096 samples (spacing
-    ≤ ~0.25 mm), then Newton on g(u) = ½|q(u) − x|², steps clipped to one sample spacing, the
-    best value kept."""
+    parameter, mm]. xy : shape (n, 2), machine [mm].
+
+    Newton on g(u) = ½|q(u) − x|² from a first guess, each step clipped to the guess's
+    accuracy, the best value kept. The guess is the nearest of ≥ 4096 samples (spacing
+    ≤ ~0.25 mm), or ``seed`` = (u0 shape (n,), its accuracy [contour parameter]) when the caller
+    knows roughly where each point is (a path's own parameter between its waypoints: no
+    samples, no tree, and more iterations for the longer way).
+    """
     xy = np.asarray(xy, dtype=float).reshape(-1, 2)
     period = contour.period
-    length = float(np.mean(np.linalg.norm(contour.derivative1(
-        np.linspace(0, period, 512, endpoint=False)), axis=1))) * period
-    m = int(min(max(4096, length / 0.25), 200_000))
-    du = period / m
-    us = np.arange(m) * du
-    tree = cKDTree(contour.point(us))
-    dist, idx = tree.query(xy)  # one thread: a query of a layer's cycles takes milliseconds
-    u = us[idx]
+    if seed is None:
+        length = float(np.mean(np.linalg.norm(contour.derivative1(
+            np.linspace(0, period, 512, endpoint=False)), axis=1))) * period
+        m = int(min(max(4096, length / 0.25), 200_000))
+        du = period / m
+        us = np.arange(m) * du
+        tree = cKDTree(contour.point(us))
+        dist, idx = tree.query(xy)  # one thread: a query of a layer's cycles takes milliseconds
+        u = us[idx]
+    else:
+        u, du = np.array(seed[0], dtype=float), float(seed[1])
+        iters *= 2
+        dist = np.linalg.norm(contour.point(u) - xy, axis=1)
     best, best_u = dist.copy(), u.copy()
     act = np.arange(xy.shape[0])          # points still iterating
     for it in range(iters + 1):

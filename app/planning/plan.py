@@ -14,7 +14,13 @@ from typing import Any, TypeAlias
 import numpy as np
 
 from .errors import InfeasiblePlan, VerificationFailed
-from .facing import MAX_FACING_ERROR_DEG, FacingReport, facing_bound_deg, facing_report
+from .facing import (
+    MAX_FACING_ERROR_DEG,
+    FacingReport,
+    along_path,
+    facing_bound_deg,
+    facing_report,
+)
 from .jerk import DEFAULT_WINDOW_FACTORS, JerkOptions
 from .layers import Layers, make_layers
 from .machine import AXES, Machine
@@ -192,7 +198,8 @@ def _plan_layer(job: CleaningJob, machine: Machine, index: int, depth: float, di
         cache.jerk_options = {"window_factors": (won,)}
     q_layer = _snap_to_range(prof.q, machine)
     p_xyz, _ = kin.fk(q_layer)
-    u, dist = project(contour, p_xyz[:, :2])  # where the brush is: its facing and deviation
+    # where the brush is (its facing and deviation), seeded by where the path is at each cycle
+    u, dist = project(contour, p_xyz[:, :2], seed=along_path(path, wp.u, prof.s))
     dev = contour_deviation(contour, p_xyz[:, :2]) if contour.closed_form else dist
     k = int(np.argmax(dev))
     hit = None

@@ -262,7 +262,7 @@ def layer_path(method: str, wp: LayerWaypoints, contour: OffsetContour,
     path = make_path(method, wp.q, wp.drift, bounds={C_AXIS: wp.c_sweep})
     if method == "linear":
         return path
-    return facing_channel(path, wp.q[:, C_AXIS], contour, kin, wp.c_sweep)
+    return facing_channel(path, wp.q[:, C_AXIS], contour, kin, wp.c_sweep, wp.u)
 
 
 def path_deviation(path: Path, contour: OffsetContour, kin: Kinematics,
