@@ -152,7 +152,9 @@ def facing_channel(path: SplinePath, c_waypoints: FloatArray, contour: OffsetCon
     c = (start + turned - kin.facing_offset_deg) / kin.facing_sign
     c[0], c[-1] = c_waypoints[0], c_waypoints[0] + path.drift[3]
     if path.method != "bspline":                       # the path passes every waypoint
-        c[np.searchsorted(s, path.waypoint_s)] = c_waypoints
+        # the knot at each waypoint (a knot is never within KINK_GAP spacings of another)
+        at = np.searchsorted(s, path.waypoint_s - 1e-9 * step)
+        c[at] = c_waypoints
     c = np.clip(c, *sweep)
     spline = make_interp_spline(s, c, k=3, bc_type="natural")
     spline.c[:] = np.clip(spline.c, *sweep)
