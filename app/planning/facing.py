@@ -19,7 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.interpolate import make_interp_spline
+from scipy.interpolate import BSpline, make_interp_spline
 
 from .kinematics import Kinematics
 from .offset import OffsetContour, project
@@ -126,8 +126,9 @@ def facing_channel(path: SplinePath, c_waypoints: FloatArray, contour: OffsetCon
     kink. The spline's end knots are clamped, so it starts and ends exactly on the first
     waypoint's C and on that plus the layer's winding (the layer is at rest at both ends and no
     continuation across them is needed); its control points are clipped to ``sweep``, so by the
-    convex-hull property C never leaves it. At an interpolating method's waypoints the knot is
-    the waypoint and C is the waypoint's C exactly.
+    convex-hull property C never leaves it (``_held_inside``). At an interpolating method's
+    waypoints the knot is the waypoint and C is the waypoint's C — exactly, but next to where C
+    rests on its range's end.
 
     c_waypoints : shape (N,), the waypoints' C [deg];  sweep : (lo, hi) [deg];
     u_waypoints : shape (N,), their contour parameters (evenly spaced), which seed the
@@ -157,8 +158,44 @@ def facing_channel(path: SplinePath, c_waypoints: FloatArray, contour: OffsetCon
         c[at] = c_waypoints
     c = np.clip(c, *sweep)
     spline = make_interp_spline(s, c, k=3, bc_type="natural")
-    spline.c[:] = np.clip(spline.c, *sweep)
+    spline.c[:] = _held_inside(spline, s, c, sweep)
     return with_channel(path, 3, spline, s)
+
+
+#: rounds of :func:`_held_inside` (each fixes the control points that left the sweep)
+HOLD_ROUNDS = 8
+
+
+def _held_inside(spline: BSpline, s: FloatArray, c: FloatArray,
+                 sweep: tuple[float, float]) -> FloatArray:
+    """Control points of a clamped cubic spline through (s, c) that all lie inside ``sweep``
+    (so, by the convex-hull property, the curve does), as close to interpolating as that
+    allows. Where the natural interpolant's control points leave the sweep (C resting on its
+    range's end, then turning at a kink: the interpolant dips past the end), those are set onto
+    the end and the others are solved again, by least squares, to pass the knots and keep
+    q'' = 0 at both ends; repeated while any leaves. The end control points are the curve's end
+    values (clamped knots) and stay exactly the loop's ends."""
+    lo, hi = sweep
+    coef = np.array(spline.c, dtype=float)
+    if coef.min() >= lo and coef.max() <= hi:
+        return coef
+    n = coef.size
+    basis = BSpline(spline.t, np.eye(n), 3)
+    rows = np.vstack([basis(s), basis.derivative(2)(s[[0, -1]])])     # knots, then q'' ends
+    want = np.r_[c, 0.0, 0.0]
+    fixed = np.zeros(n, dtype=bool)
+    fixed[[0, -1]] = True
+    for _ in range(HOLD_ROUNDS):
+        out = ~fixed & ((coef < lo) | (coef > hi))
+        if not out.any():
+            break
+        fixed |= out
+        coef = np.where(fixed, np.clip(coef, lo, hi), coef)
+        free = ~fixed
+        rhs = want - rows[:, fixed] @ coef[fixed]
+        coef[free] = np.linalg.lstsq(rows[:, free], rhs, rcond=None)[0]
+    held: FloatArray = np.clip(coef, lo, hi)
+    return held
 
 
 #: a kink closer than this fraction of the knot spacing to a knot gets no knot of its own

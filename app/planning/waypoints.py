@@ -146,7 +146,7 @@ def least_overshoot_start(contour: OffsetContour, kin: Kinematics, c_range: tupl
 
     lo, hi = float(c_range[0]), float(c_range[1])
     u = u_default + contour.period * np.arange(2 * DENSE + 1) / DENSE
-    c = kin.facing_sign * _normal_deg(contour, u)       # C up to a constant, along +u
+    c = kin.facing_sign * (_normal_deg(contour, u) - kin.facing_offset_deg)  # C, by whole turns
     half = DENSE // 2                                   # windows of DENSE + 1 samples from i
     c_min = minimum_filter1d(c, DENSE + 1, origin=-half)[:DENSE]
     c_max = maximum_filter1d(c, DENSE + 1, origin=-half)[:DENSE]

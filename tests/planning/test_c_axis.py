@@ -283,3 +283,39 @@ def test_a_position_past_its_limit_never_prints_as_the_limit():
     assert distinct(-180.00000000000003, -180.0) == ("-180.00000000000003", "-180")
     assert distinct(-180.0001, -180.0) == ("-180.0001", "-180")
     assert distinct(360.0, 359.9999999) == ("360", "359.9999999")
+
+
+@pytest.mark.parametrize("offset_deg", [0.0, 37.0, 90.0, 180.0])
+def test_the_start_with_a_tolerance_is_the_best_for_any_facing_offset(offset_deg):
+    """C is (facing − offset)·sign: the search for the start whose sweep leaves the range least
+    works in C, so a brush mounted at another angle gets the start an exact plan would have
+    had, never a worse one because a tolerance was allowed."""
+    import dataclasses
+
+    from app.planning.waypoints import least_overshoot_start
+
+    kin = dataclasses.replace(KIN, facing_offset_deg=offset_deg)
+    wavy = _contour("plum_blossom", r0_mm=450, petals=7, amplitude_mm=30)
+    u0 = start_parameter(wavy, kin, -180.0)
+    _, best, _ = least_overshoot_start(wavy, kin, (-180.0, 180.0), u0)
+    wp = make_layer_waypoints(wavy, kin, 1, 120, max_facing_error_deg=45.0)
+    facing = kin.facing_offset_deg + kin.facing_sign * wp.q[:, 3]
+    normal = np.degrees(np.arctan2(*wavy.normal(wp.u)[:, ::-1].T))
+    err = np.abs((facing - normal + 180.0) % 360.0 - 180.0)
+    assert err.max() <= best + 1e-6                  # the overshoot there, no more
+    try:
+        exact = make_layer_waypoints(wavy, kin, 1, 120)
+    except InfeasiblePlan:
+        return
+    assert best < 1e-6 and np.allclose(exact.q, wp.q)   # fits exactly: the tolerance changes nothing
+
+
+def test_c_held_at_its_range_end_keeps_close_to_the_normal_with_few_waypoints():
+    """The rounded rectangle starts on a side where C rests on −180°; the interpolant of the
+    normal dips past it at the first corner, and its control points are held inside by least
+    squares rather than cut: 48 and 64 waypoints plan within the 1° bound."""
+    machine = machine_settings().to_machine()
+    for n in (48, 64):
+        plan = make_plan(job("rounded_rectangle", waypoints_per_layer=n), machine)
+        assert plan.summary["max_facing_error_deg"] < 1.0
+        assert plan.q[:, 3].min() >= -180.0 and plan.q[:, 3].max() <= 180.0
