@@ -205,7 +205,17 @@ def project(contour: OffsetContour, xy: ArrayLike, iters: int = 8,
             qd = contour.point(u[done]) - xy[done]
             _keep_best(best, best_u, done, np.sqrt(np.einsum("ij,ij->i", qd, qd)), u[done])
         act = act[moving]
+    if seed is not None:
+        far = np.flatnonzero(best > SEED_TRUST_MM)   # a path far off may have led Newton astray
+        if far.size:
+            u_far, d_far = project(contour, xy[far], iters // 2)
+            _keep_best(best, best_u, far, d_far, u_far)
     return np.mod(best_u, period), best
+
+
+#: a seeded projection farther than this from the contour is checked against the sampled one
+#: (a path that far off is refused anyway; its message must still name the true distance) [mm]
+SEED_TRUST_MM = 2.0
 
 
 def _keep_best(best: FloatArray, best_u: FloatArray, at: IntArray, dist: FloatArray,
