@@ -257,11 +257,10 @@ def make_layer_waypoints(contour: OffsetContour, kin: Kinematics, direction: int
 def layer_path(method: str, wp: LayerWaypoints, contour: OffsetContour,
                kin: Kinematics) -> SplinePath:
     """The layer's joint path by ``method``: x, y, z the method's own; C inside the C sweep
-    (module doc) and, but for ``linear`` (a polyline through the waypoints' C), facing the
-    normal where the brush actually is (``facing.facing_channel``)."""
+    (module doc), facing the normal where the brush actually is (``facing.facing_channel``;
+    for ``linear`` too: its chords stop at every waypoint, but a C interpolated along a chord
+    is up to 3° off the normal where a chord crosses a rectangle's corner)."""
     path = make_path(method, wp.q, wp.drift, bounds={C_AXIS: wp.c_sweep})
-    if method == "linear":
-        return path
     return facing_channel(path, wp.q[:, C_AXIS], contour, kin, wp.c_sweep, wp.u)
 
 

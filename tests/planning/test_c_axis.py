@@ -124,7 +124,7 @@ def test_x_y_z_are_the_methods_own_and_c_faces_the_normal_where_the_brush_is():
         if method != "bspline":                 # through every waypoint, C included
             assert np.allclose(ours(ours.waypoint_s), wp.q, atol=1e-9), method
         err = np.abs(facing_errors(c, KIN, ours(s)))
-        assert err.max() < (0.2 if method != "linear" else 1.0), method
+        assert err.max() < 0.2, method
 
 
 def test_a_channel_that_overshoots_is_replaced_and_then_fits():
@@ -167,7 +167,7 @@ def test_every_methods_c_stays_inside_the_joint_range(shape, method, direction, 
     assert c_deg[-1] == pytest.approx(180 * direction)
     if method != "bspline":
         assert np.allclose(path(path.waypoint_s)[:, :3], wp.q[:, :3], atol=1e-9)
-    if n >= 120 and method != "linear":           # C faces the normal where the brush is
+    if n >= 120:                                  # C faces the normal where the brush is
         assert np.abs(facing_errors(c, KIN, path(s))).max() < 1.0
 
 
