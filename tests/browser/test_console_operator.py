@@ -28,6 +28,14 @@ def _set_field(page, path: str, value: str) -> None:
     el.send_keys(value)
 
 
+def _refused_at(page, path: str) -> str:
+    """Plan the form and return the server's message shown next to the field ``path``."""
+    page.click("#plan-submit")
+    field = f'#plan-form .field[data-field="{path}"]'
+    page.wait_for(lambda: page.text(f"{field} .err"), f"the message next to {path}")
+    return page.text(f"{field} .err")
+
+
 def _plan(page) -> str:
     page.click("#plan-submit")
     page.wait_for(lambda: page.visible("#plan-result") and page.text("#result-id"),
@@ -119,10 +127,8 @@ def test_an_invalid_field_shows_the_servers_message_next_to_it(serve, browser_fa
     page = browser_factory().open(serve.url + "/")
     page.sign_in(OPERATOR)
     _set_field(page, "mold.r0_mm", "-5")
-    page.click("#plan-submit")
+    assert "greater than 0" in _refused_at(page, "mold.r0_mm")
     field = '#plan-form .field[data-field="mold.r0_mm"]'
-    page.wait_for(lambda: page.text(f"{field} .err"), "the message next to r0_mm")
-    assert "greater than 0" in page.text(f"{field} .err")
     assert "invalid" in page.el(field).get_attribute("class")
     assert page.js("return document.activeElement.id") == "f-mold-r0_mm"
     page.shot("r0-refused")
@@ -204,10 +210,7 @@ def test_a_wavy_plum_is_refused_at_the_facing_field_and_plans_with_a_tolerance(s
     page = browser_factory().open(serve.url + "/")
     page.sign_in(OPERATOR)
     _set_field(page, "mold.petals", "8")
-    page.click("#plan-submit")
-    field = '#plan-form .field[data-field="cleaning.max_facing_error_deg"]'
-    page.wait_for(lambda: page.text(f"{field} .err"), "the message next to the facing tolerance")
-    assert "at least 6.7" in page.text(f"{field} .err")
+    assert "at least 6.7" in _refused_at(page, "cleaning.max_facing_error_deg")
     assert not page.visible("#plan-result")
     page.shot("facing-refused")
     _set_field(page, "cleaning.max_facing_error_deg", "12")

@@ -4,6 +4,7 @@ and an open event stream too: the job is stopped along the path by the lifespan 
 ``interrupted``, the stream ends, and the data directory's SQLite is closed consistently."""
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -41,6 +42,29 @@ def _wait_healthy(proc: subprocess.Popen, url: str, log: Path, timeout_s: float 
           timeout_s, "the service up", every_s=0.05, alive=alive)
 
 
+@contextlib.contextmanager
+def _serving(tmp_path: Path, **env_extra: str):
+    """The real ``moldclean serve`` on a fresh data directory and a free port, up and healthy;
+    yields (process, url, data directory, log file) and kills it on the way out if it still
+    runs. ``env_extra``: environment beside the caller's (every MOLDCLEAN_* variable removed)."""
+    data, port = tmp_path / "data", free_port()
+    url = f"http://127.0.0.1:{port}"
+    env = {k: v for k, v in os.environ.items() if not k.startswith("MOLDCLEAN_")}
+    env.update(PYTHONPATH=str(ROOT), **env_extra)
+    log = tmp_path / "serve.log"
+    with open(log, "wb") as out:
+        proc = subprocess.Popen([sys.executable, "-m", "app.cli", "serve", "--data-dir",
+                                 str(data), "--port", str(port)], cwd=ROOT, env=env,
+                                stdout=out, stderr=subprocess.STDOUT)
+        try:
+            _wait_healthy(proc, url, log)
+            yield proc, url, data, log
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait(10)
+
+
 def _consistent(data: Path) -> sqlite3.Connection:
     """The SQLite of a cleanly closed service: intact, no dangling references, WAL folded in."""
     wal = data / f"{DB}-wal"
@@ -53,28 +77,14 @@ def _consistent(data: Path) -> sqlite3.Connection:
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
 def test_moldclean_serve_exits_0_on_signal(tmp_path, sig):
-    data, port = tmp_path / "data", free_port()
-    url = f"http://127.0.0.1:{port}"
-    env = {k: v for k, v in os.environ.items() if not k.startswith("MOLDCLEAN_")}
-    env.update(PYTHONPATH=str(ROOT), MOLDCLEAN_OPERATOR_TOKEN=OPERATOR)
-    log = tmp_path / "serve.log"
-    with open(log, "wb") as out:
-        proc = subprocess.Popen([sys.executable, "-m", "app.cli", "serve", "--data-dir",
-                                 str(data), "--port", str(port)], cwd=ROOT, env=env,
-                                stdout=out, stderr=subprocess.STDOUT)
-        try:
-            _wait_healthy(proc, url, log)
-            # something stored and the planner worker started: both must be closed cleanly
-            r = httpx.post(f"{url}/api/v1/plans", headers=OP, json=request_body("round"),
-                           timeout=60.0)
-            assert r.status_code == 201, r.text
-            plan_id = r.json()["id"]
-            proc.send_signal(sig)
-            code = proc.wait(30)
-        finally:
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait(10)
+    with _serving(tmp_path, MOLDCLEAN_OPERATOR_TOKEN=OPERATOR) as (proc, url, data, log):
+        # something stored and the planner worker started: both must be closed cleanly
+        r = httpx.post(f"{url}/api/v1/plans", headers=OP, json=request_body("round"),
+                       timeout=60.0)
+        assert r.status_code == 201, r.text
+        plan_id = r.json()["id"]
+        proc.send_signal(sig)
+        code = proc.wait(30)
     text = log.read_text()
     assert code == 0, text
     assert "Application shutdown complete" in text, text
@@ -136,26 +146,12 @@ def test_sigterm_during_a_job_with_an_open_event_stream_interrupts_it_and_exits_
 def test_serve_resolves_the_tokens_once(tmp_path):
     """No token configured: ``serve`` generates the operator token before the server starts and
     the lifespan uses that same store, so the start says so once and never reads it back."""
-    data, port = tmp_path / "data", free_port()
-    url = f"http://127.0.0.1:{port}"
-    env = {k: v for k, v in os.environ.items() if not k.startswith("MOLDCLEAN_")}
-    env.update(PYTHONPATH=str(ROOT))
-    log = tmp_path / "serve.log"
-    with open(log, "wb") as out:
-        proc = subprocess.Popen([sys.executable, "-m", "app.cli", "serve", "--data-dir",
-                                 str(data), "--port", str(port)], cwd=ROOT, env=env,
-                                stdout=out, stderr=subprocess.STDOUT)
-        try:
-            _wait_healthy(proc, url, log)
-            token = (data / "operator.token").read_text().strip()
-            assert httpx.get(f"{url}/api/v1/machine", timeout=10.0,
-                             headers={"Authorization": f"Bearer {token}"}).status_code == 200
-            proc.send_signal(signal.SIGTERM)
-            assert proc.wait(30) == 0, log.read_text()
-        finally:
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait(10)
+    with _serving(tmp_path) as (proc, url, data, log):
+        token = (data / "operator.token").read_text().strip()
+        assert httpx.get(f"{url}/api/v1/machine", timeout=10.0,
+                         headers={"Authorization": f"Bearer {token}"}).status_code == 200
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(30) == 0, log.read_text()
     text = log.read_text()
     assert text.count("generated one and stored it") == 1, text
     assert text.count("operator token is in") == 1, text
