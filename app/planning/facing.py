@@ -19,6 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.interpolate import BSpline, make_interp_spline
 
 from .kinematics import Kinematics
@@ -44,7 +45,7 @@ def normal_deg(contour: OffsetContour, u: FloatArray) -> FloatArray:
     return np.rad2deg(np.arctan2(n[:, 1], n[:, 0]))
 
 
-def wrap_deg(a: FloatArray) -> FloatArray:
+def wrap_deg(a: ArrayLike) -> FloatArray:
     """Angles wrapped to (−180, 180] [deg]."""
     out: FloatArray = 180.0 - np.mod(180.0 - np.asarray(a, float), 360.0)
     return out

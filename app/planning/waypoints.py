@@ -41,7 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import InfeasiblePlan, InvalidRequest
-from .facing import MAX_FACING_ERROR_DEG, facing_channel
+from .facing import MAX_FACING_ERROR_DEG, facing_channel, wrap_deg
 from .kinematics import Kinematics
 from .offset import OffsetContour, contour_deviation
 from .path import FloatArray, Path
@@ -90,11 +90,6 @@ C_AXIS = 3
 
 #: dense samples per loop for the unwrapped normal (C sweep)
 DENSE = 8192
-
-
-def _wrap(a: float) -> float:
-    """An angle wrapped to (−180, 180] [deg]."""
-    return 180.0 - float(np.mod(180.0 - a, 360.0))
 
 
 def _normal_deg(contour: OffsetContour, u: FloatArray) -> FloatArray:
@@ -236,7 +231,8 @@ def make_layer_waypoints(contour: OffsetContour, kin: Kinematics, direction: int
     c_rel[0], c_rel[-1] = 0.0, wind
     c_rel = _snap_ends(c_rel, 0.0, wind)
     # the start's own C: c_start where the start faces it, else the normal there by whole turns
-    turn0 = _wrap((float(np.rad2deg(phi[0])) - kin.facing_offset_deg) * kin.facing_sign - c_start)
+    turn0 = float(wrap_deg((float(np.rad2deg(phi[0])) - kin.facing_offset_deg) * kin.facing_sign
+                           - c_start))
     if abs(turn0) > START_FACES_DEG:                   # a start chosen by least_overshoot_start
         c_start += turn0
     c0 = place_c_sweep(c_rel, c_start, c_range, contour.depth_mm, direction,
