@@ -112,6 +112,10 @@ class Cleaning(_Strict):
         0.0, ge=0, le=MAX_FACING_ERROR_DEG, description="how far the brush may turn away from the wall normal "
         "where the normal would leave the C axis's range (0: exact facing at every waypoint, "
         "within 1° between them)")
+    allow_uncleaned: bool = Field(
+        False, description="plan a brush too large for a concave corner anyway: it goes round "
+        "the corner and leaves it uncleaned (the summary's uncleaned_mm2 and the coverage map "
+        "give the area); false: such a plan is refused")
 
     @model_validator(mode="after")
     def _check(self) -> Cleaning:
@@ -157,4 +161,5 @@ class PlanRequest(_Strict):
                            interpolation=c.interpolation, waypoints_per_layer=n,
                            tolerance_mm=c.tolerance_mm, feed_mm_s=c.feed_mm_s,
                            direction=c.direction,
-                           max_facing_error_deg=c.max_facing_error_deg)
+                           max_facing_error_deg=c.max_facing_error_deg,
+                           allow_uncleaned=c.allow_uncleaned)

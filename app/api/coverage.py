@@ -37,12 +37,14 @@ WORDS = {
            "along": "along the wall at the rim (mm)", "depth": "depth below the rim (mm)",
            "gap": "not touched", "one": "1 pass", "two": "2 passes", "more": "3 or more",
            "gaps": "untouched: {a} mm²", "none": "no gap",
-           "contact": "contact depth {lo} … {hi} mm"},
+           "contact": "contact depth {lo} … {hi} mm",
+           "corners": "corners the brush cannot reach: {a} mm²"},
     "zh-CN": {"title": "规划 {id} 的覆盖：模壁展开，{n} 层，刷子 {b} mm",
               "along": "沿口沿模壁（mm）", "depth": "口沿以下深度（mm）",
               "gap": "未触及", "one": "1 遍", "two": "2 遍", "more": "3 遍及以上",
               "gaps": "未触及：{a} mm²", "none": "无遗漏",
-              "contact": "接触深度 {lo} … {hi} mm"},
+              "contact": "接触深度 {lo} … {hi} mm",
+              "corners": "刷子够不到的角落：{a} mm²"},
 }
 
 
@@ -60,7 +62,8 @@ def _coverage(ctx: Context, plan_id: str) -> Coverage:
         layers = [(float(lay["depth_mm"]), plan.q[int(a):int(b)])
                   for lay, (a, b) in zip(plan.summary["layers"], plan.layer_cycles)]
         return make_coverage(job.mold, job.brush_diameter_mm, job.press_mm,
-                             ctx.machine.kinematics, layers)
+                             ctx.machine.kinematics, layers,
+                             allow_uncleaned=job.allow_uncleaned)
 
 
 def coverage_json(cov: Coverage) -> dict[str, Any]:
@@ -72,6 +75,9 @@ def coverage_json(cov: Coverage) -> dict[str, Any]:
             "gap_mm2": round(cov.gap_mm2, 1),
             "gaps": [{"from_depth_mm": round(a, 2), "to_depth_mm": round(b, 2),
                       "share": round(s, 4)} for a, b, s in cov.gaps()],
+            "uncleaned_mm2": round(cov.uncleaned_mm2, 1),
+            "corners": [{"layer": i, "from_mm": round(a, 2), "to_mm": round(b, 2),
+                         "area_mm2": round(area, 1)} for i, a, b, area in cov.corners],
             "layer_depths_mm": cov.layer_depths_mm.tolist(), "brush_diameter_mm": cov.band_mm}
 
 
@@ -154,6 +160,8 @@ def render(plan_id: str, cov: Coverage, words: dict[str, str]) -> str:
     gap = cov.gap_mm2
     found = cov.contact_mm[np.isfinite(cov.contact_mm)]
     notes = [words["gaps"].format(a=f"{gap:,.0f}") if gap > 0 else words["none"]]
+    if cov.corners:
+        notes.append(words["corners"].format(a=f"{cov.uncleaned_mm2:,.0f}"))
     if found.size:
         notes.append(words["contact"].format(lo=f"{found.min():.2f}", hi=f"{found.max():.2f}"))
     for k, text in enumerate(notes):

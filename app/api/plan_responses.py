@@ -43,6 +43,11 @@ class LayerSummary(Answer):
     binding: str = Field(description="the axis whose limit sets the pace")
     binding_shares: dict[str, Any]
     facing: Omittable[FacingSummary] = None
+    uncleaned_wall_mm: Omittable[Number] = Field(
+        None, description="wall length of this layer's section the brush goes round without "
+                          "touching (cleaning.allow_uncleaned; 0: it touches all of it)")
+    uncleaned_mm2: Omittable[Number] = Field(
+        None, description="that length times the height of wall this layer alone answers for")
 
 
 class Limits(Answer):
@@ -84,6 +89,9 @@ class PlanSummary(Answer):
     facing_bound_deg: Omittable[Number] = Field(
         None, description="the facing error allowed on any cycle: cleaning.max_facing_error_deg,"
                           " at least 1° between waypoints")
+    uncleaned_mm2: Omittable[Number] = Field(
+        None, description="wall area in corners the brush cannot reach, over all layers "
+                          "(cleaning.allow_uncleaned; 0: none)")
     travel: Omittable[Travel] = None
     pulses_per_unit: Omittable[AxisValues] = None
     layers: Omittable[list[LayerSummary]] = None
@@ -150,6 +158,15 @@ class CoverageGap(Answer):
     share: Number = Field(description="the largest share of the perimeter untouched in the band")
 
 
+class CoverageCorner(Answer):
+    layer: int
+    from_mm: Number = Field(description="where the brush leaves the wall, along the rim's "
+                                        "perimeter [mm]")
+    to_mm: Number = Field(description="where it meets the wall again (below from_mm where the "
+                                      "corner spans the perimeter's origin) [mm]")
+    area_mm2: Number = Field(description="the corner's wall area in the layer's own band")
+
+
 class CoverageMap(Answer):
     """The wall unrolled (columns along the wall, rows by depth below the rim)."""
     along_mm: list[Number] = Field(description="column edges along the rim's perimeter [mm]")
@@ -160,5 +177,10 @@ class CoverageMap(Answer):
                     "the wall the brush centre ran than its ideal path [mm]; null: no pass")
     gap_mm2: Number = Field(description="wall area no pass touched")
     gaps: list[CoverageGap]
+    uncleaned_mm2: Omittable[Number] = Field(
+        None, description="wall area in the corners the brush cannot reach "
+                          "(cleaning.allow_uncleaned); part of gap_mm2")
+    corners: Omittable[list[CoverageCorner]] = Field(
+        None, description="each corner a layer goes round without touching the wall")
     layer_depths_mm: list[Number]
     brush_diameter_mm: Number

@@ -17,10 +17,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .corners import make_brush_contour
 from .errors import InvalidRequest
 from .layers import make_layers
 from .machine import Machine
-from .offset import brush_offset_mm, make_offset_contour
+from .offset import brush_offset_mm
 from .topp import MAX_DURATION_S
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -74,7 +75,7 @@ class WorkEstimate:
 
 def _loop_s(job: CleaningJob, machine: Machine, depth: float,
             offset: float) -> tuple[float, bool, float]:
-    contour = make_offset_contour(job.mold, depth, offset)
+    contour = make_brush_contour(job.mold, depth, offset, job.allow_uncleaned)
     u = np.linspace(0.0, contour.period, _SAMPLES)
     xy = contour.point(u)
     length = float(np.sum(np.hypot(*np.diff(xy, axis=0).T)))

@@ -12,6 +12,11 @@ press, plus how much nearer the wall the brush centre runs than its ideal contou
 deviation, signed: positive towards the wall), at every cycle of the layer; a cell keeps the
 deepest of its passes' shallowest contacts. A negative value is a brush short of the wall by
 that much (a path that deviates inward by more than the press).
+
+With ``cleaning.allow_uncleaned`` a layer goes round the corners its brush cannot reach
+(:mod:`.corners`): the brush touches no wall there, so those cells of the layer's band get no
+pass from it, and :attr:`Coverage.corners` lists each such corner with its wall area (in the
+layer's own band, ``layers.own_bands_mm``, so the areas add up without overlap).
 """
 from __future__ import annotations
 
@@ -20,9 +25,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .corners import make_brush_contour
 from .kinematics import Kinematics
+from .layers import own_bands_mm
 from .mold import Mold, Section
-from .offset import make_offset_contour, project
+from .offset import project
 from .path import FloatArray, IntArray
 
 #: columns of the map (one per 2° of a round wall)
@@ -43,6 +50,8 @@ class Coverage:
     contact_mm : shape (k, m), deepest contact of the cell's passes [mm]; NaN where none
     cell_area_mm2 : shape (k, m), each cell's wall area [mm²]
     layer_depths_mm : shape (L,), the layers' depths [mm]; band_mm : brush diameter [mm]
+    corners : per corner a layer goes round without touching: (layer index, from and to along
+    the rim's perimeter [mm], its wall area in the layer's own band [mm²])
     """
 
     along_mm: FloatArray
@@ -52,6 +61,12 @@ class Coverage:
     cell_area_mm2: FloatArray
     layer_depths_mm: FloatArray
     band_mm: float
+    corners: tuple[tuple[int, float, float, float], ...] = ()
+
+    @property
+    def uncleaned_mm2(self) -> float:
+        """Wall area in the corners the brush cannot reach [mm²]."""
+        return float(sum(c[3] for c in self.corners))
 
     @property
     def gap_mm2(self) -> float:
@@ -85,11 +100,12 @@ def _arc_share(contour_section: Section, u: FloatArray) -> tuple[FloatArray, flo
 
 def make_coverage(mold: Mold, brush_diameter_mm: float, press_mm: float, kin: Kinematics,
                   layers: Sequence[tuple[float, FloatArray]],
-                  columns: int = COLUMNS) -> Coverage:
+                  columns: int = COLUMNS, allow_uncleaned: bool = False) -> Coverage:
     """The coverage map of a plan's layers.
 
     layers : per layer (depth [mm], its contour cycles q, shape (n, 4) [mm, mm, mm, deg]);
-    brush_diameter_mm, press_mm : the request's brush [mm]
+    brush_diameter_mm, press_mm : the request's brush [mm]; allow_uncleaned : the request's
+    ``cleaning.allow_uncleaned`` (the layers' contours go round the corners, module doc)
     """
     b, o = float(brush_diameter_mm), float(brush_diameter_mm) / 2.0 - float(press_mm)
     height = float(mold.height_mm)
@@ -99,15 +115,22 @@ def make_coverage(mold: Mold, brush_diameter_mm: float, press_mm: float, kin: Ki
     passes = np.zeros((rows, columns), dtype=np.int64)
     contact = np.full((rows, columns), np.nan)
     rim_perimeter = _arc_share(mold.section(0.0), np.zeros(1))[1]
-    for d, q in layers:
-        contour = make_offset_contour(mold, float(d), o)
+    own = own_bands_mm(height, b, [d for d, _ in layers])
+    corners: list[tuple[int, float, float, float]] = []
+    for i, (d, q) in enumerate(layers):
+        contour = make_brush_contour(mold, float(d), o, allow_uncleaned)
         p, _ = kin.fk(q)
         u, _ = project(contour, p[:, :2])
         toward_wall = np.einsum("ij,ij->i", p[:, :2] - contour.point(u), contour.normal(u))
         share, _ = _arc_share(contour.section, u)
         col = np.minimum((share * columns).astype(np.int64), columns - 1)
         shallowest = np.full(columns, np.inf)
-        np.minimum.at(shallowest, col, float(press_mm) + toward_wall)
+        on = contour.cleaned(u)
+        np.minimum.at(shallowest, col[on], float(press_mm) + toward_wall[on])
+        for t in contour.corners():
+            ends, _ = _arc_share(contour.section, np.array([t.u_from, t.u_to]))
+            corners.append((i, float(ends[0] * rim_perimeter), float(ends[1] * rim_perimeter),
+                            float(t.wall_mm * own[i])))
         touched = np.isfinite(shallowest)
         band = (mid >= d - b / 2.0) & (mid <= d + b / 2.0)
         passes[np.ix_(band, touched)] += 1
@@ -118,4 +141,4 @@ def make_coverage(mold: Mold, brush_diameter_mm: float, press_mm: float, kin: Ki
     area = (perimeters / columns * np.diff(depth))[:, None] * np.ones((1, columns))
     along = np.linspace(0.0, rim_perimeter, columns + 1)
     return Coverage(along, depth, passes, contact, area,
-                    np.array([float(d) for d, _ in layers]), b)
+                    np.array([float(d) for d, _ in layers]), b, tuple(corners))

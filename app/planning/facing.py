@@ -45,6 +45,12 @@ def normal_deg(contour: OffsetContour, u: FloatArray) -> FloatArray:
     return np.rad2deg(np.arctan2(n[:, 1], n[:, 0]))
 
 
+def _facing_deg(contour: OffsetContour, u: FloatArray) -> FloatArray:
+    """The angle the brush is to face at u (``OffsetContour.facing``), in (−180, 180] [deg]."""
+    f = contour.facing(u)
+    return np.rad2deg(np.arctan2(f[:, 1], f[:, 0]))
+
+
 def wrap_deg(a: ArrayLike) -> FloatArray:
     """Angles wrapped to (−180, 180] [deg]."""
     out: FloatArray = 180.0 - np.mod(180.0 - np.asarray(a, float), 360.0)
@@ -88,12 +94,18 @@ class FacingReport:
 def facing_report(contour: OffsetContour, kin: Kinematics, q: FloatArray,
                   u: FloatArray | None = None) -> FacingReport:
     """The :class:`FacingReport` of a layer's samples q, shape (n, 4); u : shape (n,), their
-    brush centres' nearest contour parameters if already known (``offset.project``)."""
-    err = np.abs(facing_errors(contour, kin, q, u))
+    brush centres' nearest contour parameters if already known (``offset.project``). Only
+    samples where the brush touches the wall count: round a corner it cannot reach
+    (``corners.TrimmedContour``) there is no wall to face."""
+    if u is None:
+        u, _ = project(contour, kin.fk(q)[0][:, :2])
+    touching = contour.cleaned(u)
+    err = np.where(touching, np.abs(facing_errors(contour, kin, q, u)), 0.0)
     k = int(np.argmax(err))
     p, _ = kin.fk(q[: k + 1])
     along = float(np.linalg.norm(np.diff(p[:, :2], axis=0), axis=1).sum())
-    return FacingReport(float(err[k]), float(np.sqrt(np.mean(err ** 2))), k, along,
+    rms = float(np.sqrt(np.mean(err[touching] ** 2))) if touching.any() else 0.0
+    return FacingReport(float(err[k]), rms, k, along,
                         (float(p[k, 0]), float(p[k, 1])))
 
 
@@ -121,7 +133,8 @@ def facing_channel(path: SplinePath, c_waypoints: FloatArray, contour: OffsetCon
 
     C is a cubic spline through the normal's C at :data:`KNOTS_PER_INTERVAL` knots per waypoint
     interval: at each knot the path's own x, y are projected onto the contour and the normal
-    there is turned into C (unwrapped from the first waypoint's C, clipped to ``sweep``, the
+    there (``OffsetContour.facing``: round a corner the brush cannot reach, its smooth turn)
+    is turned into C (unwrapped from the first waypoint's C, clipped to ``sweep``, the
     layer's C range). Between knots it is the normal's interpolant at a third of the waypoint
     spacing, which keeps C within :data:`BETWEEN_WAYPOINTS_DEG` where the normal turns with a
     kink. The spline's end knots are clamped, so it starts and ends exactly on the first
@@ -149,8 +162,9 @@ def facing_channel(path: SplinePath, c_waypoints: FloatArray, contour: OffsetCon
         s = np.union1d(s, at_kinks)
         u = where(s)
     facing0 = kin.facing_offset_deg + kin.facing_sign * float(c_waypoints[0])
-    turned = np.cumsum(np.r_[0.0, wrap_deg(np.diff(normal_deg(contour, u)))])
-    start = facing0 + float(wrap_deg(normal_deg(contour, u[:1]) - facing0)[0])
+    to_face = _facing_deg(contour, u)
+    turned = np.cumsum(np.r_[0.0, wrap_deg(np.diff(to_face))])
+    start = facing0 + float(wrap_deg(to_face[:1] - facing0)[0])
     c = (start + turned - kin.facing_offset_deg) / kin.facing_sign
     c[0], c[-1] = c_waypoints[0], c_waypoints[0] + path.drift[3]
     if path.method != "bspline":                       # the path passes every waypoint
@@ -205,9 +219,9 @@ KINK_GAP = 0.1
 
 def _kink_knots(contour: OffsetContour, s: FloatArray, u: FloatArray, spacing: float) -> FloatArray:
     """Path parameters where the brush passes the wall's kinks (``Section.kinks``), from the
-    knots ``s`` and their projected contour parameters ``u``; kinks within ``KINK_GAP`` knot
+    knots ``s`` and their projected contour parameters ``u`` (``OffsetContour.kinks``); kinks within ``KINK_GAP`` knot
     spacings of a knot are left out (that knot already samples the kink)."""
-    kinks = contour.section.kinks()
+    kinks = contour.kinks()
     if kinks.size == 0:
         return kinks
     period = contour.period

@@ -102,3 +102,16 @@ def make_layers(height_mm: float, brush_diameter_mm: float, *, layer_pitch_mm: f
     else:
         dirs = np.full(d.size, 1 if direction == "ccw" else -1)
     return Layers(d, dirs.astype(int), pitch)
+
+
+def own_bands_mm(height_mm: float, brush_diameter_mm: float, depths_mm: ArrayLike) -> FloatArray:
+    """The height of wall each layer alone answers for, shape (m,) [mm]: its brush band
+    ``[d − b/2, d + b/2]`` inside the mold, cut where it meets a neighbour's half-way. The bands
+    add up to the wall the layers cover, each part counted once."""
+    d = np.asarray(depths_mm, dtype=float)
+    half = brush_diameter_mm / 2.0
+    mids = (d[1:] + d[:-1]) / 2.0
+    top = np.maximum.reduce([d - half, np.r_[0.0, mids], np.zeros(d.size)])
+    bottom = np.minimum.reduce([d + half, np.r_[mids, height_mm], np.full(d.size, height_mm)])
+    out: FloatArray = np.maximum(bottom - top, 0.0)
+    return out

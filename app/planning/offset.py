@@ -4,8 +4,9 @@ The brush (diameter ``b``) pressed ``press_mm`` into the wall has its centre on
 ``q(u) = p(u) − o·n_out(u)`` with ``o = b/2 − press``. Since ``dn_out/du = κ·p'(u)``,
 ``q'(u) = (1 − o·κ)·p'(u)``: where κ > 0 (wall concave as seen from the brush) and ``1/κ ≤ o``
 the offset curve folds back (a swallowtail), i.e. the brush cannot reach the wall there.
-``check_reach`` refuses such a plan; every ``OffsetContour`` used afterwards is regular, shares
-the wall's parameter ``u``, tangent and outward normal, and has curvature ``κ/(1 − oκ)``.
+``corners.check_reach`` refuses such a plan (or ``corners.TrimmedContour`` goes round those
+corners); a plain ``OffsetContour`` used afterwards is regular, shares the wall's parameter
+``u``, tangent and outward normal, and has curvature ``κ/(1 − oκ)``.
 """
 from __future__ import annotations
 
@@ -15,9 +16,9 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.spatial import cKDTree
 
-from .errors import InfeasiblePlan, InvalidRequest
+from .errors import InvalidRequest
 from .mold import Mold, PolarSection, RoundedRectSection, Section
-from .path import FloatArray, IntArray
+from .path import BoolArray, FloatArray, IntArray
 
 
 def brush_offset_mm(brush_diameter_mm: float, press_mm: float = 0.0) -> float:
@@ -30,38 +31,22 @@ def brush_offset_mm(brush_diameter_mm: float, press_mm: float = 0.0) -> float:
 
 
 @dataclass(frozen=True)
-class ReachReport:
-    """Smallest concave wall radius over the checked depths and what it allows.
+class Trim:
+    """One corner the brush goes round without touching (``corners.TrimmedContour``).
 
-    min_radius_mm : smallest 1/κ where κ > 0 [mm] (inf for a wall with no concave part)
-    depth_mm : depth where it is smallest; largest_brush_mm : 2·(min_radius + press), an upper
-    bound — the brush diameter must be strictly less.
+    u_from, u_to : wall parameters where the brush leaves and meets the wall again
+    (``0 ≤ u_from < period``, ``u_from < u_to < u_from + period``)
+    center_mm : shape (2,), K, the arc's centre [mm]; phi_from_rad : the normal's angle at
+    u_from [rad]; turn_rad : how far the normal turns to u_to (> 0) [rad]
+    wall_mm : length of the wall between u_from and u_to, not cleaned [mm]
     """
 
-    min_radius_mm: float
-    depth_mm: float
-    largest_brush_mm: float
-
-
-def check_reach(mold: Mold, depths_mm: ArrayLike, brush_diameter_mm: float,
-                press_mm: float = 0.0) -> ReachReport:
-    """Raise ``InfeasiblePlan(field="cleaning.brush_diameter_mm")`` if at any depth the brush
-    centre offset ``o`` is ≥ the smallest concave radius of the wall; else return the report."""
-    o = brush_offset_mm(brush_diameter_mm, press_mm)
-    best = (np.inf, float(np.atleast_1d(depths_mm)[0]))
-    for d in np.atleast_1d(np.asarray(depths_mm, dtype=float)):
-        r = mold.section(float(d)).min_concave_radius()
-        if r < best[0]:
-            best = (r, float(d))
-    rep = ReachReport(best[0], best[1], 2.0 * (best[0] + press_mm))
-    if o >= rep.min_radius_mm:
-        where = f" at depth {rep.depth_mm:g} mm" if mold.taper_mm else ""
-        raise InfeasiblePlan(
-            f"brush cannot reach the wall: brush-centre offset {o:g} mm (diameter "
-            f"{brush_diameter_mm:g} mm − 2×press {press_mm:g} mm, halved) must be less than the "
-            f"smallest concave wall radius {rep.min_radius_mm:.4f} mm{where}; the brush diameter "
-            f"must be strictly less than {rep.largest_brush_mm:.4f} mm", field="cleaning.brush_diameter_mm")
-    return rep
+    u_from: float
+    u_to: float
+    center_mm: FloatArray
+    phi_from_rad: float
+    turn_rad: float
+    wall_mm: float
 
 
 @dataclass(frozen=True)
@@ -122,10 +107,38 @@ class OffsetContour:
     def tangent(self, u: ArrayLike) -> FloatArray:
         return self.section.tangent(u)
 
+    def facing(self, u: ArrayLike) -> FloatArray:
+        """The unit direction the brush is to face at u, shape (n, 2): the outward normal
+        (round a corner the brush cannot reach, a smooth turn instead, ``corners``)."""
+        return self.normal(u)
+
     def curvature(self, u: ArrayLike) -> FloatArray:
         """κ_q = κ/(1 − oκ), shape (n,) [1/mm]."""
         k = self.section.curvature(u)
         return k / (1.0 - self.offset_mm * k)
+
+    def kinks(self) -> FloatArray:
+        """Parameters where the contour's curvature jumps, shape (k,) (the wall's kinks)."""
+        return self.section.kinks()
+
+    def support_parameter(self, angle_rad: float) -> float:
+        """u where the contour's outward normal points along ``angle_rad`` (the wall's support
+        point: an offset shares the wall's normal)."""
+        return self.section.support_parameter(angle_rad)
+
+    @property
+    def uncleaned_wall_mm(self) -> float:
+        """Wall length of this section the brush does not touch [mm] (none)."""
+        return 0.0
+
+    def corners(self) -> tuple[Trim, ...]:
+        """The corners this contour goes round without touching the wall (none)."""
+        return ()
+
+    def cleaned(self, u: ArrayLike) -> BoolArray:
+        """Whether the brush touches the wall at each contour parameter, shape (n,): all of it
+        (a trimmed contour, :mod:`.trim`, leaves its corners out)."""
+        return np.ones(np.atleast_1d(np.asarray(u)).shape, dtype=bool)
 
 
 def make_offset_contour(mold: Mold, depth_mm: float, offset_mm: float) -> OffsetContour:

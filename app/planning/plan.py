@@ -13,6 +13,7 @@ from typing import Any, TypeAlias
 
 import numpy as np
 
+from .corners import check_reach, make_brush_contour
 from .errors import InfeasiblePlan, VerificationFailed
 from .facing import (
     MAX_FACING_ERROR_DEG,
@@ -22,10 +23,10 @@ from .facing import (
     facing_report,
 )
 from .jerk import DEFAULT_WINDOW_FACTORS, JerkOptions
-from .layers import Layers, make_layers
+from .layers import Layers, make_layers, own_bands_mm
 from .machine import AXES, Machine
 from .mold import Mold
-from .offset import brush_offset_mm, check_reach, contour_deviation, make_offset_contour, project
+from .offset import brush_offset_mm, contour_deviation, project
 from .path import FloatArray, IntArray
 from .profile import make_profile
 from .pulses import to_pulses
@@ -72,6 +73,7 @@ class CleaningJob:
     feed_mm_s: float | None = None
     direction: str = "alternate"
     max_facing_error_deg: float = 0.0
+    allow_uncleaned: bool = False
 
 
 @dataclass(frozen=True)
@@ -116,6 +118,7 @@ class _Layer:
     n_waypoints: int
     waypoint_error_mm: float | None
     facing: FacingReport
+    uncleaned_wall_mm: float = 0.0
 
 
 @dataclass
@@ -149,7 +152,7 @@ def _check_workspace(job: CleaningJob, machine: Machine, depths: FloatArray,
     every layer's own waypoints check C again)."""
     kin, lim = machine.kinematics, machine.limits
     for d in (depths[0], depths[-1]):
-        contour = make_offset_contour(job.mold, float(d), offset)
+        contour = make_brush_contour(job.mold, float(d), offset, job.allow_uncleaned)
         for direction in sorted(set(int(v) for v in directions)):
             make_layer_waypoints(contour, kin, direction, 8, _c_range(machine),
                                  max_facing_error_deg=job.max_facing_error_deg)
@@ -170,7 +173,7 @@ def _check_workspace(job: CleaningJob, machine: Machine, depths: FloatArray,
 def _plan_layer(job: CleaningJob, machine: Machine, index: int, depth: float, direction: int,
                 offset: float, cache: _LayerCache) -> _Layer:
     kin = machine.kinematics
-    contour = make_offset_contour(job.mold, depth, offset)
+    contour = make_brush_contour(job.mold, depth, offset, job.allow_uncleaned)
     if job.tolerance_mm is not None:
         wp, path, _ = choose_waypoints(contour, kin, direction, job.interpolation,
                                        job.tolerance_mm, c_range=_c_range(machine),
@@ -187,7 +190,7 @@ def _plan_layer(job: CleaningJob, machine: Machine, index: int, depth: float, di
         q[:, 2] = wp.q[0, 2]
         return _Layer(index, depth, direction, wp.p, q, base.dev_max, base.dev_rms,
                       base.t_dev_max, base.binding_axis, base.binding, wp.n,
-                      base.waypoint_error_mm, base.facing)
+                      base.waypoint_error_mm, base.facing, base.uncleaned_wall_mm)
     prof = make_profile(path, machine.limits, machine.cycle_s, feed_mm_s=job.feed_mm_s,
                         jerk_options=cache.jerk_options)
     if prof.jerk and cache.jerk_options is None:
@@ -208,7 +211,7 @@ def _plan_layer(job: CleaningJob, machine: Machine, index: int, depth: float, di
     layer = _Layer(index, depth, direction, wp.p, q_layer, float(dev[k]),
                    float(np.sqrt(np.mean(dev ** 2))), k * machine.cycle_s, prof.binding_axis,
                    {kk: float(v) for kk, v in prof.binding.items()}, wp.n, hit,
-                   facing_report(contour, kin, q_layer, u))
+                   facing_report(contour, kin, q_layer, u), contour.uncleaned_wall_mm)
     if key is not None:
         cache.layers[key] = layer
     return layer
@@ -255,7 +258,7 @@ def make_plan(job: CleaningJob, machine: Machine) -> Plan:
                          layer_pitch_mm=job.layer_pitch_mm, depths_mm=job.depths_mm,
                          direction=job.direction)
     depths = np.asarray(layers.depths_mm, float)
-    check_reach(job.mold, depths, job.brush_diameter_mm, job.press_mm)
+    check_reach(job.mold, depths, job.brush_diameter_mm, job.press_mm, job.allow_uncleaned)
     offset = brush_offset_mm(job.brush_diameter_mm, job.press_mm)
     _check_workspace(job, machine, depths, offset, layers.directions)
     frame = make_travel_frame(machine, job.mold.center_mm, job.mold.rim_z_mm)
@@ -311,8 +314,10 @@ def _summary(job: CleaningJob, machine: Machine, planned: list[_Layer], q: Float
     xyz = machine.kinematics.fk(q)[0]
     step_len = np.linalg.norm(np.diff(xyz, axis=0), axis=1)
     per_layer: list[Summary] = []
+    own = own_bands_mm(job.mold.height_mm, job.brush_diameter_mm,
+                       [lay.depth_mm for lay in planned])
     notes: list[tuple[str, dict[str, str]]] = []  # (code of WARNINGS, its values)
-    for lay, (a, b) in zip(planned, layer_cycles):
+    for lay, (a, b), band in zip(planned, layer_cycles, own):
         peaks, _ = stream_peaks(q[a:b], T, machine.limits)
         per_layer.append({
             "index": lay.index, "depth_mm": lay.depth_mm, "z_mm": float(xyz[a, 2]),
@@ -326,6 +331,8 @@ def _summary(job: CleaningJob, machine: Machine, planned: list[_Layer], q: Float
             "waypoint_error_mm": lay.waypoint_error_mm,
             "binding": lay.binding_axis, "binding_shares": lay.binding,
             "facing": lay.facing.to_json(),
+            "uncleaned_wall_mm": round(lay.uncleaned_wall_mm, 3),
+            "uncleaned_mm2": round(lay.uncleaned_wall_mm * band, 1),
         })
     if job.interpolation == "bspline":
         notes.append(("plan.off_waypoints",
@@ -353,6 +360,7 @@ def _summary(job: CleaningJob, machine: Machine, planned: list[_Layer], q: Float
         "max_deviation_mm": max(lay.dev_max for lay in planned),
         "max_facing_error_deg": round(max(lay.facing.max_deg for lay in planned), 4),
         "facing_bound_deg": facing_bound_deg(job.max_facing_error_deg),
+        "uncleaned_mm2": round(sum(lay["uncleaned_mm2"] for lay in per_layer), 1),
         "travel": {"center_mm": [float(v) for v in frame.center_xy],
                    "safe_z_mm": frame.safe_z_mm},
         "pulses_per_unit": _axis_dict(machine.pulses_per_unit),

@@ -93,8 +93,9 @@ DENSE = 8192
 
 
 def _normal_deg(contour: OffsetContour, u: FloatArray) -> FloatArray:
-    """Unwrapped outward-normal angle along increasing u, shape like u [deg]."""
-    nd = contour.normal(u)
+    """Unwrapped angle the brush is to face (the outward normal, ``OffsetContour.facing``)
+    along increasing u, shape like u [deg]."""
+    nd = contour.facing(u)
     return np.rad2deg(np.unwrap(np.arctan2(nd[:, 1], nd[:, 0])))
 
 
@@ -112,7 +113,7 @@ def start_parameter(contour: OffsetContour, kin: Kinematics, c_deg: float = -180
     """Contour parameter of the start point: the wall support point whose outward normal points
     along the facing of joint value ``c_deg`` (default −180°: Table 1's −X direction)."""
     facing = kin.facing_offset_deg + kin.facing_sign * c_deg
-    return contour.section.support_parameter(np.deg2rad(facing))
+    return contour.support_parameter(np.deg2rad(facing))
 
 
 def layer_start(contour: OffsetContour, kin: Kinematics, c_range: tuple[float, float],
@@ -222,7 +223,7 @@ def make_layer_waypoints(contour: OffsetContour, kin: Kinematics, direction: int
     # so C follows the true continuous normal even where it swings back between waypoints
     k = max(1, int(np.ceil(DENSE / n)))
     ud = u0 + direction * contour.period * np.arange(n * k + 1) / (n * k)
-    nd = contour.normal(ud)
+    nd = contour.facing(ud)
     phi = np.unwrap(np.arctan2(nd[:, 1], nd[:, 0]))
     turn = np.rad2deg(phi[-1] - phi[0])
     if abs(kin.facing_sign * turn - wind) > 1e-6:      # cannot happen for a simple closed wall

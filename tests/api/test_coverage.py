@@ -72,3 +72,49 @@ def test_the_map_is_drawn_in_both_languages(client, lang, words):
 
 def test_an_unknown_plan_is_404(client):
     assert client.get("/api/v1/plans/p-000000000000/coverage", headers=VW).status_code == 404
+
+
+def _too_large_a_brush(allow: bool | None) -> dict:
+    """A 260 mm brush in a rectangle with 100 mm corners, one 260 mm layer."""
+    req = {"mold": {"shape": "rounded_rectangle", "width_mm": 800, "depth_mm": 600,
+                    "corner_radius_mm": 100, "height_mm": 260, "center_mm": [1000, 900],
+                    "rim_z_mm": 500},
+           "cleaning": {"brush_diameter_mm": 260, "layer_pitch_mm": 200}}
+    if allow is not None:
+        req["cleaning"]["allow_uncleaned"] = allow
+    return req
+
+
+def test_a_brush_too_large_for_the_corners_is_refused_naming_the_option(client):
+    r = client.post("/api/v1/plans", headers=OP, json=_too_large_a_brush(None))
+    assert r.status_code == 422, r.text
+    body = r.json()
+    assert body["field"] == "cleaning.brush_diameter_mm"
+    assert "cleaning.allow_uncleaned = true" in body["detail"]
+
+
+def test_the_corners_left_are_in_the_summary_and_on_the_map(client):
+    plan_id = _plan(client, _too_large_a_brush(True))
+    summary = client.get(f"/api/v1/plans/{plan_id}", headers=VW).json()["summary"]
+    (layer,) = summary["layers"]
+    r = 130.0 + 13.0                                   # brush-centre offset + fillet
+    wall = 4 * (2 * (r - 100) + np.pi * 50)
+    assert layer["uncleaned_wall_mm"] == pytest.approx(wall, abs=1e-3)
+    assert summary["uncleaned_mm2"] == pytest.approx(wall * 260, abs=0.5)
+    cov = _coverage(client, plan_id)
+    assert cov["uncleaned_mm2"] == pytest.approx(summary["uncleaned_mm2"], abs=0.5)
+    assert [c["layer"] for c in cov["corners"]] == [0, 0, 0, 0]
+    along, passes = np.array(cov["along_mm"]), np.array(cov["passes"])
+    mid = (along[:-1] + along[1:]) / 2
+    for c in cov["corners"]:
+        assert c["to_mm"] - c["from_mm"] == pytest.approx(wall / 4, abs=0.02)   # 2 decimals
+        inside = (mid > c["from_mm"] + 20) & (mid < c["to_mm"] - 20)
+        assert inside.any() and (passes[:, inside] == 0).all()
+    outside = np.ones(mid.size, dtype=bool)
+    for c in cov["corners"]:
+        outside &= (mid < c["from_mm"] - 20) | (mid > c["to_mm"] + 20)
+    assert (passes[:, outside] == 1).all()
+    assert cov["gap_mm2"] == pytest.approx(cov["uncleaned_mm2"], rel=0.15)  # cells vs exact
+    for lang, words in (("en", "corners the brush cannot reach"), ("zh-CN", "刷子够不到的角落")):
+        svg = client.get(f"/api/v1/plans/{plan_id}/coverage.svg?lang={lang}", headers=VW).text
+        assert words in svg

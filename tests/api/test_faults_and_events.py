@@ -94,7 +94,8 @@ def test_plan_views_trajectory_waypoints_preview(client):
     assert client.get("/api/v1/plans", headers=VW).json()["items"][0]["id"] == pid
     one = client.get(f"/api/v1/plans/{pid}", headers=VW).json()
     given = small_request()
-    given["cleaning"]["max_facing_error_deg"] = 0.0     # the request as planned: defaults filled
+    given["cleaning"].update(max_facing_error_deg=0.0,   # the request as planned: defaults filled
+                             allow_uncleaned=False)
     assert one["request"] == given and one["matches_machine"] is True
     csv = client.get(f"/api/v1/plans/{pid}/trajectory?layer=1&every=5", headers=VW)
     assert csv.headers["content-type"].startswith("text/csv")

@@ -4,9 +4,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from app.planning.corners import check_reach
 from app.planning.errors import InfeasiblePlan, InvalidRequest
 from app.planning.mold import make_mold
-from app.planning.offset import brush_offset_mm, check_reach, contour_deviation, make_offset_contour
+from app.planning.offset import brush_offset_mm, contour_deviation, make_offset_contour
 
 FAST = settings(max_examples=25, deadline=None)
 

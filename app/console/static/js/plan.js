@@ -27,6 +27,7 @@ export const FIELDS = [
   ["cleaning.feed_mm_s", "opt", "mm/s", "tangential cap; empty = axis limits only", null],
   ["cleaning.direction", ["alternate", "ccw", "cw"], "", "alternate: C never unwinds", null],
   ["cleaning.max_facing_error_deg", "num", "°", "0…45; empty = 0: the brush faces the wall normal", null],
+  ["cleaning.allow_uncleaned", "bool", "", "on: corners too tight for the brush stay uncleaned; off: refused", null],
 ];
 
 const CLEANING = { brush_diameter_mm: 80, press_mm: 0, layer_pitch_mm: 60, depths_mm: null,
@@ -70,6 +71,8 @@ export function initPlan(planned) {
     } else if (kind === "pair") {
       input = h("span.pair", {}, h("input", { id: id(path) + "-0", inputmode: "decimal", "aria-label": `${key} x` }),
         h("input", { id: id(path) + "-1", inputmode: "decimal", "aria-label": `${key} y` }));
+    } else if (kind === "bool") {
+      input = h("input", { id: id(path), name: path, type: "checkbox" });
     } else {
       input = h("input", { id: id(path), name: path, inputmode: kind === "list" ? "text" : "decimal" });
     }
@@ -112,6 +115,7 @@ export function fill(req) {
     if (kind === "pair") {
       $("#" + id(path) + "-0").value = v?.[0] ?? ""; $("#" + id(path) + "-1").value = v?.[1] ?? "";
     } else if (kind === "list") $("#" + id(path)).value = v ? v.join(", ") : "";
+    else if (kind === "bool") $("#" + id(path)).checked = v === true;
     else $("#" + id(path)).value = v ?? "";
   }
   showShapeFields();
@@ -132,6 +136,7 @@ export function readForm() {
     if (shapes && !shapes.includes(shape)) continue;
     let v;
     if (kind === "pair") v = [0, 1].map((i) => numberOrText($("#" + id(path) + "-" + i).value));
+    else if (kind === "bool") v = $("#" + id(path)).checked ? true : undefined;  // off: the default
     else {
       const raw = $("#" + id(path)).value;
       if (Array.isArray(kind)) v = raw;
@@ -207,6 +212,11 @@ function facingWords(f) {
   return `${num(f.max_deg, 2, "°")} ${t("layer.facing_at")} ${num(f.at_path_mm, 0, "mm")}`;
 }
 
+// a wall area: "583 391 mm² (0.58 m²)"
+function areaWords(mm2) {
+  return `${num(mm2, 0, "mm²")} (${num(mm2 / 1e6, 2, "m²")})`;
+}
+
 export function summaryRows(sm) {
   return [
     ["sum.layers", String(sm.n_layers)], ["sum.duration", num(sm.duration_s, 1, "s")],
@@ -214,6 +224,7 @@ export function summaryRows(sm) {
     ["sum.deviation", num(sm.max_deviation_mm, 3, "mm")],
     ["sum.facing", sm.max_facing_error_deg == null ? "–"
       : `${num(sm.max_facing_error_deg, 2, "°")} (${t("sum.facing_limit")} ${num(sm.facing_bound_deg, 1, "°")})`],
+    ...(sm.uncleaned_mm2 > 0 ? [["sum.uncleaned", areaWords(sm.uncleaned_mm2)]] : []),
     ["sum.binding", binding(sm)],
     ["sum.peak_jerk", num(peakJerk(sm), 0, "mm/s³")], ["sum.method", t(`method.${sm.interpolation}`)],
   ];
@@ -229,15 +240,18 @@ export function showResult(plan, { scroll = true } = {}) {
   const warn = (sm.warnings || []).map((w, i) =>
     sayCode(w, sm.warning_codes?.[i]?.code, sm.warning_codes?.[i]?.args));
   $("#result-warnings").replaceChildren(...(warn.length ? warn : [t("sum.none")]).map((w) => h("li", {}, w)));
+  // the uncleaned corners' column only where a layer leaves some (cleaning.allow_uncleaned)
+  const corners = (sm.layers || []).some((l) => l.uncleaned_mm2 > 0);
   const cols = ["layer.index", "layer.depth", "layer.z", "layer.dir", "layer.wps", "layer.duration",
-    "layer.length", "layer.dev", "layer.facing", "layer.binding"];
+    "layer.length", "layer.dev", "layer.facing", ...(corners ? ["layer.uncleaned"] : []), "layer.binding"];
   $("#result-layers").replaceChildren(
     h("thead", {}, h("tr", {}, cols.map((c) => h("th", { "data-t": c }, t(c))))),
     h("tbody", {}, (sm.layers || []).map((l) => h("tr", {},
       h("td", {}, String(l.index + 1)), h("td", {}, num(l.depth_mm, 1, "mm")), h("td", {}, num(l.z_mm, 1, "mm")),
       h("td", {}, t(`opt.${l.direction}`)), h("td", {}, String(l.waypoints)), h("td", {}, num(l.duration_s, 2, "s")),
       h("td", {}, num(l.path_length_mm, 0, "mm")), h("td", {}, num(l.max_deviation_mm, 3, "mm")),
-      h("td", {}, facingWords(l.facing)), h("td", {}, limitWords(l.binding))))));
+      h("td", {}, facingWords(l.facing)), ...(corners ? [h("td", {}, num(l.uncleaned_mm2, 0, "mm²"))] : []),
+      h("td", {}, limitWords(l.binding))))));
   showPreview(plan);
   $("#result-side").replaceChildren(sideView(plan.request.mold, sm.layers || [], -1, null));
   if (scroll) $("#compare-table").replaceChildren();
