@@ -38,13 +38,13 @@ WORDS = {
            "gap": "not touched", "one": "1 pass", "two": "2 passes", "more": "3 or more",
            "gaps": "untouched: {a} mm²", "none": "no gap",
            "contact": "contact depth {lo} … {hi} mm",
-           "corners": "corners the brush cannot reach: {a} mm²"},
+           "corners": "of which corners the brush", "corners2": "cannot reach: {a} mm²"},
     "zh-CN": {"title": "规划 {id} 的覆盖：模壁展开，{n} 层，刷子 {b} mm",
               "along": "沿口沿模壁（mm）", "depth": "口沿以下深度（mm）",
               "gap": "未触及", "one": "1 遍", "two": "2 遍", "more": "3 遍及以上",
               "gaps": "未触及：{a} mm²", "none": "无遗漏",
               "contact": "接触深度 {lo} … {hi} mm",
-              "corners": "刷子够不到的角落：{a} mm²"},
+              "corners": "其中刷子够不到的角落：", "corners2": "{a} mm²"},
 }
 
 
@@ -161,7 +161,7 @@ def render(plan_id: str, cov: Coverage, words: dict[str, str]) -> str:
     found = cov.contact_mm[np.isfinite(cov.contact_mm)]
     notes = [words["gaps"].format(a=f"{gap:,.0f}") if gap > 0 else words["none"]]
     if cov.corners:
-        notes.append(words["corners"].format(a=f"{cov.uncleaned_mm2:,.0f}"))
+        notes += [words["corners"], words["corners2"].format(a=f"{cov.uncleaned_mm2:,.0f}")]
     if found.size:
         notes.append(words["contact"].format(lo=f"{found.min():.2f}", hi=f"{found.max():.2f}"))
     for k, text in enumerate(notes):

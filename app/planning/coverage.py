@@ -21,7 +21,7 @@ layer's own band, ``layers.own_bands_mm``, so the areas add up without overlap).
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -30,7 +30,7 @@ from .kinematics import Kinematics
 from .layers import own_bands_mm
 from .mold import Mold, Section
 from .offset import project
-from .path import FloatArray, IntArray
+from .path import BoolArray, FloatArray, IntArray
 
 #: columns of the map (one per 2° of a round wall)
 COLUMNS = 180
@@ -52,6 +52,7 @@ class Coverage:
     layer_depths_mm : shape (L,), the layers' depths [mm]; band_mm : brush diameter [mm]
     corners : per corner a layer goes round without touching: (layer index, from and to along
     the rim's perimeter [mm], its wall area in the layer's own band [mm²])
+    banded : shape (k,), rows some layer's brush band reaches
     """
 
     along_mm: FloatArray
@@ -62,6 +63,7 @@ class Coverage:
     layer_depths_mm: FloatArray
     band_mm: float
     corners: tuple[tuple[int, float, float, float], ...] = ()
+    banded: BoolArray = field(default_factory=lambda: np.zeros(0, dtype=bool))
 
     @property
     def uncleaned_mm2(self) -> float:
@@ -70,8 +72,13 @@ class Coverage:
 
     @property
     def gap_mm2(self) -> float:
-        """The wall area no pass touched [mm²]."""
-        return float(self.cell_area_mm2[self.passes == 0].sum())
+        """The wall area no pass touched [mm²]: the untouched cells of rows no layer's band
+        reaches, and the corners' exact areas (a corner's ends fall inside cells, which the
+        map counts as touched)."""
+        if not self.corners:
+            return float(self.cell_area_mm2[self.passes == 0].sum())
+        between = ~self.banded[:, None] & (self.passes == 0)
+        return float(self.cell_area_mm2[between].sum()) + self.uncleaned_mm2
 
     def gaps(self) -> list[tuple[float, float, float]]:
         """Bands of rows with an untouched cell: (from depth, to depth [mm], share of the
@@ -117,6 +124,7 @@ def make_coverage(mold: Mold, brush_diameter_mm: float, press_mm: float, kin: Ki
     rim_perimeter = _arc_share(mold.section(0.0), np.zeros(1))[1]
     own = own_bands_mm(height, b, [d for d, _ in layers])
     corners: list[tuple[int, float, float, float]] = []
+    banded = np.zeros(rows, dtype=bool)
     for i, (d, q) in enumerate(layers):
         contour = make_brush_contour(mold, float(d), o, allow_uncleaned)
         p, _ = kin.fk(q)
@@ -133,6 +141,7 @@ def make_coverage(mold: Mold, brush_diameter_mm: float, press_mm: float, kin: Ki
                             float(t.wall_mm * own[i])))
         touched = np.isfinite(shallowest)
         band = (mid >= d - b / 2.0) & (mid <= d + b / 2.0)
+        banded |= band
         passes[np.ix_(band, touched)] += 1
         here = contact[np.ix_(band, touched)]
         contact[np.ix_(band, touched)] = np.fmax(here, shallowest[touched][None, :])
@@ -141,4 +150,4 @@ def make_coverage(mold: Mold, brush_diameter_mm: float, press_mm: float, kin: Ki
     area = (perimeters / columns * np.diff(depth))[:, None] * np.ones((1, columns))
     along = np.linspace(0.0, rim_perimeter, columns + 1)
     return Coverage(along, depth, passes, contact, area,
-                    np.array([float(d) for d, _ in layers]), b, tuple(corners))
+                    np.array([float(d) for d, _ in layers]), b, tuple(corners), banded)

@@ -114,7 +114,7 @@ def test_the_corners_left_are_in_the_summary_and_on_the_map(client):
     for c in cov["corners"]:
         outside &= (mid < c["from_mm"] - 20) | (mid > c["to_mm"] + 20)
     assert (passes[:, outside] == 1).all()
-    assert cov["gap_mm2"] == pytest.approx(cov["uncleaned_mm2"], rel=0.15)  # cells vs exact
-    for lang, words in (("en", "corners the brush cannot reach"), ("zh-CN", "刷子够不到的角落")):
+    assert cov["gap_mm2"] == pytest.approx(cov["uncleaned_mm2"], abs=0.2)   # no gap but them
+    for lang, words in (("en", "of which corners the brush"), ("zh-CN", "其中刷子够不到的角落")):
         svg = client.get(f"/api/v1/plans/{plan_id}/coverage.svg?lang={lang}", headers=VW).text
         assert words in svg

@@ -234,3 +234,47 @@ def test_a_wavy_plum_is_refused_at_the_facing_field_and_plans_with_a_tolerance(s
         wide = page.js("return document.documentElement.scrollWidth > window.innerWidth")
         page.shot(f"facing-planned-{lang}-1024")
         assert not wide, lang
+
+
+def test_a_brush_too_large_for_the_corners_is_refused_then_goes_round_them(serve,
+                                                                         browser_factory):
+    """The rectangle preset (corners of 120 mm) under a 260 mm brush: refused at the brush
+    naming the box that allows it; with the box ticked it plans, and the summary, the layer
+    table and the coverage map show the corners left, in both languages and at the panel's
+    size."""
+    page = browser_factory().open(serve.url + "/")
+    page.sign_in(OPERATOR)
+    page.js("const s = document.getElementById('preset'); s.value = 'rounded_rectangle';"
+            "s.dispatchEvent(new Event('change'))")
+    _set_field(page, "cleaning.brush_diameter_mm", "260")
+    why = _refused_at(page, "cleaning.brush_diameter_mm")
+    assert "allow_uncleaned" in why and "strictly less than 240" in why, why
+    page.shot("corners-refused")
+    box = page.el("#f-cleaning-allow_uncleaned")
+    assert not box.is_selected()
+    page.click("#f-cleaning-allow_uncleaned")
+    assert box.is_selected()
+    _plan(page)
+    summary = page.text("#result-summary")
+    assert "Corners left uncleaned" in summary and "m²" in summary, summary
+    assert "Corners left" in page.text("#result-layers")
+    page.wait_for(lambda: "of which corners the brush" in page.text("#result-coverage"),
+                  "the corners on the coverage map")
+    page.shot("corners-planned")
+    page.js("document.getElementById('result-coverage').scrollIntoView()")
+    page.shot("corners-coverage")
+    for lang, words in (("zh", "未清扫的角落"), ("en", "Corners left uncleaned")):
+        page.js(f"const s = document.getElementById('lang'); s.value = '{lang}';"
+                "s.dispatchEvent(new Event('change'))")
+        page.wait_for(lambda w=words: w in page.text("#result-summary"), f"the summary in {lang}")
+        page.d.execute_cdp_cmd("Emulation.setDeviceMetricsOverride", {
+            "width": 1024, "height": 768, "deviceScaleFactor": 1, "mobile": False})
+        page.shot(f"corners-planned-{lang}-1024")
+        assert not page.js("return document.documentElement.scrollWidth > window.innerWidth")
+    page.js("const s = document.getElementById('lang'); s.value = 'zh';"
+            "s.dispatchEvent(new Event('change'))")
+    page.wait_for(lambda: "其中刷子够不到的角落" in page.text("#result-coverage"),
+                  "the map in Chinese")
+    page.js("document.getElementById('result-coverage').scrollIntoView()")
+    page.shot("corners-coverage-zh")
+    assert [e for e in page.errors() if "422" not in e] == []   # the refusal is a 422
