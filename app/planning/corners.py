@@ -47,6 +47,8 @@ FILLET_MIN_MM = 1.0
 #: samples per loop of the wall's curvature (where the offset folds) and per crossing search
 _SAMPLES = 8192
 _BRANCH = 128
+#: samples per section where the reach check looks for the depth that bends most
+_COARSE = 2048
 #: a brush centre this much nearer the wall than its offset is a collision [mm]
 CLEARANCE_TOL_MM = 1e-3
 ALLOW_HINT = ("; or set cleaning.allow_uncleaned = true to plan anyway, leaving the corners the "
@@ -80,12 +82,12 @@ def check_reach(mold: Mold, depths_mm: ArrayLike, brush_diameter_mm: float,
     (:func:`check_clearance`); else return the report."""
     o = brush_diameter_mm / 2.0 - press_mm
     depths = np.atleast_1d(np.asarray(depths_mm, dtype=float))
-    best = (np.inf, float(depths[0]))
-    for d in depths:
-        r = mold.section(float(d)).min_concave_radius()
-        if r < best[0]:
-            best = (r, float(d))
-    rep = ReachReport(best[0], best[1], 2.0 * (best[0] + press_mm))
+    # the depth whose section bends most, on samples; then its radius exactly
+    coarse = [float(np.max(s.curvature(np.arange(_COARSE) * (s.period / _COARSE))))
+              for s in (mold.section(float(d)) for d in depths)]
+    worst = float(depths[int(np.argmax(coarse))])
+    r_min = mold.section(worst).min_concave_radius()
+    rep = ReachReport(r_min, worst, 2.0 * (r_min + press_mm))
     if o >= rep.min_radius_mm and not allow_uncleaned:
         where = f" at depth {rep.depth_mm:g} mm" if mold.taper_mm else ""
         raise InfeasiblePlan(

@@ -124,10 +124,12 @@ class _Layer:
 @dataclass
 class _LayerCache:
     """What later layers of a plan reuse: a planned layer per (direction, N) of an untapered
-    mold (same section, only z differs), and the jerk options the first profile settled on."""
+    mold (same section, only z differs), the N the tolerance search chose per direction, and
+    the jerk options the first profile settled on."""
 
     layers: dict[tuple[int, int], _Layer] = field(default_factory=dict)
     jerk_options: JerkOptions | None = None
+    chosen: dict[int, int] = field(default_factory=dict)   # direction → N the tolerance chose
 
 
 def _axis_dict(values: Iterable[float]) -> dict[str, float]:
@@ -170,27 +172,43 @@ def _check_workspace(job: CleaningJob, machine: Machine, depths: FloatArray,
                     field=field)
 
 
+def _reused(job: CleaningJob, machine: Machine, index: int, depth: float, direction: int,
+            cache: _LayerCache) -> _Layer | None:
+    """The layer of an untapered mold planned before in the same direction (the same section:
+    only z differs), moved to this depth; None if there is none yet."""
+    if job.mold.taper_mm != 0:
+        return None
+    n = job.waypoints_per_layer if job.tolerance_mm is None else cache.chosen.get(direction)
+    base = cache.layers.get((direction, n)) if n else None
+    if base is None:
+        return None
+    p = base.p_waypoints.copy()
+    p[:, 2] = float(job.mold.z_at(depth))
+    q = base.q.copy()
+    q[:, 2] = machine.kinematics.ik(p[:1], [0.0])[0, 2]
+    return _Layer(index, depth, direction, p, q, base.dev_max, base.dev_rms, base.t_dev_max,
+                  base.binding_axis, base.binding, base.n_waypoints, base.waypoint_error_mm,
+                  base.facing, base.uncleaned_wall_mm)
+
+
 def _plan_layer(job: CleaningJob, machine: Machine, index: int, depth: float, direction: int,
                 offset: float, cache: _LayerCache) -> _Layer:
+    again = _reused(job, machine, index, depth, direction, cache)
+    if again is not None:
+        return again
     kin = machine.kinematics
     contour = make_brush_contour(job.mold, depth, offset, job.allow_uncleaned)
     if job.tolerance_mm is not None:
         wp, path, _ = choose_waypoints(contour, kin, direction, job.interpolation,
                                        job.tolerance_mm, c_range=_c_range(machine),
                                        max_facing_error_deg=job.max_facing_error_deg)
+        cache.chosen[direction] = wp.n
     else:
         wp = make_layer_waypoints(contour, kin, direction, job.waypoints_per_layer or 120,
                                   _c_range(machine),
                                   max_facing_error_deg=job.max_facing_error_deg)
         path = layer_path(job.interpolation, wp, contour, kin)
     key = (direction, wp.n) if job.mold.taper_mm == 0 else None
-    if key is not None and key in cache.layers:   # same section: reuse, only z differs
-        base = cache.layers[key]
-        q = base.q.copy()
-        q[:, 2] = wp.q[0, 2]
-        return _Layer(index, depth, direction, wp.p, q, base.dev_max, base.dev_rms,
-                      base.t_dev_max, base.binding_axis, base.binding, wp.n,
-                      base.waypoint_error_mm, base.facing, base.uncleaned_wall_mm)
     prof = make_profile(path, machine.limits, machine.cycle_s, feed_mm_s=job.feed_mm_s,
                         jerk_options=cache.jerk_options)
     if prof.jerk and cache.jerk_options is None:

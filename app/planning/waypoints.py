@@ -41,7 +41,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import InfeasiblePlan, InvalidRequest
-from .facing import MAX_FACING_ERROR_DEG, facing_channel, wrap_deg
+from .facing import (
+    MAX_FACING_ERROR_DEG,
+    facing_bound_deg,
+    facing_channel,
+    facing_report,
+    wrap_deg,
+)
 from .kinematics import Kinematics
 from .offset import OffsetContour, contour_deviation
 from .path import FloatArray, Path
@@ -50,6 +56,8 @@ from .verify import distinct
 
 N_MIN = 8
 N_MAX = 5000
+#: the tolerance search keeps the sampled facing error this share below its bound
+FACING_SEARCH_MARGIN = 0.05
 
 
 @dataclass(frozen=True)
@@ -265,11 +273,21 @@ def path_deviation(path: Path, contour: OffsetContour, kin: Kinematics,
                    samples_per_segment: int = 16) -> tuple[float, float]:
     """(max, rms) distance [mm] of the path's brush centre (x, y) from the true offset contour,
     sampled uniformly in s with ``samples_per_segment`` points per polynomial segment."""
-    m = int(round(path.s_end)) * samples_per_segment
-    s = np.arange(m + 1) * (path.s_end / m)
-    p, _ = kin.fk(path(s))
-    d = contour_deviation(contour, p[:, :2])
+    d = contour_deviation(contour, kin.fk(_samples(path, samples_per_segment))[0][:, :2])
     return float(d.max()), float(np.sqrt(np.mean(d ** 2)))
+
+
+def path_facing_error(path: Path, contour: OffsetContour, kin: Kinematics,
+                      samples_per_segment: int = 16) -> float:
+    """Worst facing error [deg] of the path sampled as in :func:`path_deviation`, where the
+    brush touches the wall (``facing.facing_report``)."""
+    return facing_report(contour, kin, _samples(path, samples_per_segment)).max_deg
+
+
+def _samples(path: Path, per_segment: int) -> FloatArray:
+    m = int(round(path.s_end)) * per_segment
+    q: FloatArray = path(np.arange(m + 1) * (path.s_end / m))
+    return q
 
 
 def choose_waypoints(contour: OffsetContour, kin: Kinematics, direction: int, method: str,
@@ -277,7 +295,9 @@ def choose_waypoints(contour: OffsetContour, kin: Kinematics, direction: int, me
                      c_range: tuple[float, float] = (-180.0, 180.0),
                      max_facing_error_deg: float = 0.0
                      ) -> tuple[LayerWaypoints, SplinePath, float]:
-    """Smallest N (≥ N_MIN) whose ``method`` path stays within ``tolerance_mm`` of the contour.
+    """Smallest N (≥ N_MIN) whose ``method`` path stays within ``tolerance_mm`` of the contour
+    and faces the wall within the facing bound (``facing.facing_bound_deg``, less
+    :data:`FACING_SEARCH_MARGIN`: the plan checks it on every cycle, the search on samples).
 
     Two probes (64, 128) fit the power law dev ≈ c·N^−α, the estimate is refined by expanding
     and then bisecting (assumes dev decreases with N, which holds up to small ripples).
@@ -286,6 +306,7 @@ def choose_waypoints(contour: OffsetContour, kin: Kinematics, direction: int, me
     """
     cache: dict[int, tuple[bool, LayerWaypoints, SplinePath, float]] = {}
     u_start = layer_start(contour, kin, c_range, max_facing_error_deg)
+    facing_limit = facing_bound_deg(max_facing_error_deg) * (1.0 - FACING_SEARCH_MARGIN)
 
     def test(n: int) -> tuple[bool, LayerWaypoints, SplinePath, float]:
         if n not in cache:
@@ -293,7 +314,9 @@ def choose_waypoints(contour: OffsetContour, kin: Kinematics, direction: int, me
                                       max_facing_error_deg)
             path = layer_path(method, wp, contour, kin)
             dev = path_deviation(path, contour, kin, samples_per_segment)[0]
-            cache[n] = (dev <= tolerance_mm, wp, path, dev)
+            ok = dev <= tolerance_mm and (
+                path_facing_error(path, contour, kin, samples_per_segment) <= facing_limit)
+            cache[n] = (ok, wp, path, dev)
         return cache[n]
 
     def result(n: int) -> tuple[LayerWaypoints, SplinePath, float]:
@@ -318,9 +341,12 @@ def choose_waypoints(contour: OffsetContour, kin: Kinematics, direction: int, me
         lo, hi = n, None
         while hi is None:
             if lo >= n_max:
+                dev_lo = cache[lo][3]
+                why = (f"give {dev_lo:.4g} mm" if dev_lo > tolerance_mm else
+                       f"keep it but face the wall more than {facing_limit:.3g}° away")
                 raise InfeasiblePlan(
                     f"tolerance {tolerance_mm:g} mm not reachable with {method}: {n_max} waypoints "
-                    f"give {cache[lo][3]:.4g} mm", field="cleaning.tolerance_mm")
+                    f"{why}", field="cleaning.tolerance_mm")
             cand = min(n_max, int(np.ceil(lo * 1.08)) + 1)
             if test(cand)[0]:
                 hi = cand

@@ -5,6 +5,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from app.planning.errors import InfeasiblePlan, InvalidRequest
+from app.planning.facing import facing_report
 from app.planning.kinematics import PAPER_TABLE1, MDHRow, make_kinematics
 from app.planning.mold import make_mold
 from app.planning.offset import contour_deviation, make_offset_contour
@@ -12,6 +13,7 @@ from app.planning.spline import make_path
 from app.planning.waypoints import (
     C_SNAP_DEG,
     choose_waypoints,
+    layer_path,
     make_layer_waypoints,
     path_deviation,
     start_parameter,
@@ -139,6 +141,22 @@ def test_choose_waypoints_is_smallest_within_tolerance(method, tol):
     assert path_deviation(path, c, KIN)[0] == pytest.approx(dev)
     fewer = make_layer_waypoints(c, KIN, 1, wp.n - 1)
     assert path_deviation(make_path(method, fewer.q, fewer.drift), c, KIN)[0] > tol
+
+
+def test_the_tolerance_search_also_keeps_the_facing_within_its_bound():
+    """A rectangle's side/corner junctions: the N that deviation alone would pick faces the
+    wall 1.07° off there; the search goes on to an N that keeps both."""
+    mold = make_mold("rounded_rectangle", height_mm=140, width_mm=800, depth_mm=600,
+                     corner_radius_mm=100, center_mm=(1000, 900), rim_z_mm=500)
+    c = make_offset_contour(mold, 40, 40)
+    wp, path, dev = choose_waypoints(c, KIN, 1, "c2_spline", 0.5)
+    assert dev <= 0.5
+    s = np.linspace(0.0, path.s_end, 40_001)
+    assert facing_report(c, KIN, path(s)).max_deg <= 1.0
+    fewer = make_layer_waypoints(c, KIN, 1, wp.n - 1)
+    short = layer_path("c2_spline", fewer, c, KIN)
+    assert path_deviation(short, c, KIN)[0] <= 0.5          # deviation alone would stop here
+    assert facing_report(c, KIN, short(s * short.s_end / path.s_end)).max_deg > 0.95
 
 
 def test_choose_waypoints_refuses_unreachable_tolerance():
