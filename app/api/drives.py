@@ -1,7 +1,8 @@
-"""``/drives``, ``/drives/home``, ``/drives/reset`` and ``/quick-stop``."""
+"""``/drives``, ``/drives/home``, ``/drives/{axis}/home``, ``/drives/reset`` and
+``/quick-stop``."""
 from __future__ import annotations
 
-from fastapi import APIRouter, Depends
+from fastapi import APIRouter, Depends, Path
 from fastapi.concurrency import run_in_threadpool
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -49,6 +50,30 @@ async def home(body: HomeRequest | None = None, ctx: Context = Depends(get_ctx),
     return await run_in_threadpool(audited, ctx, who, "drives.home", ",".join(body.axes or []),
                                    body.model_dump(),
                                    lambda: ctx.runner.home(body.axes, body.force, who.name))
+
+
+class AxisHomeRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
+        {}, {"force": False}]})
+
+    force: bool = Field(True, description="home the axis even when it is referenced (default); "
+                                          "false: only if it is not")
+
+
+@router.post("/drives/{axis}/home", status_code=200, response_model=DriveList,
+             response_model_exclude_unset=True,
+             responses=error_responses(400, 401, 403, 409, 413, 422, 503),
+             summary="reference one axis (the others keep their reference)")
+async def home_axis(axis: str = Path(description=f"one of {list(AXES)}"),
+                    body: AxisHomeRequest | None = None, ctx: Context = Depends(get_ctx),
+                    who: Principal = Depends(operator)) -> dict:
+    body = body or AxisHomeRequest()
+    if axis not in AXES:
+        from ..planning.errors import InvalidRequest
+
+        raise InvalidRequest(f"unknown axis {axis!r}; expected one of {list(AXES)}", field="axis")
+    return await run_in_threadpool(audited, ctx, who, "drives.home", axis, body.model_dump(),
+                                   lambda: ctx.runner.home([axis], body.force, who.name))
 
 
 @router.post("/drives/reset", status_code=200, response_model=DriveList,

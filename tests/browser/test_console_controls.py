@@ -221,3 +221,36 @@ def test_a_frozen_service_is_shown_and_every_command_waits(own_serve, browser_fa
     # test share a loaded machine, so the bound asserted has room
     assert shown_s < 4.0, shown_s
     print(f"frozen service shown after {shown_s:.2f} s")
+
+
+def test_each_drive_tile_homes_its_own_axis(own_serve, browser_factory):
+    """The Drives screen: a tile's Home references that axis only; Home all then the rest; the
+    buttons in both languages at the panel's size."""
+    api = f"{own_serve.url}/api/v1"
+    page = browser_factory().open(own_serve.url + "/")
+    page.sign_in(OPERATOR)
+    page.click('nav button[data-screen="drives"]')
+    page.wait_for(lambda: len(page.els("#drives-tiles .tile")) == 4, "the four drive tiles")
+    page.wait_for(lambda: page.visible("#drives-home-z") and
+                  page.el("#drives-home-z").is_enabled(), "Z's own Home")
+    assert page.text("#drives-home-z") == "Home Z" and page.text("#drives-home") == "Home all"
+
+    def referenced() -> dict[str, bool]:
+        drives = httpx.get(f"{api}/drives", headers=OP, timeout=10.0).json()["drives"]
+        return {d["axis"]: d["referenced"] for d in drives}
+
+    page.click("#drives-home-z")
+    page.wait_for(lambda: referenced()["z"], "Z referenced")
+    assert referenced() == {"x": False, "y": False, "z": True, "c": False}
+    page.wait_for(lambda: "abnormal" not in (page.el('#drives-tiles .tile[data-axis="z"] .kv:nth-of-type(5)')
+                                             .get_attribute("class") or ""), "Z's tile referenced")
+    page.shot("home-z")
+    page.js("const s = document.getElementById('lang'); s.value = 'zh';"
+            "s.dispatchEvent(new Event('change'))")
+    page.wait_for(lambda: page.text("#drives-home") == "全部回零", "Home all in Chinese")
+    page.click("#drives-home")
+    page.wait_for(lambda: all(referenced().values()), "every axis referenced")
+    page.wait_for(lambda: page.text("#drives-home-x") == "X 轴回零", "a tile's Home in Chinese")
+    page.shot("home-all-zh")
+    assert not page.js("return document.documentElement.scrollWidth > window.innerWidth")
+    assert page.errors() == []

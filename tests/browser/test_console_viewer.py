@@ -38,6 +38,7 @@ def test_viewer_sees_no_operator_control_and_forged_calls_are_refused(serve, bro
         shown = [c for c in controls if page.visible(c)]
         assert shown == [], (screen, shown)
     page.wait_for(lambda: len(page.els("#drives-tiles .tile")) == 4, "the four drive tiles")
+    assert [a for a in "xyzc" if page.visible(f"#drives-home-{a}")] == []   # no tile's Home
     page.shot("viewer-drives")
     # the viewer can still read everything: open the plan from the list
     page.click('nav button[data-screen="plans"]')
@@ -48,6 +49,7 @@ def test_viewer_sees_no_operator_control_and_forged_calls_are_refused(serve, bro
     page.shot("viewer-plan")
 
     attempts = [("POST", "/quick-stop", None), ("POST", "/drives/home", {}),
+                ("POST", "/drives/z/home", {}),
                 ("POST", "/jobs", {"plan_id": plan.json()["id"]}),
                 ("POST", "/plans", request_body("round"))]
     for method, path, body in attempts:

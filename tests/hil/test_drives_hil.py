@@ -546,3 +546,18 @@ def test_fault_reset_and_restart_from_the_actual_position(bench, host, recorder)
     rows = sim.stop()
     got = applied(rows, first2, n2)
     assert (got == tg2).all() and (got[0] == here).all()
+
+
+def test_one_axis_is_homed_on_its_own(bench, host, recorder):
+    """Per-axis homing on the bus: only Z's drive is switched to homing mode (0x6060 = 6) and
+    back, and only Z is referenced; X, Y and C get no mode write and stay unreferenced."""
+    _, _, channel = bench()
+    ds = host(channel)
+    rec = recorder(channel, [codec.SDO_RX_BASE + n for n in NODES])
+    ds.home(["z"], timeout_s=30)
+    assert {d.name: d.referenced for d in ds.snapshot().drives} == \
+        {"x": False, "y": False, "z": True, "c": False}
+    writes = [(m.arbitration_id - codec.SDO_RX_BASE, bytes(m.data)) for m in rec.snapshot()]
+    modes = [(node, data[4]) for node, data in writes if data[1:4] == b"\x60\x60\x00"]
+    assert {node for node, _ in modes} == {3}, modes            # node 3 is Z
+    assert [v for _, v in modes][0] == 6 and [v for _, v in modes][-1] != 6, modes

@@ -26,6 +26,9 @@ const RULES = {
   "job-start": [offline, plan, running, drivesKnown, drivesFault, drivesReady, referenced],
   "job-home": [offline, running, drivesKnown, drivesFault],
   "drives-home": [offline, running, drivesKnown, drivesFault],
+  // each tile's own Home (drives.js)
+  ...Object.fromEntries(["x", "y", "z", "c"].map((a) =>
+    [`drives-home-${a}`, [offline, running, drivesKnown, drivesFault]])),
   "job-reset": [offline, running],
   "drives-reset": [offline, running],
   "job-hold": [offline, () => (jobState() === "running" ? null : "why.not_running")],

@@ -1,4 +1,5 @@
-// Drives screen: one tile per axis; the statusword decoded bit by bit on demand; home, reset.
+// Drives screen: one tile per axis with its own Home; the statusword decoded bit by bit on
+// demand; home all, reset.
 import { $, api, flash, h, num, refusal, said, state, stateWord, t } from "./core.js";
 import { updateControls } from "./controls.js";
 
@@ -13,6 +14,11 @@ export function initDrives() {
   $("#drives-home").addEventListener("click", () => cmd("/drives/home", {}));
   $("#drives-reset").addEventListener("click", () => cmd("/drives/reset"));
   document.addEventListener("drives-changed", refreshDrives);
+  // one Home per tile: the tiles are drawn again on every refresh, the click is taken here
+  $("#drives-tiles").addEventListener("click", (e) => {
+    const btn = e.target.closest("button[data-home]");
+    if (btn && !btn.disabled) cmd(`/drives/${btn.dataset.home}/home`, {});
+  });
 }
 
 async function cmd(path, body) {
@@ -39,7 +45,6 @@ export async function refreshDrives() {
     return dr && dr.position !== null ? dr.position / (ppu?.[a] || 1) : null;
   });
   document.dispatchEvent(new CustomEvent("positions", { detail: { position: pos, source: "drives" } }));
-  updateControls();
   const ready = $("#drives-ready");
   ready.textContent = d.ready ? t("drives.ready") : t("drives.notready", { reason: said(d) });
   ready.className = d.ready ? "status" : "status abnormal";
@@ -49,6 +54,7 @@ export async function refreshDrives() {
     : unref.length ? t("drives.unreferenced", { axes: unref.join(" ") }) : t("drives.ready");
   jd.className = !d.ready || unref.length ? "status abnormal" : "status";
   jd.dataset.referenced = unref.length ? "no" : "all";
+  updateControls();   // after the tiles: their Home buttons are among the controls
   return d;
 }
 
@@ -66,6 +72,8 @@ function tile(dr) {
     kv("drives.hb", dr.heartbeat_age_ms === null ? "—" : num(dr.heartbeat_age_ms, 0, "ms")),
     kv("drives.ref", dr.referenced ? t("yes") : t("no"), !dr.referenced),
     kv("drives.fault", lf ? `${lf.emcy_hex ?? ""} ${lf.description ?? lf.text ?? ""}` : "—", !!lf),
+    h("button", { type: "button", id: `drives-home-${dr.axis}`, class: "op-only",
+      dataset: { home: dr.axis } }, t("drives.home_axis", { axis: dr.axis.toUpperCase() })),
     h("details", {}, h("summary", {}, `${t("drives.statusword")} ${dr.statusword_hex ?? "—"} · ${t("drives.decode")}`),
       h("ul.bits", {}, bits)));
 }
