@@ -59,7 +59,19 @@ def create_app(settings=None, data_dir: str | os.PathLike | None = None,
     ``[service] allowed_hosts`` names them. ``tokens``: the TokenStore ``serve`` already
     resolved (None: the lifespan resolves them from the environment, the config and the data
     directory)."""
-    from .api import alarms, console, coverage, drives, health, jobs, machine, plans, session, views
+    from .api import (
+        alarms,
+        console,
+        coverage,
+        drives,
+        health,
+        jobs,
+        machine,
+        plans,
+        recipes,
+        session,
+        views,
+    )
     from .api.errors import install_error_handlers
     from .api.headers import AnswerHeaders
     from .api.limits import BodySizeLimit
@@ -96,8 +108,8 @@ def create_app(settings=None, data_dir: str | os.PathLike | None = None,
     app.add_middleware(AnswerHeaders, hosts=allowed_hosts(settings.service.allowed_hosts,
                                                           bind_host))
     app.include_router(health.router)
-    for r in (plans.router, coverage.router, jobs.router, drives.router, machine.router,
-              session.router, views.router, alarms.router):
+    for r in (plans.router, coverage.router, recipes.router, jobs.router, drives.router,
+              machine.router, session.router, views.router, alarms.router):
         app.include_router(r, prefix=API_PREFIX)
     app.include_router(console.router)  # the operator console at / (app/console/static)
     return app

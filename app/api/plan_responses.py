@@ -12,7 +12,7 @@ from typing import Any, Literal
 
 from pydantic import Field
 
-from .responses import Answer, AxisValues, Coded, Number, Omittable
+from .responses import Answer, AxisValues, Coded, Number, Omittable, RecipeRef
 
 
 class FacingSummary(Answer):
@@ -107,6 +107,8 @@ class PlanBrief(Answer):
     machine_hash: str
     summary: PlanSummary = Field(description="n_layers, n_cycles, duration_s, cycle_s and "
                                              "interpolation of the summary")
+    recipe: Omittable[RecipeRef] = Field(None, description="the recipe version it was planned "
+                                                           "from; absent: planned from a request")
 
 
 class PlanList(Answer):
@@ -116,11 +118,13 @@ class PlanList(Answer):
 class PlanCreated(Answer):
     id: str
     summary: PlanSummary
+    recipe: Omittable[RecipeRef] = None
 
 
 class PlanRecord(Answer):
     id: str
     created_at: Number
+    recipe: Omittable[RecipeRef] = None
     machine_hash: str = Field(description="hash of the machine config it was planned for")
     request: dict[str, Any] = Field(description="the plan request as given")
     summary: PlanSummary

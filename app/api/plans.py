@@ -50,8 +50,11 @@ def _brief(row: dict) -> dict:
     s = row["summary"]
     keys = ("n_layers", "n_cycles", "duration_s", "cycle_s", "interpolation")
     shape = ((row.get("request") or {}).get("mold") or {}).get("shape")
-    return {"id": row["id"], "created_at": row["created_at"], "shape": shape,
-            "machine_hash": row["machine_hash"], "summary": {k: s[k] for k in keys if k in s}}
+    brief = {"id": row["id"], "created_at": row["created_at"], "shape": shape,
+             "machine_hash": row["machine_hash"], "summary": {k: s[k] for k in keys if k in s}}
+    if row.get("recipe"):
+        brief["recipe"] = row["recipe"]
+    return brief
 
 
 DISCONNECT_POLL_S = 0.25  # how often a planning request checks that its client is still there
@@ -67,10 +70,19 @@ async def create_plan(http: Request, body: PlanRequest, ctx: Context = Depends(g
     over the service's work limits is refused (422, naming the field and the ``[service]``
     key) before planning. Planning runs in the planner worker; a refused request stores
     nothing, and neither does one whose client goes away (the planning is stopped)."""
+    return await plan_request(http, body, ctx)
+
+
+async def plan_request(http: Request, body: PlanRequest, ctx: Context,
+                       recipe: dict | None = None) -> Response:
+    """Plan ``body`` in the planner worker while watching the client (gone: the planning is
+    stopped, nothing stored); 201 with the new plan, recorded with ``recipe`` ({id, name,
+    version}) when it comes from one."""
     request = body.model_dump(mode="json")
     job = body.to_job()
     cancel = threading.Event()
-    task = asyncio.ensure_future(run_in_threadpool(ctx.library.create, request, job, cancel))
+    task = asyncio.ensure_future(run_in_threadpool(ctx.library.create, request, job, cancel,
+                                                   recipe))
     try:
         while True:
             done, _ = await asyncio.wait({task}, timeout=DISCONNECT_POLL_S)

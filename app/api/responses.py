@@ -198,6 +198,12 @@ class StreamDrive(Answer):
     tpdo_age_cycles: int | None
 
 
+class RecipeRef(Answer):
+    id: str
+    name: str = Field(description="the recipe's name at that version")
+    version: int
+
+
 class JobRecord(Reasoned):
     id: str
     plan_id: str
@@ -209,6 +215,8 @@ class JobRecord(Reasoned):
     last_completed_layer: int
     last_cycle_acked: int
     stats: dict[str, Any] = Field(description="final timing and, when faulted, the cause")
+    recipe: Omittable[RecipeRef] = Field(None, description="the recipe version its plan was "
+                                                           "made from, if any")
 
 
 class JobStatus(JobRecord):

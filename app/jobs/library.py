@@ -57,8 +57,10 @@ class PlanLibrary:
         self.budget_bytes = budget_bytes
         self.min_free_bytes = min_free_bytes
 
-    def create(self, request: dict, job, cancel: threading.Event | None = None) -> dict:
-        """Plan ``job`` (the request's value objects), store it, return ``{id, summary}``.
+    def create(self, request: dict, job, cancel: threading.Event | None = None,
+               recipe: dict | None = None) -> dict:
+        """Plan ``job`` (the request's value objects), store it, return ``{id, summary}``
+        (and ``recipe``: the {id, name, version} it was planned from, recorded with it).
 
         Raises the planning errors (InvalidRequest, InfeasiblePlan …) with nothing stored;
         a request over the work limits is refused before planning. ``cancel`` set (the client
@@ -78,7 +80,8 @@ class PlanLibrary:
         try:
             save_plan(plan, folder, fmt="npz", request=request, config_hash=self.machine_hash)
             _private(folder)
-            self.storage.add_plan(plan_id, request, self.machine_hash, plan.summary, str(folder))
+            self.storage.add_plan(plan_id, request, self.machine_hash, plan.summary, str(folder),
+                                  recipe)
         except OSError as exc:  # save_plan leaves nothing half-written behind
             why = unwritable(exc)
             if why is None:
@@ -91,7 +94,10 @@ class PlanLibrary:
         self._remember(plan_id, plan)
         self.prune()
         self.keep_budget(plan_id)
-        return {"id": plan_id, "summary": plan.summary}
+        made: dict = {"id": plan_id, "summary": plan.summary}
+        if recipe is not None:
+            made["recipe"] = recipe
+        return made
 
     def remove_partial(self) -> list[str]:
         """Remove what a plan write cut short left behind (``.p-<id>.tmp-*``: the service was

@@ -4,7 +4,7 @@ Tables: ``plans`` (request, machine-config hash, summary, files directory), ``jo
 state, last completed layer, last cycle acknowledged by the drives), ``job_states`` (the state
 history with timestamps and reasons), ``checkpoints`` (one row per finished layer, committed at
 the layer boundary), ``faults`` and ``audit`` (every motion command: who, role, when, what,
-result).
+result), ``recipes`` and ``recipe_versions`` (:mod:`app.storage.recipes`).
 
 One connection guarded by a lock: writes are small and rare (state changes, one checkpoint per
 layer), so a single writer is simpler and safe across the API threads and the job runner thread.
@@ -28,6 +28,7 @@ from typing import Any, TypeAlias
 
 from ..reasons import Reason
 from .datadir import DB_NAME, FILE_MODE, StorageError, check_data_dir, corrupt_message, move_aside
+from .recipes import RecipeTables
 from .schema import ALARM_STATES, SCHEMA, add_missing_columns
 from .writes import Statement, StorageFull, Transactions, WriteQueue
 
@@ -42,7 +43,7 @@ def new_id(prefix: str) -> str:
     return f"{prefix}-{uuid.uuid4().hex[:12]}"
 
 
-class Storage(Transactions):
+class Storage(Transactions, RecipeTables):
     """The service's database. Every method is one transaction; thread-safe."""
 
     def __init__(self, path: str | Path | None) -> None:
@@ -66,6 +67,8 @@ class Storage(Transactions):
             self._db.execute("PRAGMA foreign_keys=ON")
             self._db.executescript(SCHEMA)
             add_missing_columns(self._db)
+            if self.path is not None:
+                self.seed_recipes(new_id)
             if self.path is not None:
                 for extra in ("-wal", "-shm"):
                     f = self.path.with_name(self.path.name + extra)
@@ -109,11 +112,13 @@ class Storage(Transactions):
 
     # -- plans --------------------------------------------------------------------------------
     def add_plan(self, plan_id: str, request: dict, machine_hash: str, summary: dict,
-                 files_dir: str) -> None:
+                 files_dir: str, recipe: dict | None = None) -> None:
+        """``recipe``: {id, name, version} of the recipe version it was planned from."""
         self._tx([("INSERT INTO plans (id, created_at, request_json, machine_hash, summary_json,"
-                   " files_dir) VALUES (?,?,?,?,?,?)",
+                   " files_dir, recipe_json) VALUES (?,?,?,?,?,?,?)",
                    (plan_id, time.time(), json.dumps(request), machine_hash,
-                    json.dumps(summary), str(files_dir)))])
+                    json.dumps(summary), str(files_dir),
+                    None if recipe is None else json.dumps(recipe)))])
 
     def get_plan(self, plan_id: str) -> dict[str, Any] | None:
         row = self._one("SELECT * FROM plans WHERE id=? AND deleted_at IS NULL", (plan_id,))
@@ -227,19 +232,19 @@ class Storage(Transactions):
                          (job_id,))
 
     def get_job(self, job_id: str) -> dict[str, Any] | None:
-        row = self._one("SELECT * FROM jobs WHERE id=?", (job_id,))
+        row = self._one(f"{_JOBS} WHERE jobs.id=?", (job_id,))
         return None if row is None else _job_row({**row, **self._overlay(job_id)})
 
     def list_jobs(self, limit: int = 100, offset: int = 0,
                   states: Iterable[str] | None = None) -> list[dict[str, Any]]:
         if states is None:
-            rows = self._all("SELECT * FROM jobs ORDER BY created_at DESC, id LIMIT ? OFFSET ?",
+            rows = self._all(f"{_JOBS} ORDER BY jobs.created_at DESC, jobs.id LIMIT ? OFFSET ?",
                              (limit, offset))
         else:
             st = list(states)
             marks = ",".join("?" * len(st))
-            rows = self._all(f"SELECT * FROM jobs WHERE state IN ({marks})"
-                             " ORDER BY created_at DESC LIMIT ? OFFSET ?", (*st, limit, offset))
+            rows = self._all(f"{_JOBS} WHERE jobs.state IN ({marks})"
+                             " ORDER BY jobs.created_at DESC LIMIT ? OFFSET ?", (*st, limit, offset))
         return [_job_row({**r, **self._overlay(r["id"])}) for r in rows]
 
     def job_history(self, job_id: str) -> list[dict[str, Any]]:
@@ -333,12 +338,23 @@ class Storage(Transactions):
 
 def _plan_row(row: dict) -> dict:
     row.pop("deleted_at", None)
+    recipe = row.pop("recipe_json", None)
+    if recipe:
+        row["recipe"] = json.loads(recipe)
     row["request"] = json.loads(row.pop("request_json"))
     row["summary"] = json.loads(row.pop("summary_json"))
     return row
 
 
+#: a job's row with the recipe its plan was made from
+_JOBS = ("SELECT jobs.*, plans.recipe_json AS plan_recipe FROM jobs"
+         " LEFT JOIN plans ON plans.id = jobs.plan_id")
+
+
 def _job_row(row: dict) -> dict:
+    recipe = row.pop("plan_recipe", None)
+    if recipe:
+        row["recipe"] = json.loads(recipe)
     row["stats"] = json.loads(row.pop("stats_json"))
     row["reason_args"] = json.loads(row["reason_args"] or "{}")
     return row

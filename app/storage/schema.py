@@ -81,6 +81,22 @@ CREATE TABLE IF NOT EXISTS audit (
     result TEXT NOT NULL,
     detail TEXT NOT NULL DEFAULT ''
 );
+CREATE TABLE IF NOT EXISTS recipes (
+    id TEXT PRIMARY KEY,
+    name TEXT NOT NULL,
+    created_at REAL NOT NULL,
+    deleted_at REAL
+);
+CREATE TABLE IF NOT EXISTS recipe_versions (
+    recipe_id TEXT NOT NULL REFERENCES recipes(id),
+    version INTEGER NOT NULL,
+    at REAL NOT NULL,
+    by TEXT NOT NULL,
+    name TEXT NOT NULL,
+    note TEXT NOT NULL DEFAULT '',
+    request_json TEXT NOT NULL,
+    PRIMARY KEY (recipe_id, version)
+);
 CREATE INDEX IF NOT EXISTS job_states_job ON job_states(job_id, id);
 """
 
@@ -94,7 +110,8 @@ _LATER_COLUMNS = (("plans", "deleted_at", "REAL"), ("faults", "cleared_at", "REA
                   ("job_states", "reason_code", "TEXT NOT NULL DEFAULT ''"),
                   ("job_states", "reason_args", "TEXT NOT NULL DEFAULT '{}'"),
                   ("faults", "message_code", "TEXT NOT NULL DEFAULT ''"),
-                  ("faults", "message_args", "TEXT NOT NULL DEFAULT '{}'"))
+                  ("faults", "message_args", "TEXT NOT NULL DEFAULT '{}'"),
+                  ("plans", "recipe_json", "TEXT"))
 
 #: the alarm states of ISA-18.2, from the fault's two facts: is its condition still present
 #: (not cleared), has an operator acknowledged it

@@ -3,11 +3,13 @@ see the preview, get a refused field's message next to the field, home, start a 
 progress and the live dot move, hold → held, resume, abort (confirmed) → aborted."""
 from __future__ import annotations
 
+import json
 from urllib.parse import urlparse
 
+import httpx
 import pytest
 
-from tests.api.support import OPERATOR
+from tests.api.support import OP, OPERATOR
 
 from .harness import boxes
 
@@ -36,10 +38,24 @@ def _refused_at(page, path: str) -> str:
     return page.text(f"{field} .err")
 
 
+def _recipe(page, shape: str) -> None:
+    """Choose the seed recipe of ``shape`` and wait for the form to be filled from it."""
+    page.wait_for(lambda: page.el("#recipe").get_attribute("data-loaded") == "yes",
+                  "the recipes listed")
+    page.js("const s = document.getElementById('recipe');"
+            "s.value = [...s.options].find(o => o.dataset.shape === arguments[0]).value;"
+            "s.dispatchEvent(new Event('change'))", shape)
+    page.wait_for(lambda: "as saved" in page.text("#recipe-state") and
+                  page.js("return document.getElementById('f-mold-shape').value") == shape,
+                  f"the form filled from the {shape} recipe")
+
+
 def _plan(page) -> str:
+    """Plan the form; the new plan's id once its result is shown (not a result shown before)."""
+    before = page.text("#result-id") if page.visible("#plan-result") else ""
     page.click("#plan-submit")
-    page.wait_for(lambda: page.visible("#plan-result") and page.text("#result-id"),
-                  "the plan result")
+    page.wait_for(lambda: page.visible("#plan-result") and page.text("#result-id") not in
+                  ("", before), "the plan result")
     return page.text("#result-id")
 
 
@@ -50,7 +66,8 @@ def test_sign_in_plan_the_readme_request_and_see_the_preview(serve, browser_fact
     page.sign_in(OPERATOR)
     assert page.text("#who") == "Operator"
     assert page.visible("#quickstop") and "not the emergency stop" in page.text("#quickstop").lower()
-    # the preset is the README's request, field by field
+    # the first recipe is the README's request, field by field
+    page.wait_for(lambda: "as saved" in page.text("#recipe-state"), "the first recipe loaded")
     for key, value in README_MOLD.items():
         if key == "center_mm":
             assert [page.js(f"return document.getElementById('f-mold-center_mm-{i}').value")
@@ -244,8 +261,7 @@ def test_a_brush_too_large_for_the_corners_is_refused_then_goes_round_them(serve
     size."""
     page = browser_factory().open(serve.url + "/")
     page.sign_in(OPERATOR)
-    page.js("const s = document.getElementById('preset'); s.value = 'rounded_rectangle';"
-            "s.dispatchEvent(new Event('change'))")
+    _recipe(page, "rounded_rectangle")
     _set_field(page, "cleaning.brush_diameter_mm", "260")
     why = _refused_at(page, "cleaning.brush_diameter_mm")
     assert "allow_uncleaned" in why and "strictly less than 240" in why, why
@@ -278,3 +294,72 @@ def test_a_brush_too_large_for_the_corners_is_refused_then_goes_round_them(serve
     page.js("document.getElementById('result-coverage').scrollIntoView()")
     page.shot("corners-coverage-zh")
     assert [e for e in page.errors() if "422" not in e] == []   # the refusal is a 422
+
+
+def test_recipe_to_plan_to_job_with_a_new_recipe_and_a_new_version(serve, browser_factory,
+                                                                   tmp_path):
+    """From a seed recipe, a changed field saved as a new recipe, planned (the result names it),
+    changed again and saved as its version 2, planned again; the plans list names each plan's
+    version, and a job started from the result runs that version."""
+    page = browser_factory().open(serve.url + "/")
+    page.sign_in(OPERATOR)
+    _recipe(page, "round")
+    _set_field(page, "cleaning.feed_mm_s", "150")
+    assert "changed here" in page.text("#recipe-state")
+    page.el("#recipe-name").send_keys("Round 900 slow")
+    page.click("#recipe-new")
+    page.wait_for(lambda: "Round 900 slow v1, as saved" in page.text("#recipe-state"),
+                  "the new recipe chosen")
+    first = _plan(page)
+    assert page.text("#result-recipe") == "from recipe Round 900 slow v1"
+    page.shot("recipe-planned")
+    _set_field(page, "cleaning.feed_mm_s", "140")
+    page.click("#recipe-version")
+    page.wait_for(lambda: "Round 900 slow v2, as saved" in page.text("#recipe-state"),
+                  "version 2 saved")
+    assert page.el("#recipe-export").get_attribute("href").endswith("/export?version=2")
+    second = _plan(page)
+    assert page.text("#result-recipe") == "from recipe Round 900 slow v2"
+    page.click('nav button[data-screen="plans"]')
+    page.wait_for(lambda: second in page.text("#plans-table tbody"), "the plans list")
+    text = page.text("#plans-table tbody")
+    assert "Round 900 slow v2" in text and "Round 900 slow v1" in text, text
+    page.shot("recipe-plans")
+    # the job: from the result of version 2
+    page.click("#plans-table tbody tr button")           # newest first: version 2's plan
+    page.wait_for(lambda: page.text("#result-id") == second, "the plan opened")
+    assert "as saved" in page.text("#recipe-state")
+    page.click("#plan-startjob")
+    page.wait_for(lambda: page.visible("#job-start"), "the job screen")
+    page.wait_for(lambda: "Round 900 slow v2" in page.js(
+        "const s = document.getElementById('job-plan'); return s.options[s.selectedIndex].text"),
+        "the plan chosen by its recipe")
+    page.click("#job-home")
+    page.wait_for(lambda: page.el("#job-drives").get_attribute("data-referenced") == "all",
+                  "every axis referenced")
+    page.click("#job-start")
+    page.wait_for(lambda: page.job_state() == "running", "state running")
+    jobs = httpx.get(f"{serve.url}/api/v1/jobs", headers=OP, timeout=10.0).json()["items"]
+    assert jobs[0]["recipe"]["name"] == "Round 900 slow" and jobs[0]["recipe"]["version"] == 2
+    assert jobs[0]["plan_id"] == second != first
+    page.click("#job-abort")
+    page.click("#abort-yes")
+    page.wait_for(lambda: page.job_state() == "aborted", "state aborted")
+    page.click('nav button[data-screen="plan"]')
+    # an exported file, renamed, comes back as a new recipe (the file input is ours to fill:
+    # the browser's own dialog cannot be driven headless)
+    rid = jobs[0]["recipe"]["id"]
+    exported = httpx.get(f"{serve.url}/api/v1/recipes/{rid}/export", headers=OP,
+                         timeout=10.0).json()
+    exported["name"] = "Round 900 slow (copy)"
+    path = tmp_path / "recipe.json"
+    path.write_text(json.dumps(exported))
+    page.js("document.getElementById('recipe-import').hidden = false")
+    page.el("#recipe-import").send_keys(str(path))
+    page.wait_for(lambda: "Round 900 slow (copy) v1, as saved" in page.text("#recipe-state"),
+                  "the imported recipe chosen")
+    page.js("const s = document.getElementById('lang'); s.value = 'zh';"
+            "s.dispatchEvent(new Event('change'))")
+    page.wait_for(lambda: page.text("#plan-submit") == "规划", "the Plan screen in Chinese")
+    page.shot("recipe-zh")
+    assert [e for e in page.errors() if "422" not in e] == []

@@ -95,7 +95,7 @@ def test_every_screen_in_both_languages_at_both_sizes(serve, browser_factory):
     page.wait_for(lambda: page.el("#plan-sketch").get_attribute("data-drawn") == "no",
                   "no sketch without the radius")
     page.shot("sketch-empty")
-    page.js("document.getElementById('preset').dispatchEvent(new Event('change'))")
+    page.js("document.getElementById('recipe').dispatchEvent(new Event('change'))")
 
     for lang in ("en", "zh"):
         _lang(page, lang)

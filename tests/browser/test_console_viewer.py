@@ -31,7 +31,7 @@ def test_viewer_sees_no_operator_control_and_forged_calls_are_refused(serve, bro
     assert page.text("#who") == "Viewer (read only)"
     controls = ["#quickstop", "#plan-submit", "#job-start", "#job-home", "#job-hold",
                 "#job-resume", "#job-abort", "#job-reset", "#drives-home", "#drives-reset",
-                "#compare-go"]
+                "#compare-go", "#recipe-version", "#recipe-new", "#recipe-name", "#recipe-import-pick"]
     for screen in ("plan", "job", "drives"):
         page.click(f'nav button[data-screen="{screen}"]')
         page.wait_for(lambda screen=screen: page.visible(f"#{screen}"), f"the {screen} screen")
@@ -50,6 +50,7 @@ def test_viewer_sees_no_operator_control_and_forged_calls_are_refused(serve, bro
 
     attempts = [("POST", "/quick-stop", None), ("POST", "/drives/home", {}),
                 ("POST", "/drives/z/home", {}),
+                ("POST", "/recipes", {"name": "v", "request": request_body("round")}),
                 ("POST", "/jobs", {"plan_id": plan.json()["id"]}),
                 ("POST", "/plans", request_body("round"))]
     for method, path, body in attempts:

@@ -2,8 +2,8 @@
 service started by ``scripts/serve`` (the README's first command): the README cannot drift
 from the product without this test failing.
 
-The only rewrites: the port (a free one instead of 8000), ``PLAN=p-…`` / ``JOB=j-…`` take the
-id from the previous answer, and the event stream ends after a few seconds instead of Ctrl-C.
+The only rewrites: the port (a free one instead of 8000), ``PLAN=p-…`` / ``JOB=j-…`` /
+``RECIPE=r-…`` take the id from the previous answer, and the event stream ends after a few seconds instead of Ctrl-C.
 """
 from __future__ import annotations
 
@@ -48,7 +48,7 @@ def to_script(lines: list[str], port: int) -> tuple[str, list[str]]:
             continue
         if not line.strip():
             continue
-        m = re.fullmatch(r"(PLAN|JOB)=([pj])-…\s*(#.*)?", line.strip())
+        m = re.fullmatch(r"(PLAN|JOB|RECIPE)=([pjr])-…\s*(#.*)?", line.strip())
         if m:
             line = f"{m.group(1)}=$(last_id {m.group(2)})"
         out.append(f"echo '@@ {len(commands)}'")
@@ -100,3 +100,8 @@ def test_readme_curl_tour_runs_as_written(serve, tmp_path):
     last = json.loads(answer(out, "curl -s -H \"$H\" $API/jobs/$JOB ").strip())
     assert last["state"] in ("running", "completed") and last["id"] == job["id"]
     assert last["percent"] > 0
+    recipes = json.loads(answer(out, "curl -s -H \"$H\" $API/recipes "))["items"]
+    assert len(recipes) == 3 and recipes[0]["id"].startswith("r-")
+    from_recipe = json.loads(answer(out, "curl -s -H \"$H\" -X POST $API/recipes/$RECIPE/plan"))
+    assert from_recipe["id"].startswith("p-") and from_recipe["recipe"] == {
+        "id": recipes[0]["id"], "name": recipes[0]["name"], "version": 1}

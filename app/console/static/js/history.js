@@ -17,6 +17,7 @@ export async function refreshPlansList(open) {
   const body = $("#plans-table tbody");
   body.replaceChildren(...shown.map((p) => h("tr", {},
     h("td", {}, when(p.created_at)), h("td", {}, p.id), h("td", {}, p.shape || "—"),
+    h("td", {}, recipeWords(p.recipe)),
     h("td", {}, String(p.summary.n_layers)), h("td", {}, num(p.summary.duration_s, 1, "s")),
     h("td", {}, p.summary.interpolation || "—"),
     h("td", {}, h("button", { type: "button", onclick: () => open(p.id) }, t("plans.open")),
@@ -24,6 +25,9 @@ export async function refreshPlansList(open) {
         t("plans.delete")) : null))));
   $("#plans-empty").hidden = shown.length > 0;
 }
+
+// a recipe version in words: "Plum blossom 6 × 500 v2", or "—"
+export const recipeWords = (r) => (r ? `${r.name} v${r.version}` : "—");
 
 async function remove(id, open) {
   if (!window.confirm(t("plans.delete_confirm", { id }))) return;
@@ -81,11 +85,12 @@ export async function refreshAlarms() {
   const changes = [];
   for (const j of jobs.items.slice(0, 10)) {
     const full = await api("GET", `/jobs/${j.id}`);
-    for (const c of full.history || []) changes.push([c.at, j.id, c.state, said(c)]);
+    for (const c of full.history || []) changes.push([c.at, j.id, c.state, said(c), j.recipe]);
   }
   changes.sort((a, b) => b[0] - a[0]);
-  table("#alarms-jobs", changes.map(([at, id, st, reason]) => h("tr", { class: ["faulted", "interrupted"].includes(st) ? "abnormal" : "" },
-    h("td", {}, when(at)), h("td", {}, id), h("td", {}, stateWord(st)), h("td", {}, reason || ""))));
+  table("#alarms-jobs", changes.map(([at, id, st, reason, rec]) => h("tr", { class: ["faulted", "interrupted"].includes(st) ? "abnormal" : "" },
+    h("td", {}, when(at)), h("td", {}, id), h("td", {}, recipeWords(rec)), h("td", {}, stateWord(st)),
+    h("td", {}, reason || ""))));
   table("#alarms-audit", audit.items.map((a) => h("tr", { class: a.result.startsWith("refused") ? "abnormal" : "" },
     h("td", {}, when(a.at)), h("td", {}, `${a.who} (${a.role})`), h("td", {}, a.action),
     h("td", {}, a.target || ""), h("td", {}, a.result), h("td", {}, a.detail || ""))));

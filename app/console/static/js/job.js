@@ -64,7 +64,8 @@ export async function refreshPlans(selected) {
   const sel = $("#job-plan");
   const { items } = await api("GET", "/plans?limit=100");
   sel.replaceChildren(h("option", { value: "" }, t("job.choose_plan")), ...items.map((p) => h("option", { value: p.id },
-    `${p.id} · ${t(`shape.${p.shape}`)} · ${t("job.n_layers", { n: p.summary.n_layers })} · ` +
+    `${p.id} · ${p.recipe ? `${p.recipe.name} v${p.recipe.version}` : t(`shape.${p.shape}`)} · ` +
+    `${t("job.n_layers", { n: p.summary.n_layers })} · ` +
     `${num(p.summary.duration_s, 0, "s")} · ${t(`method.${p.summary.interpolation}`)}`)));
   const want = chosen || job?.plan_id || "";
   sel.value = items.some((p) => p.id === want) ? want : "";

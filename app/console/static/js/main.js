@@ -2,7 +2,7 @@
 // indicator, the quick-stop button and the periodic refresh of the visible screen.
 import { $, $$, api, applyLabels, flash, onConnection, refusal, said, setOnline, state, t } from "./core.js";
 import { updateControls } from "./controls.js";
-import { initPlan, showResult, fill } from "./plan.js";
+import { fillFromPlan, initPlan, refreshRecipes, showResult } from "./plan.js";
 import { attach, attachLatest, currentJobId, currentJobSettled, initJob, refreshPlans } from "./job.js";
 import { initDrives, refreshDrives } from "./drives.js";
 import { initAlarms, initPlans, refreshAlarms, refreshPlansList } from "./history.js";
@@ -30,7 +30,7 @@ async function refreshScreen() {
 
 async function openPlan(id) {
   const plan = await api("GET", `/plans/${id}`);
-  fill(plan.request);
+  fillFromPlan(plan);
   showResult(plan);
   show("plan");
 }
@@ -43,6 +43,7 @@ function signedIn(session) {
   $("#who").textContent = t(`role.${session.role}`);
   updateControls(); // also shows the operator's controls
   refreshPlans().catch(() => {});
+  refreshRecipes().catch(() => {});
   attachLatest().catch(() => {});
   refreshScreen();
 }

@@ -1,5 +1,6 @@
-// Plan screen: the request form (every field, its unit and its rule in docs/request.md), presets for the
-// three shapes, the server's 422 next to the field it names, the result and a comparison.
+// Plan screen: the request form (every field, its unit and its rule in docs/request.md) filled
+// from a recipe (the service's /recipes: pick, save a new version or a new recipe, export,
+// import), the server's 422 next to the field it names, the result and a comparison.
 import { $, api, flash, h, isOperator, num, refusal, sayCode, state, t } from "./core.js";
 import { sectionSketch, sideView } from "./views.js";
 
@@ -30,20 +31,6 @@ export const FIELDS = [
   ["cleaning.allow_uncleaned", "bool", "", "on: corners too tight for the brush stay uncleaned; off: refused", null],
 ];
 
-const CLEANING = { brush_diameter_mm: 80, press_mm: 0, layer_pitch_mm: 60, depths_mm: null,
-  interpolation: "improved_bspline", waypoints_per_layer: 120, tolerance_mm: null,
-  feed_mm_s: 200, direction: "alternate", max_facing_error_deg: 0 };
-export const PRESETS = {
-  plum_blossom: { mold: { shape: "plum_blossom", petals: 6, r0_mm: 500, amplitude_mm: 50,
-    phase_deg: 0, height_mm: 300, taper_mm: 0, center_mm: [1000, 900], rim_z_mm: 500 },
-  cleaning: CLEANING },
-  round: { mold: { shape: "round", r0_mm: 450, height_mm: 300, taper_mm: 10,
-    center_mm: [1000, 900], rim_z_mm: 500 }, cleaning: CLEANING },
-  rounded_rectangle: { mold: { shape: "rounded_rectangle", width_mm: 900, depth_mm: 700,
-    corner_radius_mm: 120, height_mm: 300, taper_mm: 0, center_mm: [1000, 900], rim_z_mm: 500 },
-  cleaning: CLEANING },
-};
-
 const id = (path) => "f-" + path.replace(".", "-");
 // fields left empty are left out of the request: the service's default applies
 const DEFAULTED = new Set(["phase_deg", "max_facing_error_deg"]);
@@ -56,12 +43,15 @@ export function initPlan(planned) {
   onPlanned = planned;
   document.addEventListener("language-changed", () => {
     if (state.currentPlan) showResult(state.currentPlan, { scroll: false });
+    edited(dirty);            // the recipe line in the new language
   });
   const form = $("#plan-form");
-  const preset = $("#preset");
-  for (const k of Object.keys(PRESETS))
-    preset.append(h("option", { value: k, "data-t": `preset.${k}` }, t(`preset.${k}`)));
-  preset.addEventListener("change", () => fill(PRESETS[preset.value]));
+  $("#recipe").addEventListener("change", () => loadRecipe($("#recipe").value));
+  $("#recipe-version").addEventListener("click", () => saveRecipe(false));
+  $("#recipe-new").addEventListener("click", () => saveRecipe(true));
+  // the file input stays hidden (its own words are the browser's): a button of ours opens it
+  $("#recipe-import-pick").addEventListener("click", () => $("#recipe-import").click());
+  $("#recipe-import").addEventListener("change", importRecipe);
   const groups = { mold: $("#plan-mold"), cleaning: $("#plan-cleaning") };
   for (const [path, kind, unit, rule, shapes] of FIELDS) {
     const key = path.split(".")[1];
@@ -87,8 +77,84 @@ export function initPlan(planned) {
   form.addEventListener("submit", (e) => { e.preventDefault(); submit(); });
   form.addEventListener("input", sketch);
   form.addEventListener("change", sketch);
+  // a field typed in: the form is no longer the recipe's (recipe bar fields excepted)
+  for (const kind of ["input", "change"])
+    form.addEventListener(kind, (e) => { if (e.target.closest(".field")) edited(true); });
   $("#compare-go").addEventListener("click", compare);
-  fill(PRESETS.plum_blossom);
+  showShapeFields();
+}
+
+// ---- recipes: the form comes from one, and plans from it while it is unchanged ----
+let recipe = null;      // {id, name, version} the form was filled from
+let dirty = true;       // the form differs from it
+
+function edited(yes) {
+  dirty = yes;
+  const r = recipe;
+  $("#recipe-state").textContent = !r ? t("recipe.none")
+    : t(yes ? "recipe.changed" : "recipe.as_saved", { name: r.name, v: r.version });
+  $("#recipe-version").disabled = !r;
+  $("#recipe-export").hidden = !r;
+  if (r) $("#recipe-export").href = `/api/v1/recipes/${encodeURIComponent(r.id)}/export?version=${r.version}`;
+}
+
+export async function refreshRecipes(choose) {
+  const { items } = await api("GET", "/recipes");
+  const sel = $("#recipe");
+  sel.replaceChildren(h("option", { value: "", "data-t": "recipe.choose" }, t("recipe.choose")),
+    ...items.map((r) => h("option", { value: r.id, dataset: { shape: r.shape || "" } },
+      `${r.name} · v${r.version}`)));
+  const want = choose ?? recipe?.id ?? (items[0]?.id || "");
+  sel.value = items.some((r) => r.id === want) ? want : "";
+  if (choose !== undefined || (!recipe && dirty && sel.value)) await loadRecipe(sel.value);
+  sel.dataset.loaded = "yes";
+}
+
+async function loadRecipe(rid) {
+  if (!rid) { recipe = null; edited(true); return; }
+  try {
+    const r = await api("GET", `/recipes/${encodeURIComponent(rid)}`);
+    fill(r.request);
+    recipe = { id: r.id, name: r.name, version: r.version };
+    edited(false);
+  } catch (e) { flash(refusal(e), "alarm"); }
+}
+
+async function saveRecipe(asNew) {
+  if (!isOperator()) return;
+  const name = $("#recipe-name").value.trim();
+  try {
+    const r = asNew ? await api("POST", "/recipes", { name, note: $("#recipe-note").value, request: readForm() })
+      : await api("PUT", `/recipes/${encodeURIComponent(recipe.id)}`,
+        { request: readForm(), ...(name ? { name } : {}), ...($("#recipe-note").value ? { note: $("#recipe-note").value } : {}) });
+    flash(t("recipe.saved", { name: r.name, v: r.version }));
+    $("#recipe-name").value = ""; $("#recipe-note").value = "";
+    recipe = { id: r.id, name: r.name, version: r.version };
+    await refreshRecipes(r.id);
+  } catch (e) {
+    if (e.status === 422 && e.body?.field?.startsWith("request.")) showErrors({ ...e.body, field: e.body.field.slice(8) });
+    else flash(refusal(e), "alarm");
+  }
+}
+
+async function importRecipe(e) {
+  const file = e.target.files?.[0];
+  e.target.value = "";
+  if (!file) return;
+  try {
+    const out = await api("POST", "/recipes/import", JSON.parse(await file.text()));
+    flash(t(out.created ? "recipe.imported_new" : "recipe.imported_version",
+      { name: out.recipe.name, v: out.recipe.version }));
+    await refreshRecipes(out.recipe.id);
+  } catch (err) { flash(err instanceof SyntaxError ? t("recipe.not_json") : refusal(err), "alarm"); }
+}
+
+// the plan shown came from elsewhere (the plans list): the form is its request, no recipe's
+export function fillFromPlan(plan) {
+  fill(plan.request);
+  recipe = plan.recipe ? { ...plan.recipe } : null;
+  $("#recipe").value = recipe?.id ?? "";
+  edited(!plan.recipe);
 }
 
 function showShapeFields() {
@@ -180,7 +246,9 @@ async function submit() {
   const btn = $("#plan-submit");
   btn.disabled = true; btn.textContent = t("plan.planning");
   try {
-    const made = await api("POST", "/plans", readForm());
+    const made = recipe && !dirty
+      ? await api("POST", `/recipes/${encodeURIComponent(recipe.id)}/plan`, { version: recipe.version })
+      : await api("POST", "/plans", readForm());
     const plan = await api("GET", `/plans/${made.id}`);
     showResult(plan);
     onPlanned(plan);
@@ -235,6 +303,8 @@ export function showResult(plan, { scroll = true } = {}) {
   const box = $("#plan-result");
   box.hidden = false;
   $("#result-id").textContent = plan.id;
+  $("#result-recipe").textContent = plan.recipe
+    ? t("recipe.from", { name: plan.recipe.name, v: plan.recipe.version }) : "";
   $("#result-summary").replaceChildren(...summaryRows(sm).map(([k, v]) =>
     h("div.kv", {}, h("span", { "data-t": k }, t(k)), h("b", {}, v))));
   const warn = (sm.warnings || []).map((w, i) =>
