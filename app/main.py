@@ -68,6 +68,7 @@ def create_app(settings=None, data_dir: str | os.PathLike | None = None,
         jobs,
         machine,
         plans,
+        production,
         recipes,
         session,
         views,
@@ -109,7 +110,7 @@ def create_app(settings=None, data_dir: str | os.PathLike | None = None,
                                                           bind_host))
     app.include_router(health.router)
     for r in (plans.router, coverage.router, recipes.router, jobs.router, drives.router,
-              machine.router, session.router, views.router, alarms.router):
+              machine.router, production.router, session.router, views.router, alarms.router):
         app.include_router(r, prefix=API_PREFIX)
     app.include_router(console.router)  # the operator console at / (app/console/static)
     return app

@@ -141,6 +141,11 @@ class Imported(Answer):
     recipe: Recipe
 
 
+def _first_line(exc: ValueError) -> str:
+    lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
+    return " ".join(lines[1:3]) if len(lines) > 1 else (lines[0] if lines else "")
+
+
 def _stored(request: PlanRequest) -> dict[str, Any]:
     return request.model_dump(mode="json")
 
@@ -265,10 +270,14 @@ async def plan_recipe(http: Request, recipe_id: str, body: RecipePlan | None = N
                       ctx: Context = Depends(get_ctx),
                       who: Principal = Depends(operator)) -> Response:
     """The recipe's request with the placement's centre and rotation (a plum's ``phase_deg``)
-    in place of its own; the plan's record names the recipe and its version."""
+    in place of its own, and the brush's measured diameter (``POST /brush/change``; the press
+    kept) in place of the recipe's; the plan's record names the recipe and its version."""
     body = body or RecipePlan()
     row = _recipe(ctx, recipe_id, body.version)
     request = json.loads(json.dumps(row["request"]))
+    changes = ctx.storage.brush_changes(1)
+    if changes:
+        request["cleaning"]["brush_diameter_mm"] = changes[0]["diameter_mm"]
     place = body.placement
     if place is not None:
         if place.center_mm is not None:
@@ -282,8 +291,8 @@ async def plan_recipe(http: Request, recipe_id: str, body: RecipePlan | None = N
     try:
         plan_body = PlanRequest.model_validate(request)
     except ValueError as exc:
-        raise InvalidRequest(f"recipe {recipe_id} v{row['version']} with this placement is not "
-                             f"a valid request: {str(exc).splitlines()[0]}",
-                             field="placement") from None
+        raise InvalidRequest(f"recipe {recipe_id} v{row['version']} with this placement and the "
+                             f"brush of {request['cleaning']['brush_diameter_mm']:g} mm is not a "
+                             f"valid request: {_first_line(exc)}", field="placement") from None
     ref = {"id": recipe_id, "name": row["name"], "version": row["version"]}
     return await plan_request(http, plan_body, ctx, recipe=ref)

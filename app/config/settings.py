@@ -8,13 +8,14 @@ from __future__ import annotations
 
 import hashlib
 import math
+import re
 import sys
 import tomllib
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from drivers.config import BITRATES as CAN_BITRATES
 
@@ -184,12 +185,40 @@ class ServiceSection(_Strict):
     viewer_token: str | None = None
 
 
+class ProductionSection(_Strict):
+    shift_starts: list[str] = Field(
+        ["06:00", "14:00", "22:00"], min_length=1, max_length=6,
+        description="local times HH:MM at which the shifts begin, in the day's order; a shift "
+                    "runs to the next one's start (the last to the first one's, next day)")
+
+    @field_validator("shift_starts")
+    @classmethod
+    def _times(cls, v: list[str]) -> list[str]:
+        minutes = []
+        for text in v:
+            m = re.fullmatch(r"([01]\d|2[0-3]):([0-5]\d)", text)
+            if m is None:
+                raise ValueError(f"{text!r} is not a time HH:MM (00:00 … 23:59)")
+            minutes.append(int(m.group(1)) * 60 + int(m.group(2)))
+        if any(b <= a for a, b in zip(minutes, minutes[1:])):
+            raise ValueError(f"{v}: the shifts must begin in the day's order, each once")
+        return v
+
+
+class BrushSection(_Strict):
+    replace_after_h: float = Field(200.0, gt=0, le=100_000,
+                                   description="brush hours (the brush on the wall) after which "
+                                               "the console warns that it is due for a change")
+
+
 class MachineSettings(_Strict):
     machine: MachineSection
     axes: Axes
     kinematics: KinematicsSection
     bus: BusSection
     service: ServiceSection = ServiceSection()
+    production: ProductionSection = ProductionSection()
+    brush: BrushSection = BrushSection()
 
     @model_validator(mode="after")
     def _cross_checks(self) -> MachineSettings:
@@ -293,8 +322,10 @@ class MachineSettings(_Strict):
     def config_hash(self) -> str:
         """Stable hash of what a plan depends on (stored with every plan): machine, axes,
         kinematics and bus — not ``[service]`` (a new token, port or limit does not make the
-        stored plans foreign) and not the bus's waiting time-outs, which no plan depends on."""
-        exclude: dict[str, bool | set[str]] = {"service": True, "bus": set(BUS_TIMEOUT_KEYS)}
+        stored plans foreign), ``[production]`` or ``[brush]``, and not the bus's waiting
+        time-outs, which no plan depends on."""
+        exclude: dict[str, bool | set[str]] = {"service": True, "production": True,
+                                               "brush": True, "bus": set(BUS_TIMEOUT_KEYS)}
         return hashlib.sha256(self.model_dump_json(exclude=exclude).encode()).hexdigest()[:16]
 
 

@@ -4,7 +4,8 @@ Tables: ``plans`` (request, machine-config hash, summary, files directory), ``jo
 state, last completed layer, last cycle acknowledged by the drives), ``job_states`` (the state
 history with timestamps and reasons), ``checkpoints`` (one row per finished layer, committed at
 the layer boundary), ``faults`` and ``audit`` (every motion command: who, role, when, what,
-result), ``recipes`` and ``recipe_versions`` (:mod:`app.storage.recipes`).
+result), ``recipes`` and ``recipe_versions`` (:mod:`app.storage.recipes`), ``brush_changes``
+(:mod:`app.storage.production`).
 
 One connection guarded by a lock: writes are small and rare (state changes, one checkpoint per
 layer), so a single writer is simpler and safe across the API threads and the job runner thread.
@@ -28,6 +29,7 @@ from typing import Any, TypeAlias
 
 from ..reasons import Reason
 from .datadir import DB_NAME, FILE_MODE, StorageError, check_data_dir, corrupt_message, move_aside
+from .production import ProductionTables
 from .recipes import RecipeTables
 from .schema import ALARM_STATES, SCHEMA, add_missing_columns
 from .writes import Statement, StorageFull, Transactions, WriteQueue
@@ -43,7 +45,7 @@ def new_id(prefix: str) -> str:
     return f"{prefix}-{uuid.uuid4().hex[:12]}"
 
 
-class Storage(Transactions, RecipeTables):
+class Storage(Transactions, RecipeTables, ProductionTables):
     """The service's database. Every method is one transaction; thread-safe."""
 
     def __init__(self, path: str | Path | None) -> None:

@@ -97,6 +97,12 @@ CREATE TABLE IF NOT EXISTS recipe_versions (
     request_json TEXT NOT NULL,
     PRIMARY KEY (recipe_id, version)
 );
+CREATE TABLE IF NOT EXISTS brush_changes (
+    id INTEGER PRIMARY KEY AUTOINCREMENT,
+    at REAL NOT NULL,
+    by TEXT NOT NULL,
+    diameter_mm REAL NOT NULL
+);
 CREATE INDEX IF NOT EXISTS job_states_job ON job_states(job_id, id);
 """
 

@@ -16,7 +16,7 @@ from .harness import README_REQUEST, boxes
 pytestmark = pytest.mark.browser
 
 SIZES = ((1280, 800), (1024, 768))
-SCREENS = ("plan", "plans", "job", "drives", "alarms", "machine")
+SCREENS = ("plan", "plans", "job", "drives", "alarms", "production", "machine")
 
 CONTRAST = """
 const lum = (c) => { const [r, g, b] = c.match(/[\\d.]+/g).slice(0, 3).map((v) => {

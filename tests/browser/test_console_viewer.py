@@ -31,8 +31,9 @@ def test_viewer_sees_no_operator_control_and_forged_calls_are_refused(serve, bro
     assert page.text("#who") == "Viewer (read only)"
     controls = ["#quickstop", "#plan-submit", "#job-start", "#job-home", "#job-hold",
                 "#job-resume", "#job-abort", "#job-reset", "#drives-home", "#drives-reset",
-                "#compare-go", "#recipe-version", "#recipe-new", "#recipe-name", "#recipe-import-pick"]
-    for screen in ("plan", "job", "drives"):
+                "#compare-go", "#recipe-version", "#recipe-new", "#recipe-name", "#recipe-import-pick",
+                "#brush-change", "#brush-diameter"]
+    for screen in ("plan", "job", "drives", "production"):
         page.click(f'nav button[data-screen="{screen}"]')
         page.wait_for(lambda screen=screen: page.visible(f"#{screen}"), f"the {screen} screen")
         shown = [c for c in controls if page.visible(c)]
@@ -51,6 +52,7 @@ def test_viewer_sees_no_operator_control_and_forged_calls_are_refused(serve, bro
     attempts = [("POST", "/quick-stop", None), ("POST", "/drives/home", {}),
                 ("POST", "/drives/z/home", {}),
                 ("POST", "/recipes", {"name": "v", "request": request_body("round")}),
+                ("POST", "/brush/change", {"diameter_mm": 70}),
                 ("POST", "/jobs", {"plan_id": plan.json()["id"]}),
                 ("POST", "/plans", request_body("round"))]
     for method, path, body in attempts:

@@ -7,8 +7,9 @@ import { attach, attachLatest, currentJobId, currentJobSettled, initJob, refresh
 import { initDrives, refreshDrives } from "./drives.js";
 import { initAlarms, initPlans, refreshAlarms, refreshPlansList } from "./history.js";
 import { refreshMachine } from "./machine.js";
+import { initProduction, refreshProduction } from "./production.js";
 
-const SCREENS = ["plan", "plans", "job", "drives", "alarms", "machine"];
+const SCREENS = ["plan", "plans", "job", "drives", "alarms", "production", "machine"];
 let screen = "plan";
 
 function show(name) {
@@ -24,6 +25,7 @@ async function refreshScreen() {
     if (screen === "drives") await refreshDrives();
     else if (screen === "alarms") await refreshAlarms();
     else if (screen === "machine") await refreshMachine();
+    else if (screen === "production") await refreshProduction();
     else if (screen === "plans") await refreshPlansList(openPlan);
   } catch (e) { /* the connection indicator shows it */ }
 }
@@ -160,6 +162,7 @@ function init() {
   initDrives();
   initPlans(openPlan);
   initAlarms();
+  initProduction();
   $("#alarm-count").addEventListener("click", () => show("alarms"));
   document.addEventListener("alarms-changed", () => pollOnce().catch(() => {}));
   setLang(state.lang);
