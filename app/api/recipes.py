@@ -80,6 +80,8 @@ class Placement(BaseModel):
                                           description="the mold axis [x, y] found in the cell")
     phase_deg: float | None = Field(None, ge=-360, le=360,
                                     description="the plum's rotation found in the cell")
+    rim_z_mm: float | None = Field(None, ge=-10_000, le=10_000,
+                                   description="the rim's machine z found in the cell")
 
 
 class RecipePlan(BaseModel):
@@ -269,7 +271,8 @@ def import_recipe(body: RecipeFile, response: Response, ctx: Context = Depends(g
 async def plan_recipe(http: Request, recipe_id: str, body: RecipePlan | None = None,
                       ctx: Context = Depends(get_ctx),
                       who: Principal = Depends(operator)) -> Response:
-    """The recipe's request with the placement's centre and rotation (a plum's ``phase_deg``)
+    """The recipe's request with the placement's centre, rim height and rotation (a plum's
+    ``phase_deg``)
     in place of its own, and the brush's measured diameter (``POST /brush/change``; the press
     kept) in place of the recipe's; the plan's record names the recipe and its version."""
     body = body or RecipePlan()
@@ -282,6 +285,8 @@ async def plan_recipe(http: Request, recipe_id: str, body: RecipePlan | None = N
     if place is not None:
         if place.center_mm is not None:
             request["mold"]["center_mm"] = place.center_mm
+        if place.rim_z_mm is not None:
+            request["mold"]["rim_z_mm"] = place.rim_z_mm
         if place.phase_deg is not None:
             if request["mold"].get("shape") != "plum_blossom":
                 raise InvalidRequest(f"a {request['mold'].get('shape')} mold has no rotation to "

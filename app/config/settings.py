@@ -211,6 +211,12 @@ class BrushSection(_Strict):
                                                "the console warns that it is due for a change")
 
 
+class PlacementSection(_Strict):
+    max_residual_mm: float = Field(2.0, gt=0, le=100,
+                                   description="a placement fit whose worst touch is farther "
+                                               "than this from the fitted wall is refused")
+
+
 class MachineSettings(_Strict):
     machine: MachineSection
     axes: Axes
@@ -219,6 +225,7 @@ class MachineSettings(_Strict):
     service: ServiceSection = ServiceSection()
     production: ProductionSection = ProductionSection()
     brush: BrushSection = BrushSection()
+    placement: PlacementSection = PlacementSection()
 
     @model_validator(mode="after")
     def _cross_checks(self) -> MachineSettings:
@@ -322,10 +329,11 @@ class MachineSettings(_Strict):
     def config_hash(self) -> str:
         """Stable hash of what a plan depends on (stored with every plan): machine, axes,
         kinematics and bus — not ``[service]`` (a new token, port or limit does not make the
-        stored plans foreign), ``[production]`` or ``[brush]``, and not the bus's waiting
+        stored plans foreign), ``[production]``, ``[brush]`` or ``[placement]``, and not the bus's waiting
         time-outs, which no plan depends on."""
         exclude: dict[str, bool | set[str]] = {"service": True, "production": True,
-                                               "brush": True, "bus": set(BUS_TIMEOUT_KEYS)}
+                                               "brush": True, "placement": True,
+                                               "bus": set(BUS_TIMEOUT_KEYS)}
         return hashlib.sha256(self.model_dump_json(exclude=exclude).encode()).hexdigest()[:16]
 
 

@@ -1,4 +1,6 @@
-"""What the shift reports read from the service database, and the brush changes.
+"""What the shift reports read from the service database, the brush changes, and the touch
+points taught for a mold's placement (``placement_points``: kind ``wall`` or ``rim``, the
+brush centre in machine mm).
 
 ``brush_changes`` holds each change of the brush: when, who, and the diameter measured on the
 new brush. The reads gather, for a time window, the jobs touched in it with their state
@@ -33,6 +35,20 @@ class ProductionTables:
         """The latest changes first."""
         return self._all("SELECT at, by, diameter_mm FROM brush_changes ORDER BY id DESC"
                          " LIMIT ?", (limit,))
+
+    def add_touch(self, kind: str, xyz_mm: tuple[float, float, float], who: str) -> dict[str, Any]:
+        now = time.time()
+        self._tx([("INSERT INTO placement_points (at, by, kind, x_mm, y_mm, z_mm)"
+                   " VALUES (?,?,?,?,?,?)", (now, who, kind, *map(float, xyz_mm)))])
+        return self.touches()[-1]
+
+    def touches(self) -> list[dict[str, Any]]:
+        """The touch points in the order they were taught."""
+        return self._all("SELECT id, at, by, kind, x_mm, y_mm, z_mm FROM placement_points"
+                         " ORDER BY id")
+
+    def clear_touches(self) -> None:
+        self._tx([("DELETE FROM placement_points", ())])
 
     def production_rows(self, since: float) -> dict[str, list[dict[str, Any]]]:
         """Everything a report of the window from ``since`` needs: ``jobs`` (touched since,

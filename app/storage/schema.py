@@ -103,6 +103,15 @@ CREATE TABLE IF NOT EXISTS brush_changes (
     by TEXT NOT NULL,
     diameter_mm REAL NOT NULL
 );
+CREATE TABLE IF NOT EXISTS placement_points (
+    id INTEGER PRIMARY KEY AUTOINCREMENT,
+    at REAL NOT NULL,
+    by TEXT NOT NULL,
+    kind TEXT NOT NULL,
+    x_mm REAL NOT NULL,
+    y_mm REAL NOT NULL,
+    z_mm REAL NOT NULL
+);
 CREATE INDEX IF NOT EXISTS job_states_job ON job_states(job_id, id);
 """
 
