@@ -65,3 +65,70 @@ def test_a_recipe_job_is_counted_and_a_brush_change_recorded(own_serve, browser_
     audit = httpx.get(f"{api}/audit", headers=OP, timeout=10.0).json()["items"]
     assert any(a["action"] == "brush.change" and a["target"] == "79.2" for a in audit)
     assert page.errors() == []
+
+
+def _job_status(api: str, job_id: str) -> dict:
+    return httpx.get(f"{api}/jobs/{job_id}", headers=OP, timeout=10.0).json()
+
+
+def _wait(predicate, what: str, timeout: float = 120.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.2)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def test_teach_three_touches_while_held_on_the_wall_then_fit_and_plan(own_serve,
+                                                                      browser_factory):
+    """The README plum's job held three times on its contour (the brush against the wall): a
+    wall touch taught from the Plan screen each time; Fit and plan finds the recipe's own
+    placement (the job ran there) and plans it, and the result says so; in Chinese too."""
+    api = f"{own_serve.url}/api/v1"
+    page = browser_factory().open(own_serve.url + "/")
+    page.sign_in(OPERATOR)
+    page.wait_for(lambda: "as saved" in page.text("#recipe-state"), "the first recipe loaded")
+    plum = page.js("return document.getElementById('recipe').value")
+    plan = httpx.post(f"{api}/recipes/{plum}/plan", headers=OP, json={}, timeout=120.0).json()
+    assert httpx.post(f"{api}/drives/home", headers=OP, json={}, timeout=60.0).status_code == 200
+    job = httpx.post(f"{api}/jobs", headers=OP, json={"plan_id": plan["id"]}, timeout=30.0).json()
+    page.click("#placement summary")
+    page.wait_for(lambda: page.visible("#touch-wall"), "the touch buttons")
+    last = 0.0
+    for k in range(3):
+        _wait(lambda past=last: _job_status(api, job["id"]).get("layer") is not None and
+              _job_status(api, job["id"])["percent"] > past + 12, f"the job past {last + 12} %")
+        httpx.post(f"{api}/jobs/{job['id']}/hold", headers=OP, timeout=30.0)
+        _wait(lambda: _job_status(api, job["id"])["state"] == "held", "the job held")
+        page.click("#touch-wall")
+        page.wait_for(lambda n=k + 1: len(page.els("#touch-table tbody tr")) == n, f"touch {k + 1}")
+        last = _job_status(api, job["id"])["percent"]
+        httpx.post(f"{api}/jobs/{job['id']}/resume", headers=OP, timeout=30.0)
+    httpx.post(f"{api}/jobs/{job['id']}/abort", headers=OP, timeout=30.0)
+    _wait(lambda: _job_status(api, job["id"])["state"] == "aborted", "the job aborted")
+    assert "3 wall touches" in page.text("#touch-count")
+    before = page.text("#result-id") if page.visible("#plan-result") else ""
+    page.click("#touch-fit")
+    page.wait_for(lambda: "Fitted" in page.text("#touch-result"), "the fit")
+    page.wait_for(lambda: page.visible("#plan-result") and page.text("#result-id") not in
+                  ("", before), "the plan at the fit")
+    fit_text = page.text("#touch-result")
+    assert "centre (1,000." in fit_text or "centre (999." in fit_text, fit_text
+    assert page.text("#result-recipe").startswith("from recipe Plum blossom")
+    residuals = [r.text.split("\n") for r in page.els("#touch-table tbody tr")]
+    assert len(residuals) == 3
+    record = httpx.get(f"{api}/plans/{page.text('#result-id')}", headers=OP, timeout=10.0).json()
+    assert record["request"]["mold"]["center_mm"] == pytest.approx([1000, 900], abs=1.0)
+    page.shot("placement-fitted")
+    page.js("document.getElementById('placement').scrollIntoView()")
+    page.shot("placement-touches")
+    page.js("const s = document.getElementById('lang'); s.value = 'zh';"
+            "s.dispatchEvent(new Event('change'))")
+    page.wait_for(lambda: "模具实际位置" in page.text("#placement summary"), "Chinese")
+    page.wait_for(lambda: "已拟合" in page.text("#touch-result") and "模壁" in
+                  page.text("#touch-table tbody"), "the touches and the fit in Chinese")
+    page.js("document.getElementById('placement').scrollIntoView()")
+    page.shot("placement-zh")
+    assert page.errors() == []

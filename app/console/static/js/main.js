@@ -8,6 +8,7 @@ import { initDrives, refreshDrives } from "./drives.js";
 import { initAlarms, initPlans, refreshAlarms, refreshPlansList } from "./history.js";
 import { refreshMachine } from "./machine.js";
 import { initProduction, refreshProduction } from "./production.js";
+import { initPlacement } from "./placement.js";
 
 const SCREENS = ["plan", "plans", "job", "drives", "alarms", "production", "machine"];
 let screen = "plan";
@@ -163,6 +164,7 @@ function init() {
   initPlans(openPlan);
   initAlarms();
   initProduction();
+  initPlacement();
   $("#alarm-count").addEventListener("click", () => show("alarms"));
   document.addEventListener("alarms-changed", () => pollOnce().catch(() => {}));
   setLang(state.lang);

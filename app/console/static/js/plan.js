@@ -87,6 +87,10 @@ export function initPlan(planned) {
 // ---- recipes: the form comes from one, and plans from it while it is unchanged ----
 let recipe = null;      // {id, name, version} the form was filled from
 let dirty = true;       // the form differs from it
+// the recipe the form is (null when typed in or changed here): what a placement fit plans
+export const currentRecipe = () => (recipe && !dirty ? recipe : null);
+// a plan made elsewhere on this screen (the placement fit): shown and offered like our own
+export function planned(plan) { showResult(plan); onPlanned(plan); }
 
 function edited(yes) {
   dirty = yes;
