@@ -76,6 +76,9 @@ class RoundedRectangleMold(_MoldCommon):
     width_mm: Num = Field(gt=0, le=10_000, description="size along machine X [mm]")
     depth_mm: Num = Field(gt=0, le=10_000, description="size along machine Y [mm]")
     corner_radius_mm: Num = Field(ge=0, le=5000)
+    rotation_deg: Num = Field(0.0, ge=-180, le=180,
+                              description="turned ccw about the mold axis: the width lies along "
+                                          "this angle from machine X [deg]")
 
     @model_validator(mode="after")
     def _check(self) -> RoundedRectangleMold:

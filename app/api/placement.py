@@ -3,19 +3,23 @@ them (:mod:`app.planning.placement`), planned from in one step.
 
 A touch records where the brush centre is — the drives' actual position turned into machine
 millimetres, or a ``position_mm`` given by an integrator's own probe — as a ``wall`` touch (the
-brush against the wall, no press) or a ``rim`` touch (resting on the rim). The fit takes a
+brush against the wall, pressed as the recipe presses it: its ``press_mm``, 0 = just touching)
+or a ``rim`` touch (resting on the rim). A fit needs one wall touch more than its unknowns
+(centre and rotation: 4; a round mold's centre: 3), so that a bad touch shows in the
+residuals. The fit takes a
 recipe (its mold, and the brush last recorded by ``POST /brush/change`` or else the recipe's)
-or a mold with a brush diameter. A fit whose worst touch is farther from the fitted wall than
-``[placement] max_residual_mm`` is refused naming that touch.
+or a mold with a brush diameter, and fits its centre and rotation (a round mold: the centre).
+A fit whose worst touch is farther from the fitted wall than ``[placement] max_residual_mm``
+is refused naming that touch.
 """
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
 from fastapi import APIRouter, Depends, Request, Response
 from fastapi.concurrency import run_in_threadpool
-from pydantic import BaseModel, ConfigDict, Field, TypeAdapter
+from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 
 from ..auth.tokens import Principal
 from ..jobs.errors import NotReady
@@ -32,12 +36,16 @@ from .responses import Answer, Number
 router = APIRouter(tags=["placement"])
 
 
+#: a coordinate in machine mm: finite, within the machine files' ±10 000 mm
+Coord = Annotated[float, Field(ge=-10_000, le=10_000, allow_inf_nan=False)]
+
+
 class TouchRequest(BaseModel):
-    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, json_schema_extra={"examples": [
         {"kind": "wall"}, {"kind": "rim"}, {"kind": "wall", "position_mm": [1460.0, 900.0, 620.0]}]})
 
     kind: Literal["wall", "rim"] = "wall"
-    position_mm: list[float] | None = Field(
+    position_mm: list[Coord] | None = Field(
         None, min_length=3, max_length=3,
         description="the brush centre [x, y, z] in machine mm; default: where the drives are")
 
@@ -57,13 +65,13 @@ class TouchList(Answer):
 
 
 class FitRequest(BaseModel):
-    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, json_schema_extra={"examples": [
         {"recipe_id": "r-3f9c0a1b2d4e"}, {"recipe_id": "r-3f9c0a1b2d4e", "plan": True}]})
 
     recipe_id: str | None = Field(None, description="fit this recipe's mold (latest version)")
     mold: dict[str, Any] | None = Field(None, description="or this mold (the `mold` of a plan "
                                                           "request)")
-    brush_diameter_mm: float | None = Field(None, gt=0, le=2000,
+    brush_diameter_mm: float | None = Field(None, gt=0, le=2000, allow_inf_nan=False,
                                             description="with `mold`: the brush that touched")
     plan: bool = Field(False, description="also plan the recipe at the fitted placement")
 
@@ -75,7 +83,8 @@ class FittedTouch(Touch):
 
 class Fit(Answer):
     center_mm: list[Number]
-    phase_deg: Number | None = Field(description="a plum's fitted rotation; null: none fitted")
+    rotation_deg: Number | None = Field(description="the fitted rotation (a plum's phase_deg, a "
+                                                    "rectangle's rotation_deg); null: round")
     rim_z_mm: Number | None = Field(description="from the rim touches; null: none")
     worst_mm: Number
     max_residual_mm: Number = Field(description="[placement] max_residual_mm")
@@ -122,31 +131,37 @@ def clear_points(ctx: Context = Depends(get_ctx), who: Principal = Depends(opera
     return Response(status_code=204)
 
 
-def _mold_and_brush(ctx: Context, body: FitRequest) -> tuple[Any, float]:
+def _mold_and_brush(ctx: Context, body: FitRequest) -> tuple[Any, float, bool]:
+    """(the mold, the brush centre's distance from the wall it touches: radius − press, whether
+    the recipe goes round the corners its brush cannot reach)."""
     if (body.recipe_id is None) == (body.mold is None):
         raise InvalidRequest("give exactly one of recipe_id and mold", field="recipe_id")
     if body.recipe_id is not None:
         from .recipes import _recipe
 
         request = _recipe(ctx, body.recipe_id)["request"]
-        mold, brush = request["mold"], float(request["cleaning"]["brush_diameter_mm"])
+        clean = request["cleaning"]
+        mold, brush = request["mold"], float(clean["brush_diameter_mm"])
         changes = ctx.storage.brush_changes(1)
         if changes:
             brush = float(changes[0]["diameter_mm"])
+        press, allow = float(clean.get("press_mm") or 0.0), bool(clean.get("allow_uncleaned"))
     else:
         if body.brush_diameter_mm is None:
             raise InvalidRequest("with a mold, give the brush_diameter_mm that touched",
                                  field="brush_diameter_mm")
-        mold, brush = body.mold, body.brush_diameter_mm
+        mold, brush, press, allow = body.mold, body.brush_diameter_mm, 0.0, False
         if body.plan:
             raise InvalidRequest("plan needs a recipe_id", field="plan")
     try:
         m = TypeAdapter(MoldModel).validate_python(mold).model_dump()
-    except ValueError as exc:
-        raise InvalidRequest(f"not a mold: {str(exc).splitlines()[-1].strip()}",
-                             field="mold") from None
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        where = ".".join(str(x) for x in first["loc"])
+        raise InvalidRequest(f"not a mold: {where}: {first['msg']}",
+                             field=f"mold.{where}" if where else "mold") from None
     common = {k: m.pop(k) for k in ("height_mm", "taper_mm", "center_mm", "rim_z_mm")}
-    return make_mold(m.pop("shape"), **common, **m), brush
+    return make_mold(m.pop("shape"), **common, **m), brush / 2.0 - press, allow
 
 
 @router.post("/placement/fit", response_model=Fit,
@@ -154,13 +169,13 @@ def _mold_and_brush(ctx: Context, body: FitRequest) -> tuple[Any, float]:
              summary="fit the mold's centre (and a plum's rotation) to the touch points")
 async def fit(http: Request, body: FitRequest, ctx: Context = Depends(get_ctx),
               who: Principal = Depends(operator)) -> dict:
-    mold, brush = _mold_and_brush(ctx, body)
+    mold, offset, allow = _mold_and_brush(ctx, body)
     points = ctx.storage.touches()
     wall = [p for p in points if p["kind"] == "wall"]
     rim = [p for p in points if p["kind"] == "rim"]
     xyz = lambda rows: np.array([[p["x_mm"], p["y_mm"], p["z_mm"]] for p in rows])  # noqa: E731
-    found = await run_in_threadpool(fit_placement, mold, brush / 2.0, xyz(wall).reshape(-1, 3),
-                                    xyz(rim).reshape(-1, 3))
+    found = await run_in_threadpool(fit_placement, mold, offset, xyz(wall).reshape(-1, 3),
+                                    xyz(rim).reshape(-1, 3), allow)
     limit = ctx.settings.placement.max_residual_mm
     fitted = ([{**p, "residual_mm": round(float(r), 4)} for p, r in zip(wall, found.residuals_mm)]
               + [{**p, "residual_mm": round(float(r), 4)}
@@ -176,12 +191,12 @@ async def fit(http: Request, body: FitRequest, ctx: Context = Depends(get_ctx),
             f"{limit:g}: touch that place again (DELETE /placement/points clears them), or "
             "check that the recipe is this mold", field=f"points[{at}]")
     place: dict[str, Any] = {"center_mm": [round(float(v), 4) for v in found.center_mm]}
-    if found.phase_deg is not None:
-        place["phase_deg"] = round(found.phase_deg, 4)
+    if found.rotation_deg is not None:
+        place["rotation_deg"] = round(found.rotation_deg, 4)
     if found.rim_z_mm is not None:
         place["rim_z_mm"] = round(found.rim_z_mm, 4)
     out: dict[str, Any] = {
-        "center_mm": place["center_mm"], "phase_deg": place.get("phase_deg"),
+        "center_mm": place["center_mm"], "rotation_deg": place.get("rotation_deg"),
         "rim_z_mm": place.get("rim_z_mm"), "worst_mm": round(worst, 4), "max_residual_mm": limit,
         "points": fitted, "placement": place}
     if body.plan and body.recipe_id is not None:

@@ -10,6 +10,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from ..auth.tokens import Principal
 from ..jobs.production import MAX_DAYS, brush_life, make_report
+from ..jobs.states import ACTIVE
 from .deps import Context, audited, get_ctx, operator, viewer
 from .errors import error_responses
 from .responses import Answer, Number, RecipeRef
@@ -64,10 +65,10 @@ class Production(Answer):
 
 
 class BrushChange(BaseModel):
-    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
-        {"diameter_mm": 79.4}]})
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, json_schema_extra={
+        "examples": [{"diameter_mm": 79.4}]})
 
-    diameter_mm: float = Field(gt=0, le=2000, description="measured on the new brush [mm]; "
+    diameter_mm: float = Field(gt=0, le=2000, allow_inf_nan=False, description="measured on the new brush [mm]; "
                                                           "plans from recipes use it")
 
 
@@ -75,7 +76,7 @@ def current_brush(ctx: Context) -> dict[str, Any]:
     """The brush's life now (:func:`app.jobs.production.brush_life`) and its latest changes."""
     changes = ctx.storage.brush_changes()
     last = changes[0] if changes else None
-    layers = ctx.storage.production_rows(last["at"] if last else 0.0)["layers"]
+    layers = ctx.storage.finished_layers(last["at"] if last else 0.0)
     return {**brush_life(layers, last, ctx.settings.brush.replace_after_h), "changes": changes}
 
 
@@ -86,7 +87,7 @@ def get_production(days: int = Query(7, ge=1, le=MAX_DAYS),
                    ctx: Context = Depends(get_ctx), _: Principal = Depends(viewer)) -> dict:
     now = time.time()
     starts = ctx.settings.production.shift_starts
-    rows = ctx.storage.production_rows(now - (days + 1) * 86_400.0)
+    rows = ctx.storage.production_rows(now - (days + 1) * 86_400.0, [s.value for s in ACTIVE])
     return {"shift_starts": starts, **make_report(rows, now=now, days=days, shift_starts=starts),
             "brush": current_brush(ctx)}
 

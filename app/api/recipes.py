@@ -10,8 +10,10 @@ from __future__ import annotations
 
 import json
 import re
+import sqlite3
 import time
-from typing import Any
+from collections.abc import Callable
+from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, Query, Request, Response
 from pydantic import BaseModel, ConfigDict, Field, field_validator
@@ -19,6 +21,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 from ..auth.tokens import Principal
 from ..jobs.errors import NotFound, quoted_id
 from ..planning.errors import InvalidRequest
+from ..planning.mold import ROTATION_KEY
 from ..schemas import PlanRequest
 from ..storage.database import new_id
 from ..storage.recipes import SEEDS
@@ -68,25 +71,29 @@ class RecipeFile(_Named):
     model_config = ConfigDict(extra="ignore")
 
     format: str = Field(EXPORT_FORMAT, description=f"{EXPORT_FORMAT!r}")
+    format_version: int = Field(EXPORT_VERSION, ge=1,
+                                description=f"at most {EXPORT_VERSION}, this service's")
     name: str = Field(min_length=1, max_length=NAME_MAX)
-    note: str = Field("", max_length=NOTE_MAX)
+    note: str | None = Field(None, max_length=NOTE_MAX,
+                             description="left out: a new version keeps the recipe's note")
     request: PlanRequest
 
 
 class Placement(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
-    center_mm: list[float] | None = Field(None, min_length=2, max_length=2,
+    center_mm: list[Annotated[float, Field(ge=-10_000, le=10_000)]] | None = Field(None, min_length=2, max_length=2,
                                           description="the mold axis [x, y] found in the cell")
-    phase_deg: float | None = Field(None, ge=-360, le=360,
-                                    description="the plum's rotation found in the cell")
+    rotation_deg: float | None = Field(None, ge=-360, le=360,
+                                       description="the mold's rotation found in the cell: a "
+                                                   "plum's phase_deg, a rectangle's rotation_deg")
     rim_z_mm: float | None = Field(None, ge=-10_000, le=10_000,
                                    description="the rim's machine z found in the cell")
 
 
 class RecipePlan(BaseModel):
     model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
-        {}, {"version": 2}, {"placement": {"center_mm": [1003.5, 897.2]}}]})
+        {}, {"version": 2}, {"placement": {"center_mm": [1003.5, 897.2], "rotation_deg": 2.5}}]})
 
     version: int | None = Field(None, ge=1, description="default: the latest")
     placement: Placement | None = None
@@ -165,8 +172,22 @@ def _recipe(ctx: Context, recipe_id: str, version: int | None = None) -> dict[st
 def _unique(ctx: Context, name: str, other_than: str | None = None) -> None:
     found = ctx.storage.recipe_named(name)
     if found is not None and found != other_than:
-        raise InvalidRequest(f"a recipe named {name!r} exists ({found}); edit it to make a new "
-                             "version", field="name")
+        raise _taken(name, found)
+
+
+def _taken(name: str, found: str | None = None) -> InvalidRequest:
+    which = f" ({found})" if found else ""
+    return InvalidRequest(f"a recipe named {name!r} exists{which}; edit it to make a new "
+                          "version", field="name")
+
+
+def _named_write(name: str, write: Callable[[], dict]) -> dict:
+    """``write()``, a name another request took meanwhile refused like a taken one (the
+    database keeps names unique among the recipes not deleted)."""
+    try:
+        return write()
+    except sqlite3.IntegrityError:
+        raise _taken(name) from None
 
 
 @router.get("/recipes", response_model=RecipeList, responses=error_responses(401, 403),
@@ -181,8 +202,8 @@ def create_recipe(body: NewRecipe, ctx: Context = Depends(get_ctx),
                   who: Principal = Depends(operator)) -> dict:
     def make() -> dict:
         _unique(ctx, body.name)
-        return ctx.storage.add_recipe(new_id("r"), body.name, body.note, _stored(body.request),
-                                      who.name)
+        return _named_write(body.name, lambda: ctx.storage.add_recipe(
+            new_id("r"), body.name, body.note, _stored(body.request), who.name))
     return audited(ctx, who, "recipe.create", body.name, {"name": body.name}, make)
 
 
@@ -200,12 +221,16 @@ def get_recipe(recipe_id: str, version: int | None = Query(None, ge=1),
 def edit_recipe(recipe_id: str, body: RecipeEdit, ctx: Context = Depends(get_ctx),
                 who: Principal = Depends(operator)) -> dict:
     def edit() -> dict:
+        if body.name is None and body.note is None and body.request is None:
+            raise InvalidRequest("nothing to change: give a name, a note or a request",
+                                 field="request")
         now = _recipe(ctx, recipe_id)
         name = body.name if body.name is not None else now["name"]
         _unique(ctx, name, other_than=recipe_id)
         request = _stored(body.request) if body.request is not None else now["request"]
         note = body.note if body.note is not None else now["note"]
-        return ctx.storage.add_recipe_version(recipe_id, name, note, request, who.name)
+        return _named_write(name, lambda: ctx.storage.add_recipe_version(
+            recipe_id, name, note, request, who.name))
     return audited(ctx, who, "recipe.edit", recipe_id[:64],
                    body.model_dump(exclude={"request"}, exclude_none=True), edit)
 
@@ -248,19 +273,23 @@ def import_recipe(body: RecipeFile, response: Response, ctx: Context = Depends(g
     if body.format != EXPORT_FORMAT:
         raise InvalidRequest(f"not a recipe file: format {body.format!r}, expected "
                              f"{EXPORT_FORMAT!r}", field="format")
+    if body.format_version > EXPORT_VERSION:
+        raise InvalidRequest(f"recipe file format_version {body.format_version} is newer than "
+                             f"this service reads ({EXPORT_VERSION})", field="format_version")
     request = _stored(body.request)
 
     def bring_in() -> dict:
         found = ctx.storage.recipe_named(body.name)
         if found is None:
             response.status_code = 201
-            return {"created": True, "recipe": ctx.storage.add_recipe(
-                new_id("r"), body.name, body.note, request, who.name)}
+            return {"created": True, "recipe": _named_write(body.name, lambda: ctx.storage.add_recipe(
+                new_id("r"), body.name, body.note or "", request, who.name))}
         now = _recipe(ctx, found)
-        if now["request"] == request and now["note"] == body.note:
+        note = now["note"] if body.note is None else body.note
+        if now["request"] == request and now["note"] == note:
             return {"created": False, "recipe": now}
         return {"created": False, "recipe": ctx.storage.add_recipe_version(
-            found, body.name, body.note, request, who.name)}
+            found, body.name, note, request, who.name)}
     return audited(ctx, who, "recipe.import", body.name, {"name": body.name}, bring_in)
 
 
@@ -272,7 +301,7 @@ async def plan_recipe(http: Request, recipe_id: str, body: RecipePlan | None = N
                       ctx: Context = Depends(get_ctx),
                       who: Principal = Depends(operator)) -> Response:
     """The recipe's request with the placement's centre, rim height and rotation (a plum's
-    ``phase_deg``)
+    ``phase_deg``, a rectangle's ``rotation_deg``)
     in place of its own, and the brush's measured diameter (``POST /brush/change``; the press
     kept) in place of the recipe's; the plan's record names the recipe and its version."""
     body = body or RecipePlan()
@@ -287,12 +316,13 @@ async def plan_recipe(http: Request, recipe_id: str, body: RecipePlan | None = N
             request["mold"]["center_mm"] = place.center_mm
         if place.rim_z_mm is not None:
             request["mold"]["rim_z_mm"] = place.rim_z_mm
-        if place.phase_deg is not None:
-            if request["mold"].get("shape") != "plum_blossom":
+        if place.rotation_deg is not None:
+            key = ROTATION_KEY.get(request["mold"].get("shape"))
+            if key is None:
                 raise InvalidRequest(f"a {request['mold'].get('shape')} mold has no rotation to "
-                                     "place; leave placement.phase_deg out",
-                                     field="placement.phase_deg")
-            request["mold"]["phase_deg"] = place.phase_deg
+                                     "place; leave placement.rotation_deg out",
+                                     field="placement.rotation_deg")
+            request["mold"][key] = place.rotation_deg
     try:
         plan_body = PlanRequest.model_validate(request)
     except ValueError as exc:

@@ -214,11 +214,20 @@ def make_brush_contour(mold: Mold, depth_mm: float, offset_mm: float,
     if not allow_uncleaned:
         return plain
     f = fillet_mm(offset_mm)
-    trims = find_trims(plain.section, offset_mm + f)
+    # a corner the brush reaches (its radius between the offset and the offset + fillet) folds
+    # the wider offset too, but is cleaned: only the corners the brush itself cannot reach
+    trims = tuple(t for t in find_trims(plain.section, offset_mm + f)
+                  if _unreachable(plain.section, t, offset_mm))
     if not trims:
         return plain
     return TrimmedContour(plain.section, plain.offset_mm, plain.depth_mm, plain.z_mm,
                           trims, f)
+
+
+def _unreachable(section: Section, trim: Trim, offset_mm: float) -> bool:
+    """Whether the wall between the trim's ends bends tighter than the brush offset anywhere."""
+    u = np.linspace(trim.u_from, trim.u_to, 2049)
+    return bool(np.max(section.curvature(u)) * offset_mm >= 1.0)
 
 
 def _folds(section: Section, radius: float) -> list[tuple[float, float]]:

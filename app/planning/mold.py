@@ -9,7 +9,8 @@ Shapes (nominal half-size ``h`` at the rim):
 * ``plum_blossom`` — polar ``r(θ) = r0 + A·cos(n(θ − phase))``; nominal half-size ``r0``.
 * ``round`` — ``r(θ) = r0``.
 * ``rounded_rectangle`` — ``width_mm`` along X, ``depth_mm`` along Y, corner radius ``rc``;
-  nominal half-sizes ``width/2`` and ``depth/2``.
+  nominal half-sizes ``width/2`` and ``depth/2``; ``rotation_deg`` (default 0) turns it ccw
+  about the mold axis (the width then lies along that angle).
 
 Taper: every nominal half-size shrinks linearly, ``h(d) = h − taper_mm·d/height_mm`` (positive
 taper = narrower at the bottom; ``taper_mm`` is the change of the half-size, i.e. of the radius,
@@ -201,13 +202,15 @@ class PolarSection(Section):
 
 @dataclass(frozen=True)
 class RoundedRectSection(Section):
-    """Rounded rectangle, half sizes hx (X), hy (Y), corner radius rc > 0; u = arc length [mm]
-    from (cx + hx, cy), ccw. Pieces: ½ right side, 4 × (corner, side), ½ right side."""
+    """Rounded rectangle, half sizes hx (along the width), hy, corner radius rc > 0, turned by
+    ``rotation`` [rad] ccw about its centre; u = arc length [mm] from the middle of the +width
+    side, ccw. Pieces: ½ right side, 4 × (corner, side), ½ right side."""
 
     center: FloatArray
     hx: float
     hy: float
     rc: float
+    rotation: float = 0.0
     period: float = field(init=False)
     _starts: FloatArray = field(init=False, repr=False)
     _pieces: tuple[_Piece, ...] = field(init=False, repr=False)
@@ -253,7 +256,19 @@ class RoundedRectSection(Section):
                 vec = [np.stack([c, sn], 1), np.stack([-sn, c], 1),
                        -np.stack([c, sn], 1), np.stack([sn, -c], 1)][k]
                 out[sel] = (np.asarray(a) if k == 0 else 0.0) + rk * vec
+        if self.rotation:
+            c, sn = np.cos(self.rotation), np.sin(self.rotation)
+            out = out @ np.array([[c, sn], [-sn, c]])       # rows turned ccw by the rotation
         return out
+
+    def to_local(self, xy: ArrayLike) -> FloatArray:
+        """Machine points (n, 2) [mm] in the rectangle's own axes, relative to its centre."""
+        rel: FloatArray = np.asarray(xy, dtype=float).reshape(-1, 2) - self.center
+        if not self.rotation:
+            return rel
+        c, sn = np.cos(self.rotation), np.sin(self.rotation)
+        local: FloatArray = rel @ np.array([[c, -sn], [sn, c]])
+        return local
 
     def max_curvature(self) -> tuple[float, float]:
         return 1.0 / self.rc, float(self._starts[1] + 0.25 * np.pi * self.rc)
@@ -268,8 +283,9 @@ class RoundedRectSection(Section):
         return float(self.rc)
 
     def support_parameter(self, angle_rad: float) -> float:
-        """Exact: mid-side for axis directions, else the corner point with that normal."""
-        a = float(np.mod(angle_rad, 2 * np.pi))
+        """Exact: mid-side for the rectangle's own axis directions, else the corner point with
+        that normal."""
+        a = float(np.mod(angle_rad - self.rotation, 2 * np.pi))
         quarter = a / (0.5 * np.pi)
         qi = int(np.round(quarter))
         if abs(quarter - qi) < 1e-12:      # +X, +Y, -X, -Y: middle of a side
@@ -314,19 +330,22 @@ class Mold:
             return PolarSection(c, p["r0_mm"] - t, p["amplitude_mm"], int(p["petals"]),
                                 np.deg2rad(p.get("phase_deg", 0.0)))
         return RoundedRectSection(c, p["width_mm"] / 2 - t, p["depth_mm"] / 2 - t,
-                                  p["corner_radius_mm"])
+                                  p["corner_radius_mm"], np.deg2rad(p.get("rotation_deg", 0.0)))
 
+
+#: the parameter that turns a shape about the mold axis [deg]; a round mold has none
+ROTATION_KEY = {"plum_blossom": "phase_deg", "rounded_rectangle": "rotation_deg"}
 
 _PARAMS = {"plum_blossom": ({"petals", "r0_mm", "amplitude_mm"}, {"phase_deg"}),
            "round": ({"r0_mm"}, set()),
-           "rounded_rectangle": ({"width_mm", "depth_mm", "corner_radius_mm"}, set())}
+           "rounded_rectangle": ({"width_mm", "depth_mm", "corner_radius_mm"}, {"rotation_deg"})}
 
 
 def make_mold(shape: str, *, height_mm: float, center_mm: ArrayLike = (0.0, 0.0),
               rim_z_mm: float = 0.0, taper_mm: float = 0.0, **params: float) -> Mold:
     """Build a ``Mold``. ``params`` per shape (see module doc): plum_blossom(petals, r0_mm,
     amplitude_mm, phase_deg=0), round(r0_mm), rounded_rectangle(width_mm, depth_mm,
-    corner_radius_mm). Values are trusted (validated at the door) except that the shape must
+    corner_radius_mm, rotation_deg=0). Values are trusted (validated at the door) except that the shape must
     stay a simple closed curve at every depth."""
     if shape not in _PARAMS:
         raise InvalidRequest(f"unknown shape {shape!r}; expected one of {SHAPES}", field="mold.shape")

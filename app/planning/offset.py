@@ -162,7 +162,7 @@ def contour_deviation(contour: OffsetContour, xy: ArrayLike, *, exact: bool = Tr
         dist: FloatArray = np.abs(np.linalg.norm(xy - s.center, axis=1) - (s.r0 - o))
         return dist
     if exact and isinstance(s, RoundedRectSection):
-        rel = np.abs(xy - s.center)
+        rel = np.abs(s.to_local(xy))
         rc = s.rc - o
         qv = rel - np.array([s.hx - o - rc, s.hy - o - rc])
         outside = np.linalg.norm(np.maximum(qv, 0.0), axis=1)

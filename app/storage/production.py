@@ -50,14 +50,35 @@ class ProductionTables:
     def clear_touches(self) -> None:
         self._tx([("DELETE FROM placement_points", ())])
 
-    def production_rows(self, since: float) -> dict[str, list[dict[str, Any]]]:
-        """Everything a report of the window from ``since`` needs: ``jobs`` (touched since,
-        with ``recipe`` of their plan), ``states`` (their whole state history), ``faults``
+    def finished_layers(self, since: float) -> list[dict[str, Any]]:
+        """The contour layers finished since ``since``: job, layer, at, and the plan's
+        ``path_length_mm`` and ``duration_s`` of that layer (each plan's summary read once)."""
+        done = self._all("SELECT c.job_id, c.layer, c.at, j.plan_id FROM checkpoints c"
+                         " JOIN jobs j ON j.id = c.job_id WHERE c.at >= ?", (since,))
+        per_plan: dict[str, list[dict[str, Any]]] = {}
+        for pid in {row["plan_id"] for row in done}:
+            got = self._one("SELECT summary_json FROM plans WHERE id=?", (pid,))
+            per_plan[pid] = (json.loads(got["summary_json"]).get("layers") or []) if got else []
+        out = []
+        for row in done:
+            per = per_plan[row.pop("plan_id")]
+            lay = per[row["layer"]] if 0 <= row["layer"] < len(per) else {}
+            out.append({**row, "path_length_mm": float(lay.get("path_length_mm", 0.0)),
+                        "duration_s": float(lay.get("duration_s", 0.0))})
+        return out
+
+    def production_rows(self, since: float,
+                        active: Iterable[str] = ()) -> dict[str, list[dict[str, Any]]]:
+        """Everything a report of the window from ``since`` needs: ``jobs`` (touched since, or
+        in one of the ``active`` states however long ago they began, with ``recipe`` of their
+        plan), ``states`` (their whole state history), ``faults``
         (raised since) and ``layers`` (finished since: job, layer, at, and the plan's
         ``path_length_mm`` and ``duration_s`` of that layer)."""
+        active = tuple(active) or ("",)
         jobs = self._all("SELECT jobs.id, jobs.plan_id, jobs.state, jobs.created_at,"
                          " plans.recipe_json FROM jobs LEFT JOIN plans ON plans.id = jobs.plan_id"
-                         " WHERE jobs.updated_at >= ? OR jobs.created_at >= ?", (since, since))
+                         " WHERE jobs.updated_at >= ? OR jobs.created_at >= ? OR jobs.state IN"
+                         f" ({','.join('?' * len(active))})", (since, since, *active))
         for j in jobs:
             recipe = j.pop("recipe_json", None)
             j["recipe"] = json.loads(recipe) if recipe else None
@@ -69,15 +90,5 @@ class ProductionTables:
             states += self._all(f"SELECT job_id, at, state FROM job_states WHERE job_id IN"
                                 f" ({marks}) ORDER BY job_id, id", tuple(part))
         faults = self._all("SELECT at, job_id, code FROM faults WHERE at >= ?", (since,))
-        done = self._all("SELECT c.job_id, c.layer, c.at, p.summary_json FROM checkpoints c"
-                         " JOIN jobs j ON j.id = c.job_id JOIN plans p ON p.id = j.plan_id"
-                         " WHERE c.at >= ?", (since,))
-        layers = []
-        summaries: dict[str, list[dict[str, Any]]] = {}
-        for row in done:
-            text = row.pop("summary_json")
-            per = summaries.setdefault(text, json.loads(text).get("layers") or [])
-            lay = per[row["layer"]] if 0 <= row["layer"] < len(per) else {}
-            layers.append({**row, "path_length_mm": float(lay.get("path_length_mm", 0.0)),
-                           "duration_s": float(lay.get("duration_s", 0.0))})
-        return {"jobs": jobs, "states": states, "faults": faults, "layers": layers}
+        return {"jobs": jobs, "states": states, "faults": faults,
+                "layers": self.finished_layers(since)}

@@ -3,18 +3,21 @@ plan request it stands for, a note, who saved it and when.
 
 An edit never changes a version: it adds the next one, so a plan (and the jobs that run it)
 keeps the version it was made from (``plans.recipe_json``: id, name, version). Deleting a
-recipe hides it from the list; its versions stay for the plans that name them. A fresh
-database starts with :data:`SEEDS`, the console's three shapes, once: a recipe deleted later
-is not brought back.
+recipe hides it from the list; its versions stay for the plans that name them. Names are
+unique among the recipes not deleted. A database that has never had a recipe gets
+:data:`SEEDS`, the console's three shapes, once: a recipe deleted later is not brought back.
 """
 from __future__ import annotations
 
 import json
+import logging
 import time
 from collections.abc import Callable, Iterable
 from typing import TYPE_CHECKING, Any
 
-from .writes import Statement
+from .writes import Statement, StorageFull
+
+log = logging.getLogger(__name__)
 
 #: the recipes a fresh database starts with: (name, note, plan request)
 SEEDS: tuple[tuple[str, str, dict[str, Any]], ...] = (
@@ -51,11 +54,16 @@ class RecipeTables:
         def _one(self, sql: str, args: tuple[object, ...] = ()) -> dict[str, Any] | None: ...
 
     def seed_recipes(self, new_id: Callable[[str], str]) -> int:
-        """Add :data:`SEEDS` if the database has never had a recipe; returns how many."""
+        """Add :data:`SEEDS` if the database has never had a recipe; returns how many. A disk
+        that cannot take them does not stop the service: they are added at a later start."""
         if self._one("SELECT id FROM recipes LIMIT 1") is not None:
             return 0
-        for name, note, request in SEEDS:
-            self.add_recipe(new_id("r"), name, note, request, "seed")
+        try:
+            for name, note, request in SEEDS:
+                self.add_recipe(new_id("r"), name, note, request, "seed")
+        except StorageFull:
+            log.warning("the seed recipes wait for a disk that can take them")
+            return 0
         return len(SEEDS)
 
     def add_recipe(self, recipe_id: str, name: str, note: str, request: dict,

@@ -113,6 +113,7 @@ CREATE TABLE IF NOT EXISTS placement_points (
     z_mm REAL NOT NULL
 );
 CREATE INDEX IF NOT EXISTS job_states_job ON job_states(job_id, id);
+CREATE UNIQUE INDEX IF NOT EXISTS recipes_name ON recipes(name) WHERE deleted_at IS NULL;
 """
 
 

@@ -52,7 +52,7 @@ def test_touches_give_the_real_placement_and_the_plan_follows_it(client):
     fit = r.json()
     want = [m["center_mm"][0] + 2.5, m["center_mm"][1] - 3.0]
     assert fit["center_mm"] == pytest.approx(want, abs=1e-3)
-    assert fit["phase_deg"] == pytest.approx(3.0, abs=1e-3) and fit["worst_mm"] < 1e-3
+    assert fit["rotation_deg"] == pytest.approx(3.0, abs=1e-3) and fit["worst_mm"] < 1e-3
     assert fit["plan"]["recipe"]["id"] == rid
     planned = client.get(f"/api/v1/plans/{fit['plan']['id']}", headers=VW).json()["request"]
     assert planned["mold"]["center_mm"] == pytest.approx(want, abs=1e-3)
@@ -67,9 +67,23 @@ def test_touches_give_the_real_placement_and_the_plan_follows_it(client):
     assert client.delete("/api/v1/placement/points", headers=OP).status_code == 204
     assert client.get("/api/v1/placement/points", headers=VW).json()["items"] == []
     r = client.post("/api/v1/placement/fit", headers=OP, json={"recipe_id": rid})
-    assert r.status_code == 422 and "at least 3 wall touches" in r.json()["detail"]
+    assert r.status_code == 422 and "at least 4 wall touches" in r.json()["detail"]
     audit = client.get("/api/v1/audit", headers=VW).json()["items"]
     assert {"placement.point", "placement.clear"} <= {a["action"] for a in audit}
+
+
+def test_a_position_must_be_finite_and_three_touches_do_not_fit_a_plum(client):
+    for bad in ([float("nan"), 0, 0], [1e9, 0, 0], [1, 2]):
+        r = client.post("/api/v1/placement/points", headers=OP,
+                        content=f'{{"kind": "wall", "position_mm": {bad!s}}}'.replace("nan", "NaN"),
+                        )
+        assert r.status_code == 422, (bad, r.text)
+    rid, req = _plum_recipe(client)
+    for xyz in ([1460.0, 900.0, 520.0], [1000.0, 1360.0, 520.0], [540.0, 900.0, 520.0]):
+        client.post("/api/v1/placement/points", headers=OP, json={"kind": "wall", "position_mm": xyz})
+    r = client.post("/api/v1/placement/fit", headers=OP, json={"recipe_id": rid})
+    assert r.status_code == 422 and "at least 4 wall touches" in r.json()["detail"], r.text
+    assert "so a bad touch shows" in r.json()["detail"]
 
 
 def test_a_touch_without_a_position_is_where_the_drives_are(client):

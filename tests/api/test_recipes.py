@@ -106,20 +106,31 @@ def test_export_then_import_round_trips_and_an_import_of_a_known_name_is_a_versi
     assert r.json()["recipe"]["request"] == other["request"]
     r = client.post("/api/v1/recipes/import", headers=OP, json={**other, "format": "x"})
     assert r.status_code == 422 and r.json()["field"] == "format"
+    r = client.post("/api/v1/recipes/import", headers=OP, json={**other, "format_version": 9})
+    assert r.status_code == 422 and r.json()["field"] == "format_version"
+    # a file without a note keeps the recipe's note in its new version
+    bare = {k: v for k, v in exported.items() if k != "note"}
+    bare["request"]["cleaning"]["feed_mm_s"] = 110
+    r = client.post("/api/v1/recipes/import", headers=OP, json=bare)
+    assert r.json()["recipe"]["version"] == 3 and r.json()["recipe"]["note"] == "n"
+    # an edit must change something
+    r = client.put(f"/api/v1/recipes/{rid}", headers=OP, json={})
+    assert r.status_code == 422 and "nothing to change" in r.json()["detail"]
 
 
-def test_a_placement_moves_the_plan_and_a_rectangle_has_no_rotation(client):
-    plum = next(r for r in _recipes(client) if r["shape"] == "plum_blossom")
-    r = client.post(f"/api/v1/recipes/{plum['id']}/plan", headers=OP,
-                    json={"placement": {"center_mm": [1003.5, 897.0], "phase_deg": 4.0}})
-    assert r.status_code == 201, r.text
-    request = client.get(f"/api/v1/plans/{r.json()['id']}", headers=VW).json()["request"]
-    assert request["mold"]["center_mm"] == [1003.5, 897.0]
-    assert request["mold"]["phase_deg"] == 4.0
-    rect = next(r for r in _recipes(client) if r["shape"] == "rounded_rectangle")
-    r = client.post(f"/api/v1/recipes/{rect['id']}/plan", headers=OP,
-                    json={"placement": {"phase_deg": 4.0}})
-    assert r.status_code == 422 and r.json()["field"] == "placement.phase_deg"
+def test_a_placement_moves_and_turns_the_plan_and_a_round_mold_has_no_rotation(client):
+    for shape, key in (("plum_blossom", "phase_deg"), ("rounded_rectangle", "rotation_deg")):
+        rid = next(r for r in _recipes(client) if r["shape"] == shape)["id"]
+        r = client.post(f"/api/v1/recipes/{rid}/plan", headers=OP,
+                        json={"placement": {"center_mm": [1003.5, 897.0], "rotation_deg": 4.0}})
+        assert r.status_code == 201, r.text
+        request = client.get(f"/api/v1/plans/{r.json()['id']}", headers=VW).json()["request"]
+        assert request["mold"]["center_mm"] == [1003.5, 897.0]
+        assert request["mold"][key] == 4.0
+    rnd = next(r for r in _recipes(client) if r["shape"] == "round")
+    r = client.post(f"/api/v1/recipes/{rnd['id']}/plan", headers=OP,
+                    json={"placement": {"rotation_deg": 4.0}})
+    assert r.status_code == 422 and r.json()["field"] == "placement.rotation_deg"
 
 
 def test_delete_hides_the_recipe_and_every_change_is_audited(client):

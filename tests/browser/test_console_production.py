@@ -81,9 +81,9 @@ def _wait(predicate, what: str, timeout: float = 120.0):
     raise AssertionError(f"timed out waiting for {what}")
 
 
-def test_teach_three_touches_while_held_on_the_wall_then_fit_and_plan(own_serve,
+def test_teach_four_touches_while_held_on_the_wall_then_fit_and_plan(own_serve,
                                                                       browser_factory):
-    """The README plum's job held three times on its contour (the brush against the wall): a
+    """The README plum's job held four times on its contour (the brush against the wall): a
     wall touch taught from the Plan screen each time; Fit and plan finds the recipe's own
     placement (the job ran there) and plans it, and the result says so; in Chinese too."""
     api = f"{own_serve.url}/api/v1"
@@ -97,9 +97,9 @@ def test_teach_three_touches_while_held_on_the_wall_then_fit_and_plan(own_serve,
     page.click("#placement summary")
     page.wait_for(lambda: page.visible("#touch-wall"), "the touch buttons")
     last = 0.0
-    for k in range(3):
+    for k in range(4):
         _wait(lambda past=last: _job_status(api, job["id"]).get("layer") is not None and
-              _job_status(api, job["id"])["percent"] > past + 12, f"the job past {last + 12} %")
+              _job_status(api, job["id"])["percent"] > past + 10, f"the job past {last + 10} %")
         httpx.post(f"{api}/jobs/{job['id']}/hold", headers=OP, timeout=30.0)
         _wait(lambda: _job_status(api, job["id"])["state"] == "held", "the job held")
         page.click("#touch-wall")
@@ -108,7 +108,7 @@ def test_teach_three_touches_while_held_on_the_wall_then_fit_and_plan(own_serve,
         httpx.post(f"{api}/jobs/{job['id']}/resume", headers=OP, timeout=30.0)
     httpx.post(f"{api}/jobs/{job['id']}/abort", headers=OP, timeout=30.0)
     _wait(lambda: _job_status(api, job["id"])["state"] == "aborted", "the job aborted")
-    assert "3 wall touches" in page.text("#touch-count")
+    assert "4 wall touches" in page.text("#touch-count")
     before = page.text("#result-id") if page.visible("#plan-result") else ""
     page.click("#touch-fit")
     page.wait_for(lambda: "Fitted" in page.text("#touch-result"), "the fit")
@@ -118,7 +118,7 @@ def test_teach_three_touches_while_held_on_the_wall_then_fit_and_plan(own_serve,
     assert "centre (1,000." in fit_text or "centre (999." in fit_text, fit_text
     assert page.text("#result-recipe").startswith("from recipe Plum blossom")
     residuals = [r.text.split("\n") for r in page.els("#touch-table tbody tr")]
-    assert len(residuals) == 3
+    assert len(residuals) == 4
     record = httpx.get(f"{api}/plans/{page.text('#result-id')}", headers=OP, timeout=10.0).json()
     assert record["request"]["mold"]["center_mm"] == pytest.approx([1000, 900], abs=1.0)
     page.shot("placement-fitted")

@@ -199,7 +199,13 @@ def wall_polyline(mold: dict, depth: float, m: int = 1 << 14) -> np.ndarray:
         direction = np.array([-np.sin(end), np.cos(end)])
         ks = max(int(sides[side] / spacing), 1)
         pts.append(start + np.outer(np.arange(ks) * (sides[side] / ks), direction))
-    return np.concatenate(pts)
+    out = np.concatenate(pts)
+    turn = np.radians(mold.get("rotation_deg", 0.0))       # ccw about the mold axis
+    if turn:
+        c, s = np.cos(turn), np.sin(turn)
+        rel = out - (cx, cy)
+        out = np.column_stack([cx + c * rel[:, 0] - s * rel[:, 1], cy + s * rel[:, 0] + c * rel[:, 1]])
+    return out
 
 
 class BrushContour:

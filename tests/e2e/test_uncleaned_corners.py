@@ -104,3 +104,14 @@ def test_the_brush_goes_round_the_corners_and_leaves_only_them(gantry, tmp_path,
         pytest.approx([corner_wall * b for b in bands], abs=0.1)
     assert summary["uncleaned_mm2"] == pytest.approx(corner_wall * HEIGHT, abs=0.5)
     json.dumps(summary)
+
+
+@pytest.mark.parametrize("turn", [15.0, -40.0])
+def test_a_turned_rectangle_plans_and_passes_the_independent_checks(gantry, tmp_path, turn):
+    """``mold.rotation_deg``: the rectangle turned about its axis, checked against the wall
+    polyline turned the same way (deviation, facing on every cycle, waypoints, limits)."""
+    req = body("rounded_rectangle", "improved_bspline", "alternate")
+    req["mold"]["rotation_deg"] = turn
+    res = plan_case(f"turn{turn:g}", req, gantry, tmp_path / "p")
+    assert res.planned, res.reason
+    assert res.problems == [] and res.facing_all_deg <= 1.0

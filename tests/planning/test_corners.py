@@ -124,3 +124,9 @@ def test_a_plum_with_a_neck_narrower_than_the_brush_is_refused():
         check_reach(neck, [50.0], 100.0)
     assert "does not fit the mold" in exc.value.message
     assert "a smaller brush_diameter_mm would fit" in exc.value.message
+
+
+def test_a_corner_the_brush_reaches_is_not_cut_though_the_fillet_would_fold_it():
+    # corner radius 100 under a 190 mm brush (offset 95): reachable, but 95 + fillet 9.5 > 100
+    c = make_brush_contour(RECT, 0.0, 95.0, allow_uncleaned=True)
+    assert type(c) is OffsetContour and c.uncleaned_wall_mm == 0

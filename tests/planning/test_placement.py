@@ -33,7 +33,7 @@ def test_a_plum_off_by_a_few_mm_and_degrees_is_found():
     pts = _touches(true, np.radians([10, 95, 170, 250, 320]), [50, 120, 300, 80, 200])
     fit = fit_placement(nominal, R, pts)
     assert fit.center_mm == pytest.approx([1003.5, 897.2], abs=1e-4)
-    assert fit.phase_deg == pytest.approx(4.0, abs=1e-4)
+    assert fit.rotation_deg == pytest.approx(4.0, abs=1e-4)
     assert np.abs(fit.residuals_mm).max() < 1e-4 and fit.rim_z_mm is None
     # a touch 1.5 mm into the steel shows as that residual's sign and size, about
     bumped = pts.copy()
@@ -43,19 +43,23 @@ def test_a_plum_off_by_a_few_mm_and_degrees_is_found():
     assert (kind, i) == ("wall", 2) and 0.5 < worst < 1.5
 
 
-def test_a_rectangle_and_a_round_mold_fit_their_centre_and_the_rim_its_height():
+def test_a_turned_rectangle_and_a_round_mold_are_found_and_the_rim_its_height():
     rect = make_mold("rounded_rectangle", height_mm=400, width_mm=800, depth_mm=600,
                      corner_radius_mm=100, center_mm=(1000, 900), rim_z_mm=500)
-    true = replace(rect, center_mm=np.array([997.0, 902.5]))
-    pts = _touches(true, [0.0, 700.0, 1400.0, 2100.0], [40, 100, 200, 300])
+    true = replace(rect, center_mm=np.array([997.0, 902.5]),
+                   params={**rect.params, "rotation_deg": -2.0})
+    pts = _touches(true, [0.0, 350.0, 700.0, 1400.0, 2100.0, 2500.0], [40, 60, 100, 200, 300, 80])
     rim = np.array([[600.0, 900.0, 499.2], [1400.0, 900.0, 499.4]])
     fit = fit_placement(rect, R, pts, rim)
-    assert fit.center_mm == pytest.approx([997.0, 902.5], abs=1e-4) and fit.phase_deg is None
+    assert fit.center_mm == pytest.approx([997.0, 902.5], abs=1e-4)
+    assert fit.rotation_deg == pytest.approx(-2.0, abs=1e-4)
     assert fit.rim_z_mm == pytest.approx(499.3) and fit.rim_residuals_mm == pytest.approx([-0.1, 0.1])
     rnd = make_mold("round", height_mm=300, r0_mm=450, center_mm=(1000, 900), rim_z_mm=500)
     pts = _touches(replace(rnd, center_mm=np.array([1002.0, 899.0])),
                    np.radians([0, 120, 240]), [50, 50, 50])
-    assert fit_placement(rnd, R, pts).center_mm == pytest.approx([1002.0, 899.0], abs=1e-4)
+    round_fit = fit_placement(rnd, R, pts)
+    assert round_fit.center_mm == pytest.approx([1002.0, 899.0], abs=1e-4)
+    assert round_fit.rotation_deg is None
 
 
 def test_the_distance_is_signed_and_too_few_touches_are_refused():

@@ -21,7 +21,7 @@ let residuals = {};
 
 const fittedWords = (fit) => t("touch.fitted", {
   x: num(fit.center_mm[0], 2), y: num(fit.center_mm[1], 2),
-  rot: fit.phase_deg === null ? "—" : num(fit.phase_deg, 2, "°"), worst: num(fit.worst_mm, 2, "mm") });
+  rot: fit.rotation_deg === null ? "—" : num(fit.rotation_deg, 2, "°"), worst: num(fit.worst_mm, 2, "mm") });
 
 async function touch(kind) {
   if (!isOperator()) return;

@@ -14,6 +14,7 @@ export const FIELDS = [
   ["mold.width_mm", "num", "mm", "> 0, along X", ["rounded_rectangle"]],
   ["mold.depth_mm", "num", "mm", "> 0, along Y", ["rounded_rectangle"]],
   ["mold.corner_radius_mm", "num", "mm", "0 ≤ r ≤ half the smaller side", ["rounded_rectangle"]],
+  ["mold.rotation_deg", "num", "°", "default 0; the width's angle from X, ccw", ["rounded_rectangle"]],
   ["mold.height_mm", "num", "mm", "rim to bottom, > 0", null],
   ["mold.taper_mm", "num", "mm", "half-size shrink rim→bottom; < 0 wider at the bottom", null],
   ["mold.center_mm", "pair", "mm", "mold axis [x, y], machine frame", null],
@@ -33,7 +34,7 @@ export const FIELDS = [
 
 const id = (path) => "f-" + path.replace(".", "-");
 // fields left empty are left out of the request: the service's default applies
-const DEFAULTED = new Set(["phase_deg", "max_facing_error_deg"]);
+const DEFAULTED = new Set(["phase_deg", "rotation_deg", "max_facing_error_deg"]);
 // the words of a choice: shape.*, method.* or opt.*
 const optionKey = (path, v) => path === "mold.shape" ? `shape.${v}`
   : path === "cleaning.interpolation" ? `method.${v}` : `opt.${v}`;

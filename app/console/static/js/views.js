@@ -28,7 +28,8 @@ export function wall(mold, depth, n = 240) {
         const B = ox * c + oy * sn, C = ox * ox + oy * oy - rc * rc;
         tt = B + Math.sqrt(Math.max(B * B - C, 0)); x = tt * c; y = tt * sn;
       }
-      pts.push([cx + x, cy + y]);
+      const turn = ((mold.rotation_deg || 0) * Math.PI) / 180;   // ccw about the mold axis
+      pts.push([cx + x * Math.cos(turn) - y * Math.sin(turn), cy + x * Math.sin(turn) + y * Math.cos(turn)]);
     }
   }
   return pts;
