@@ -231,6 +231,7 @@ let i = 0; const out = [];
 for (const e of document.querySelectorAll('[data-cjk]')) e.removeAttribute('data-cjk');
 for (const e of document.body.querySelectorAll('*')) {{
   if (!e.offsetParent && getComputedStyle(e).position !== 'fixed') continue;
+  if (e.checkVisibility && !e.checkVisibility()) continue;   // not drawn (a closed <details>)
   const own = [...e.childNodes].filter((n) => n.nodeType === 3).map((n) => n.data).join('');
   const n = (own.match(/{CJK}/g) || []).length;
   if (n) {{ e.dataset.cjk = i++; out.push([n, own.trim().slice(0, 30)]); }}
