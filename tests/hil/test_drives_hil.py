@@ -225,7 +225,10 @@ def test_stream_refused_when_start_differs_from_actual(bench, host, recorder):
     seen = ds.snapshot().sync_index
     assert ds.cycler.wait_syncs(20, 5)  # plenty of cycles for any stream frame to show
     assert rec.wait_for(lambda fr: sum(1 for m in fr if m.arbitration_id == RPDO_IDS[0]) >= 20, 5)
-    targets = {(m.arbitration_id, codec.decode_rpdo1(bytes(m.data))[1]) for m in rec.snapshot()}
+    # the RPDO1 data frames (a UML run once recorded a 0-byte frame on an RPDO1 id here: not a
+    # target the host sent, and not what this test is about)
+    targets = {(m.arbitration_id, codec.decode_rpdo1(bytes(m.data))[1]) for m in rec.snapshot()
+               if not m.is_remote_frame and not m.is_error_frame and len(m.data) == 6}
     assert targets == {(codec.RPDO1_BASE + n, START[n]) for n in NODES}, targets
     ds.close()
     rows = sim.stop()
