@@ -26,6 +26,7 @@ from ..jobs.errors import NotReady
 from ..planning.errors import InvalidRequest
 from ..planning.mold import make_mold
 from ..planning.placement import fit_placement
+from ..schemas import COORD_MM
 from ..schemas import Mold as MoldModel
 from .deps import Context, audited, get_ctx, operator, viewer
 from .errors import error_responses
@@ -36,8 +37,8 @@ from .responses import Answer, Number
 router = APIRouter(tags=["placement"])
 
 
-#: a coordinate in machine mm: finite, within the machine files' ±10 000 mm
-Coord = Annotated[float, Field(ge=-10_000, le=10_000, allow_inf_nan=False)]
+#: a coordinate in machine mm: finite, within the request's bound (``schemas.COORD_MM``)
+Coord = Annotated[float, Field(ge=-COORD_MM, le=COORD_MM, allow_inf_nan=False)]
 
 
 class TouchRequest(BaseModel):

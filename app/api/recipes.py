@@ -22,7 +22,7 @@ from ..auth.tokens import Principal
 from ..jobs.errors import NotFound, quoted_id
 from ..planning.errors import InvalidRequest
 from ..planning.mold import ROTATION_KEY
-from ..schemas import PlanRequest
+from ..schemas import COORD_MM, PlanRequest
 from ..storage.database import new_id
 from ..storage.recipes import SEEDS
 from .deps import Context, audited, get_ctx, operator, viewer
@@ -82,12 +82,12 @@ class RecipeFile(_Named):
 class Placement(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
-    center_mm: list[Annotated[float, Field(ge=-10_000, le=10_000)]] | None = Field(None, min_length=2, max_length=2,
+    center_mm: list[Annotated[float, Field(ge=-COORD_MM, le=COORD_MM)]] | None = Field(None, min_length=2, max_length=2,
                                           description="the mold axis [x, y] found in the cell")
     rotation_deg: float | None = Field(None, ge=-360, le=360,
                                        description="the mold's rotation found in the cell: a "
                                                    "plum's phase_deg, a rectangle's rotation_deg")
-    rim_z_mm: float | None = Field(None, ge=-10_000, le=10_000,
+    rim_z_mm: float | None = Field(None, ge=-COORD_MM, le=COORD_MM,
                                    description="the rim's machine z found in the cell")
 
 

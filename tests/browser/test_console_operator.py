@@ -50,6 +50,15 @@ def _recipe(page, shape: str) -> None:
                   f"the form filled from the {shape} recipe")
 
 
+def _home_and_start(page) -> None:
+    """On the Job screen: Home, wait for every axis referenced, Start, wait for running."""
+    page.click("#job-home")
+    page.wait_for(lambda: page.el("#job-drives").get_attribute("data-referenced") == "all",
+                  "every axis referenced")
+    page.click("#job-start")
+    page.wait_for(lambda: page.job_state() == "running", "state running")
+
+
 def _plan(page) -> str:
     """Plan the form; the new plan's id once its result is shown (not a result shown before)."""
     before = page.text("#result-id") if page.visible("#plan-result") else ""
@@ -170,11 +179,7 @@ def test_home_start_watch_hold_resume_abort(serve, browser_factory):
     page.wait_for(lambda: page.visible("#job-start"), "the job screen")
     page.wait_for(lambda: page.js("return document.getElementById('job-plan').value") == plan_id,
                   "the new plan selected")
-    page.click("#job-home")
-    page.wait_for(lambda: page.el("#job-drives").get_attribute("data-referenced") == "all",
-                  "every axis referenced")
-    page.click("#job-start")
-    page.wait_for(lambda: page.job_state() == "running", "state running")
+    _home_and_start(page)
 
     def percent() -> float:
         text = page.text("#job-percent").replace("%", "").replace(",", "").strip()
@@ -334,11 +339,7 @@ def test_recipe_to_plan_to_job_with_a_new_recipe_and_a_new_version(serve, browse
     page.wait_for(lambda: "Round 900 slow v2" in page.js(
         "const s = document.getElementById('job-plan'); return s.options[s.selectedIndex].text"),
         "the plan chosen by its recipe")
-    page.click("#job-home")
-    page.wait_for(lambda: page.el("#job-drives").get_attribute("data-referenced") == "all",
-                  "every axis referenced")
-    page.click("#job-start")
-    page.wait_for(lambda: page.job_state() == "running", "state running")
+    _home_and_start(page)
     jobs = httpx.get(f"{serve.url}/api/v1/jobs", headers=OP, timeout=10.0).json()["items"]
     assert jobs[0]["recipe"]["name"] == "Round 900 slow" and jobs[0]["recipe"]["version"] == 2
     assert jobs[0]["plan_id"] == second != first
