@@ -35,6 +35,7 @@ class AxisDriveConfig:
     quick_stop_decel: int
     homing_method: int
     mode: str = "csp"
+    j_max: float | None = None  # counts/s³: the stream's rate ramps hold it (None: no limit)
     min_counts: int | None = None
     max_counts: int | None = None
     home_offset: int = 0
@@ -169,6 +170,9 @@ def _validate_axis(a: AxisDriveConfig, key: str) -> None:
         v = getattr(a, attr)
         if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
             raise ConfigError(f"{key}.{attr}", f"{v!r} must be a positive finite number")
+    if a.j_max is not None and not (isinstance(a.j_max, (int, float)) and math.isfinite(a.j_max)
+                                    and a.j_max > 0):
+        raise ConfigError(f"{key}.j_max", f"{a.j_max!r} must be a positive finite number or None")
     if not isinstance(a.following_error_window, int) or not 0 < a.following_error_window <= 0xFFFFFFFF:
         raise ConfigError(f"{key}.following_error_window", "must be 1..0xFFFFFFFF counts")
     if not 0 <= a.following_error_timeout_ms <= 65535:

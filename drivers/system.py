@@ -16,6 +16,7 @@ import numpy as np
 
 from .control import LATENESS_BOUNDS_US, DriveControl, DriveSnapshot, LatenessHistogram, SystemSnapshot
 from .cycle import rt
+from .cycle.scaling import RATE_MAX
 from .cycle.stream import DriveStatus, EventQueue, StreamHandle, StreamRun, StreamSnapshot
 from .errors import DriveError, StreamRefused
 from .protocol.cia402 import State
@@ -75,11 +76,15 @@ class DriveSystem(DriveSequences):
                               cy.native_work_cycles)
 
     # --- streaming ----------------------------------------------------------------------
-    def start_stream(self, targets: np.ndarray, *, first_cycle: int = 0) -> StreamHandle:
+    def start_stream(self, targets: np.ndarray, *, first_cycle: int = 0,
+                     lease_cycles: int | None = None) -> StreamHandle:
         """Stream ``targets`` (shape (n, n_axes), int64 counts, one row per cycle) from row
         ``first_cycle``. Refused before any frame if the first row is not the actual position
         (± ``config.start_tolerance``), a step exceeds ``max_step`` or a target leaves the soft
-        limits, or a drive is not enabled."""
+        limits, or a drive is not enabled. With ``lease_cycles`` the stream halts along its
+        path unless :meth:`StreamHandle.renew` comes within that many cycles each time (a
+        jog's deadman). The feed override (:meth:`StreamHandle.set_rate`) goes up to
+        :data:`drivers.cycle.scaling.RATE_MAX` where the axes' v/a/j limits allow."""
         cy = self.cycler
         cfg = self.config
         t = np.asarray(targets)
@@ -131,9 +136,15 @@ class DriveSystem(DriveSequences):
                         f"axis {ac.name!r}: target {int(tt[k, i])} at cycle {first_cycle + k} "
                         f"outside soft limits [{ac.min_counts}, {ac.max_counts}]",
                         axis=ac.name, index=first_cycle + k)
+        if lease_cycles is not None and not (isinstance(lease_cycles, int) and lease_cycles >= 1):
+            raise StreamRefused(f"lease_cycles {lease_cycles!r} must be a positive integer")
         a_max = np.array([ac.a_max for ac in cfg.axes], dtype=np.float64)
+        v_max = np.array([ac.v_max for ac in cfg.axes], dtype=np.float64)
+        j_max = None if any(ac.j_max is None for ac in cfg.axes) else \
+            np.array([ac.j_max for ac in cfg.axes], dtype=np.float64)
         run = StreamRun(t, first_cycle, a_max, cfg.cycle_s, EventQueue(cfg.events_maxsize),
-                        self.events)
+                        self.events, v_max=v_max, j_max=j_max, rate_max=RATE_MAX,
+                        lease_cycles=lease_cycles)
         run.misses0, run.enobufs0 = cy.deadline_misses, cy.enobufs_retries
         run.gc.__enter__()
         cy.stream = run
@@ -151,7 +162,7 @@ class DriveSystem(DriveSequences):
             lateness_p99_us=lat["p99_us"], lateness_max_us=lat["max_us"],
             deadline_misses=cy.deadline_misses - run.misses0 if cy else 0,
             enobufs_retries=cy.enobufs_retries - run.enobufs0 if cy else 0, drives=drives,
-            message=run.message)
+            message=run.message, rate_goal=run.override, rate_target=run.scaler.target)
 
 
 if TYPE_CHECKING:  # mypy checks that the system answers every call of the Protocol

@@ -305,6 +305,7 @@ class MachineSettings(_Strict):
                 following_error_timeout_ms=ax.following_error_timeout_ms,
                 quick_stop_decel=int(round((ax.quick_stop_decel or 2 * ax.a_max) * ppu)),
                 homing_method=ax.homing_method, mode=ax.mode,
+                j_max=None if ax.j_max is None else ax.j_max * ppu,
                 min_counts=int(math.floor(ax.min * ppu)), max_counts=int(math.ceil(ax.max * ppu))))
         b = self.bus
         return BusConfig(interface=b.interface, channel=b.channel, bitrate=b.bitrate,

@@ -7,7 +7,7 @@ runs on its cycle thread only, reading and writing the cycler's state through
 Python cycle's steady case, so the rule here is: enter only when the Python cycle would do
 nothing but that steady case (a running stream at full rate on integral rows, every drive
 Operation Enabled with no alarm, nothing queued, no request, no diagnosis waiting, no miss
-streak), and on return put back exactly what the Python cycle would have changed.
+streak, no lease to watch), and on return put back exactly what the Python cycle would have changed.
 """
 from __future__ import annotations
 
@@ -86,7 +86,7 @@ class NativeCycles:
         run = cy.stream
         if run is None or run.result is not None or run.stop_kind is not None \
                 or run.state != "running" or run.requests or run.sync0 is None \
-                or run.final_sync is not None:
+                or run.final_sync is not None or run.lease_until is not None:
             return False
         sc = run.scaler
         u = sc.u

@@ -20,7 +20,8 @@ from .rt import GcGuard, Histogram
 from .scaling import PathScaler
 
 ACTIVE = ("running", "holding", "held", "resuming", "stopping")
-FINAL = ("completed", "aborted", "faulted", "stopped")
+#: "halted": stopped along the path on request or a lapsed lease, the drives kept enabled
+FINAL = ("completed", "aborted", "faulted", "stopped", "halted")
 
 
 @dataclass(frozen=True)
@@ -96,6 +97,8 @@ class StreamSnapshot:
     enobufs_retries: int  # ENOBUFS retries since this stream began
     drives: tuple[DriveStatus, ...]
     message: str
+    rate_goal: float = 1.0  # the rate asked for (feed override / 100)
+    rate_target: float = 1.0  # what the path allows of it where it stands
 
 
 @dataclass(frozen=True)
@@ -110,8 +113,17 @@ class StreamRun:
     """Executed by the cycle thread: produces one row of targets per SYNC."""
 
     def __init__(self, targets: np.ndarray, first_cycle: int, a_max: np.ndarray, cycle_s: float,
-                 events: EventQueue, system_events: EventQueue):
-        self.scaler = PathScaler(targets, a_max, cycle_s)
+                 events: EventQueue, system_events: EventQueue, *,
+                 v_max: np.ndarray | None = None, j_max: np.ndarray | None = None,
+                 rate_max: float = 1.0, lease_cycles: int | None = None):
+        self.scaler = PathScaler(targets, a_max, cycle_s, v_max=v_max, j_max=j_max,
+                                 rate_max=rate_max)
+        #: the rate asked for (feed override / 100); a hold sets the goal to 0, not this
+        self.override = 1.0
+        self._held_by_override = False
+        #: the stream halts when no renewal arrives for this many cycles (None: no lease)
+        self.lease_cycles = lease_cycles
+        self.lease_until: int | None = None
         self.scaler.u = float(first_cycle)
         self.first_cycle = first_cycle
         self.requests: collections.deque[str] = collections.deque()
@@ -167,16 +179,13 @@ class StreamRun:
     def next_row(self, sync_index: int) -> list[int]:
         """Targets to send after SYNC ``sync_index`` (applied at SYNC ``sync_index + 1``)."""
         self.sync_index = sync_index
+        if self.sync0 is None and self.lease_cycles is not None:  # the lease runs from row 0
+            self.lease_until = sync_index + self.lease_cycles
         while self.requests:
-            req = self.requests.popleft()
-            if req == "abort":
-                self.stop("aborted", "abort requested")
-            elif self.stop_kind is None and req == "hold" and self.state in ("running", "resuming"):
-                self.scaler.set_goal(0.0)
-                self._set_state("holding", "hold requested")
-            elif self.stop_kind is None and req == "resume" and self.state in ("holding", "held"):
-                self.scaler.set_goal(1.0)
-                self._set_state("resuming", "resume requested")
+            self._apply(self.requests.popleft())
+        if self.lease_until is not None and sync_index > self.lease_until:
+            self.lease_until = None
+            self.stop("halted", f"lease lapsed: no renewal within {self.lease_cycles} cycles")
         sc = self.scaler
         row = sc.next()
         if self.sync0 is None:
@@ -187,9 +196,44 @@ class StreamRun:
             self.final_sync = sync_index + 1
         if self.state == "holding" and sc.standstill:
             self._set_state("held", "held at standstill")
-        elif self.state == "resuming" and sc.r >= 1.0:
+        elif self.state == "resuming" and sc.r == sc.target:
             self._set_state("running", "resumed")
         return row
+
+    def _apply(self, req: str) -> None:
+        """One request from another thread (cycle thread): see :meth:`StreamHandle` for each."""
+        sc = self.scaler
+        if req == "abort":
+            self.stop("aborted", "abort requested")
+        elif req == "halt":
+            self.stop("halted", "halt requested")
+        elif req.startswith("lease:"):
+            if self.lease_cycles is not None:
+                self.lease_until = self.sync_index + int(req[6:])
+        elif self.stop_kind is not None:
+            return
+        elif req == "hold" and self.state in ("running", "resuming"):
+            sc.set_goal(0.0)
+            self._held_by_override = False
+            self._set_state("holding", "hold requested")
+        elif req == "resume" and self.state in ("holding", "held"):
+            if self.override == 0.0:
+                self.override = 1.0
+            self._held_by_override = False
+            sc.set_goal(self.override)
+            self._set_state("resuming", "resume requested")
+        elif req.startswith("rate:"):
+            rate = min(max(float(req[5:]), 0.0), sc.rate_max)
+            self.override = rate
+            if self.state in ("running", "resuming"):
+                sc.set_goal(rate)
+                if rate == 0.0:
+                    self._held_by_override = True
+                    self._set_state("holding", "feed override 0 %")
+            elif self._held_by_override and rate > 0.0:
+                self._held_by_override = False
+                sc.set_goal(rate)
+                self._set_state("resuming", f"feed override {rate * 100:.0f} %")
 
     def standstill(self) -> bool:
         sc = self.scaler
@@ -220,6 +264,19 @@ class StreamHandle:
     def abort(self) -> None:
         """Decelerate along the path to standstill, then disable the drives (0x0006)."""
         self._run.request("abort")
+
+    def halt(self) -> None:
+        """Decelerate along the path to standstill and end "halted", the drives kept enabled."""
+        self._run.request("halt")
+
+    def set_rate(self, rate: float) -> None:
+        """The feed override: the rate along the same path, 0 (a hold) to the stream's
+        ``rate_max``; above 1 only where the limits allow (``snapshot().rate_target``)."""
+        self._run.request(f"rate:{float(rate)!r}")
+
+    def renew(self, cycles: int) -> None:
+        """A stream with a lease: it halts unless renewed again within ``cycles`` cycles."""
+        self._run.request(f"lease:{int(cycles)}")
 
     def wait(self, timeout_s: float | None = None) -> StreamResult:
         from ..errors import DriveTimeout

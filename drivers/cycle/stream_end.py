@@ -37,6 +37,10 @@ class StreamEnding:
             return
         if not run.standstill():
             return
+        if run.stop_kind == "halted":  # at rest on the path, the drives kept enabled
+            self.release(run, keep_enabled=True)
+            run.finish("halted", run.message)
+            return
         if run.disable_sync is None:
             run.disable_sync = s
             for ax in cy.axes:

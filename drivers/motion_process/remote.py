@@ -59,6 +59,18 @@ class RemoteStream:
         """Decelerate along the path to standstill, then disable the drives (0x0006)."""
         self._request("abort")
 
+    def halt(self) -> None:
+        """Decelerate along the path to standstill and end "halted", the drives kept enabled."""
+        self._request("halt")
+
+    def set_rate(self, rate: float) -> None:
+        """The feed override (``StreamHandle.set_rate``)."""
+        self._request(f"rate:{float(rate)!r}")
+
+    def renew(self, cycles: int) -> None:
+        """Renew the stream's lease for ``cycles`` cycles (``StreamHandle.renew``)."""
+        self._request(f"lease:{int(cycles)}")
+
     # --- observation ------------------------------------------------------------------
     def wait(self, timeout_s: float | None = None) -> StreamResult:
         if not self._done.wait(timeout_s):

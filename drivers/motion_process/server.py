@@ -227,8 +227,12 @@ class _Server:
                 from ..errors import DriveError
 
                 raise DriveError(f"stream {sid} is not known to the motion process")
-            if what in ("hold", "resume", "abort"):
+            if what in ("hold", "resume", "abort", "halt"):
                 return getattr(handle, what)()
+            if what.startswith("rate:"):
+                return handle.set_rate(float(what[5:]))
+            if what.startswith("lease:"):
+                return handle.renew(int(what[6:]))
             if what == "snapshot":
                 return handle.snapshot()
             if what == "first_sync":

@@ -23,7 +23,7 @@ from drivers.system import DriveSystem
 
 
 class NumpyScaler:
-    """The previous, numpy-per-cycle implementation of PathScaler: the reference."""
+    """PathScaler without a jerk limit, written with numpy per cycle: the reference."""
 
     def __init__(self, targets, a_max, cycle_s):
         self.targets = np.ascontiguousarray(targets, dtype=np.int64)
@@ -60,7 +60,14 @@ class NumpyScaler:
             if f == 0.0:
                 out = self.targets[k].tolist()
             else:
-                row = self._tf[k] + f * (self._tf[k + 1] - self._tf[k])
+                # Catmull–Rom: central-difference tangents, one-sided at the ends
+                tf = self._tf
+                p1, p2 = tf[k], tf[k + 1]
+                m0 = (p2 - tf[k - 1]) * 0.5 if k > 0 else p2 - p1
+                m1 = (tf[k + 2] - p1) * 0.5 if k + 2 < n else p2 - p1
+                f2, f3 = f * f, f * f * f
+                row = ((2 * f3 - 3 * f2 + 1) * p1 + (f3 - 2 * f2 + f) * m0
+                       + (-2 * f3 + 3 * f2) * p2 + (f3 - f2) * m1)
                 out = [int(math.floor(x + 0.5)) for x in row.tolist()]
         if self.r != self.goal:
             step = self._rate_step(min(k, n - 1))
