@@ -66,6 +66,7 @@ def create_app(settings=None, data_dir: str | os.PathLike | None = None,
         drives,
         health,
         jobs,
+        jog,
         machine,
         placement,
         plans,
@@ -111,7 +112,7 @@ def create_app(settings=None, data_dir: str | os.PathLike | None = None,
                                                           bind_host))
     app.include_router(health.router)
     for r in (plans.router, coverage.router, recipes.router, jobs.router, drives.router,
-              machine.router, production.router, placement.router, session.router,
+              machine.router, production.router, placement.router, jog.router, session.router,
               views.router, alarms.router):
         app.include_router(r, prefix=API_PREFIX)
     app.include_router(console.router)  # the operator console at / (app/console/static)

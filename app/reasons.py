@@ -24,6 +24,8 @@ REASONS: dict[str, str] = {
     "job.resumed": "resumed by {who}",
     "job.resumed_from": "resumed by {who} from layer {layer}",
     "job.hold": "hold by {who}",
+    "job.override_hold": "feed override 0 % by {who}",
+    "job.override_resumed": "feed override {percent} % by {who}",
     "job.held": "at standstill on the path",
     "job.cleaning": "cleaning from layer {layer}: approach {approach_s} s, {total_s} s in all",
     "job.completing": "last cycle acknowledged",

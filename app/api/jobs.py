@@ -11,6 +11,8 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import StreamingResponse
 from pydantic import BaseModel, ConfigDict, Field
 
+from drivers.cycle.scaling import RATE_MAX
+
 from ..auth.tokens import Principal
 from ..jobs.states import SETTLED, JobState
 from .deps import Context, audited, get_ctx, operator, viewer
@@ -20,6 +22,7 @@ from .responses import EventStreamResponse, JobList, JobStatus
 router = APIRouter(tags=["jobs"])
 #: a job status answer: the keys of the runner's dict, the ones of an active job only then
 STATUS: dict[str, Any] = {"response_model": JobStatus, "response_model_exclude_unset": True}
+OVERRIDE_MAX_PERCENT = round(RATE_MAX * 100.0)
 HEARTBEAT_S = 1.0  #: an idle stream still carries an event this often: a client sees a frozen service
 
 
@@ -82,6 +85,26 @@ router.add_api_route("/jobs/{job_id}/resume", _command("resume"), methods=["POST
 router.add_api_route("/jobs/{job_id}/abort", _command("abort"), methods=["POST"], status_code=202,
                      **STATUS, responses=COMMAND_ERRORS,
                      summary="controlled stop along the path, then disable")
+
+
+class OverrideBody(BaseModel):
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
+        {"percent": 50}, {"percent": 120}, {"percent": 0}]})
+
+    percent: float = Field(ge=0, le=OVERRIDE_MAX_PERCENT, allow_inf_nan=False,
+                           description="feed override: 0 (a hold) .. 150 % of the planned rate; "
+                                       "above 100 only where the axis limits allow")
+
+
+@router.post("/jobs/{job_id}/override", status_code=202, **STATUS, responses=COMMAND_ERRORS,
+             summary="feed override: the rest of the job along the same path at P % of its rate")
+async def override_job(job_id: str, body: OverrideBody, ctx: Context = Depends(get_ctx),
+                       who: Principal = Depends(operator)) -> dict:
+    """Takes effect within two cycles. The answer's ``override.effective_percent`` is what the
+    path allows where the job stands (the job's record keeps every change)."""
+    return await run_in_threadpool(
+        audited, ctx, who, "job.override", job_id, body.model_dump(),
+        lambda: ctx.runner.override(job_id, body.percent, who.name))
 
 
 def _sse(event_id: int | None, event: str, data: dict) -> str:

@@ -219,6 +219,24 @@ class JobRecord(Reasoned):
                                                            "made from, if any")
 
 
+class OverrideChange(Answer):
+    at: Number
+    by: str
+    percent: Number
+    effective_percent: Number | None = Field(
+        description="what the path allowed where the job stood (null: not read back)")
+
+
+class Override(Answer):
+    """The feed override: the rest of the stream at ``percent`` of its planned rate along the
+    same path."""
+    percent: Number = Field(description="asked for, 0 (a hold) to 150")
+    effective_percent: Number | None = Field(
+        description="what the stream heads for now: above 100 only where the axis limits "
+                    "allow; null when the job is not streaming")
+    changes: list[OverrideChange]
+
+
 class JobStatus(JobRecord):
     """A job with its history and progress; ``layer``, ``stream`` and ``drives`` while it is
     active."""
@@ -235,6 +253,7 @@ class JobStatus(JobRecord):
     last_event_id: int = Field(description="subscribe to the event stream from here")
     percent: Number
     eta_s: Number | None
+    override: Override
 
 
 class JobList(Answer):

@@ -73,12 +73,20 @@ class AxisSection(_Strict):
     following_error_window: int | None = Field(None, gt=0, description="counts")
     following_error_timeout_ms: int = Field(10, ge=0, le=65535)
     quick_stop_decel: float | None = Field(None, gt=0, description="units/s²; default 2·a_max")
+    jog_v: float | None = Field(None, gt=0, description="units/s; jog speed, default 20 % of v_max")
 
     @model_validator(mode="after")
     def _range(self) -> AxisSection:
         if not self.min < self.max:
             raise ValueError(f"min: {self.min} must be < max {self.max}")
+        if self.jog_v is not None and self.jog_v > self.v_max:
+            raise ValueError(f"jog_v: {self.jog_v} must not exceed v_max {self.v_max}")
         return self
+
+    @property
+    def jog_speed(self) -> float:
+        """The jog speed [units/s]: ``jog_v``, or 20 % of ``v_max``."""
+        return self.jog_v if self.jog_v is not None else 0.2 * self.v_max
 
 
 class Axes(_Strict):
@@ -287,6 +295,10 @@ class MachineSettings(_Strict):
                        kinematics=make_kinematics([r.model_dump() for r in self.kinematics.rows]),
                        park_q=np.array(self.machine.park, dtype=float),
                        clearance_mm=self.machine.clearance_mm)
+
+    def jog_speeds(self) -> np.ndarray:
+        """Each axis's jog speed, shape (4,), [mm/s, mm/s, mm/s, deg/s] (``axes.*.jog_v``)."""
+        return np.array([self.axis(name).jog_speed for name in AXIS_NAMES])
 
     def to_bus_config(self):
         """The drive layer's :class:`drivers.config.BusConfig` (integers and cycles only)."""

@@ -186,9 +186,10 @@ class Hardware:
         """Position actual of every axis, shape (n_axes,), int64 counts."""
         return self._running().actual_positions()
 
-    def start_stream(self, targets: np.ndarray) -> StreamControl:
-        """Stream ``targets`` (shape (n, n_axes), int64 counts, one row per cycle)."""
-        return self._running().start_stream(targets)
+    def start_stream(self, targets: np.ndarray, lease_cycles: int | None = None) -> StreamControl:
+        """Stream ``targets`` (shape (n, n_axes), int64 counts, one row per cycle); with
+        ``lease_cycles`` it halts unless renewed that often (a jog's deadman)."""
+        return self._running().start_stream(targets, lease_cycles=lease_cycles)
 
 
 def simulator_options(settings, cfg) -> dict:

@@ -43,7 +43,8 @@ class LiveJob:
 
 def job_status(row: dict[str, Any], summary: dict[str, Any], history: list[dict[str, Any]],
                checkpoints: list[dict[str, Any]], runs: list[dict[str, Any]],
-               live: LiveJob | None, *, last_event_id: int,
+               live: LiveJob | None, overrides: list[dict[str, Any]] | None = None, *,
+               last_event_id: int,
                default_cycle_s: float) -> dict[str, Any]:
     """The status of the job stored as ``row``, planned as ``summary`` (the plan's summary;
     empty when the plan is gone); ``live`` when it is the active job.
@@ -65,6 +66,13 @@ def job_status(row: dict[str, Any], summary: dict[str, Any], history: list[dict[
         out["drives"] = stream_drives_json(live.snap) if live.snap is not None else live.drives
     else:
         out["timing"] = row["stats"].get("timing")
+    changes = overrides or []
+    snap = live.snap if live is not None else None
+    out["override"] = {
+        "percent": changes[-1]["percent"] if changes else 100.0,
+        # what the stream heads for where the job stands (the path's limits cap above 100 %)
+        "effective_percent": round(snap.rate_target * 100.0, 1) if snap is not None else None,
+        "changes": changes}
     out["cycle"] = cycle
     out["last_event_id"] = last_event_id
     out["percent"] = round(100.0 * (cycle + 1) / total, 2) if total else 0.0
@@ -86,6 +94,8 @@ def progress_event(state: JobState, plan: Plan, plan_cycle: int, snap: StreamSna
         "n_cycles": total, "percent": round(100.0 * (plan_cycle + 1) / total, 2),
         "eta_s": round(max(0, total - 1 - plan_cycle) * cycle_s, 3),
         "layer": layer_at(plan, max(plan_cycle, 0)), "rate": round(snap.rate, 4),
+        "override_percent": round(snap.rate_goal * 100.0, 1),
+        "effective_percent": round(snap.rate_target * 100.0, 1),
         "position": positions(snap, pulses_per_unit), "timing": timing_json(snap)}
 
 

@@ -69,6 +69,8 @@ class ActiveJob:
     plan_cycle: int = -1         # last plan cycle acknowledged (lower bound)
     snap: StreamSnapshot | None = None
     storage_stop: dict[str, str] | None = None  # {dir, cause}: the data directory stopped the job
+    override: float = 100.0      # feed override [%] the stream is given (and every later one)
+    held_by_override: bool = False  # HOLDING/HELD because the override went to 0 %
     started: float = field(default_factory=time.monotonic)
 
 
@@ -118,6 +120,8 @@ class JobExecution:
                 a.run = self.storage.start_run(a.job_id, a.start_layer, seg.first_cycle,
                                                seg.prefix)
                 a.handle = self.hardware.start_stream(seg.targets)
+                if a.override != 100.0:  # a resumed job keeps its feed override
+                    a.handle.set_rate(a.override / 100.0)
                 # for the operator: layers counted from 1, times in seconds
                 cyc = self.machine.cycle_s
                 self.transition(a, S.RUNNING, reason(

@@ -14,7 +14,10 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 from typing import Any
+
+import numpy as np
 
 from ..hardware.motion import Hardware
 from ..planning.errors import InvalidRequest
@@ -25,6 +28,7 @@ from ..storage.database import Storage, new_id
 from .answers import LiveJob, job_status, timing_json
 from .errors import Busy, InvalidTransition, NotFound, NotReady, PlanMismatch, quoted_id
 from .events import EventBroker
+from .jog import Jogger
 from .execution import ActiveJob, JobExecution
 from .library import PlanLibrary
 from .states import ACTIVE, RESUMABLE, JobState, check_transition
@@ -38,7 +42,7 @@ JOIN_TIMEOUT_S = 15.0
 class JobRunner:
     def __init__(self, storage: Storage, broker: EventBroker, hardware: Hardware, machine: Machine,
                  library: PlanLibrary, *, progress_hz: float = 10.0,
-                 auto_home: bool = False) -> None:
+                 auto_home: bool = False, jog_v: np.ndarray | None = None) -> None:
         self.storage, self.broker, self.hardware = storage, broker, hardware
         self.machine, self.library = machine, library
         self.period_s = 1.0 / max(progress_hz, 5.0)
@@ -49,6 +53,8 @@ class JobRunner:
         self._execution = JobExecution(storage, broker, hardware, machine, self._lock,
                                        period_s=self.period_s, auto_home=auto_home,
                                        release=self._release)
+        self.jogger = Jogger(hardware, machine,
+                             0.2 * machine.limits.v_max if jog_v is None else jog_v, self._lock)
 
     # ---- life cycle ----------------------------------------------------------------------
     def recover(self) -> list[str]:
@@ -63,6 +69,7 @@ class JobRunner:
         """Controlled stop of an active job (→ interrupted, resumable) and join its thread."""
         with self._lock:
             self._closed = True
+            self.jogger.stop("service shutting down")
             a = self._active
             if a is not None:
                 a.shutdown = a.abort_requested = True
@@ -109,6 +116,10 @@ class JobRunner:
             if a is not None and a.job_id == job_id:
                 check_transition(a.state, S.RUNNING, "resume")
                 a.handle.resume()
+                a.held_by_override = False
+                if a.override == 0.0:  # the stream resumes a 0 % hold at 100 %
+                    a.override = 100.0
+                    self.storage.add_override(job_id, who, 100.0, None)
                 self._execution.transition(a, S.RUNNING, reason("job.resumed", who=who))
                 return self.status(job_id)
             row = self._row(job_id)
@@ -121,6 +132,43 @@ class JobRunner:
             self._launch(job_id, row["plan_id"], plan, layer, S(row["state"]),
                          reason("job.resumed_from", who=who, layer=layer + 1))
             return self.status(job_id)
+
+    def override(self, job_id: str, percent: float, who: str) -> dict:
+        """The feed override of the active job: the rest of the stream at ``percent`` of its
+        planned rate along the same path (0: a hold; above 100 only where the axis limits
+        allow). Recorded with the rate the path allows where the job stands."""
+        with self._lock:
+            a = self._require_active(job_id, "override")
+            if a.state not in (S.RUNNING, S.HOLDING, S.HELD):
+                raise InvalidTransition(f"override not allowed: job is {a.state.value}")
+            a.override = float(percent)
+            a.handle.set_rate(percent / 100.0)
+            if percent == 0.0 and a.state == S.RUNNING:
+                a.held_by_override = True
+                self._execution.transition(a, S.HOLDING, reason("job.override_hold", who=who))
+            elif percent > 0.0 and a.held_by_override:
+                a.held_by_override = False
+                self._execution.transition(a, S.RUNNING, reason(
+                    "job.override_resumed", who=who, percent=f"{percent:g}"))
+            handle = a.handle
+        effective = self._effective_percent(handle, percent)
+        self.storage.add_override(job_id, who, float(percent), effective)
+        self.broker.publish(job_id, "override", {"percent": float(percent),
+                                                 "effective_percent": effective, "by": who})
+        return self.status(job_id)
+
+    @staticmethod
+    def _effective_percent(handle, percent: float, timeout_s: float = 1.0) -> float | None:
+        """What the stream heads for once it has taken ``percent`` (None if it has not
+        within ``timeout_s``: a stream that ended)."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            snap = handle.snapshot()
+            if abs(snap.rate_goal * 100.0 - percent) < 1e-6:
+                return round(snap.rate_target * 100.0, 1)
+            if handle.done or time.monotonic() > deadline:
+                return None
+            time.sleep(0.005)
 
     def abort(self, job_id: str, who: str, why: str = "abort") -> dict:
         with self._lock:
@@ -138,6 +186,20 @@ class JobRunner:
             self._transition_row(row, S.ABORTED, reason("job.stopped_idle", action=why, who=who))
             return self.status(job_id)
 
+    # ---- jog -------------------------------------------------------------------------------
+    def jog(self, axis: str, direction: int | None, distance: float | None, who: str) -> dict:
+        """Start a jog (:meth:`app.jobs.jog.Jogger.start`); refused while a job is active."""
+        with self._lock:
+            self._refuse_if_busy(jog_ok=True)
+            return self.jogger.start(axis, direction, distance, who)
+
+    def jog_renew(self, jog_id: str) -> dict:
+        return self.jogger.renew(jog_id)
+
+    def jog_stop(self, who: str) -> dict:
+        with self._lock:
+            return {"jog": self.jogger.stop(f"stop by {who}")}
+
     def quick_stop(self, who: str) -> dict:
         """Abort the active job along its path; with no job, stop and disable the drives."""
         with self._lock:
@@ -145,6 +207,9 @@ class JobRunner:
             if a is not None and a.state not in (S.ABORTING, S.COMPLETING):
                 self.abort(a.job_id, who, "quick-stop")
                 return {"stopped_job": a.job_id, "detail": "job stopping along its path"}
+            if self.jogger.quick_stop():
+                return {"stopped_job": None, "detail": "jog stopping along its way, then the "
+                                                        "drives are disabled"}
         self.hardware.quick_stop()
         return {"stopped_job": None, "detail": "no job active: drives stopped and disabled"}
 
@@ -195,7 +260,8 @@ class JobRunner:
             snap = a.snap
             live = LiveJob(a.state, a.plan, a.plan_cycle, snap,
                            self.hardware.drives() if snap is None else None)
-        return job_status(row, plan_row["summary"], history, checkpoints, runs, live,
+        overrides = self.storage.job_overrides(job_id)
+        return job_status(row, plan_row["summary"], history, checkpoints, runs, live, overrides,
                           last_event_id=self.broker.last_seq(job_id),
                           default_cycle_s=self.machine.cycle_s)
 
@@ -214,6 +280,9 @@ class JobRunner:
     def _launch(self, job_id: str, plan_id: str, plan: Plan, layer: int, state: JobState,
                 why: Reason) -> None:
         a = ActiveJob(job_id, plan_id, plan, layer, state, next_layer=layer)
+        changes = self.storage.job_overrides(job_id)
+        if changes and changes[-1]["percent"] > 0.0:  # a resumed job keeps its override
+            a.override = float(changes[-1]["percent"])
         self._active = a
         self._execution.transition(a, S.STARTING, why)
         a.thread = threading.Thread(target=self._execution.run, args=(a,),
@@ -249,12 +318,15 @@ class JobRunner:
         row = self._row(job_id)
         raise InvalidTransition(f"{what} not allowed: job is {row['state']}, not running")
 
-    def _refuse_if_busy(self) -> None:
+    def _refuse_if_busy(self, jog_ok: bool = False) -> None:
         if self._closed:
             raise NotReady("the service is shutting down")
         a = self._active
         if a is not None:
             raise Busy(f"job {a.job_id} is {a.state.value}: only one job runs at a time")
+        j = self.jogger.active
+        if j is not None and not jog_ok:
+            raise Busy(f"axis {j.axis} is being jogged ({j.id}): stop the jog first")
 
     def _plan_for_motion(self, plan_id: str) -> Plan:
         row = self.library.record(plan_id)

@@ -114,7 +114,8 @@ def open_service(settings: MachineSettings, stack: contextlib.ExitStack, *,
                           retention_s=svc.plan_retention_days * 86_400 if data_dir else 0.0,
                           budget_bytes=svc.max_plans_mb * 2**20 if data_dir else 0,
                           min_free_bytes=svc.min_free_mb * 2**20 if data_dir else 0)
-    runner = JobRunner(storage, broker, hardware, machine, library, auto_home=auto_home)
+    runner = JobRunner(storage, broker, hardware, machine, library, auto_home=auto_home,
+                       jog_v=settings.jog_speeds())
     stack.callback(runner.close)
     if data_dir is not None:
         for job_id in runner.recover():

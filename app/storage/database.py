@@ -256,6 +256,17 @@ class Storage(Transactions, RecipeTables, ProductionTables):
             r["reason_args"] = json.loads(r["reason_args"] or "{}")
         return rows
 
+    def add_override(self, job_id: str, by: str, percent: float,
+                     effective_percent: float | None) -> None:
+        """Record a feed override change of a job (``percent`` asked, what the path allowed)."""
+        self._tx([("INSERT INTO job_overrides (job_id, at, by, percent, effective_percent)"
+                   " VALUES (?,?,?,?,?)", (job_id, time.time(), by, percent, effective_percent))])
+
+    def job_overrides(self, job_id: str) -> list[dict[str, Any]]:
+        """The job's feed override changes, oldest first: at, by, percent, effective_percent."""
+        return self._all("SELECT at, by, percent, effective_percent FROM job_overrides"
+                         " WHERE job_id=? ORDER BY id", (job_id,))
+
     def job_checkpoints(self, job_id: str) -> list[dict[str, Any]]:
         return self._all("SELECT layer, cycle, at FROM checkpoints WHERE job_id=? ORDER BY layer",
                          (job_id,))

@@ -112,7 +112,16 @@ CREATE TABLE IF NOT EXISTS placement_points (
     y_mm REAL NOT NULL,
     z_mm REAL NOT NULL
 );
+CREATE TABLE IF NOT EXISTS job_overrides (
+    id INTEGER PRIMARY KEY AUTOINCREMENT,
+    job_id TEXT NOT NULL REFERENCES jobs(id),
+    at REAL NOT NULL,
+    by TEXT NOT NULL,
+    percent REAL NOT NULL,
+    effective_percent REAL
+);
 CREATE INDEX IF NOT EXISTS job_states_job ON job_states(job_id, id);
+CREATE INDEX IF NOT EXISTS job_overrides_job ON job_overrides(job_id, id);
 CREATE UNIQUE INDEX IF NOT EXISTS recipes_name ON recipes(name) WHERE deleted_at IS NULL;
 """
 
