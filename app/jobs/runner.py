@@ -155,7 +155,9 @@ class JobRunner:
         self.storage.add_override(job_id, who, float(percent), effective)
         self.broker.publish(job_id, "override", {"percent": float(percent),
                                                  "effective_percent": effective, "by": who})
-        return self.status(job_id)
+        out = self.status(job_id)
+        out["override"]["effective_percent"] = effective  # read after the stream took it
+        return out
 
     @staticmethod
     def _effective_percent(handle, percent: float, timeout_s: float = 1.0) -> float | None:

@@ -21,7 +21,7 @@ rate 1, from :func:`own_jerk_share`) and ``3·r·ρ·q''``. Each budget is floor
 at once (acceleration-limited ramps only).
 
 Above rate 1 the path is faster than planned. :func:`rate_envelope` is the largest rate each
-sample allows — velocity at its limit, the path's own acceleration and jerk at :data:`OWN_ACC`
+sample allows — velocity at its limit (less half a per cent), the path's own acceleration and jerk at :data:`OWN_ACC`
 and :data:`OWN_JERK` of theirs (the rest is the ramp's) — lowered ahead of every slower place by
 the distance a ramp needs to come down to it; the goal is capped by it at every cycle.
 """
@@ -34,7 +34,8 @@ import numpy as np
 MIN_BUDGET = 0.05
 #: the highest feed override a stream takes (150 %)
 RATE_MAX = 1.5
-#: above rate 1: the share of each limit the path's own acceleration / jerk may take
+#: above rate 1: the share of each limit the path's own velocity / acceleration / jerk may take
+OWN_VEL = 0.995
 OWN_ACC = 0.8
 OWN_JERK = 0.6
 #: the samples over which the envelope estimates a derivative (rounded samples are noisy)
@@ -64,16 +65,20 @@ def rate_envelope(targets: np.ndarray, v_max: np.ndarray, a_max: np.ndarray,
     w = min(STRIDE, max(1, (n - 1) // 3))
     pad = np.vstack([q[:1].repeat(2 * w, 0), q, q[-1:].repeat(3 * w, 0)])
     s = 2 * w
-    d1 = np.abs(pad[s + w:s + w + n] - pad[s:s + n]) / w
-    d1 = np.maximum(d1, np.abs(pad[s:s + n] - pad[s - w:s - w + n]) / w)
-    d2 = np.abs(pad[s + w:s + w + n] - 2 * pad[s:s + n] + pad[s - w:s - w + n]) / (w * w)
+    # velocity: the steps on either side (rounding is ±1 count of hundreds)
+    d1 = np.maximum(np.abs(pad[s + 1:s + 1 + n] - pad[s:s + n]),
+                    np.abs(pad[s:s + n] - pad[s - 1:s - 1 + n]))
+    # a difference over w samples averages the acceleration over them: its largest value
+    # within w either side is the sample's own (an acceleration that steps is not missed)
+    d2 = _window_max(np.abs(pad[s + w:s + w + n] - 2 * pad[s:s + n] + pad[s - w:s - w + n])
+                     / (w * w), w)
     with np.errstate(divide="ignore", invalid="ignore"):
-        cap = np.minimum(cap, np.min(np.where(d1 > 0, v / d1, np.inf), axis=1))
+        cap = np.minimum(cap, np.min(np.where(d1 > 0, OWN_VEL * v / d1, np.inf), axis=1))
         cap = np.minimum(cap, np.min(np.where(d2 > 0, np.sqrt(OWN_ACC * a / d2), np.inf), axis=1))
         if j_max is not None:
             jj = np.asarray(j_max, float) * dt ** 3
-            d3 = np.abs(pad[s + 2 * w:s + 2 * w + n] - 3 * pad[s + w:s + w + n]
-                        + 3 * pad[s:s + n] - pad[s - w:s - w + n]) / w ** 3
+            d3 = _window_max(np.abs(pad[s + 2 * w:s + 2 * w + n] - 3 * pad[s + w:s + w + n]
+                                    + 3 * pad[s:s + n] - pad[s - w:s - w + n]) / w ** 3, 2 * w)
             cap = np.minimum(cap, np.min(np.where(d3 > 0, np.cbrt(OWN_JERK * jj / d3), np.inf),
                                          axis=1))
     cap = np.clip(cap, 1.0, rate_max)
@@ -111,6 +116,16 @@ def own_jerk_share(targets: np.ndarray, j_max: np.ndarray, cycle_s: float) -> np
         seg = out[lag:lag + share.shape[0]]
         np.maximum(seg, share[:seg.shape[0]], out=seg)
     return np.clip(out, 0.0, 1.0)
+
+
+def _window_max(x: np.ndarray, half: int) -> np.ndarray:
+    """out[k] = max(x[k − half : k + half + 1]) per row (shape (n, m)), the ends clamped."""
+    n = x.shape[0]
+    out = x.copy()
+    for lag in range(1, half + 1):
+        np.maximum(out[lag:], x[:n - lag], out=out[lag:])
+        np.maximum(out[:n - lag], x[lag:], out=out[:n - lag])
+    return out
 
 
 def _window_min(x: np.ndarray, width: int) -> np.ndarray:
@@ -197,9 +212,12 @@ class PathScaler:
     def _budgets(self, k: int, direction: float, r_hi: float) -> tuple[float, float]:
         """(largest |ρ|, largest |Δρ|) per cycle the axis limits allow at segment k.
 
-        Per axis with d = q[k+1] − q[k] and dd = q[k+1] − 2·q[k] + q[k−1] (clamped at the ends):
+        Per axis with d = q[k+1] − q[k] and dd the larger of the second differences at k and
+        k+1 (the samples the curve between k and k+1 depends on; clamped at the ends):
 
-        * slope: max(a − r²·max(0, direction·sign(d)·dd), MIN_BUDGET·a) / |d|, and at most
+        * slope: max(a − r²·max(0, direction·sign(d)·dd), floor) / |d| (the floor
+          MIN_BUDGET·a when slowing down, so a stop always progresses; 0 when speeding up,
+          which then waits for the path's own acceleration to leave room), and at most
           what leaves half the jerk budget to the slope's change: 3·r·|ρ|·|dd| ≤ J/2;
         * change of slope: max(J/2, MIN_BUDGET·j) / |d| with J = j·(1 − own), own the path's
           own jerk share at rate 1 (:func:`own_jerk_share`) times r³, r taken as ``r_hi`` (the
@@ -211,7 +229,9 @@ class PathScaler:
         tf = self._flat_f
         n = self.n
         k1 = min(k + 1, n - 1)
+        k2 = min(k + 2, n - 1)
         k0 = max(k - 1, 0)
+        q2 = tf[k2 * m:k2 * m + m].tolist()
         q1 = tf[k1 * m:k1 * m + m].tolist()
         q = tf[k * m:k * m + m].tolist()
         q0 = tf[k0 * m:k0 * m + m].tolist()
@@ -226,11 +246,15 @@ class PathScaler:
             ad = abs(d)
             if ad > 1e-12:
                 dd = q1[i] - 2.0 * x + q0[i]
-                aligned = direction * (1.0 if d > 0.0 else -1.0) * dd
+                dd1 = q2[i] - 2.0 * q1[i] + x  # the next sample's: the curve uses both
+                sd = direction * (1.0 if d > 0.0 else -1.0)
+                aligned = sd * dd if sd * dd > sd * dd1 else sd * dd1
                 if aligned < 0.0:
                     aligned = 0.0
+                if abs(dd1) > abs(dd):
+                    dd = dd1
                 budget = a - rr * aligned
-                floor = MIN_BUDGET * a
+                floor = MIN_BUDGET * a if direction < 0.0 else 0.0  # a stop always progresses
                 if budget < floor:
                     budget = floor
                 step = budget / ad

@@ -131,3 +131,71 @@ def test_job_refused_when_not_referenced(client):
     body = r.json()
     assert body["error"] == "not_ready" and "not referenced" in body["detail"]
     assert client.get("/api/v1/jobs", headers=VW).json()["items"] == []
+
+
+def test_override_at_50_then_120_percent_keeps_the_path_and_the_limits(homed):
+    """A job at 50 % then 120 %: the drives get the planned points at another rate (on the
+    planned path within rounding and the Catmull–Rom bow), velocity and acceleration within
+    the axis limits, and the job's record keeps both changes with what the path allowed."""
+    from path_checks import hermite_bow, path_gaps
+
+    from drivers.cycle.scaling import MIN_BUDGET
+
+    client = homed
+    p = plan(client, layers=2, waypoints=12)
+    job = start(client, p["id"])
+    events_until(client, job["id"], lambda e: e.get("event") == "progress"
+                 and e["data"]["state"] == "running" and e["data"]["cycle"] > 100)
+    r = client.post(f"/api/v1/jobs/{job['id']}/override", headers=OP, json={"percent": 50})
+    assert r.status_code == 202, r.text
+    assert r.json()["override"]["percent"] == 50 and r.json()["override"]["effective_percent"] == 50
+    events_until(client, job["id"], lambda e: e.get("event") == "progress"
+                 and e["data"]["rate"] == 0.5)
+    r = client.post(f"/api/v1/jobs/{job['id']}/override", headers=OP, json={"percent": 120})
+    assert r.status_code == 202, r.text
+    eff = r.json()["override"]["effective_percent"]
+    assert 100.0 <= eff <= 120.0, r.json()["override"]
+    events = events_until(client, job["id"], is_state("completed", "faulted"))
+    assert events[-1]["data"]["state"] == "completed", events[-1]
+    rates = [e["data"]["rate"] for e in events if e.get("event") == "progress"]
+    assert max(rates) > 1.0, rates  # faster than planned where the limits allowed it
+    body = client.get(f"/api/v1/jobs/{job['id']}", headers=VW).json()
+    assert [c["percent"] for c in body["override"]["changes"]] == [50, 120]
+    assert body["override"]["changes"][1]["effective_percent"] == eff
+    assert client.post(f"/api/v1/jobs/{job['id']}/override", headers=OP,
+                       json={"percent": 151}).status_code == 422
+
+    stored = client.app.state.ctx.library.load(p["id"])
+    planned = stored.pulses
+    tr = trace_targets(client)
+    k = int(np.flatnonzero((tr == planned[1]).all(axis=1))[0]) - 1
+    streamed = tr[k:]
+    moving = np.flatnonzero((streamed != planned[-1]).any(axis=1))
+    streamed = streamed[:int(moving[-1]) + 2]  # to the first row at the planned end
+    assert len(streamed) != len(planned)  # another rate than planned
+    gaps = path_gaps(streamed, planned)
+    assert gaps.max() <= 1.0 + hermite_bow(planned), (gaps.max(), hermite_bow(planned))
+    m = client.app.state.ctx.machine
+    v = np.abs(np.diff(streamed, axis=0)).max(axis=0)
+    a = np.abs(np.diff(streamed, 2, axis=0)).max(axis=0)
+    assert (v <= m.limits.v_max * m.cycle_s * m.pulses_per_unit + 1).all()
+    # a slow-down where the path already brakes at a_max may add MIN_BUDGET of it (a stop
+    # always progresses); rounding adds 2 counts to a second difference
+    assert (a <= m.limits.a_max * m.cycle_s ** 2 * m.pulses_per_unit * (1 + MIN_BUDGET) + 2).all()
+    audit = client.app.state.ctx.storage.list_audit()
+    assert sum(a["action"] == "job.override" and a["result"] == "ok" for a in audit) == 2
+
+
+def test_override_zero_is_a_hold_and_a_percent_resumes(homed):
+    client = homed
+    p = plan(client)
+    job = start(client, p["id"])
+    events_until(client, job["id"], lambda e: e.get("event") == "progress"
+                 and e["data"]["state"] == "running" and e["data"]["cycle"] > 50)
+    r = client.post(f"/api/v1/jobs/{job['id']}/override", headers=OP, json={"percent": 0})
+    assert r.status_code == 202 and r.json()["state"] == "holding", r.text
+    events_until(client, job["id"], is_state("held"))
+    r = client.post(f"/api/v1/jobs/{job['id']}/override", headers=OP, json={"percent": 100})
+    assert r.status_code == 202 and r.json()["state"] == "running", r.text
+    events = events_until(client, job["id"], is_state("completed", "faulted"))
+    assert events[-1]["data"]["state"] == "completed", events[-1]

@@ -37,12 +37,15 @@ class NumpyScaler:
 
     def _rate_step(self, k):
         tf = self._tf
-        k1, k0 = min(k + 1, self.n - 1), max(k - 1, 0)
+        k1, k0, k2 = min(k + 1, self.n - 1), max(k - 1, 0), min(k + 2, self.n - 1)
         d = tf[k1] - tf[k]
         dd = tf[k1] - 2.0 * tf[k] + tf[k0]
+        dd1 = tf[k2] - 2.0 * tf[k1] + tf[k]  # the next sample's: the curve uses both
         direction = 1.0 if self.goal > self.r else -1.0
-        aligned = np.maximum(0.0, direction * np.sign(d) * dd)
-        budget = np.maximum(self._a - self.r * self.r * aligned, MIN_BUDGET * self._a)
+        sd = direction * np.sign(d)
+        aligned = np.maximum(0.0, np.maximum(sd * dd, sd * dd1))
+        floor = MIN_BUDGET * self._a if direction < 0 else 0.0  # only a stop must progress
+        budget = np.maximum(self._a - self.r * self.r * aligned, floor)
         ad = np.abs(d)
         moving = ad > 1e-12
         if not moving.any():

@@ -6,6 +6,7 @@
 //
 // QUICK STOP is never interlocked: a stop must always be tried.
 import { $, $$, ACTIVE, RESUMABLE, isOperator, state, t } from "./core.js";
+import { stepWhy } from "./jog.js";
 
 // the conditions, each a reason key or null
 const offline = () => (!state.online ? "why.offline" : state.stale ? "why.stale" : null);
@@ -16,6 +17,7 @@ const drivesFault = () => (state.drives?.faulted ? "why.drives_fault" : null);
 const drivesReady = () => (state.drives && !state.drives.ready ? "why.drives_not_ready" : null);
 const referenced = () => (state.drives?.unref?.length ? "why.unreferenced" : null);
 const plan = () => ($("#job-plan")?.value ? null : "why.no_plan");
+const overrideAt = () => Math.round((state.job?.override?.percent ?? 100) / 10) * 10;
 const hasResult = () => (state.currentPlan ? null : "why.no_result");
 
 // command element id → the checks, in the order the operator fixes them
@@ -29,12 +31,22 @@ const RULES = {
   // each tile's own Home (drives.js)
   ...Object.fromEntries(["x", "y", "z", "c"].map((a) =>
     [`drives-home-${a}`, [offline, running, drivesKnown, drivesFault]])),
+  // the jog buttons (jog.js): no job, drives healthy, the axis referenced, a step it takes
+  ...Object.fromEntries(["x", "y", "z", "c"].flatMap((a) => ["minus", "plus"].map((d) =>
+    [`jog-${a}-${d}`, [offline, running, drivesKnown, drivesFault,
+      () => (state.drives?.unref?.includes(a.toUpperCase()) ? "why.axis_unreferenced" : null),
+      () => stepWhy(a)]]))),
   "job-reset": [offline, running],
   "drives-reset": [offline, running],
   "job-hold": [offline, () => (jobState() === "running" ? null : "why.not_running")],
   "job-resume": [offline, () => (RESUMABLE.has(jobState()) ? null : "why.not_resumable"),
     () => (jobState() === "held" ? null : drivesFault()),
     () => (jobState() === "held" ? null : referenced())],
+  // the feed override: while the job streams (running, holding, held)
+  ...Object.fromEntries(["job-ovr-minus", "job-ovr-plus", "job-ovr-reset"].map((id) =>
+    [id, [offline, () => (["running", "holding", "held"].includes(jobState()) ? null : "why.not_streaming"),
+      () => (id === "job-ovr-plus" && overrideAt() >= 150) || (id === "job-ovr-minus" && overrideAt() <= 0)
+        || (id === "job-ovr-reset" && overrideAt() === 100) ? "why.override_bound" : null]])),
   "job-abort": [offline, () => (jobState() && (ACTIVE.has(jobState()) || RESUMABLE.has(jobState()))
     && jobState() !== "aborting" ? null : "why.nothing_to_abort")],
 };
@@ -47,7 +59,8 @@ export function why(command) {
   return null;
 }
 
-const words = (reason) => t(reason, { axes: (state.drives?.unref || []).join(" ") });
+const words = (reason, command = "") => t(reason, { axes: (state.drives?.unref || []).join(" "),
+  axis: (command.match(/^jog-([xyzc])-/)?.[1] ?? "").toUpperCase() });
 
 export function updateControls() {
   for (const [command] of Object.entries(RULES)) {
@@ -56,7 +69,7 @@ export function updateControls() {
     const reason = why(command);
     el.disabled = !!reason;
     el.dataset.why = reason || "";
-    el.title = reason ? words(reason) : "";
+    el.title = reason ? words(reason, command) : "";
   }
   guide();
   // the reason the main command of the Job screen cannot run, next to it

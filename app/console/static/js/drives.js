@@ -1,7 +1,8 @@
 // Drives screen: one tile per axis with its own Home; the statusword decoded bit by bit on
-// demand; home all, reset.
+// demand; home all, reset; the jog panel (jog.js).
 import { $, api, flash, h, num, refusal, said, state, stateWord, t } from "./core.js";
 import { updateControls } from "./controls.js";
+import { initJog, refreshJog } from "./jog.js";
 
 const BITS = ["ready to switch on", "switched on", "operation enabled", "fault", "voltage enabled",
   "quick stop (active low)", "switch on disabled", "warning", "manufacturer", "remote",
@@ -11,6 +12,7 @@ const UNIT = { x: "mm", y: "mm", z: "mm", c: "°" };
 let ppu = null;
 
 export function initDrives() {
+  initJog();
   $("#drives-home").addEventListener("click", () => cmd("/drives/home", {}));
   $("#drives-reset").addEventListener("click", () => cmd("/drives/reset"));
   document.addEventListener("drives-changed", refreshDrives);
@@ -55,6 +57,7 @@ export async function refreshDrives() {
   jd.className = !d.ready || unref.length ? "status abnormal" : "status";
   jd.dataset.referenced = unref.length ? "no" : "all";
   updateControls();   // after the tiles: their Home buttons are among the controls
+  await refreshJog();
   return d;
 }
 

@@ -29,6 +29,12 @@ export function initJob() {
   $("#job-hold").addEventListener("click", () => command("POST", `/jobs/${job.id}/hold`));
   $("#job-resume").addEventListener("click", () => command("POST", `/jobs/${job.id}/resume`));
   $("#job-abort").addEventListener("click", () => $("#abort-dialog").showModal());
+  // the feed override in 10 % steps, 0 (a hold) to 150 %, and back to 100 %
+  const override = (p) => command("POST", `/jobs/${job.id}/override`,
+    { percent: Math.min(150, Math.max(0, p)) });
+  $("#job-ovr-minus").addEventListener("click", () => override(overridePercent() - 10));
+  $("#job-ovr-plus").addEventListener("click", () => override(overridePercent() + 10));
+  $("#job-ovr-reset").addEventListener("click", () => override(100));
   $("#abort-yes").addEventListener("click", () => {
     $("#abort-dialog").close();
     command("POST", `/jobs/${job.id}/abort`);
@@ -53,6 +59,9 @@ function showPositions(pos) {
   });
   stats.positions = (stats.positions || 0) + 1;
 }
+
+// the override asked for, rounded to its 10 % step
+export function overridePercent() { return Math.round((job?.override?.percent ?? 100) / 10) * 10; }
 
 export function currentJobId() { return job?.id ?? null; }
 export function currentJobSettled() { return !!job && SETTLED.has(job.state); }
@@ -147,6 +156,8 @@ function listen() {
     lastProgress = { cycle: d.cycle, rate: d.rate ?? 0, at: performance.now() };
     Object.assign(job, { state: d.state, cycle: d.cycle, percent: d.percent, eta_s: d.eta_s,
       layer: d.layer, timing: d.timing });
+    if (d.override_percent !== undefined)
+      job.override = { ...(job.override || {}), percent: d.override_percent, effective_percent: d.effective_percent };
     if (d.position) showPositions(d.position);
   });
   on("state", (d) => {
@@ -156,6 +167,7 @@ function listen() {
     (job.history ||= []).push({ at: d.at, ...change });
     if (SETTLED.has(d.state)) { es.close(); refreshStatus(); }
   });
+  on("override", (d) => { job.override = { ...(job.override || {}), percent: d.percent, effective_percent: d.effective_percent }; });
   on("layer_done", (d) => { job.last_completed_layer = Math.max(job.last_completed_layer ?? -1, d.layer); });
   on("fault", (d) => { job.fault = d; flash(`${t("job.fault")} ${said(d, "message")}`, "alarm"); });
   on("gap", () => refreshStatus());
@@ -227,6 +239,10 @@ function render() {
   $("#job-eta").textContent = ACTIVE.has(st) ? dur(job.eta_s) : "—";
   $("#job-reason").textContent = said(job);
   $("#job-plan-id").textContent = job.plan_id || "—";
+  const ovr = job.override;
+  $("#job-override").textContent = !ovr ? "—" : ovr.effective_percent === null || ovr.effective_percent === undefined
+    || Math.abs(ovr.effective_percent - ovr.percent) < 0.05 || !ACTIVE.has(st)
+    ? num(ovr.percent, 0, "%") : t("job.override_effective", { p: num(ovr.percent, 0, "%"), e: num(ovr.effective_percent, 0, "%") });
   const steps = $("#job-steps");
   steps.hidden = !(st === "interrupted" || st === "faulted");
   if (!steps.hidden) {
