@@ -96,7 +96,8 @@ class OverrideBody(BaseModel):
                                        "above 100 only where the axis limits allow")
 
 
-@router.post("/jobs/{job_id}/override", status_code=202, **STATUS, responses=COMMAND_ERRORS,
+@router.post("/jobs/{job_id}/override", status_code=202, **STATUS,
+             responses=error_responses(400, 401, 403, 404, 409, 413, 422, 503, 507),
              summary="feed override: the rest of the job along the same path at P % of its rate")
 async def override_job(job_id: str, body: OverrideBody, ctx: Context = Depends(get_ctx),
                        who: Principal = Depends(operator)) -> dict:

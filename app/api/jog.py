@@ -12,6 +12,7 @@ from ..jobs.jog import LEASE_MS, LINEAR_STEPS, ROTARY_STEPS
 from ..planning.machine import AXES
 from .deps import Context, audited, get_ctx, operator, viewer
 from .errors import error_responses
+from .responses import JogInfo, JogMotion, JogStopped
 
 router = APIRouter(tags=["jog"])
 
@@ -29,13 +30,14 @@ class JogRequest(BaseModel):
                                                f"c ±{list(ROTARY_STEPS)} deg")
 
 
-@router.get("/jog", responses=error_responses(401, 403),
+@router.get("/jog", response_model=JogInfo, responses=error_responses(401, 403),
             summary="the jog in motion, the lease, and per axis speed, steps, limits, position")
 def get_jog(ctx: Context = Depends(get_ctx), _: Principal = Depends(viewer)) -> dict[str, Any]:
     return ctx.runner.jogger.info()
 
 
-@router.post("/jog", status_code=202, responses=error_responses(401, 403, 409, 422, 503),
+@router.post("/jog", status_code=202, response_model=JogMotion,
+             responses=error_responses(400, 401, 403, 409, 413, 422, 503),
              summary="jog one axis: hold-to-run (direction) or a step (distance)")
 async def start_jog(body: JogRequest, ctx: Context = Depends(get_ctx),
                     who: Principal = Depends(operator)) -> dict[str, Any]:
@@ -47,7 +49,8 @@ async def start_jog(body: JogRequest, ctx: Context = Depends(get_ctx),
         lambda: ctx.runner.jog(body.axis, body.direction, body.distance, who.name))
 
 
-@router.post("/jog/{jog_id}/renew", responses=error_responses(401, 403, 404, 409),
+@router.post("/jog/{jog_id}/renew", response_model=JogMotion,
+             responses=error_responses(401, 403, 404, 409, 422),
              summary="keep a hold-to-run jog moving for another lease")
 async def renew_jog(jog_id: str = Path(max_length=64), ctx: Context = Depends(get_ctx),
                     _: Principal = Depends(operator)) -> dict[str, Any]:
@@ -55,7 +58,7 @@ async def renew_jog(jog_id: str = Path(max_length=64), ctx: Context = Depends(ge
     return await run_in_threadpool(ctx.runner.jog_renew, jog_id)
 
 
-@router.post("/jog/stop", responses=error_responses(401, 403, 503),
+@router.post("/jog/stop", response_model=JogStopped, responses=error_responses(401, 403, 503),
              summary="stop the jog along its way (jerk-limited), drives kept enabled")
 async def stop_jog(ctx: Context = Depends(get_ctx),
                    who: Principal = Depends(operator)) -> dict[str, Any]:

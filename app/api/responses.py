@@ -256,6 +256,40 @@ class JobStatus(JobRecord):
     override: Override
 
 
+class JogMotion(Answer):
+    """A jog: one axis moved by hand."""
+    id: str
+    axis: str
+    mode: Literal["continuous", "step"]
+    target: Number = Field(description="where its profile ends [mm or deg]: the step's end, or "
+                                       "the soft limit of a hold-to-run")
+    by: str
+    state: str = Field(description="the stream's state: running, stopping, completed, halted …")
+    lease_ms: int = Field(description="a hold-to-run jog stops unless renewed within this")
+    message: str
+
+
+class JogAxis(Answer):
+    axis: str
+    unit: str
+    jog_v: Number = Field(description="axes.*.jog_v [unit/s]")
+    steps: list[Number]
+    min: Number
+    max: Number
+    position: Number | None
+    referenced: bool
+
+
+class JogInfo(Answer):
+    jog: JogMotion | None = Field(description="the jog in motion, or null")
+    lease_ms: int
+    axes: list[JogAxis]
+
+
+class JogStopped(Answer):
+    jog: JogMotion | None = Field(description="the jog that was stopped, or null: none moved")
+
+
 class JobList(Answer):
     items: list[JobRecord]
 

@@ -16,9 +16,10 @@ let poll = null;       // fast refresh while a jog moves
 export function initJog() {
   const body = $("#jog-axes tbody");
   body.addEventListener("pointerdown", onDown);
-  // pointerleave does not bubble: taken on its way down (capture)
-  for (const type of ["pointerup", "pointercancel", "pointerleave"])
-    body.addEventListener(type, (e) => { if (e.target === pressed) release(); }, true);
+  // a release anywhere ends the press (wherever the pointer is by then)
+  for (const type of ["pointerup", "pointercancel"]) document.addEventListener(type, release, true);
+  // leaving the button: pointerleave does not bubble, so it is taken on its way down
+  body.addEventListener("pointerleave", (e) => { if (e.target === pressed) release(); }, true);
   body.addEventListener("click", onClick);
   body.addEventListener("contextmenu", (e) => { if (e.target.closest("button[data-jog]")) e.preventDefault(); });
   window.addEventListener("blur", release);
@@ -46,18 +47,28 @@ export async function refreshJog() {
   if (!info.jog && poll) { clearInterval(poll); poll = null; }
 }
 
+// the rows are made once and then only their texts change: the button under a finger must
+// stay the same element for as long as it is pressed
 function draw() {
   if (!info) return;
   const st = $("#jog-state");
   st.textContent = info.jog ? t("jog.moving", { axis: info.jog.axis.toUpperCase() }) : t("jog.idle");
   st.className = info.jog ? "status abnormal" : "status";
-  $("#jog-axes tbody").replaceChildren(...info.axes.map((a) => h("tr", { dataset: { axis: a.axis } },
-    h("td", {}, a.axis.toUpperCase()),
-    h("td", { class: "num" }, a.position === null ? "—" : num(a.position, a.axis === "c" ? 2 : 3, UNIT[a.axis])),
-    h("td", {}, `${num(a.min, 0)} … ${num(a.max, 0, UNIT[a.axis])}`),
-    h("td", {}, num(a.jog_v, 0, `${UNIT[a.axis]}/s`)),
+  const body = $("#jog-axes tbody");
+  if (body.rows.length !== info.axes.length) body.replaceChildren(...info.axes.map(row));
+  for (const a of info.axes) {
+    const tr = body.querySelector(`tr[data-axis="${a.axis}"]`);
+    tr.cells[1].textContent = a.position === null ? "—" : num(a.position, a.axis === "c" ? 2 : 3, UNIT[a.axis]);
+    tr.cells[2].textContent = `${num(a.min, 0)} … ${num(a.max, 0, UNIT[a.axis])}`;
+    tr.cells[3].textContent = num(a.jog_v, 0, `${UNIT[a.axis]}/s`);
+  }
+}
+
+function row(a) {
+  return h("tr", { dataset: { axis: a.axis } },
+    h("td", {}, a.axis.toUpperCase()), h("td", { class: "num" }), h("td", {}), h("td", {}),
     h("td", {}, ...[-1, 1].map((dir) => h("button", { type: "button", id: `jog-${a.axis}-${dir < 0 ? "minus" : "plus"}`,
-      class: "jogbtn", dataset: { jog: a.axis, dir: String(dir) } }, `${dir < 0 ? "−" : "+"} ${a.axis.toUpperCase()}`))))));
+      class: "jogbtn", dataset: { jog: a.axis, dir: String(dir) } }, `${dir < 0 ? "−" : "+"} ${a.axis.toUpperCase()}`))));
 }
 
 async function onDown(e) {
@@ -78,8 +89,10 @@ async function onDown(e) {
   refreshJog();
 }
 
+let inflight = null;    // the renewal on its way (a stop waits for it: never a renewal after it)
+
 async function renew(id) {
-  try { await api("POST", `/jog/${id}/renew`); } catch {
+  try { inflight = api("POST", `/jog/${id}/renew`); await inflight; } catch {
     // ended by itself (its soft limit, a fault, a quick stop): stop renewing
     if (active?.id === id) { clearInterval(active.timer); active = null; }
     refreshJog();
@@ -94,6 +107,7 @@ function release() {
 
 export async function stopJog() {
   if (active) { clearInterval(active.timer); active = null; }
+  await inflight?.catch(() => {});
   try { await api("POST", "/jog/stop"); } catch (err) { flash(refusal(err), "alarm"); }
   refreshJog();
 }
