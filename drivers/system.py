@@ -162,7 +162,8 @@ class DriveSystem(DriveSequences):
             lateness_p99_us=lat["p99_us"], lateness_max_us=lat["max_us"],
             deadline_misses=cy.deadline_misses - run.misses0 if cy else 0,
             enobufs_retries=cy.enobufs_retries - run.enobufs0 if cy else 0, drives=drives,
-            message=run.message, rate_goal=run.override, rate_target=run.scaler.target)
+            message=run.message, rate_goal=run.override, rate_target=run.scaler.target,
+            rate_sync=run.rate_sync)
 
 
 if TYPE_CHECKING:  # mypy checks that the system answers every call of the Protocol

@@ -21,7 +21,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 STATIC = ROOT / "app" / "console" / "static"
-OUT = STATIC / "fonts" / "NotoSansSC-console.woff"
+OUT = STATIC / "fonts" / "NotoSansSC-console.woff2"
 SOURCE = "/usr/share/fonts/opentype/noto/NotoSansCJK-Regular.ttc"
 SC_INDEX = 2  # the collection's faces: JP, KR, SC, TC, HK
 
@@ -42,7 +42,7 @@ def main() -> int:
     text = wanted_text()
     OUT.parent.mkdir(parents=True, exist_ok=True)
     opts = subset.Options()
-    opts.flavor = "woff"
+    opts.flavor = "woff2"
     opts.layout_features = ["*"]
     opts.name_IDs = ["*"]
     opts.font_number = SC_INDEX

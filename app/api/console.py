@@ -19,7 +19,7 @@ CSP = ("default-src 'self'; script-src 'self'; style-src 'self'; img-src 'self' 
        "connect-src 'self'; frame-ancestors 'none'; base-uri 'none'; form-action 'self'")
 _TYPES = {".js": "text/javascript; charset=utf-8", ".css": "text/css; charset=utf-8",
           ".html": "text/html; charset=utf-8", ".svg": "image/svg+xml",
-          ".txt": "text/plain; charset=utf-8", ".png": "image/png", ".woff": "font/woff"}
+          ".txt": "text/plain; charset=utf-8", ".png": "image/png", ".woff2": "font/woff2"}
 
 
 def _table() -> dict[str, tuple[bytes, str, str]]:

@@ -66,6 +66,11 @@ class Jogger:
 
     # ---- queries ---------------------------------------------------------------------------
     @property
+    def last(self) -> Jog | None:
+        """The jog started last (moving or ended)."""
+        return self._jog
+
+    @property
     def active(self) -> Jog | None:
         j = self._jog
         return j if j is not None and not j.handle.done else None
@@ -121,7 +126,9 @@ class Jogger:
             raise NotReady(f"axis {axis} is not referenced: home it first "
                            f"(POST /api/v1/drives/{axis}/home); its soft limits mean nothing "
                            "until then")
-        self.hardware.prepare_motion(auto_home=False)
+        if not all(s.state == "operation_enabled" and not s.alarm
+                   for s in self.hardware.drive_snapshots()):
+            self.hardware.prepare_motion(auto_home=False)  # enabling takes cycles: only if needed
         actual = self.hardware.actual_positions()
         ppu = float(self.machine.pulses_per_unit[i])
         lim = self.machine.limits

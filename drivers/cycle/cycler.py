@@ -227,7 +227,8 @@ class Cycler:
                     if now is None:
                         notify()
                         continue
-                    # a late wake-up or a SYNC not sent: this cycle runs in Python from here
+                    # a late wake-up, a SYNC not sent or a kick while the core slept: this
+                    # cycle runs in Python from here
                     late = now - next_ns
                 else:
                     sleep_until(next_ns)

@@ -63,7 +63,7 @@ class NativeCycles:
         """From the deadline ``next_ns``: cycles in the core, and the finish of a cycle it
         handed back after its frames went out. Returns (the next deadline, None) when the
         cycles are done, or (that cycle's deadline, its wake-up time [ns]) when the cycle must
-        run in Python from the start (a late wake-up, a SYNC not sent)."""
+        run in Python from the start (a late wake-up, a SYNC not sent, a kick while it slept)."""
         cy = self.cy
         reason, next_ns = self.run(next_ns)
         st = self.core.st
@@ -75,7 +75,7 @@ class NativeCycles:
                 cy.work_cycles += 1
             cy.cycles += 1
             next_ns += cy.cycle_ns
-        if reason not in (_C.R_MISS, _C.R_REDO):
+        if reason not in (_C.R_MISS, _C.R_REDO, _C.R_WOKE_KICKED):
             return next_ns, None
         return next_ns, int(st[_C.S_NOW])
 

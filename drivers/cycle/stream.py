@@ -99,6 +99,7 @@ class StreamSnapshot:
     message: str
     rate_goal: float = 1.0  # the rate asked for (feed override / 100)
     rate_target: float = 1.0  # what the path allows of it where it stands
+    rate_sync: int = -1  # the SYNC after which the last rate request was taken (-1: none)
 
 
 @dataclass(frozen=True)
@@ -120,6 +121,7 @@ class StreamRun:
                                  rate_max=rate_max)
         #: the rate asked for (feed override / 100); a hold sets the goal to 0, not this
         self.override = 1.0
+        self.rate_sync = -1
         self._held_by_override = False
         #: the stream halts when no renewal arrives for this many cycles (None: no lease)
         self.lease_cycles = lease_cycles
@@ -225,6 +227,7 @@ class StreamRun:
         elif req.startswith("rate:"):
             rate = min(max(float(req[5:]), 0.0), sc.rate_max)
             self.override = rate
+            self.rate_sync = self.sync_index  # this cycle's row is the first at the new goal
             if self.state in ("running", "resuming"):
                 sc.set_goal(rate)
                 if rate == 0.0:

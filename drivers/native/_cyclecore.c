@@ -372,6 +372,10 @@ int64_t mc_run(int64_t *st, int64_t *ax, const int64_t *targets, double *wall, i
         st[S_LATE] = late;
         if (late >= cyc)
             return finish(st, R_MISS);
+        /* a request came while it slept (hold, override, a queued frame): Python runs this
+         * cycle from its start, so the request shapes this cycle's row, not the next one's */
+        if (kicked(st))
+            return finish(st, R_WOKE_KICKED);
         st[S_T0] = st[S_MEASURE] ? cpu_ns() : 0;
         int64_t budget_end = now + st[S_HALF_NS];
         /* SYNC, one RPDO1 per drive (controlword + the next planned row, applied at SYNC s + 1),

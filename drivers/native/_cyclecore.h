@@ -38,7 +38,8 @@
     X(R_RX, 6)          /* a frame the core does not apply itself: in rx, Python finishes */ \
     X(R_CHECK, 7)       /* a stop check tripped: Python finishes */ \
     X(R_END, 8)         /* the next row would be the plan's last */ \
-    X(R_BADARG, 9)      /* refused its arguments */
+    X(R_BADARG, 9)      /* refused its arguments */ \
+    X(R_WOKE_KICKED, 10) /* kicked during the sleep: nothing of the cycle happened; Python runs it */
 
 /* st: the int64 state of one cycle thread's core */
 #define MC_STATE_SLOTS(X) \

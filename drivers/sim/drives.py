@@ -217,6 +217,12 @@ class SimulatedDrives:
         with self._lock:
             return list(self._rows)
 
+    @property
+    def trace_origin(self) -> float | None:
+        """The receive timestamp of the first SYNC (the trace's ``t_s`` counts from it; the
+        bus's clock: ``time.time()`` on the in-process bus, the kernel's on SocketCAN)."""
+        return self._t0
+
     def trace_columns(self) -> tuple[str, ...]:
         return TRACE_COLUMNS_PREFIX + tuple(f"target_{n}" for n in self.node_ids)
 

@@ -142,7 +142,7 @@ def test_the_shipped_font_has_every_chinese_label_character():
     from app.console import STATIC, chinese_characters
 
     wanted = chinese_characters()
-    cmap = ttlib.TTFont(STATIC / "fonts" / "NotoSansSC-console.woff").getBestCmap()
+    cmap = ttlib.TTFont(STATIC / "fonts" / "NotoSansSC-console.woff2").getBestCmap()
     assert sorted(c for c in wanted if ord(c) not in cmap) == []
 
 

@@ -50,7 +50,7 @@ def _lang(page, lang: str) -> None:
 
 def _font_requests(page) -> list[str]:
     return page.js("return performance.getEntriesByType('resource').map(e => e.name)"
-                   ".filter(n => n.endsWith('.woff'))")
+                   ".filter(n => n.endsWith('.woff2'))")
 
 
 def test_every_screen_in_both_languages_at_both_sizes(serve, browser_factory):
