@@ -28,8 +28,8 @@ from ..storage.database import Storage, new_id
 from .answers import LiveJob, job_status, timing_json
 from .errors import Busy, InvalidTransition, NotFound, NotReady, PlanMismatch, quoted_id
 from .events import EventBroker
-from .jog import Jogger
 from .execution import ActiveJob, JobExecution
+from .jog import Jogger
 from .library import PlanLibrary
 from .states import ACTIVE, RESUMABLE, JobState, check_transition
 

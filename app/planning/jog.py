@@ -89,4 +89,5 @@ def make_jog_profile(distance: float, v: float, a: float, j: float | None,
     jk = np.array([ph[1] for ph in phases])[k]
     pos = p0 + v0 * tau + a0 * tau ** 2 / 2 + jk * tau ** 3 / 6
     pos[-1] = d
-    return sign * np.clip(pos, 0.0, d)
+    out: np.ndarray = sign * np.clip(pos, 0.0, d)
+    return out

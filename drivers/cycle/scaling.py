@@ -237,7 +237,8 @@ class PathScaler:
         q0 = tf[k0 * m:k0 * m + m].tolist()
         rr = self.r * self.r
         jl = self._j_list
-        own = 0.0 if jl is None else r_hi ** 3 * self._own_j[k]
+        own_j = self._own_j
+        own = 0.0 if own_j is None else r_hi ** 3 * own_j[k]
         best_rho = math.inf
         best_sigma = math.inf
         for i, a in enumerate(self._a_list):
@@ -331,7 +332,7 @@ class PathScaler:
         """The path at fractional index ``u`` (unrounded counts; the samples at integral u)."""
         k = min(int(u), self.n - 1)
         if k >= self.n - 1:
-            return self._flat_f[(self.n - 1) * self.m:self.n * self.m].tolist()
+            return [float(x) for x in self._flat_f[(self.n - 1) * self.m:self.n * self.m].tolist()]
         return self._hermite(k, u - k)
 
     def _hermite(self, k: int, f: float) -> list[float]:

@@ -125,13 +125,13 @@ def test_the_feed_override_buttons_on_a_running_job(serve, browser_factory):
     for _ in range(5):
         before = override()["percent"]
         page.click("#job-ovr-minus")
-        _wait(lambda: override()["percent"] == before - 10, "10 % less")
+        _wait(lambda want=before - 10: override()["percent"] == want, "10 % less")
     page.wait_for(lambda: page.text("#job-override") == "50 %", "50 % on screen")
     page.shot("override-50")
     for _ in range(7):
         before = override()["percent"]
         page.click("#job-ovr-plus")
-        _wait(lambda: override()["percent"] == before + 10, "10 % more")
+        _wait(lambda want=before + 10: override()["percent"] == want, "10 % more")
     page.wait_for(lambda: page.text("#job-override").startswith("120 %"), "120 % on screen")
     page.js("const s = document.getElementById('lang'); s.value = 'zh';"
             "s.dispatchEvent(new Event('change'))")

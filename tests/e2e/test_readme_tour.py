@@ -97,6 +97,9 @@ def test_readme_curl_tour_runs_as_written(serve, tmp_path):
     assert held["state"] in ("holding", "held"), held
     resumed = json.loads(answer(out, "curl -s -H \"$H\" -X POST $API/jobs/$JOB/resume"))
     assert resumed["state"] == "running", resumed
+    slower = json.loads(answer(out, "curl -s -H \"$H\" -H 'content-type: application/json' "
+                                    "-d '{\"percent\": 50}'"))
+    assert slower["override"]["percent"] == 50, slower
     last = json.loads(answer(out, "curl -s -H \"$H\" $API/jobs/$JOB ").strip())
     assert last["state"] in ("running", "completed") and last["id"] == job["id"]
     assert last["percent"] > 0
@@ -105,3 +108,5 @@ def test_readme_curl_tour_runs_as_written(serve, tmp_path):
     from_recipe = json.loads(answer(out, "curl -s -H \"$H\" -X POST $API/recipes/$RECIPE/plan"))
     assert from_recipe["id"].startswith("p-") and from_recipe["recipe"] == {
         "id": recipes[0]["id"], "name": recipes[0]["name"], "version": 1}
+    jog = json.loads(answer(out, "curl -s -H \"$H\" $API/jog "))
+    assert [a["axis"] for a in jog["axes"]] == ["x", "y", "z", "c"] and jog["lease_ms"] <= 250

@@ -17,7 +17,7 @@ from path_checks import hermite_bow, path_gaps
 
 from drivers.cycle.scaling import MIN_BUDGET
 
-from .drives_hil import A_MAX, NODES, SimProcess, hil_config, move
+from .drives_hil import A_MAX, NODES, move
 from .guest import TIMING
 from .test_cli_hil import machine_file
 from .test_drives_hil import TOLERANT, bench, host  # noqa: F401 (fixtures)
