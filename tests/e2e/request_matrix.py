@@ -227,16 +227,24 @@ class BrushContour:
 
     def nearest(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(distance (n,) [mm], outward normal (n, 2)) from the four segments around the
-        nearest vertex."""
+        nearest vertex; the normal interpolated along the nearest segment between its two
+        vertices' (a vertex's own normal is off by up to half the turn between vertices:
+        0.07° on a 56 mm corner, as much as the planner's margin)."""
         _, j = self.tree.query(xy)
         best_d = np.full(len(xy), np.inf)
+        best_n = self.normal[j].copy()
         n = len(self.a)
         for seg in ((j - 2) % n, (j - 1) % n, j, (j + 1) % n):
             a, b = self.a[seg], self.b[seg]
             ab = b - a
             t = np.clip(np.einsum("ij,ij->i", xy - a, ab) / np.einsum("ij,ij->i", ab, ab), 0, 1)
-            best_d = np.minimum(best_d, np.linalg.norm(xy - (a + t[:, None] * ab), axis=1))
-        return best_d, self.normal[j]
+            d = np.linalg.norm(xy - (a + t[:, None] * ab), axis=1)
+            nrm = (1 - t)[:, None] * self.normal[seg] + t[:, None] * self.normal[(seg + 1) % n]
+            nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+            closer = d < best_d
+            best_d = np.where(closer, d, best_d)
+            best_n[closer] = nrm[closer]
+        return best_d, best_n
 
 
 _CONTOURS: dict = {}

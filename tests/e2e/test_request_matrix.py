@@ -19,7 +19,7 @@ import os
 import re
 
 import pytest
-from hypothesis import HealthCheck, assume, given, note, settings
+from hypothesis import HealthCheck, assume, example, given, note, settings
 from hypothesis import strategies as st
 
 from .request_matrix import (
@@ -146,6 +146,14 @@ def requests(draw):
 @settings(max_examples=12, deadline=None, derandomize=bool(os.environ.get("CI")),
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 @given(requests())
+# a tight corner (56 mm): the checker reads the wall normal along its segment (0.957°, as the
+# planner); a vertex's own normal is 0.07° off there
+@example(req={"mold": {"shape": "rounded_rectangle", "width_mm": 300.0, "depth_mm": 900.0,
+                       "corner_radius_mm": 56.3891135078982, "height_mm": 60.0, "taper_mm": 0.0,
+                       "center_mm": [1000, 900], "rim_z_mm": 500},
+              "cleaning": {"brush_diameter_mm": 80.0, "press_mm": 0.0, "layer_pitch_mm": 60.0,
+                           "interpolation": "c2_spline", "direction": "alternate",
+                           "feed_mm_s": None, "tolerance_mm": 0.453125}})
 def test_any_request_plans_and_checks_out_or_is_refused_for_geometry(gantry, tmp_path_factory,
                                                                      req):
     from pydantic import ValidationError

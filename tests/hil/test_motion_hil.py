@@ -70,28 +70,33 @@ def test_override_50_then_120_streams_the_planned_points(bench, host):  # noqa: 
 
 @pytest.fixture
 def service(bench, tmp_path):  # noqa: F811
-    """The service (create_app) on a machine file of the test's own vcan, the simulated drives
-    in their own process; yields (client, sim process, cycle_s)."""
+    """Factory ``service(c_min=-180.0)``: the service (create_app) on a machine file of the
+    test's own vcan, the simulated drives in their own process; returns (client, sim process,
+    cycle_s). The client is closed after the test (or by it, before it reads the trace)."""
     from fastapi.testclient import TestClient
 
     from app.config.settings import load_settings, parse_settings
     from app.main import create_app
 
-    sim, _, channel = bench(sync_loss_periods=30)
-    path = machine_file(tmp_path, channel)
-    text = path.read_text()
-    # a narrow c range so the soft limit is near; the sim starts c at 12345 counts (123.45°),
-    # homing on the current position (method 35) makes that 0
-    text, n = re.subn(r"(?ms)(\[axes\.c\].*?)^min = -180\.0\s*\nmax = 180\.0",
-                      r"\1min = -3.0\nmax = 180.0", text)
-    assert n == 1
-    path.write_text(text)
-    data = load_settings(path).model_dump(mode="python")
-    data["service"].update(operator_token="op-token", viewer_token="view-token")
-    settings = parse_settings(data)
-    app = create_app(settings, tmp_path / "data")
-    with TestClient(app) as client:
-        yield client, sim, settings.cycle_s
+    opened = []
+
+    def start(c_min: float = -180.0):
+        sim, _, channel = bench(sync_loss_periods=30)
+        path = machine_file(tmp_path, channel)
+        text, n = re.subn(r"(?ms)(\[axes\.c\].*?)^min = -180\.0\s*\nmax = 180\.0",
+                          rf"\1min = {c_min}\nmax = 180.0", path.read_text())
+        assert n == 1
+        path.write_text(text)
+        data = load_settings(path).model_dump(mode="python")
+        data["service"].update(operator_token="op-token", viewer_token="view-token")
+        client = TestClient(create_app(parse_settings(data), tmp_path / "data"))
+        client.__enter__()
+        opened.append(client)
+        return client, sim, data["machine"]["cycle_ms"] / 1000.0
+
+    yield start
+    for client in opened:
+        client.__exit__(None, None, None)
 
 
 OP = {"Authorization": "Bearer op-token"}
@@ -119,7 +124,9 @@ def test_jog_step_hold_to_run_lapse_and_soft_limit(service):
     """On vcan0 against the simulated drives: a 10 mm step lands exactly; hold-to-run moves Y
     while renewed and stops by itself once the renewals stop (the lease lapses); a
     hold-to-run of C towards its soft limit stops exactly on it; the trace shows each."""
-    client, sim, cycle_s = service
+    # a narrow c range so the soft limit is near: the sim starts c at 12345 counts, homing on
+    # the current position (method 35) makes that 0
+    client, sim, cycle_s = service(c_min=-3.0)
     r = client.post("/api/v1/drives/home", headers=OP, json={})
     assert r.status_code == 200, r.text
     slow = 60.0 * max(1.0, TIMING.step_timeout_s)
@@ -163,3 +170,54 @@ def test_jog_step_hold_to_run_lapse_and_soft_limit(service):
     # C: stopped exactly on -3° (100 counts/deg) and never past it
     assert c.min() == -300 and c[-1] == -300, (c.min(), c[-1])
     assert set(NODES) == {1, 2, 3, 4}
+
+
+def test_a_job_at_50_then_120_percent_streams_the_planned_points(service):
+    """A job on vcan0 at 50 % and then 120 %: the drives applied the planned points (on the
+    planned path within rounding and the Catmull–Rom bow), in order, to its exact end, and the
+    job's record keeps both changes."""
+    from .test_cli_hil import REQUEST
+
+    client, sim, cycle_s = service()
+    assert client.post("/api/v1/drives/home", headers=OP, json={}).status_code == 200
+    plan = client.post("/api/v1/plans", headers=OP, json=REQUEST)
+    assert plan.status_code == 201, plan.text
+    job = client.post("/api/v1/jobs", headers=OP, json={"plan_id": plan.json()["id"]})
+    assert job.status_code == 202, job.text
+    job_id = job.json()["id"]
+    slow = 120.0 * max(1.0, TIMING.step_timeout_s)
+
+    def status() -> dict:
+        return client.get(f"/api/v1/jobs/{job_id}", headers=OP).json()
+
+    def wait(predicate, what: str) -> dict:
+        deadline = time.monotonic() + slow
+        while not predicate(st := status()):
+            assert time.monotonic() < deadline, f"{what}: {st['state']}"
+            time.sleep(0.1)
+        return st
+
+    wait(lambda st: st["state"] == "running" and st["cycle"] > 10, "running")
+    r = client.post(f"/api/v1/jobs/{job_id}/override", headers=OP, json={"percent": 50})
+    assert r.status_code == 202, r.text
+    wait(lambda st: st["state"] != "running" or st["cycle"] > st["n_cycles"] // 3, "a third")
+    r = client.post(f"/api/v1/jobs/{job_id}/override", headers=OP, json={"percent": 120})
+    assert r.status_code in (202, 409), r.text  # 409: it finished before
+    end = wait(lambda st: st["state"] in ("completed", "faulted", "aborted"), "the end")
+    assert end["state"] == "completed", end
+    assert [c["percent"] for c in end["override"]["changes"]][:1] == [50]
+    planned = client.app.state.ctx.library.load(plan.json()["id"]).pulses
+    client.__exit__(None, None, None)
+    rows = sim.stop()
+    got = np.array([r[2:] for r in rows], dtype=np.int64)
+    starts = np.flatnonzero((got == planned[0]).all(axis=1))
+    k = int(starts[-1]) if len(starts) else 0
+    # from the last row at the plan's start (after the connecting move) to its end
+    firsts = [i for i in starts if (got[i + 1:i + 3] != planned[0]).any()]
+    k = int(firsts[-1]) if firsts else k
+    moving = np.flatnonzero((got[k:] != planned[-1]).any(axis=1))
+    streamed = got[k:k + int(moving[-1]) + 2]
+    assert (streamed[-1] == planned[-1]).all()
+    assert len(streamed) > len(planned)  # half the rate for a third of the way at least
+    gaps = path_gaps(streamed, planned)
+    assert gaps.max() <= 1.0 + hermite_bow(planned), gaps.max()
