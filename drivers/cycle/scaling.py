@@ -170,14 +170,12 @@ class PathScaler:
         self._a_list = self._a.tolist()
         self._j_list = None if self._j is None else self._j.tolist()
         self.rate_max = float(rate_max) if v_max is not None else 1.0
-        self._envelope: list[float] | None = None
+        self._envelope: np.ndarray | None = None
         #: the path's own jerk share at rate 1 per sample (its r³ multiple is the path's part)
         self._own_j = None if j_max is None else \
-            own_jerk_share(self.targets, np.asarray(j_max), cycle_s).tolist()
-        if self.rate_max > 1.0:
-            self._envelope = rate_envelope(self.targets, np.asarray(v_max), np.asarray(a_max),
-                                           None if j_max is None else np.asarray(j_max),
-                                           cycle_s, self.rate_max).tolist()
+            own_jerk_share(self.targets, np.asarray(j_max), cycle_s)
+        #: the rate envelope above 1 is made on the first goal above 1 (:meth:`prepare_rate`)
+        self._limits = (v_max, a_max, j_max, cycle_s)
         self.u = 0.0
         self.r = 1.0
         self.rho = 0.0  # Δr of the last cycle
@@ -192,8 +190,20 @@ class PathScaler:
     def standstill(self) -> bool:
         return self.r == 0.0 and self.goal == 0.0
 
+    def prepare_rate(self, goal: float) -> None:
+        """Make the rate envelope before a goal above 1 is set (any thread; 0.24 s for 300 000
+        rows, so not the cycle thread's; numpy releases the GIL for the work, and the result stays an
+        array: no list of a whole plan is built while the cycle thread needs the GIL): until then
+        the cap is 1. One reference store."""
+        if goal > 1.0 and self.rate_max > 1.0 and self._envelope is None:
+            v_max, a_max, j_max, cycle_s = self._limits
+            self._envelope = rate_envelope(
+                self.targets, np.asarray(v_max), np.asarray(a_max),
+                None if j_max is None else np.asarray(j_max), cycle_s, self.rate_max)
+
     def set_goal(self, goal: float) -> None:
-        """The rate to reach: 0 (stop), 1 (as planned), up to :attr:`rate_max`."""
+        """The rate to reach: 0 (stop), 1 (as planned), up to :attr:`rate_max` (capped by the
+        envelope once :meth:`prepare_rate` has made it)."""
         self.goal = min(max(float(goal), 0.0), self.rate_max)
 
     def cap(self) -> float:
@@ -201,7 +211,7 @@ class PathScaler:
         env = self._envelope
         if env is None:
             return 1.0
-        return env[min(int(self.u), self.n - 1)]
+        return float(env[min(int(self.u), self.n - 1)])
 
     @property
     def target(self) -> float:
@@ -238,7 +248,7 @@ class PathScaler:
         rr = self.r * self.r
         jl = self._j_list
         own_j = self._own_j
-        own = 0.0 if own_j is None else r_hi ** 3 * own_j[k]
+        own = 0.0 if own_j is None else r_hi ** 3 * float(own_j[k])
         best_rho = math.inf
         best_sigma = math.inf
         for i, a in enumerate(self._a_list):

@@ -274,7 +274,9 @@ class StreamHandle:
 
     def set_rate(self, rate: float) -> None:
         """The feed override: the rate along the same path, 0 (a hold) to the stream's
-        ``rate_max``; above 1 only where the limits allow (``snapshot().rate_target``)."""
+        ``rate_max``; above 1 only where the limits allow (``snapshot().rate_target``). The
+        first rate above 1 makes the path's rate envelope here, in the caller's thread."""
+        self._run.scaler.prepare_rate(float(rate))
         self._run.request(f"rate:{float(rate)!r}")
 
     def renew(self, cycles: int) -> None:

@@ -142,6 +142,7 @@ def test_override_holds_velocity_acceleration_and_jerk_at_every_cycle():
     # where the wave is fastest and reached where it turns
     v_max, a_max, j_max = 1.3 * v_plan, 4.0 * a_plan, 6.0 * j_plan
     sc = PathScaler(path, a_max, DT, v_max=v_max, j_max=j_max, rate_max=1.5)
+    sc.prepare_rate(1.5)
     x = run_rates(sc, {50: 0.5, 400: 1.2, 700: 1.5, 1100: 0.0}, 3000)
     v, a, j = derivative_peaks(x)
     assert (v <= v_max * 1.001).all(), v / v_max
@@ -154,6 +155,7 @@ def test_a_rate_above_one_is_capped_where_a_limit_binds():
     v_plan = AMP * W
     sc = PathScaler(path, 10 * AMP * W ** 2, DT, v_max=1.3 * v_plan, j_max=20 * AMP * W ** 3,
                     rate_max=1.5)
+    sc.prepare_rate(1.5)
     sc.set_goal(1.5)
     rates = []
     for _ in range(1500):
