@@ -136,6 +136,7 @@ def test_the_feed_override_buttons_on_a_running_job(serve, browser_factory):
     page.js("const s = document.getElementById('lang'); s.value = 'zh';"
             "s.dispatchEvent(new Event('change'))")
     page.wait_for(lambda: page.text("#job-ovr-reset") == "恢复 100 %", "the buttons in Chinese")
+    page.wait_for(lambda: page.text("#job-drives") == "驱动器就绪", "the drives line in Chinese")
     page.shot("override-120-zh")
     page.click("#job-ovr-reset")
     _wait(lambda: override()["percent"] == 100, "back to 100 %")

@@ -16,6 +16,8 @@ export function initDrives() {
   $("#drives-home").addEventListener("click", () => cmd("/drives/home", {}));
   $("#drives-reset").addEventListener("click", () => cmd("/drives/reset"));
   document.addEventListener("drives-changed", refreshDrives);
+  // the tiles, the jog panel and the Job screen's drives line are words: say them again
+  document.addEventListener("language-changed", () => { if (state.role) refreshDrives(); });
   // one Home per tile: the tiles are drawn again on every refresh, the click is taken here
   $("#drives-tiles").addEventListener("click", (e) => {
     const btn = e.target.closest("button[data-home]");
