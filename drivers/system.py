@@ -142,12 +142,15 @@ class DriveSystem(DriveSequences):
         v_max = np.array([ac.v_max for ac in cfg.axes], dtype=np.float64)
         j_max = None if any(ac.j_max is None for ac in cfg.axes) else \
             np.array([ac.j_max for ac in cfg.axes], dtype=np.float64)
+        # a leased stream (a jog) takes no override: its envelope is never needed
         run = StreamRun(t, first_cycle, a_max, cfg.cycle_s, EventQueue(cfg.events_maxsize),
-                        self.events, v_max=v_max, j_max=j_max, rate_max=RATE_MAX,
+                        self.events, v_max=v_max, j_max=j_max,
+                        rate_max=1.0 if lease_cycles is not None else RATE_MAX,
                         lease_cycles=lease_cycles)
         run.misses0, run.enobufs0 = cy.deadline_misses, cy.enobufs_retries
         run.gc.__enter__()
         cy.stream = run
+        run.scaler.prepare_rate_soon()
         return StreamHandle(run, self._stream_snapshot)
 
     def _stream_snapshot(self, run: StreamRun) -> StreamSnapshot:
@@ -162,7 +165,8 @@ class DriveSystem(DriveSequences):
             lateness_p99_us=lat["p99_us"], lateness_max_us=lat["max_us"],
             deadline_misses=cy.deadline_misses - run.misses0 if cy else 0,
             enobufs_retries=cy.enobufs_retries - run.enobufs0 if cy else 0, drives=drives,
-            message=run.message, rate_goal=run.override, rate_target=run.scaler.target,
+            message=run.message, rate_goal=run.override,
+            rate_target=run.override if run.override <= 1.0 else min(run.override, run.scaler.cap()),
             rate_sync=run.rate_sync)
 
 

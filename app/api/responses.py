@@ -265,7 +265,8 @@ class JogMotion(Answer):
                                        "the soft limit of a hold-to-run")
     by: str
     state: str = Field(description="the stream's state: running, stopping, completed, halted …")
-    lease_ms: int = Field(description="a hold-to-run jog stops unless renewed within this")
+    lease_ms: int | None = Field(description="a hold-to-run jog stops unless renewed within "
+                                             "this; null for a step (it needs no renewal)")
     message: str
 
 

@@ -76,7 +76,7 @@ def job_status(row: dict[str, Any], summary: dict[str, Any], history: list[dict[
     out["cycle"] = cycle
     out["last_event_id"] = last_event_id
     out["percent"] = round(100.0 * (cycle + 1) / total, 2) if total else 0.0
-    out["eta_s"] = round(max(0, total - 1 - cycle) * cycle_s, 3) if live is not None else None
+    out["eta_s"] = (eta_s(total, cycle, cycle_s, live.snap) if live is not None else None)
     return out
 
 
@@ -92,11 +92,18 @@ def progress_event(state: JobState, plan: Plan, plan_cycle: int, snap: StreamSna
     return {
         "state": state.value, "stream_state": snap.state, "cycle": plan_cycle,
         "n_cycles": total, "percent": round(100.0 * (plan_cycle + 1) / total, 2),
-        "eta_s": round(max(0, total - 1 - plan_cycle) * cycle_s, 3),
+        "eta_s": eta_s(total, plan_cycle, cycle_s, snap),
         "layer": layer_at(plan, max(plan_cycle, 0)), "rate": round(snap.rate, 4),
         "override_percent": round(snap.rate_goal * 100.0, 1),
         "effective_percent": round(snap.rate_target * 100.0, 1),
         "position": positions(snap, pulses_per_unit), "timing": timing_json(snap)}
+
+
+def eta_s(total: int, cycle: int, cycle_s: float, snap: StreamSnapshot | None) -> float:
+    """Seconds left [s]: the planned cycles after ``cycle`` at the rate the stream heads for
+    (the feed override where the path allows it; as planned while it holds or stands still)."""
+    rate = snap.rate_target if snap is not None and snap.rate_target > 0.0 else 1.0
+    return round(max(0, total - 1 - cycle) * cycle_s / rate, 3)
 
 
 def positions(snap: StreamSnapshot,

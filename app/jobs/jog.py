@@ -27,7 +27,7 @@ from ..planning.errors import InvalidRequest
 from ..planning.jog import make_jog_profile
 from ..planning.machine import AXES, Machine
 from ..storage.database import new_id
-from .errors import Busy, NotFound, NotReady
+from .errors import InvalidTransition, NotFound, NotReady
 
 #: a continuous jog's lease: it halts unless renewed within this [ms]
 LEASE_MS = 200
@@ -101,7 +101,8 @@ class Jogger:
         snap = j.handle.snapshot()
         return {"id": j.id, "axis": j.axis, "mode": j.mode, "target": j.target, "by": j.by,
                 "state": snap.state if not j.handle.done else j.handle.state,
-                "lease_ms": LEASE_MS, "message": snap.message}
+                "lease_ms": LEASE_MS if j.mode == "continuous" else None,
+                "message": snap.message}
 
     # ---- commands (under the runner's lock; it has refused while a job is active) ------------
     def start(self, axis: str, direction: int | None, distance: float | None, who: str) -> dict:
@@ -163,10 +164,16 @@ class Jogger:
         return self.describe(jog)
 
     def renew(self, jog_id: str) -> dict:
+        """Renew a hold-to-run jog's lease. Refused (409) once it stops: a lapsed lease, a stop,
+        its soft limit or a fault cannot be undone by a renewal; start a new jog."""
         j = self._require(jog_id)
         if j.mode == "continuous":
             j.handle.renew(j.lease_cycles)
-        return self.describe(j)
+        out = self.describe(j)
+        if out["state"] != "running":
+            raise InvalidTransition(f"jog '{jog_id}' is {out['state']} ({out['message'] or 'ended'}):"
+                                    " start a new one")
+        return out
 
     def stop(self, why: str = "stop") -> dict | None:
         """Halt the jog in motion along its profile and wait until it stands still."""
@@ -193,5 +200,5 @@ class Jogger:
         if j is None or j.id != jog_id:
             raise NotFound(f"no jog '{jog_id}'", field="jog_id")
         if j.handle.done:
-            raise Busy(f"jog '{jog_id}' has ended ({j.handle.state}): start a new one")
+            raise InvalidTransition(f"jog '{jog_id}' has ended ({j.handle.state}): start a new one")
         return j

@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from drivers.cycle.scaling import RATE_MAX
+
 from ..planning.plan import Plan
 from ..planning.pulses import to_pulses
 from ..planning.travel import make_transfer
@@ -75,12 +77,13 @@ def build_segment(plan: Plan, machine, actual: np.ndarray, start_layer: int) -> 
 def acked_row(snap) -> float:
     """A lower bound of the stream row the drives have acknowledged (−1: none yet).
 
-    The streamer advances at most one row per cycle, so the acknowledged row is at most
-    ``cycle_sent − 1 − cycle_acked`` rows behind the row last sent."""
+    The streamer advances at most ``RATE_MAX`` rows per cycle (the feed override), so the
+    acknowledged row is at most ``RATE_MAX · (cycle_sent − 1 − cycle_acked)`` rows behind the
+    row last sent."""
     if snap.cycle_acked < 0:
         return -1.0
     lag = max(0, snap.cycle_sent - 1 - snap.cycle_acked)
-    return max(-1.0, math.floor(snap.path_index) - lag)
+    return max(-1.0, math.floor(snap.path_index - RATE_MAX * lag))
 
 
 def layers_done(plan: Plan, plan_cycle: int) -> int:

@@ -199,8 +199,9 @@ class JobRunner:
         return self.jogger.renew(jog_id)
 
     def jog_stop(self, who: str) -> dict:
-        with self._lock:
-            return {"jog": self.jogger.stop(f"stop by {who}")}
+        """Halt the jog in motion and wait for its standstill (outside the runner's lock: a
+        quick stop never waits for it)."""
+        return {"jog": self.jogger.stop(f"stop by {who}")}
 
     def quick_stop(self, who: str) -> dict:
         """Abort the active job along its path; with no job, stop and disable the drives."""
@@ -285,6 +286,8 @@ class JobRunner:
         changes = self.storage.job_overrides(job_id)
         if changes and changes[-1]["percent"] > 0.0:  # a resumed job keeps its override
             a.override = float(changes[-1]["percent"])
+        elif changes:  # a 0 % hold is not resumed into: the new run goes at 100 %, and says so
+            self.storage.add_override(job_id, "resume", 100.0, None)
         self._active = a
         self._execution.transition(a, S.STARTING, why)
         a.thread = threading.Thread(target=self._execution.run, args=(a,),
@@ -325,7 +328,8 @@ class JobRunner:
             raise NotReady("the service is shutting down")
         a = self._active
         if a is not None:
-            raise Busy(f"job {a.job_id} is {a.state.value}: only one job runs at a time")
+            raise Busy(f"job {a.job_id} is {a.state.value}: " + (
+                "no jog while a job runs" if jog_ok else "only one job runs at a time"))
         j = self.jogger.active
         if j is not None and not jog_ok:
             raise Busy(f"axis {j.axis} is being jogged ({j.id}): stop the jog first")

@@ -77,6 +77,8 @@ class NativeCycles:
             next_ns += cy.cycle_ns
         if reason not in (_C.R_MISS, _C.R_REDO, _C.R_WOKE_KICKED):
             return next_ns, None
+        if reason == _C.R_WOKE_KICKED:  # its SYNC goes out now, not at the core's wake-up
+            return next_ns, time.monotonic_ns()
         return next_ns, int(st[_C.S_NOW])
 
     def ready(self) -> bool:

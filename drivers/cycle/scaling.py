@@ -28,6 +28,7 @@ the distance a ramp needs to come down to it; the goal is capped by it at every 
 from __future__ import annotations
 
 import math
+import threading
 
 import numpy as np
 
@@ -38,6 +39,9 @@ RATE_MAX = 1.5
 OWN_VEL = 0.995
 OWN_ACC = 0.8
 OWN_JERK = 0.6
+#: the share of the slope's change per cycle a ramp plans its braking with (the rest absorbs
+#: the change of that budget along the path while it brakes)
+BRAKE_MARGIN = 0.75
 #: the samples over which the envelope estimates a derivative (rounded samples are noisy)
 STRIDE = 8
 
@@ -176,6 +180,7 @@ class PathScaler:
             own_jerk_share(self.targets, np.asarray(j_max), cycle_s)
         #: the rate envelope above 1 is made on the first goal above 1 (:meth:`prepare_rate`)
         self._limits = (v_max, a_max, j_max, cycle_s)
+        self._building = False
         self.u = 0.0
         self.r = 1.0
         self.rho = 0.0  # Δr of the last cycle
@@ -191,15 +196,27 @@ class PathScaler:
         return self.r == 0.0 and self.goal == 0.0
 
     def prepare_rate(self, goal: float) -> None:
-        """Make the rate envelope before a goal above 1 is set (any thread; 0.24 s for 300 000
-        rows, so not the cycle thread's; numpy releases the GIL for the work, and the result stays an
-        array: no list of a whole plan is built while the cycle thread needs the GIL): until then
-        the cap is 1. One reference store."""
+        """Make the rate envelope now, if a goal above 1 needs it (any thread but the cycle
+        thread's: 0.27 s for 300 000 rows). Until it exists the cap is 1. One reference store;
+        the result stays an array (no list of a whole plan is built while the cycle thread
+        needs the GIL)."""
         if goal > 1.0 and self.rate_max > 1.0 and self._envelope is None:
             v_max, a_max, j_max, cycle_s = self._limits
             self._envelope = rate_envelope(
                 self.targets, np.asarray(v_max), np.asarray(a_max),
                 None if j_max is None else np.asarray(j_max), cycle_s, self.rate_max)
+
+    def prepare_rate_soon(self) -> threading.Thread | None:
+        """Make the rate envelope in a thread of its own, started now (once): a stream that may
+        get an override above 100 % has it ready by the time an operator asks, and no request
+        waits for it. Returns the thread (None: nothing to make)."""
+        if self.rate_max <= 1.0 or self._envelope is not None or self._building:
+            return None
+        self._building = True
+        t = threading.Thread(target=self.prepare_rate, args=(self.rate_max,),
+                             name="drivers-rate-envelope", daemon=True)
+        t.start()
+        return t
 
     def set_goal(self, goal: float) -> None:
         """The rate to reach: 0 (stop), 1 (as planned), up to :attr:`rate_max` (capped by the
@@ -287,35 +304,60 @@ class PathScaler:
         return min(1.0, best_rho), best_sigma
 
     def _ramp(self, k: int) -> None:
-        """One cycle of the rate towards :attr:`target` (see the module docstring)."""
+        """One cycle of the rate towards :attr:`target` (see the module docstring).
+
+        With a jerk limit the slope changes by at most σ a cycle, so a goal that comes too close
+        for the slope to be taken back in time (a goal lowered while speeding up) is passed and
+        come back to, never reached by a jump of the slope; the rate never goes below 0, nor
+        above the envelope where it is above 1."""
         g = self.target
         r = self.r
         rho = self.rho
+        env = self._envelope
+        if env is not None and self.goal > 1.0 and rho > 0.0 and self._j_list is not None:
+            # speeding up above 1 towards an envelope that falls ahead: aim at where it will be
+            # once the slope is taken back (the envelope falls at most its design slope a sample)
+            _, sig = self._budgets(k, 1.0, max(r, 1.0))
+            ahead = int(self.u + r * (rho / sig + 2.0))
+            g = min(g, float(env[min(ahead, self.n - 1)]))
         e = g - r
         if e == 0.0 and rho == 0.0:
             return
         direction = 1.0 if e > 0.0 or (e == 0.0 and rho < 0.0) else -1.0
-        rho_max, sigma = self._budgets(k, direction, max(r, g))
+        rho_max, sigma = self._budgets(k, direction, r)
         if sigma == math.inf:  # acceleration-limited only: the slope jumps to its budget
             rho = direction * min(rho_max, abs(e))
+            r_new = r + rho
         else:
-            # the slope towards the goal: at most σ more or less than the last one, never more
-            # than a stop at σ per cycle can take back within what is left of the way
-            s = rho * direction
+            # the budgets shrink as the rate grows: the way to a higher goal is braked for with
+            # the σ it will have there
+            # (and with BRAKE_MARGIN of it: σ also changes along the path, with its step)
+            sigma_brake = BRAKE_MARGIN * (
+                sigma if direction < 0.0 else min(sigma, self._budgets(k, direction, g)[1]))
+            s_prev = rho * direction  # the slope's component towards the goal (< 0: away)
             left = abs(e)
-            s_brake = (-3.0 * sigma + math.sqrt(9.0 * sigma * sigma + 8.0 * sigma * left)) / 2.0
-            s = min(max(s_brake, s - sigma), s + sigma, rho_max)
-            if s >= left or (left <= sigma and s <= sigma):
-                s = left  # arrives this cycle
+            if left <= sigma and abs(s_prev - left) <= sigma:
+                s = left  # arrives this cycle, the slope then back to 0 within σ
+            else:
+                s_brake = (-3.0 * sigma_brake
+                           + math.sqrt(9.0 * sigma_brake ** 2 + 8.0 * sigma_brake * left)) / 2.0
+                s = min(max(s_brake, s_prev - sigma), s_prev + sigma)
+                if s > rho_max:  # the acceleration limit: the slope comes down to it at σ
+                    s = max(rho_max, s_prev - sigma)
             rho = direction * s
-        r_new = r + rho
-        if (g - r_new) * direction <= 0.0:  # arrived (never past the goal)
+            r_new = r + rho
+        if r_new < 0.0:  # never backwards along the path
+            r_new = 0.0
+            rho = -r
+        elif r_new > 1.0:
+            cap = self.cap()
+            if r_new > cap:  # never above the velocity the path allows there
+                r_new = max(cap, min(r, r_new))
+                rho = r_new - r
+        if abs(g - r_new) < 1e-12 and abs(rho) <= sigma:
             r_new = g
-            rho = g - r
         self.r = r_new
-        self.rho = rho if r_new != g else 0.0
-        if self.r < 0.0:
-            self.r = 0.0
+        self.rho = 0.0 if r_new == g else rho
 
     def next(self) -> list[int]:
         """Targets for this cycle (Python ints), then advance ``u`` by the updated rate."""

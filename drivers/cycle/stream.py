@@ -98,7 +98,7 @@ class StreamSnapshot:
     drives: tuple[DriveStatus, ...]
     message: str
     rate_goal: float = 1.0  # the rate asked for (feed override / 100)
-    rate_target: float = 1.0  # what the path allows of it where it stands
+    rate_target: float = 1.0  # what the path allows of it where it stands (a hold aside)
     rate_sync: int = -1  # the SYNC after which the last rate request was taken (-1: none)
 
 
@@ -170,7 +170,14 @@ class StreamRun:
         self._sys_events.put(ev)
 
     def stop(self, kind: str, message: str, fault: FaultInfo | None = None) -> None:
-        """Controlled stop along the path; the first reason wins."""
+        """Controlled stop along the path; the first reason wins, except that an abort, a
+        fault or a host-side stop replaces a halt (the same ramp goes on, and the drives are
+        then disabled: a quick stop or a drive fault during a jog's stop is not a halt)."""
+        if self.stop_kind == "halted" and kind != "halted" and self.state not in FINAL:
+            self.stop_kind = kind
+            self.fault = fault
+            self.message = f"{message} (while stopping: {self.message})"
+            return
         if self.stop_kind is None and self.state not in FINAL:
             self.stop_kind = kind
             self.fault = fault
@@ -274,9 +281,10 @@ class StreamHandle:
 
     def set_rate(self, rate: float) -> None:
         """The feed override: the rate along the same path, 0 (a hold) to the stream's
-        ``rate_max``; above 1 only where the limits allow (``snapshot().rate_target``). The
-        first rate above 1 makes the path's rate envelope here, in the caller's thread."""
-        self._run.scaler.prepare_rate(float(rate))
+        ``rate_max``; above 1 only where the limits allow (``snapshot().rate_target``; the
+        path's rate envelope is made in a thread of its own when the stream starts, and until
+        it is there — 0.27 s for 300 000 rows — above 1 is capped at 1)."""
+        self._run.scaler.prepare_rate_soon()  # started with the stream; here only if it was not
         self._run.request(f"rate:{float(rate)!r}")
 
     def renew(self, cycles: int) -> None:

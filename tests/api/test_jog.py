@@ -39,7 +39,7 @@ def test_a_step_lands_exactly_and_is_audited(homed):
     r = homed.post("/api/v1/jog", headers=OP, json={"axis": "x", "distance": 10.0})
     assert r.status_code == 202, r.text
     body = r.json()
-    assert body["mode"] == "step" and body["lease_ms"] <= 250
+    assert body["mode"] == "step" and body["lease_ms"] is None  # a step needs no renewal
     _wait_jog_ended(homed)
     assert abs(_settled(homed, "x") - (x0 + 10.0)) <= 0.002
     r = homed.post("/api/v1/jog", headers=OP, json={"axis": "x", "distance": -1.0})

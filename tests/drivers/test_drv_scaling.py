@@ -1,5 +1,6 @@
 """Controlled stops along the path: properties of the time-scaled target sequence."""
 import numpy as np
+import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
@@ -190,3 +191,34 @@ def test_rate_one_stays_exact_after_an_override_returns_to_one_on_an_integral_in
                     rate_max=1.5)
     out = [sc.next() for _ in range(50)]
     assert (np.array(out) == path[:50]).all()
+
+
+@pytest.mark.parametrize("jerk_margin", [1.4, 2.0, 6.0])
+@pytest.mark.parametrize("phases", [(0.0, 1.0, 2.0, 3.0), (0.0, 0.0, 0.0, 0.0)])
+@pytest.mark.parametrize("script", [
+    {10: 0.0, 300: 0.3, 330: 1.0},           # a goal raised in the middle of a ramp
+    {10: 0.0, 400: 1.0},                     # hold, then resume
+    {10: 1.5},                               # 150 %, capped where the path is at a limit
+    {50: 0.5, 400: 1.2, 700: 1.5, 1100: 0.0}])
+def test_goal_changes_hold_the_limits_with_little_jerk_to_spare(script, phases, jerk_margin):
+    """The path's own jerk at rate 1 is 1/jerk_margin of the limit (1.4: little left for the
+    ramp); every goal change, a goal raised mid-ramp, a cap that falls ahead: v, a within 0.5 %
+    and j within 5 % of the limits at every cycle (the ramp's budgets change along the path as
+    it brakes; the braking margin absorbs most, not all, of that)."""
+    path = wave_path(6.0, phases)
+    v_max, a_max, j_max = 1.3 * AMP * W, 4.0 * AMP * W ** 2, jerk_margin * AMP * W ** 3
+    sc = PathScaler(path, a_max, DT, v_max=v_max, j_max=j_max, rate_max=1.5)
+    sc.prepare_rate(1.5)
+    out = []
+    for c in range(3000):
+        if c in script:
+            sc.set_goal(script[c])
+        if sc.u > sc.n - 40:  # the wave ends at full speed: not the ramp's doing
+            break
+        out.append(sc.position(sc.u))
+        sc.next()
+        assert sc.r >= 0.0
+    v, a, j = derivative_peaks(np.array(out))
+    assert (v <= v_max * 1.005).all(), v / v_max
+    assert (a <= a_max * 1.005).all(), a / a_max
+    assert (j <= j_max * 1.05).all(), j / j_max

@@ -75,11 +75,15 @@ async function onDown(e) {
   const btn = e.target.closest("button[data-jog]");
   if (!btn || btn.disabled || jogMode() !== "hold" || e.button > 0) return;
   e.preventDefault();
+  // a touch captures the pointer to the pressed element, so sliding off would not leave it:
+  // released here, the button sees the finger go (pointerleave) as a mouse's
+  if (btn.hasPointerCapture?.(e.pointerId)) btn.releasePointerCapture(e.pointerId);
   pressed = btn;
   const axis = btn.dataset.jog, direction = Number(btn.dataset.dir);
   try {
     const j = await api("POST", "/jog", { axis, direction });
     if (pressed !== btn) { await stopJog(); return; }  // released while it was starting
+    if (active) clearInterval(active.timer);  // never two renewal timers
     active = { id: j.id, timer: setInterval(() => renew(j.id), Math.max(20, j.lease_ms / 4)) };
     flash("");
   } catch (err) {
@@ -92,6 +96,7 @@ async function onDown(e) {
 let inflight = null;    // the renewal on its way (a stop waits for it: never a renewal after it)
 
 async function renew(id) {
+  if (!pressed) { stopJog(); return; }  // no button held: nothing to keep moving
   try { inflight = api("POST", `/jog/${id}/renew`); await inflight; } catch {
     // ended by itself (its soft limit, a fault, a quick stop): stop renewing
     if (active?.id === id) { clearInterval(active.timer); active = null; }
