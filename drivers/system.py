@@ -77,14 +77,16 @@ class DriveSystem(DriveSequences):
 
     # --- streaming ----------------------------------------------------------------------
     def start_stream(self, targets: np.ndarray, *, first_cycle: int = 0,
-                     lease_cycles: int | None = None) -> StreamHandle:
+                     lease_cycles: int | None = None, from_outside: bool = False) -> StreamHandle:
         """Stream ``targets`` (shape (n, n_axes), int64 counts, one row per cycle) from row
         ``first_cycle``. Refused before any frame if the first row is not the actual position
         (± ``config.start_tolerance``), a step exceeds ``max_step`` or a target leaves the soft
         limits, or a drive is not enabled. With ``lease_cycles`` the stream halts along its
         path unless :meth:`StreamHandle.renew` comes within that many cycles each time (a
         jog's deadman). The feed override (:meth:`StreamHandle.set_rate`) goes up to
-        :data:`drivers.cycle.scaling.RATE_MAX` where the axes' v/a/j limits allow."""
+        :data:`drivers.cycle.scaling.RATE_MAX` where the axes' v/a/j limits allow. With
+        ``from_outside`` an axis that stands outside its soft limits may be streamed between
+        where it stands and its range (back into it, never further out)."""
         cy = self.cycler
         cfg = self.config
         t = np.asarray(targets)
@@ -128,13 +130,18 @@ class DriveSystem(DriveSequences):
                         f"axis {ac.name!r}: step {int(steps[k])} counts at cycle "
                         f"{first_cycle + k}->{first_cycle + k + 1} exceeds max_step {ac.max_step}",
                         axis=ac.name, index=first_cycle + k)
-            for bound, bad in ((ac.min_counts, lambda b, i=i: tt[:, i] < b),
-                               (ac.max_counts, lambda b, i=i: tt[:, i] > b)):
+            lo, hi = ac.min_counts, ac.max_counts
+            if from_outside:  # the range widened to where the axis stands, no further
+                here = int(actual[i])
+                lo = None if lo is None else min(lo, here)
+                hi = None if hi is None else max(hi, here)
+            for bound, bad in ((lo, lambda b, i=i: tt[:, i] < b),
+                               (hi, lambda b, i=i: tt[:, i] > b)):
                 if bound is not None and bad(bound).any():
                     k = int(np.argmax(bad(bound)))
                     raise StreamRefused(
                         f"axis {ac.name!r}: target {int(tt[k, i])} at cycle {first_cycle + k} "
-                        f"outside soft limits [{ac.min_counts}, {ac.max_counts}]",
+                        f"outside soft limits [{lo}, {hi}]",
                         axis=ac.name, index=first_cycle + k)
         if lease_cycles is not None and not (isinstance(lease_cycles, int) and lease_cycles >= 1):
             raise StreamRefused(f"lease_cycles {lease_cycles!r} must be a positive integer")

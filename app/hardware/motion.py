@@ -186,10 +186,13 @@ class Hardware:
         """Position actual of every axis, shape (n_axes,), int64 counts."""
         return self._running().actual_positions()
 
-    def start_stream(self, targets: np.ndarray, lease_cycles: int | None = None) -> StreamControl:
+    def start_stream(self, targets: np.ndarray, lease_cycles: int | None = None,
+                     from_outside: bool = False) -> StreamControl:
         """Stream ``targets`` (shape (n, n_axes), int64 counts, one row per cycle); with
-        ``lease_cycles`` it halts unless renewed that often (a jog's deadman)."""
-        return self._running().start_stream(targets, lease_cycles=lease_cycles)
+        ``lease_cycles`` it halts unless renewed that often (a jog's deadman); with
+        ``from_outside`` an axis outside its soft limits may move back into them."""
+        return self._running().start_stream(targets, lease_cycles=lease_cycles,
+                                            from_outside=from_outside)
 
 
 def simulator_options(settings, cfg) -> dict:

@@ -10,7 +10,9 @@ a hold uses, so a lapsed lease, ``stop``, a second jog, a quick stop or a fault 
 same stop along the axis. The drives stay enabled after a jog.
 
 Refused (409) while a job runs, for an axis that is not referenced (its soft limits mean
-nothing until it is homed) or one already at the soft limit it would move towards.
+nothing until it is homed) or one already at the soft limit it would move towards. An axis that
+stands outside its soft limits (a reference that put it there) is jogged back towards them:
+the other way is refused.
 """
 from __future__ import annotations
 
@@ -142,12 +144,14 @@ class Jogger:
             mode = "continuous"
         else:
             assert distance is not None
-            goal = min(max(here + int(round(distance * ppu)), lo), hi)
+            # a step ends on the soft limit if that is nearer; from outside the range (a reference
+            # that moved it there) it moves back by its size, never further out
+            goal = min(max(here + int(round(distance * ppu)), min(lo, here)), max(hi, here))
             mode = "step"
         if goal == here or (goal - here) * (direction or distance or 0) < 0:
             side = "max" if (direction or distance or 0) > 0 else "min"
             bound = lim.q_max[i] if side == "max" else lim.q_min[i]
-            raise NotReady(f"axis {axis} is at its soft limit {side} {bound:g} {unit}: it "
+            raise NotReady(f"axis {axis} is at or past its soft limit {side} {bound:g} {unit}: it "
                            "cannot move further that way")
         j_max = float(lim.j_max[i]) if np.isfinite(lim.j_max[i]) else None
         cyc = self.machine.cycle_s
@@ -158,7 +162,7 @@ class Jogger:
                                 max(hi, here))
         # a step needs no renewal for the time it takes (plus the lease); hold-to-run does
         lease = self.lease_cycles if mode == "continuous" else len(profile) + self.lease_cycles
-        handle = self.hardware.start_stream(targets, lease_cycles=lease)
+        handle = self.hardware.start_stream(targets, lease_cycles=lease, from_outside=True)
         jog = Jog(new_id("g"), axis, mode, round(goal / ppu, 4), who, handle, lease)
         self._jog = jog
         return self.describe(jog)

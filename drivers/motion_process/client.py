@@ -288,7 +288,7 @@ class DriveProcess:
                                    timeout=rpc_timeout(len(names or self.config.axes) * timeout_s, 30.0))
 
     def start_stream(self, targets: np.ndarray, *, first_cycle: int = 0,
-                     lease_cycles: int | None = None) -> RemoteStream:
+                     lease_cycles: int | None = None, from_outside: bool = False) -> RemoteStream:
         """Like ``DriveSystem.start_stream`` (validated in the child: ``StreamRefused`` with
         ``axis``/``index`` before any frame); the array crosses the pipe once."""
         sid = next(self._sids)
@@ -300,7 +300,8 @@ class DriveProcess:
         try:
             stream.started(self._pipe(self._cmd).call("start_stream", (sid, np.asarray(targets)),
                                           {"first_cycle": first_cycle,
-                                           "lease_cycles": lease_cycles},
+                                           "lease_cycles": lease_cycles,
+                                           "from_outside": from_outside},
                                           timeout=STREAM_START_TIMEOUT_S))
         except BaseException:
             self._streams.pop(sid, None)
