@@ -117,11 +117,14 @@ class Page:
             shutil.rmtree(self.profile, ignore_errors=True)
 
     def wait_for(self, cond, what: str, timeout: float = WAIT_S):
-        from selenium.common.exceptions import TimeoutException
+        from selenium.common.exceptions import StaleElementReferenceException, TimeoutException
         from selenium.webdriver.support.ui import WebDriverWait
 
         try:
-            return WebDriverWait(self.d, timeout, poll_frequency=0.1).until(
+            # the Drives screen draws its tiles again on every refresh: an element found a
+            # moment ago may be gone by the time it is read, and the condition is asked again
+            return WebDriverWait(self.d, timeout, poll_frequency=0.1,
+                                 ignored_exceptions=(StaleElementReferenceException,)).until(
                 lambda _d: cond())
         except TimeoutException:
             self.shot("timeout")
@@ -152,7 +155,10 @@ class Page:
         between that check and the click (stale data on a loaded machine disables every
         command for a moment) receives no click event: then it is clicked again once enabled,
         as an operator taps again, and only then."""
-        from selenium.common.exceptions import UnexpectedAlertPresentException
+        from selenium.common.exceptions import (
+            StaleElementReferenceException,
+            UnexpectedAlertPresentException,
+        )
 
         self.js("if (!window.__clicks) { window.__clicks = [];"
                 " document.addEventListener('click', (e) => window.__clicks.push(e.target), true); }"
@@ -160,7 +166,10 @@ class Page:
         for _ in range(5):
             self.wait_for(lambda: self.visible(css) and self.el(css).is_enabled(),
                           f"{css} to be clickable")
-            self.el(css).click()
+            try:
+                self.el(css).click()
+            except StaleElementReferenceException:  # drawn again between finding and clicking
+                continue
             try:  # a page that navigated away, or a confirmation it opened: the click arrived
                 if self.js("const el = document.querySelector(arguments[0]);"
                            "return !window.__clicks || window.__clicks.some("
