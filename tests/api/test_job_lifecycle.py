@@ -18,6 +18,14 @@ def start(client, plan_id, **body) -> dict:
     return r.json()
 
 
+def running_job(client, past_cycle: int, **plan_kw) -> dict:
+    """A job on a new plan, once its progress says running beyond ``past_cycle``."""
+    job = start(client, plan(client, **plan_kw)["id"])
+    events_until(client, job["id"], lambda e: e.get("event") == "progress"
+                 and e["data"]["state"] == "running" and e["data"]["cycle"] > past_cycle)
+    return job
+
+
 def trace_targets(client) -> np.ndarray:
     """The targets the simulated drives applied, one row per SYNC (node 1..4)."""
     sim = client.app.state.ctx.hardware.sim
@@ -73,10 +81,7 @@ def test_full_life_cycle(homed):
 
 def test_hold_resume_keeps_the_trace_continuous(homed):
     client = homed
-    p = plan(client)
-    job = start(client, p["id"])
-    events_until(client, job["id"], lambda e: e.get("event") == "progress"
-                 and e["data"]["state"] == "running" and e["data"]["cycle"] > 100)
+    job = running_job(client, 100)
     r = client.post(f"/api/v1/jobs/{job['id']}/hold", headers=OP)
     assert r.status_code == 202, r.text
     events_until(client, job["id"], is_state("held"))
@@ -142,10 +147,7 @@ def test_override_at_50_then_120_percent_keeps_the_path_and_the_limits(homed):
     from drivers.cycle.scaling import MIN_BUDGET
 
     client = homed
-    p = plan(client, layers=2, waypoints=12)
-    job = start(client, p["id"])
-    events_until(client, job["id"], lambda e: e.get("event") == "progress"
-                 and e["data"]["state"] == "running" and e["data"]["cycle"] > 100)
+    job = running_job(client, 100, layers=2, waypoints=12)
     r = client.post(f"/api/v1/jobs/{job['id']}/override", headers=OP, json={"percent": 50})
     assert r.status_code == 202, r.text
     assert r.json()["override"]["percent"] == 50 and r.json()["override"]["effective_percent"] == 50
@@ -165,7 +167,7 @@ def test_override_at_50_then_120_percent_keeps_the_path_and_the_limits(homed):
     assert client.post(f"/api/v1/jobs/{job['id']}/override", headers=OP,
                        json={"percent": 151}).status_code == 422
 
-    stored = client.app.state.ctx.library.load(p["id"])
+    stored = client.app.state.ctx.library.load(job["plan_id"])
     planned = stored.pulses
     tr = trace_targets(client)
     k = int(np.flatnonzero((tr == planned[1]).all(axis=1))[0]) - 1
@@ -188,10 +190,7 @@ def test_override_at_50_then_120_percent_keeps_the_path_and_the_limits(homed):
 
 def test_override_zero_is_a_hold_and_a_percent_resumes(homed):
     client = homed
-    p = plan(client)
-    job = start(client, p["id"])
-    events_until(client, job["id"], lambda e: e.get("event") == "progress"
-                 and e["data"]["state"] == "running" and e["data"]["cycle"] > 50)
+    job = running_job(client, 50)
     r = client.post(f"/api/v1/jobs/{job['id']}/override", headers=OP, json={"percent": 0})
     assert r.status_code == 202 and r.json()["state"] == "holding", r.text
     events_until(client, job["id"], is_state("held"))

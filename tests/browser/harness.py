@@ -15,7 +15,7 @@ from pathlib import Path
 import httpx
 from polling import quietly, until
 
-from tests.api.support import OPERATOR, VIEWER, free_port
+from tests.api.support import OP, OPERATOR, VIEWER, free_port
 
 ROOT = Path(__file__).resolve().parents[2]
 SHOTS = ROOT / "test-output" / "browser"
@@ -35,6 +35,22 @@ README_REQUEST = {
                  "waypoints_per_layer": 120, "tolerance_mm": None, "feed_mm_s": 200,
                  "direction": "alternate"}}
 WAIT_S = 45.0  #: a loaded 2-vCPU machine: planning the README request took up to ~10 s
+
+
+def readme_plan_homed(api: str) -> str:
+    """The README request planned over the API at ``api`` and every axis homed: the plan id."""
+    plan = httpx.post(f"{api}/plans", headers=OP, json=README_REQUEST, timeout=120.0)
+    assert plan.status_code == 201, plan.text
+    assert httpx.post(f"{api}/drives/home", headers=OP, json={}, timeout=60.0).status_code == 200
+    return plan.json()["id"]
+
+
+def readme_job(api: str) -> str:
+    """A job started on the README request (:func:`readme_plan_homed`): the job id."""
+    plan_id = readme_plan_homed(api)
+    job = httpx.post(f"{api}/jobs", headers=OP, json={"plan_id": plan_id}, timeout=30.0)
+    assert job.status_code == 202, job.text
+    return job.json()["id"]
 
 
 def moldclean_script() -> Path:

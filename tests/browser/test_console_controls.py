@@ -14,7 +14,7 @@ import pytest
 
 from tests.api.support import OP, OPERATOR, children
 
-from .harness import README_REQUEST, Serve
+from .harness import Serve, readme_plan_homed
 
 pytestmark = pytest.mark.browser
 
@@ -122,15 +122,13 @@ def test_guide_interlocks_selector_layers_positions_and_quick_stop(own_serve, br
 
 def test_fault_reset_home_resume_then_hold_and_the_alarms(own_serve, browser_factory):
     api = f"{own_serve.url}/api/v1"
-    plan = httpx.post(f"{api}/plans", headers=OP, json=README_REQUEST, timeout=120.0)
-    assert plan.status_code == 201, plan.text
-    assert httpx.post(f"{api}/drives/home", headers=OP, json={}, timeout=60.0).status_code == 200
+    plan_id = readme_plan_homed(api)
     page = browser_factory().open(own_serve.url + "/")
     page.sign_in(OPERATOR)
     job_screen(page)
     page.wait_for(lambda: page.js("return document.getElementById('job-plan').value") == "",
                   "no plan preselected")
-    page.js(f"const s = document.getElementById('job-plan'); s.value = '{plan.json()['id']}';"
+    page.js(f"const s = document.getElementById('job-plan'); s.value = '{plan_id}';"
             "s.dispatchEvent(new Event('change'))")
     page.click("#job-start")
     page.wait_for(lambda: page.job_state() == "running", "running")

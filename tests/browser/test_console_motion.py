@@ -12,7 +12,7 @@ from selenium.webdriver.common.action_chains import ActionChains
 
 from tests.api.support import OP, OPERATOR
 
-from .harness import README_REQUEST
+from .harness import readme_job
 
 pytestmark = pytest.mark.browser
 
@@ -106,12 +106,7 @@ def test_hold_to_run_a_jog_release_it_and_step(serve, browser_factory):
 
 def test_the_feed_override_buttons_on_a_running_job(serve, browser_factory):
     api = f"{serve.url}/api/v1"
-    plan = httpx.post(f"{api}/plans", headers=OP, json=README_REQUEST, timeout=120.0)
-    assert plan.status_code == 201, plan.text
-    assert httpx.post(f"{api}/drives/home", headers=OP, json={}, timeout=60.0).status_code == 200
-    job = httpx.post(f"{api}/jobs", headers=OP, json={"plan_id": plan.json()["id"]}, timeout=30.0)
-    assert job.status_code == 202, job.text
-    job_id = job.json()["id"]
+    job_id = readme_job(api)
 
     def override() -> dict:
         return httpx.get(f"{api}/jobs/{job_id}", headers=OP, timeout=10.0).json()["override"]

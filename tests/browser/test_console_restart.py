@@ -3,12 +3,11 @@ service is down, reconnects by itself, keeps its session (no new sign-in), shows
 restart interrupted with the steps a resume needs, and the resume works from the page."""
 from __future__ import annotations
 
-import httpx
 import pytest
 
-from tests.api.support import OP, OPERATOR
+from tests.api.support import OPERATOR
 
-from .harness import README_REQUEST
+from .harness import readme_job
 
 pytestmark = pytest.mark.browser
 
@@ -16,11 +15,7 @@ pytestmark = pytest.mark.browser
 
 def test_the_page_recovers_after_the_service_restarts(own_serve, browser_factory):
     api = f"{own_serve.url}/api/v1"
-    plan = httpx.post(f"{api}/plans", headers=OP, json=README_REQUEST, timeout=120.0)
-    assert plan.status_code == 201, plan.text
-    assert httpx.post(f"{api}/drives/home", headers=OP, json={}, timeout=60.0).status_code == 200
-    job = httpx.post(f"{api}/jobs", headers=OP, json={"plan_id": plan.json()["id"]}, timeout=30)
-    assert job.status_code == 202, job.text
+    readme_job(api)
 
     page = browser_factory().open(own_serve.url + "/")
     page.sign_in(OPERATOR)
